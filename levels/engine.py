@@ -1,0 +1,359 @@
+"""The Moonlander engine: one batched step for participants and models alike.
+
+Every agent — a person at the keyboard, the scripted bot, the model — drives
+:meth:`Engine.step`. A participant is a batch of one; a simulation grid is a batch
+of a thousand. The hot path has no per-ship Python loop, and each ship's state
+depends only on its own seed and inputs, so a ship's trajectory is bit-identical
+whether it runs alone or among 999 others (SPEC §3).
+
+Units are pixels and seconds, with a fixed tick of 1/60 s (SPEC §1). Per tick::
+
+    dx = (u * steer_speed * input_noise(y) + drift(y)) * dt
+    dy = descent_speed * dt
+
+then the hull is tested against walls and obstacles. A crash is counted, the ship
+is put back to the corridor middle at its current y, and collisions are suspended
+for the next ``suspend_after_crash`` px; the level goes on.
+
+Observations (:meth:`Engine.observe`) hold only what is visible within the field of
+view — walls, obstacles, marker colours, the ship's own position — and never the
+drift. The drift actually applied is returned in :class:`StepResult` for logging.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from levels.format import MARKER_CODES, Level
+from levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
+
+TICK_HZ = 60
+DT = 1.0 / TICK_HZ
+#: Spacing of the sampled wall / marker rows in an observation (px).
+OBS_ROW_STEP = 20.0
+
+#: Integer codes of the steering input.
+LEFT, NONE, RIGHT = -1, 0, 1
+
+
+@dataclass
+class StepResult:
+    """What one tick did, per ship; everything here is for logging and events.
+
+    ``drift`` is the applied drift in px/s — agents must not read it.
+    ``probe`` is the index of the probe that fell due this tick, or -1.
+    ``zone`` is the drift zone the ship is in after the tick (-1: none).
+    """
+
+    tick: int
+    t: float
+    x: np.ndarray
+    y: np.ndarray
+    action: np.ndarray
+    drift: np.ndarray
+    crashed: np.ndarray
+    suspended: np.ndarray
+    probe: np.ndarray
+    zone: np.ndarray
+    zone_changed: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
+    def events(self, i: int = 0) -> list[dict]:
+        """The tick's events for ship i, as small dicts (crash, probe, zone change)."""
+        out: list[dict] = []
+        if self.crashed[i]:
+            out.append({"kind": "crash", "x": float(self.x[i]), "y": float(self.y[i])})
+        if self.probe[i] >= 0:
+            out.append({"kind": "probe_due", "probe": int(self.probe[i])})
+        if self.zone_changed[i]:
+            out.append({"kind": "zone", "zone": int(self.zone[i])})
+        if self.terminated[i]:
+            out.append({"kind": "level_end"})
+        if self.truncated[i]:
+            out.append({"kind": "time_limit"})
+        return out
+
+
+@dataclass
+class Observation:
+    """What an agent can see, per ship, relative to its own position.
+
+    ``rows_dy`` are the sampled heights relative to the ship (negative: above it).
+    Wall entries are the wall's x minus the ship's x at those rows; rows past the
+    level end repeat the last wall. ``obstacles`` is (n, M, 3) of (dx, dy, r) with
+    ``obstacle_mask`` marking real entries and ``obstacle_id`` their level index.
+    ``marker`` is the marker colour code (levels.format.MARKER_CODES) painted on the
+    walls at each row; unmarked zones read 0, as they look like no zone at all.
+    """
+
+    tick: int
+    x: np.ndarray
+    y: np.ndarray
+    rows_dy: np.ndarray
+    wall_left: np.ndarray
+    wall_right: np.ndarray
+    obstacles: np.ndarray
+    obstacle_mask: np.ndarray
+    obstacle_id: np.ndarray
+    marker: np.ndarray
+    suspended: np.ndarray
+
+
+class Engine:
+    """A batch of ships on one level. Call :meth:`reset`, then :meth:`step` per tick."""
+
+    metadata = {"tick_hz": TICK_HZ}
+
+    def __init__(self, level: Level, n_ships: int = 1, *, input_noise: bool | None = None) -> None:
+        if n_ships < 1:
+            raise ValueError("n_ships must be >= 1")
+        self.level = level
+        self.n = n_ships
+        self.dt = DT
+        self.use_input_noise = level.input_noise_enabled if input_noise is None else input_noise
+        self.half_w = level.hull_width / 2
+        self.half_h = level.hull_height / 2
+        self.left = WallProfile(level.left_wall)
+        self.right = WallProfile(level.right_wall)
+        for wall in (self.left, self.right):
+            wall.prepare_span(self.half_h)
+        xyr = np.array([[o.x, o.y, o.r] for o in level.obstacles], dtype=float).reshape(-1, 3)
+        self.obstacles = ObstacleSet(xyr, self.half_h)
+        self._vis = ObstacleSet(xyr, (level.view_above + level.fov) / 2)
+        self.rows_dy = np.arange(-level.view_above, level.fov + 1e-9, OBS_ROW_STEP)
+        self._probe_y = np.array([p.y for p in level.probes], dtype=float)
+        self._noise_y = (
+            np.ascontiguousarray(level.input_noise[:, 0]) if level.input_noise.size else np.zeros(0)
+        )
+        self._noise_m = (
+            np.ascontiguousarray(level.input_noise[:, 1]) if level.input_noise.size else np.zeros(0)
+        )
+        # Marker of each zone, for observations: zone boundaries are shared by all ships.
+        zones = level.drift
+        self._zone_y0 = np.array([z.y0 for z in zones], dtype=float)
+        self._zone_y1 = np.array([z.y1 for z in zones], dtype=float)
+        self._zone_marker = np.array([MARKER_CODES[z.marker] for z in zones], dtype=np.int8)
+        self._rows = np.arange(self.n)
+        self.seeds: list[np.random.SeedSequence] = []
+        self.tick = 0
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self, seeds: Sequence[int | np.random.SeedSequence] | int | None = None
+    ) -> Observation:
+        """Start every ship at the level start; draw its disturbance from its seed.
+
+        ``seeds`` gives one seed per ship (ints or SeedSequences). A single int is
+        broadcast to every ship. Stochastic drift segments are drawn here, so the
+        same seed always meets the same disturbance.
+        """
+        if seeds is None:
+            seeds = 0
+        if isinstance(seeds, int | np.integer | np.random.SeedSequence):
+            seeds = [seeds] * self.n
+        if len(seeds) != self.n:
+            raise ValueError(f"reset needs {self.n} seeds, got {len(seeds)}")
+        self.seeds = [
+            s if isinstance(s, np.random.SeedSequence) else np.random.SeedSequence(int(s))
+            for s in seeds
+        ]
+        lv = self.level
+        self.tick = 0
+        self.x = np.full(self.n, lv.start_x, dtype=float)
+        self.y = np.full(self.n, lv.start_y, dtype=float)
+        self.crashes = np.zeros(self.n, dtype=np.int64)
+        self.suspended_until = np.full(self.n, -np.inf)
+        self.done = np.zeros(self.n, dtype=bool)
+        self._build_drift_tables()
+        self._piece = np.zeros(self.n, dtype=np.int64)
+        self._advance_pieces()
+        self._next_probe = np.searchsorted(self._probe_y, lv.start_y, side="left")
+        self._next_probe = np.full(self.n, self._next_probe, dtype=np.int64)
+        self.zone = self._zone_of_piece()
+        return self.observe()
+
+    def _build_drift_tables(self) -> None:
+        """Per ship, the drift as a piecewise-constant function of y.
+
+        Row i holds ship i's piece boundaries (padded with +inf), drift value and
+        zone index per piece. Uniform zones are the same for all ships; stochastic
+        zones are split into segments drawn from each ship's own generator.
+        """
+        lv = self.level
+        per_ship: list[tuple[list[float], list[float], list[int]]] = []
+        for seed in self.seeds:
+            rng = np.random.Generator(np.random.PCG64(seed.spawn(1)[0]))
+            bounds, values, zone_ids = [-np.inf], [0.0], [-1]
+            for zi, z in enumerate(lv.drift):
+                if z.kind == "uniform":
+                    bounds.append(z.y0)
+                    values.append(z.direction * z.strength_min)
+                    zone_ids.append(zi)
+                else:
+                    y = z.y0
+                    while y < z.y1:
+                        bounds.append(y)
+                        sign = 1.0 if rng.random() < 0.5 else -1.0
+                        values.append(sign * rng.uniform(z.strength_min, z.strength_max))
+                        zone_ids.append(zi)
+                        y += rng.uniform(z.segment_min, z.segment_max)
+                bounds.append(z.y1)
+                values.append(0.0)
+                zone_ids.append(-1)
+            # Drop zero-length pieces created by adjacent zones.
+            keep = [
+                k for k in range(len(bounds)) if k + 1 == len(bounds) or bounds[k + 1] > bounds[k]
+            ]
+            per_ship.append(
+                ([bounds[k] for k in keep], [values[k] for k in keep], [zone_ids[k] for k in keep])
+            )
+        width = max(len(b) for b, _, _ in per_ship) + 1
+        self._bounds = np.full((self.n, width), np.inf)
+        self._values = np.zeros((self.n, width))
+        self._zone_ids = np.full((self.n, width), -1, dtype=np.int64)
+        for i, (b, v, zid) in enumerate(per_ship):
+            self._bounds[i, : len(b)] = b
+            self._values[i, : len(v)] = v
+            self._zone_ids[i, : len(zid)] = zid
+        self._width = width
+        self._row_base = self._rows * width
+        self._flat_bounds = self._bounds.ravel()
+        self._flat_values = self._values.ravel()
+        self._flat_zones = self._zone_ids.ravel()
+
+    def _advance_pieces(self) -> None:
+        """Move each ship's piece pointer to the piece containing its y."""
+        while True:
+            nxt = self._flat_bounds[self._row_base + self._piece + 1]
+            move = self.y >= nxt
+            if not move.any():
+                return
+            self._piece += move
+
+    def _zone_of_piece(self) -> np.ndarray:
+        return self._flat_zones[self._row_base + self._piece]
+
+    # ------------------------------------------------------------------- step
+    def step(self, action: np.ndarray | Sequence[int] | int) -> StepResult:
+        """Advance every ship one tick with inputs in {-1, 0, +1} (left, none, right)."""
+        lv = self.level
+        u = np.asarray(action, dtype=np.int64)
+        if u.ndim == 0:
+            u = np.full(self.n, int(u), dtype=np.int64)
+        if u.shape != (self.n,) or np.any(np.abs(u) > 1):
+            raise ValueError(f"action must be {self.n} values in {{-1, 0, 1}}")
+        active = ~self.done
+        u = np.where(active, u, 0)
+
+        drift = self._flat_values[self._row_base + self._piece]
+        drift = np.where(active, drift, 0.0)
+        steer = u * lv.steer_speed
+        if self.use_input_noise and self._noise_y.size:
+            k = np.searchsorted(self._noise_y, self.y, side="right") - 1
+            steer = steer * np.where(k >= 0, self._noise_m[np.maximum(k, 0)], 1.0)
+        self.x = self.x + (steer + drift) * self.dt
+        self.y = np.where(active, self.y + lv.descent_speed * self.dt, self.y)
+        self.tick += 1
+
+        suspended = self.y < self.suspended_until
+        check = active & ~suspended
+        hit = rect_hits_walls(self.left, self.right, self.x, self.y, self.half_w, self.half_h)
+        hit |= self.obstacles.hits_rect(self.x, self.y, self.half_w, self.half_h)
+        crashed = hit & check
+        if crashed.any():
+            middle = 0.5 * (self.left.x_at(self.y) + self.right.x_at(self.y))
+            self.x = np.where(crashed, middle, self.x)
+            self.suspended_until = np.where(
+                crashed, self.y + lv.suspend_after_crash, self.suspended_until
+            )
+            self.crashes = self.crashes + crashed
+            suspended = suspended | crashed
+
+        probe = np.full(self.n, -1, dtype=np.int64)
+        if self._probe_y.size:
+            nxt = np.minimum(self._next_probe, self._probe_y.size - 1)
+            due = active & (self._next_probe < self._probe_y.size) & (self.y >= self._probe_y[nxt])
+            probe = np.where(due, self._next_probe, -1)
+            self._next_probe = self._next_probe + due
+
+        self._advance_pieces()
+        zone = self._zone_of_piece()
+        zone_changed = (zone != self.zone) & active
+        self.zone = zone
+
+        terminated = active & (self.y >= lv.length)
+        truncated = active & ~terminated & (self.tick * self.dt >= lv.time_limit)
+        self.done = self.done | terminated | truncated
+        return StepResult(
+            tick=self.tick,
+            t=self.tick * self.dt,
+            x=self.x,
+            y=self.y,
+            action=u,
+            drift=drift,
+            crashed=crashed,
+            suspended=suspended,
+            probe=probe,
+            zone=zone,
+            zone_changed=zone_changed,
+            terminated=terminated,
+            truncated=truncated,
+        )
+
+    # ---------------------------------------------------------------- observe
+    def observe(self) -> Observation:
+        """What each ship sees now: walls, obstacles and markers in its field of view."""
+        lv = self.level
+        rows_y = self.y[:, None] + self.rows_dy[None, :]
+        wl = self.left.x_at(rows_y) - self.x[:, None]
+        wr = self.right.x_at(rows_y) - self.x[:, None]
+        marker = np.zeros(rows_y.shape, dtype=np.int8)
+        if self._zone_y0.size:
+            zi = np.searchsorted(self._zone_y0, rows_y, side="right") - 1
+            zc = np.maximum(zi, 0)
+            inside = (zi >= 0) & (rows_y < self._zone_y1[zc])
+            marker = np.where(inside, self._zone_marker[zc], 0).astype(np.int8)
+        vis = self._vis
+        m = max(vis.max_candidates, 1)
+        obs = np.zeros((self.n, m, 3))
+        mask = np.zeros((self.n, m), dtype=bool)
+        ids = np.full((self.n, m), -1, dtype=np.int64)
+        if vis.n:
+            top = self.y - lv.view_above
+            bottom = self.y + lv.fov
+            i = np.searchsorted(vis.y, top - vis.r_max, side="left")
+            for k in range(m):
+                j = np.minimum(i + k, vis.n - 1)
+                ok = (
+                    ((i + k) < vis.n)
+                    & (vis.y[j] + vis.r[j] >= top)
+                    & (vis.y[j] - vis.r[j] <= bottom)
+                )
+                obs[:, k, 0] = np.where(ok, vis.x[j] - self.x, 0.0)
+                obs[:, k, 1] = np.where(ok, vis.y[j] - self.y, 0.0)
+                obs[:, k, 2] = np.where(ok, vis.r[j], 0.0)
+                mask[:, k] = ok
+                ids[:, k] = np.where(ok, vis.order[j], -1)
+        return Observation(
+            tick=self.tick,
+            x=self.x.copy(),
+            y=self.y.copy(),
+            rows_dy=self.rows_dy,
+            wall_left=wl,
+            wall_right=wr,
+            obstacles=obs,
+            obstacle_mask=mask,
+            obstacle_id=ids,
+            marker=marker,
+            suspended=self.y < self.suspended_until,
+        )
+
+    def corridor_middle(self, y: np.ndarray | float) -> np.ndarray:
+        """Middle of the corridor at y (where a crashed ship is put back)."""
+        return 0.5 * (
+            self.left.x_at(np.asarray(y, dtype=float)) + self.right.x_at(np.asarray(y, dtype=float))
+        )
