@@ -1,0 +1,71 @@
+"""Where levels come from: the bundled paper levels, or any level file by path.
+
+``load_level`` accepts a bundled id (``a_cone_marked_light``), its alias (``a``)
+or a path to a TOML file, so every command takes levels the same way.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+
+from levels.errors import BadInput
+from levels.format import Level, load_level_file
+
+BUNDLED_DIR = Path(__file__).resolve().parent / "bundled"
+
+#: The six situations of the paper's evaluation (SPEC §2), in the paper's order.
+PAPER_LEVELS: tuple[str, ...] = (
+    "a_cone_marked_light",
+    "b_obstacles_left_center",
+    "c_cone_stochastic",
+    "d_unmarked_medium_long",
+    "e_unmarked_medium_short",
+    "f_unmarked_light_long",
+)
+PRACTICE_LEVEL = "practice"
+
+
+@cache
+def bundled_levels() -> dict[str, Level]:
+    """All bundled levels by id, paper levels first."""
+    found = {p.stem: load_level_file(p) for p in sorted(BUNDLED_DIR.glob("*.toml"))}
+    for stem, level in found.items():
+        if level.id != stem:
+            raise RuntimeError(
+                f"{BUNDLED_DIR / stem}.toml: level.id {level.id!r} differs from its file name"
+            )
+    ordered = {i: found[i] for i in PAPER_LEVELS}
+    ordered.update({i: lv for i, lv in found.items() if i not in ordered})
+    return ordered
+
+
+def resolve_id(name: str) -> str | None:
+    """The bundled id for an id or alias, or None."""
+    levels = bundled_levels()
+    if name in levels:
+        return name
+    for level_id, level in levels.items():
+        if name in level.aliases:
+            return level_id
+    return None
+
+
+def load_level(name: str | Path) -> Level:
+    """A bundled level by id or alias, or a level file by path."""
+    text = str(name)
+    level_id = resolve_id(text)
+    if level_id is not None:
+        return bundled_levels()[level_id]
+    if text.endswith(".toml") or Path(text).exists():
+        return load_level_file(text)
+    known = ", ".join(
+        f"{lv.id} ({'/'.join(lv.aliases)})" if lv.aliases else lv.id
+        for lv in bundled_levels().values()
+    )
+    raise BadInput(f"level {text!r}: unknown level id or file; bundled levels: {known}")
+
+
+def paper_levels() -> list[Level]:
+    """The six paper levels in order a-f."""
+    return [bundled_levels()[i] for i in PAPER_LEVELS]
