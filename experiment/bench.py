@@ -1,0 +1,101 @@
+"""``soclab bench``: the performance targets of SPEC §9, measured.
+
+Each layer contributes a ``bench_*`` function returning a flat dict of figures;
+this command runs those that exist and prints them (one JSON document with
+``--json``). Benchmarks, not timed tests: nothing here fails a build.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import time
+
+import numpy as np
+
+from experiment.cliutil import print_json
+
+#: (module, function) of each layer's benchmark, in data-flow order.
+BENCHES = (
+    ("experiment.bench", "bench_engine"),
+    ("data.bench", "bench_recorder"),
+    ("model.bench", "bench_model"),
+    ("experiment.app_bench", "bench_app"),
+    ("analysis.bench", "bench_analysis"),
+)
+
+
+def bench_engine(
+    n_ships: int = 1000, level_id: str = "a_cone_marked_light", repeats: int = 3
+) -> dict:
+    """Engine throughput for a batch of ships over a whole paper level (target 2e6 ship-ticks/s)."""
+    from levels.engine import Engine
+    from levels.registry import load_level
+
+    level = load_level(level_id)
+    rng = np.random.Generator(np.random.PCG64(12345))
+    best_step, best_obs = 0.0, 0.0
+    for _ in range(repeats):
+        engine = Engine(level, n_ships)
+        engine.reset(list(range(n_ships)))
+        actions = rng.integers(-1, 2, size=(int(level.duration * 60) + 10, n_ships))
+        t0 = time.perf_counter()
+        ticks = 0
+        while not engine.done.all():
+            engine.step(actions[ticks])
+            ticks += 1
+        dt = time.perf_counter() - t0
+        best_step = max(best_step, ticks * n_ships / dt)
+        engine = Engine(level, n_ships)
+        engine.reset(list(range(n_ships)))
+        t0 = time.perf_counter()
+        ticks = 0
+        while not engine.done.all():
+            engine.step(actions[ticks])
+            engine.observe()
+            ticks += 1
+        dt = time.perf_counter() - t0
+        best_obs = max(best_obs, ticks * n_ships / dt)
+    return {
+        "engine_batch": n_ships,
+        "engine_level": level_id,
+        "engine_ship_ticks_per_s": round(best_step),
+        "engine_ship_ticks_per_s_with_observe": round(best_obs),
+        "engine_target_ship_ticks_per_s": 2_000_000,
+    }
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="measure the performance targets (SPEC §9)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument(
+        "--only",
+        default=None,
+        help="comma-separated bench names (engine, recorder, model, app, analysis)",
+    )
+    p.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    wanted = set(args.only.split(",")) if args.only else None
+    results: dict = {}
+    skipped: list[str] = []
+    for module_name, func_name in BENCHES:
+        short = func_name.removeprefix("bench_")
+        if wanted is not None and short not in wanted:
+            continue
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name and module_name.startswith(exc.name):
+                skipped.append(short)
+                continue
+            raise
+        results.update(getattr(module, func_name)())
+    results["not_available"] = skipped
+    if args.json:
+        print_json(results)
+    else:
+        for key, value in results.items():
+            print(f"{key:<44} {value}")
+    return 0

@@ -1,0 +1,77 @@
+"""The ``soclab`` command line (SPEC §8).
+
+Each layer contributes its own subcommands through an ``add_parser(subparsers)``
+function, so the CLI only wires them together. Bad input anywhere raises
+:class:`~levels.errors.BadInput`; here it becomes one line on stderr and exit
+status 2, and argparse's own usage errors are folded into one line as well.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+
+from levels.errors import BadInput
+
+#: Modules that add subcommands, in the order of the data flow.
+COMMAND_MODULES = (
+    "levels.cli",
+    "model.cli",
+    "analysis.cli",
+    "experiment.play_cli",
+    "data.cli",
+    "experiment.bench",
+)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="soclab",
+        description="Human-vs-model experiments on the sense of control in the Moonlander task.",
+    )
+    parser.add_argument(
+        "--db",
+        default=None,
+        help="database URL (default: $SOCLAB_DB or sqlite:///data/soclab.sqlite under the working directory)",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
+    sub.required = True
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            # A layer that is not built yet adds no command (none may pretend).
+            if exc.name and (exc.name == name or name.startswith(exc.name + ".")):
+                continue
+            raise
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except BadInput as exc:
+        sys.stderr.write(f"soclab: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("soclab: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

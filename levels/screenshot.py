@@ -1,0 +1,67 @@
+"""Headless PNG screenshots of levels, for docs, checks and the README.
+
+A screenshot shows the view a player has at a chosen y; by default the y whose
+view holds the most of what makes the level a situation (obstacles, marked
+walls, a narrowing cone). The ship is flown there by the look-ahead bot, so it
+sits where a competent player would be.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pygame
+
+from levels.engine import Engine
+from levels.format import Level
+from levels.render import Renderer
+
+
+def interesting_y(level: Level) -> float:
+    """The ship y whose view shows the most obstacles, marked walls and narrowing."""
+    best_y, best = level.start_y, -1.0
+    for y in np.arange(level.start_y, level.length - level.fov, 20.0):
+        top, bottom = y - level.view_above, y + level.fov
+        n_obs = sum(top <= o.y <= bottom for o in level.obstacles)
+        marked = sum(max(0.0, min(z.y1, bottom) - max(z.y0, top)) for z in level.drift if z.marker)
+        rows = np.linspace(top, bottom, 20)
+        width = np.interp(rows, level.right_wall[:, 1], level.right_wall[:, 0]) - np.interp(
+            rows, level.left_wall[:, 1], level.left_wall[:, 0]
+        )
+        narrowing = float(width.max() - width.min())
+        score = 3.0 * n_obs + marked / 100.0 + narrowing / 50.0
+        if score > best + 1e-9:
+            best_y, best = float(y), score
+    return best_y
+
+
+def screenshot(
+    level: Level, out: str | Path, at_y: float | None = None, seed: int = 0, scale: float = 1.0
+) -> Path:
+    """Fly the bot to ``at_y`` on ``level`` and save the view there as a PNG."""
+    from experiment.bot import LookAheadBot
+
+    target = interesting_y(level) if at_y is None else at_y
+    engine = Engine(level, 1)
+    obs = engine.reset(seed)
+    bot = LookAheadBot(1)
+    crashed_at = -999
+    while engine.y[0] < target and not engine.done[0]:
+        res = engine.step(bot.act(obs))
+        obs = engine.observe()
+        if res.crashed[0]:
+            crashed_at = engine.tick
+    surf = Renderer(level, scale=scale).draw(
+        float(engine.x[0]),
+        float(engine.y[0]),
+        crashes=int(engine.crashes[0]),
+        crash_flash=engine.tick - crashed_at < 12,
+        suspended=bool(obs.suspended[0]),
+        tick=engine.tick,
+        text=f"{level.id}  y={engine.y[0]:.0f}",
+    )
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pygame.image.save(surf, str(path))
+    return path
