@@ -1,0 +1,130 @@
+"""Precision-weighted belief update of a layer (Kahl et al. 2021, §3.1.3, eq. 1–4).
+
+Each layer holds a discrete distribution over its hypotheses. A top-down prediction
+P⁺ (from the layer above, combined with the layer's own last posterior) and a
+bottom-up evidence distribution P⁻ (from the layer below) are blended by a Kalman
+gain K that the layer computes from its free energy F and its precision π.
+
+Every function accepts batches: the **last axis holds the hypotheses**, any leading
+axes are independent layers (e.g. one per agent). Reductions run only along the last
+axis, so one agent's numbers never depend on the other rows of a batch.
+
+Numerical guards (SPEC §4.1): the prediction-error variance is floored at
+``VAR_FLOOR``, K is clipped to [0, 1], and a posterior gets ``SMOOTHING`` added to
+every entry and is renormalised, so that no hypothesis ever reaches probability 0
+(which would make the next KL divergence infinite and freeze the belief).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+#: Floor of the prediction-error variance in eq. 3, so π stays finite (≤ ln 1e5 ≈ 11.5).
+VAR_FLOOR = 1e-5
+#: Added to every posterior entry before renormalising (eq. 1 guard, COMPAS value).
+SMOOTHING = 1e-4
+#: Entries below this are treated as 0 inside logarithms (0 · log 0 = 0).
+_TINY = 1e-300
+
+
+def _as_float(a: ArrayLike) -> NDArray[np.float64]:
+    return np.asarray(a, dtype=np.float64)
+
+
+def normalise(p: ArrayLike, smoothing: float = 0.0) -> NDArray[np.float64]:
+    """Add ``smoothing`` to every entry and rescale each distribution to sum to 1."""
+    p = _as_float(p)
+    if smoothing:
+        p = p + smoothing
+    return p / p.sum(axis=-1, keepdims=True)
+
+
+def entropy(p: ArrayLike) -> NDArray[np.float64] | float:
+    """Shannon entropy H(P) = −Σ P ln P in nats, per distribution (last axis)."""
+    p = _as_float(p)
+    return -(p * np.log(np.maximum(p, _TINY))).sum(axis=-1)
+
+
+def kl_divergence(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64] | float:
+    """D_KL(P‖Q) = Σ P ln(P/Q) in nats, per distribution; terms with P = 0 count 0."""
+    p, q = _as_float(p), _as_float(q)
+    logp = np.log(np.maximum(p, _TINY))
+    logq = np.log(np.maximum(q, _TINY))
+    return (p * (logp - logq)).sum(axis=-1)
+
+
+def free_energy(p_top: ArrayLike, p_bottom: ArrayLike) -> NDArray[np.float64] | float:
+    """Free energy of a layer, eq. 4: F = H(P⁺) + D_KL(P⁺ ‖ P⁻).
+
+    H(P⁺) is how uncertain the prediction is, the KL term how far the evidence
+    departs from it; their sum is the cross-entropy −Σ P⁺ ln P⁻. Natural logs.
+    Returns a float for single distributions and an array for batches.
+    """
+    f = entropy(p_top) + kl_divergence(p_top, p_bottom)
+    return float(f) if np.ndim(f) == 0 else f
+
+
+def precision_from_variance(var: ArrayLike) -> NDArray[np.float64] | float:
+    """Eq. 3 given the variance: π = ln(1 / max(var, VAR_FLOOR))."""
+    pi = -np.log(np.maximum(_as_float(var), VAR_FLOOR))
+    return float(pi) if np.ndim(pi) == 0 else pi
+
+
+def precision(p_top: ArrayLike, p_bottom: ArrayLike) -> NDArray[np.float64] | float:
+    """Precision of a layer, eq. 3: π = ln(1 / σ²(P⁻ − P⁺)).
+
+    The variance is taken across the hypotheses (last axis) of the prediction-error
+    vector P⁻ − P⁺ and floored at ``VAR_FLOOR``. Pass a stack of error vectors
+    (history on the second-to-last axis) to :func:`pooled_precision` to pool a short
+    history as the COMPAS code does.
+    """
+    d = _as_float(p_bottom) - _as_float(p_top)
+    return precision_from_variance(d.var(axis=-1))
+
+
+def pooled_precision(errors: ArrayLike) -> NDArray[np.float64] | float:
+    """Eq. 3 with the variance pooled over a history of prediction-error vectors.
+
+    ``errors`` has shape (..., history, hypotheses); the variance is taken over the
+    last two axes together (COMPAS pools the last 30 error vectors this way).
+    """
+    e = _as_float(errors)
+    flat = e.reshape(*e.shape[:-2], -1)
+    return precision_from_variance(flat.var(axis=-1))
+
+
+def kalman_gain(F: ArrayLike, pi: ArrayLike) -> NDArray[np.float64] | float:
+    """Kalman gain of a layer, eq. 2: K = F / (F + π), clipped to [0, 1].
+
+    High free energy (a surprised or uncertain layer) pushes K towards 1, so the
+    evidence dominates; high precision (errors that have been consistently small)
+    pushes it towards 0, so the prediction is kept. If F + π is 0 the gain is 0.5.
+    """
+    F, pi = _as_float(F), _as_float(pi)
+    den = F + pi
+    safe = np.where(den == 0, 1.0, den)
+    k = np.where(den == 0, 0.5, F / safe)
+    k = np.clip(k, 0.0, 1.0)
+    return float(k) if np.ndim(k) == 0 else k
+
+
+def update(p_top: ArrayLike, p_bottom: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
+    """Posterior of a layer, eq. 1: P = P⁺ + K (P⁻ − P⁺), smoothed and renormalised.
+
+    ``K`` is a scalar or one gain per distribution (shape of the leading axes).
+    After the linear update, ``SMOOTHING`` is added to every entry and each
+    distribution is renormalised (SPEC §4.1).
+    """
+    p_top, p_bottom = _as_float(p_top), _as_float(p_bottom)
+    k = np.clip(_as_float(K), 0.0, 1.0)
+    if k.ndim:
+        k = k[..., None]
+    post = p_top + k * (p_bottom - p_top)
+    return normalise(post, SMOOTHING)
+
+
+def map_index(p: ArrayLike) -> NDArray[np.int64] | int:
+    """The decision: index of the maximum a posteriori hypothesis (first on ties)."""
+    i = np.argmax(_as_float(p), axis=-1)
+    return int(i) if np.ndim(i) == 0 else i
