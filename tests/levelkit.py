@@ -1,0 +1,28 @@
+"""Tiny builders of level tables for tests, so each test states only what it varies."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from levels.format import Level, parse_level
+
+BASE: dict[str, Any] = {
+    "level": {"id": "t", "length": 2000},
+    "walls": {"left": [[250, 0], [250, 2000]], "right": [[550, 0], [550, 2000]]},
+}
+
+
+def level_table(**sections: Any) -> dict[str, Any]:
+    """A minimal valid level table with sections replaced or added."""
+    table = copy.deepcopy(BASE)
+    for key, value in sections.items():
+        if isinstance(value, dict) and isinstance(table.get(key), dict):
+            table[key].update(value)
+        else:
+            table[key] = value
+    return table
+
+
+def make_level(**sections: Any) -> Level:
+    return parse_level(level_table(**sections), "<test>")

@@ -1,0 +1,216 @@
+"""The engine contract (SPEC §1, §3): determinism, batch invariance, crashes, drift, probes."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from experiment.bot import LookAheadBot
+from levels.engine import DT, Engine
+from levels.registry import PAPER_LEVELS, load_level
+from tests.levelkit import make_level
+
+
+def run(engine: Engine, actions: np.ndarray) -> dict[str, np.ndarray]:
+    """Step through an action matrix (ticks x ships); return stacked traces."""
+    xs, drifts, crashes = [], [], []
+    for a in actions:
+        res = engine.step(a)
+        xs.append(res.x.copy())
+        drifts.append(res.drift.copy())
+        crashes.append(res.crashed.copy())
+        if engine.done.all():
+            break
+    return {"x": np.array(xs), "drift": np.array(drifts), "crash": np.array(crashes)}
+
+
+def random_actions(ticks: int, n: int, seed: int) -> np.ndarray:
+    return np.random.Generator(np.random.PCG64(seed)).integers(-1, 2, size=(ticks, n))
+
+
+def test_same_seed_and_actions_give_bit_identical_frames():
+    level = load_level("c")
+    acts = random_actions(1600, 1, 7)
+    a, b = Engine(level, 1), Engine(level, 1)
+    a.reset([17])
+    b.reset([17])
+    ra, rb = run(a, acts), run(b, acts)
+    assert np.array_equal(ra["x"], rb["x"]) and np.array_equal(ra["drift"], rb["drift"])
+
+
+def test_different_seeds_give_different_stochastic_drift():
+    level = load_level("c")
+    e = Engine(level, 2)
+    e.reset([1, 2])
+    r = run(e, np.zeros((1600, 2), dtype=int))
+    zone = r["drift"][:, 0] != 0
+    assert zone.sum() > 300
+    assert not np.array_equal(r["drift"][:, 0], r["drift"][:, 1])
+    # Piecewise constant with both directions and strengths within the zone's range.
+    vals = np.unique(r["drift"][zone, 0])
+    assert np.all((np.abs(vals) >= 30) & (np.abs(vals) <= 90))
+    assert (vals < 0).any() and (vals > 0).any()
+
+
+def test_trajectory_is_the_same_alone_or_among_999_others():
+    level = load_level("c")
+    acts = random_actions(1600, 1000, 3)
+    seeds = list(range(100, 1100))
+    big = Engine(level, 1000)
+    big.reset(seeds)
+    rb = run(big, acts)
+    for i in (0, 1, 537, 999):
+        one = Engine(level, 1)
+        one.reset([seeds[i]])
+        r1 = run(one, acts[:, i : i + 1])
+        assert np.array_equal(r1["x"][:, 0], rb["x"][:, i])
+        assert np.array_equal(r1["drift"][:, 0], rb["drift"][:, i])
+        assert np.array_equal(r1["crash"][:, 0], rb["crash"][:, i])
+
+
+def test_a_ship_steering_into_a_wall_crashes_once_per_100px_and_is_reset_to_the_middle():
+    level = make_level()
+    e = Engine(level, 1)
+    e.reset([0])
+    crash_ticks, crash_y = [], []
+    while not e.done[0]:
+        res = e.step([1])  # hold right into the right wall
+        if res.crashed[0]:
+            crash_ticks.append(res.tick)
+            crash_y.append(float(res.y[0]))
+            assert res.x[0] == pytest.approx(400.0)  # corridor middle
+            assert res.suspended[0]
+    # The first crash: the hull's right edge (x + 9) reaches the wall at 550.
+    first_possible = int(np.ceil((550 - 9 - 400) / (level.steer_speed * DT)))
+    assert crash_ticks[0] == first_possible
+    # Each reset puts it back at 400; holding right it meets the wall again after
+    # the same 71 ticks (213 px of descent, past the 100 px suspension): one crash each time.
+    assert np.all(np.diff(crash_ticks) == first_possible)
+    assert np.all(np.diff(crash_y) >= level.suspend_after_crash)
+    assert len(crash_ticks) == int(np.ceil((level.length - level.start_y) / 3)) // first_possible
+
+
+def test_collisions_are_suspended_for_100px_after_a_crash():
+    # Walls so narrow that the ship is always touching one: it must crash exactly
+    # every 100 px, never in between.
+    level = make_level(
+        walls={"left": [[385, 0], [385, 2000]], "right": [[413, 0], [413, 2000]]},
+        ship={"start_x": 400},
+    )
+    e = Engine(level, 1)
+    e.reset([0])
+    ys = []
+    while not e.done[0]:
+        res = e.step([0])
+        if res.crashed[0]:
+            ys.append(float(res.y[0]))
+    assert np.allclose(
+        np.diff(ys), 102.0
+    )  # first tick at or past 100 px of descent (3 px per tick)
+
+
+def test_passive_ship_crashes_in_levels_that_punish_passivity_and_bot_finishes_all():
+    for level_id in PAPER_LEVELS:
+        level = load_level(level_id)
+        n = 8
+        passive, bot_engine = Engine(level, n), Engine(level, n)
+        passive.reset(list(range(n)))
+        obs = bot_engine.reset(list(range(n)))
+        bot = LookAheadBot(n, reaction_ticks=12, noise=0.01, seed=5)
+        while not bot_engine.done.all():
+            passive.step(np.zeros(n, dtype=int))
+            bot_engine.step(bot.act(obs))
+            obs = bot_engine.observe()
+        assert passive.crashes.min() >= 1, level_id
+        assert bot_engine.crashes.mean() <= 0.5, (level_id, bot_engine.crashes)
+        assert np.all(bot_engine.y >= level.length)
+
+
+def test_observation_never_contains_the_drift():
+    level = load_level("d")
+    e = Engine(level, 1)
+    e.reset([0])
+    fields = {f.name for f in dataclasses.fields(e.observe())}
+    assert not any("drift" in name for name in fields)
+    # Unmarked zones look like no zone at all.
+    while e.y[0] < 1500:
+        e.step([0])
+    assert not e.observe().marker.any()
+
+
+def test_marked_zone_is_visible_before_the_ship_enters_it():
+    level = load_level("a")
+    e = Engine(level, 1)
+    e.reset([0])
+    zone = level.drift[0]
+    while e.y[0] + level.fov < zone.y0 - 5:
+        e.step([0])
+        assert not e.observe().marker.any()
+    while e.y[0] + level.fov < zone.y0 + 30:
+        e.step([0])
+    obs = e.observe()
+    assert e.y[0] < zone.y0 and (obs.marker == 1).any()
+
+
+def test_probes_fall_due_once_at_their_position():
+    level = load_level("a")
+    e = Engine(level, 1)
+    e.reset([0])
+    due = []
+    while not e.done[0]:
+        res = e.step([0])
+        if res.probe[0] >= 0:
+            due.append((int(res.probe[0]), float(res.y[0])))
+    assert [p for p, _ in due] == list(range(len(level.probes)))
+    for (_, y), probe in zip(due, level.probes, strict=True):
+        assert probe.y <= y < probe.y + level.descent_speed * DT + 1e-9
+
+
+def test_termination_at_level_end_and_truncation_at_time_limit():
+    level = make_level(level={"length": 600, "time_limit": 1.0})
+    e = Engine(level, 1)
+    e.reset([0])
+    while not e.done[0]:
+        res = e.step([0])
+    assert res.truncated[0] and not res.terminated[0] and res.tick == 60
+    level = make_level(level={"length": 600})
+    e = Engine(level, 1)
+    e.reset([0])
+    while not e.done[0]:
+        res = e.step([0])
+    assert res.terminated[0] and res.y[0] >= 600
+
+
+def test_input_noise_scales_steering_only_when_enabled():
+    noise = {"enabled": True, "segments": [[0, 0.5]]}
+    level = make_level(input_noise=noise)
+    on, off = Engine(level, 1), Engine(level, 1, input_noise=False)
+    on.reset([0])
+    off.reset([0])
+    on.step([1])
+    off.step([1])
+    assert on.x[0] - 400 == pytest.approx(0.5 * (off.x[0] - 400))
+
+
+def test_zone_enter_and_leave_events():
+    level = load_level("d")
+    e = Engine(level, 1)
+    e.reset([0])
+    changes = []
+    while not e.done[0]:
+        res = e.step([0])
+        if res.zone_changed[0]:
+            changes.append((int(res.zone[0]), float(res.y[0])))
+    assert [z for z, _ in changes] == [0, -1]
+    assert changes[0][1] == pytest.approx(level.drift[0].y0, abs=3)
+
+
+def test_bad_actions_are_refused():
+    e = Engine(load_level("a"), 2)
+    e.reset([0, 1])
+    with pytest.raises(ValueError):
+        e.step([2, 0])
+    with pytest.raises(ValueError):
+        e.step([0])
