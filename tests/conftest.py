@@ -22,3 +22,59 @@ def compas_dir() -> Path:
     if not COMPAS_DIR.is_dir():
         pytest.skip(f"COMPAS level files not found at {COMPAS_DIR}")
     return COMPAS_DIR
+
+
+# --- data layer: a real PostgreSQL server and a fresh database per test -------------
+# CI may start its own server and set SOCLAB_TEST_PG_URL to a superuser URL of it
+# (e.g. postgresql://postgres@127.0.0.1:5432/postgres); otherwise a throw-away
+# cluster is started from the local PostgreSQL binaries (see data/pgtest.py).
+PG_URL_ENV = "SOCLAB_TEST_PG_URL"
+
+
+@pytest.fixture(scope="session")
+def pg_admin_url():
+    """Superuser URL of a running PostgreSQL server (started here if needed)."""
+    from data.pgtest import PgServer, find_pg_bin
+
+    url = os.environ.get(PG_URL_ENV)
+    if url:
+        yield url
+        return
+    if find_pg_bin() is None:
+        pytest.skip(
+            f"no PostgreSQL server binaries (initdb, pg_ctl) found and {PG_URL_ENV} not set"
+        )
+    server = PgServer()
+    server.start()
+    try:
+        yield server.admin_url
+    finally:
+        server.stop()
+
+
+@pytest.fixture
+def pg_url(pg_admin_url):
+    """URL of a fresh, empty PostgreSQL database, dropped after the test."""
+    from data import read
+    from data.pgtest import create_database, drop_database
+
+    url = create_database(pg_admin_url)
+    yield url
+    read.dispose()
+    drop_database(pg_admin_url, url)
+
+
+@pytest.fixture
+def sqlite_url(tmp_path):
+    """URL of a not yet existing SQLite file in a fresh directory."""
+    from data import read
+
+    yield f"sqlite:///{tmp_path / 'db' / 'soclab.sqlite'}"
+    read.dispose()
+
+
+@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
+def db_url(request):
+    """Run a data-layer test once on SQLite and once on a real PostgreSQL server."""
+    name = "sqlite_url" if request.param == "sqlite" else "pg_url"
+    return request.getfixturevalue(name)

@@ -1,0 +1,1 @@
+"""Alembic migration scripts for the soclab schema (run via :mod:`data.migrate`)."""
