@@ -1,0 +1,104 @@
+"""Open a database for recording, or fail with one clear line *before* anyone plays.
+
+:func:`open_for_recording` resolves the address, connects, checks (or builds) the
+schema and proves that a write works. Every problem a user can cause becomes
+``levels.errors.BadInput`` naming the database and the problem: a malformed or
+unsupported URL, an unreachable server, a missing database, a schema from a
+newer soclab, a read-only file or directory, a (nearly) full disk.
+"""
+
+from __future__ import annotations
+
+import shutil
+import uuid
+
+from sqlalchemy import Engine, insert
+from sqlalchemy.engine import URL
+from sqlalchemy.exc import DBAPIError
+
+from data.db import (
+    describe_error,
+    display_url,
+    is_sqlite,
+    make_engine,
+    parse_url,
+    resolve_url,
+    sqlite_path,
+)
+from data.migrate import check_state, ensure_schema, prepare_target, schema_state
+from data.schema import Participant
+from levels.errors import BadInput
+
+#: Refuse to start recording with less free space than this next to a SQLite file.
+MIN_FREE_BYTES = 50 * 1024 * 1024
+
+
+def open_for_recording(
+    url: str | None = None,
+    *,
+    upgrade_empty: bool = True,
+    min_free_bytes: int = MIN_FREE_BYTES,
+) -> tuple[URL, Engine]:
+    """Resolve, connect, check the schema and try a write; ``BadInput`` on any problem."""
+    parsed = parse_url(resolve_url(url))
+    prepare_target(parsed)
+    if is_sqlite(parsed):
+        _check_free_space(parsed, min_free_bytes)
+    engine = make_engine(parsed)
+    try:
+        ensure_schema(engine, upgrade_empty=upgrade_empty)
+        probe_write(engine)
+    except BaseException:
+        engine.dispose()
+        raise
+    return parsed, engine
+
+
+def open_for_reading(url: str | None = None) -> tuple[URL, Engine]:
+    """Resolve and connect for analysis: never creates or migrates anything."""
+    parsed = parse_url(resolve_url(url))
+    where = display_url(parsed)
+    if is_sqlite(parsed) and not sqlite_path(parsed).exists():
+        raise BadInput(f"database {where}: no such file")
+    engine = make_engine(parsed)
+    try:
+        with engine.connect() as conn:
+            state = schema_state(conn)
+        check_state(state, where)
+        if state.empty:
+            raise BadInput(f"database {where} has no soclab schema (run `soclab db init`)")
+    except DBAPIError as exc:
+        engine.dispose()
+        raise BadInput(f"database {where}: {describe_error(exc)}") from None
+    except BaseException:
+        engine.dispose()
+        raise
+    return parsed, engine
+
+
+def probe_write(engine: Engine) -> None:
+    """Insert a throw-away row and roll it back: proves permissions and space for a write."""
+    where = display_url(engine.url)
+    try:
+        with engine.connect() as conn:
+            conn.execution_options(sqlite_immediate=True)
+            with conn.begin() as tx:
+                conn.execute(
+                    insert(Participant).values(code=f"~probe-{uuid.uuid4().hex[:8]}", kind="model")
+                )
+                tx.rollback()
+    except (DBAPIError, OSError) as exc:
+        raise BadInput(f"database {where}: cannot write: {describe_error(exc)}") from None
+
+
+def _check_free_space(url: URL, min_free_bytes: int) -> None:
+    path = sqlite_path(url)
+    try:
+        free = shutil.disk_usage(path.parent).free
+    except OSError as exc:
+        raise BadInput(f"database {path}: cannot inspect {path.parent}: {exc}") from None
+    if free < min_free_bytes:
+        raise BadInput(
+            f"database {path}: disk full: only {free / 2**20:.1f} MB free in {path.parent} "
+            f"(need at least {min_free_bytes / 2**20:.0f} MB)"
+        )

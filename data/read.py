@@ -1,0 +1,340 @@
+"""Read recorded data as pandas DataFrames, the same way on SQLite and PostgreSQL.
+
+Every function takes ``db``: a URL, ``None`` (``$SOCLAB_DB`` or the default
+file) or an existing SQLAlchemy ``Engine``. Reading never creates or migrates a
+database, and on SQLite (WAL) it does not block a recorder writing at the same
+time.
+
+Column types are fixed by the schema, not by what the driver happens to return,
+so that results compare equal across backends and after an export round trip:
+integers ``int64`` (``Int64`` when nullable), floats ``float64``, booleans
+``bool``, text pandas ``str``, timestamps tz-aware UTC, JSON columns Python
+objects (dict/list/None).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterable
+from typing import Any
+
+import pandas as pd
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    DateTime,
+    Engine,
+    Float,
+    Integer,
+    Select,
+    SmallInteger,
+    Table,
+    and_,
+    func,
+    select,
+)
+from sqlalchemy.sql.type_api import TypeEngine
+
+from data.preflight import open_for_reading
+from data.schema import Base, Event, Frame, ModelFrame, Participant, ProbeResponse, Run, Session
+
+_engines: dict[str, Engine] = {}
+_engines_lock = threading.Lock()
+
+
+def engine_for(db: str | Engine | None = None) -> Engine:
+    """An engine for reading ``db`` (cached per URL for the life of the process)."""
+    if isinstance(db, Engine):
+        return db
+    from data.db import parse_url, resolve_url
+
+    key = parse_url(resolve_url(db)).render_as_string(hide_password=False)
+    with _engines_lock:
+        engine = _engines.get(key)
+        if engine is None:
+            _, engine = open_for_reading(key)
+            _engines[key] = engine
+        return engine
+
+
+def dispose() -> None:
+    """Close every cached reader connection."""
+    with _engines_lock:
+        for engine in _engines.values():
+            engine.dispose()
+        _engines.clear()
+
+
+# -- typing of columns ---------------------------------------------------------------
+def _base_type(t: TypeEngine[Any]) -> TypeEngine[Any]:
+    return getattr(t, "impl_instance", None) or t
+
+
+def column_kinds(table: Table) -> dict[str, str]:
+    """Map each column to one of int, Int, float, bool, datetime, json, str."""
+    kinds: dict[str, str] = {}
+    for col in table.columns:
+        t = _base_type(col.type)
+        if isinstance(t, JSON):
+            kinds[col.name] = "json"
+        elif isinstance(t, Boolean):
+            kinds[col.name] = "bool"
+        elif isinstance(t, (Integer, BigInteger, SmallInteger)):
+            kinds[col.name] = "Int" if col.nullable else "int"
+        elif isinstance(t, Float):
+            kinds[col.name] = "float"
+        elif isinstance(t, DateTime):
+            kinds[col.name] = "datetime"
+        else:
+            kinds[col.name] = "str"
+    return kinds
+
+
+def coerce(df: pd.DataFrame, kinds: dict[str, str]) -> pd.DataFrame:
+    """Give ``df``'s known columns their canonical dtypes (see module docstring)."""
+    out = df.copy()
+    for name, kind in kinds.items():
+        if name not in out.columns:
+            continue
+        s = out[name]
+        if kind == "int":
+            out[name] = s.astype("int64")
+        elif kind == "Int":
+            out[name] = pd.array(s.tolist(), dtype="Int64") if len(s) else s.astype("Int64")
+        elif kind == "float":
+            out[name] = pd.to_numeric(s, errors="raise").astype("float64")
+        elif kind == "bool":
+            out[name] = s.map(_as_bool).astype("bool") if s.dtype == object else s.astype("bool")
+        elif kind == "datetime":
+            out[name] = pd.to_datetime(s, utc=True, format="ISO8601").astype("datetime64[us, UTC]")
+        elif kind == "json":
+            out[name] = pd.Series([_none_if_na(v) for v in s], index=s.index, dtype=object)
+        else:
+            out[name] = s.astype("str")
+    return out
+
+
+def _as_bool(v: Any) -> bool:
+    if isinstance(v, str):
+        return v.strip().lower() in ("true", "t", "1")
+    return bool(v)
+
+
+def _none_if_na(v: Any) -> Any:
+    if v is None:
+        return None
+    if isinstance(v, float) and v != v:
+        return None
+    return v
+
+
+def table_kinds(name: str) -> dict[str, str]:
+    """Canonical column kinds of a schema table by name."""
+    return column_kinds(Base.metadata.tables[name])
+
+
+def query(stmt: Select[Any], db: str | Engine | None, kinds: dict[str, str]) -> pd.DataFrame:
+    """Run ``stmt`` and return a DataFrame with canonical dtypes."""
+    engine = engine_for(db)
+    with engine.connect() as conn:
+        result = conn.execute(stmt)
+        df = pd.DataFrame(result.all(), columns=list(result.keys()))
+    return coerce(df, kinds)
+
+
+def _ids(value: int | Iterable[int] | None) -> list[int] | None:
+    if value is None:
+        return None
+    if isinstance(value, int):
+        return [value]
+    return [int(v) for v in value]
+
+
+def _table_query(model: Any, order: list[Any], **filters: list[int] | None) -> Select[Any]:
+    stmt = select(*model.__table__.columns)
+    conds = [getattr(model, k).in_(v) for k, v in filters.items() if v is not None]
+    if conds:
+        stmt = stmt.where(and_(*conds))
+    return stmt.order_by(*order)
+
+
+# -- public readers ------------------------------------------------------------------
+def participants(db: str | Engine | None = None) -> pd.DataFrame:
+    """All participants (codes and kinds; no names exist anywhere)."""
+    return query(_table_query(Participant, [Participant.id]), db, table_kinds("participant"))
+
+
+def sessions(db: str | Engine | None = None) -> pd.DataFrame:
+    """All sessions with their provenance, plus ``participant_code`` and ``participant_kind``."""
+    stmt = (
+        select(
+            *Session.__table__.columns,
+            Participant.code.label("participant_code"),
+            Participant.kind.label("participant_kind"),
+        )
+        .join(Participant, Participant.id == Session.participant_id)
+        .order_by(Session.id)
+    )
+    kinds = table_kinds("session") | {"participant_code": "str", "participant_kind": "str"}
+    return query(stmt, db, kinds)
+
+
+def runs(
+    db: str | Engine | None = None, session_id: int | Iterable[int] | None = None
+) -> pd.DataFrame:
+    """Runs (optionally of some sessions), ordered by session, order and attempt."""
+    stmt = _table_query(
+        Run, [Run.session_id, Run.order, Run.attempt, Run.id], session_id=_ids(session_id)
+    )
+    return query(stmt, db, table_kinds("run"))
+
+
+def frames(
+    run_id: int | Iterable[int] | None = None, db: str | Engine | None = None
+) -> pd.DataFrame:
+    """Engine frames of one run, several runs, or all runs, ordered by run and tick."""
+    stmt = _table_query(Frame, [Frame.run_id, Frame.tick], run_id=_ids(run_id))
+    return query(stmt, db, table_kinds("frame"))
+
+
+def model_frames(
+    run_id: int | Iterable[int] | None = None, db: str | Engine | None = None
+) -> pd.DataFrame:
+    """Model internals per tick, ordered by run and tick."""
+    stmt = _table_query(ModelFrame, [ModelFrame.run_id, ModelFrame.tick], run_id=_ids(run_id))
+    return query(stmt, db, table_kinds("model_frame"))
+
+
+def events(
+    run_id: int | Iterable[int] | None = None,
+    db: str | Engine | None = None,
+    session_id: int | Iterable[int] | None = None,
+) -> pd.DataFrame:
+    """Events, optionally of some runs and/or sessions, in recording order."""
+    stmt = _table_query(Event, [Event.id], run_id=_ids(run_id), session_id=_ids(session_id))
+    return query(stmt, db, table_kinds("event"))
+
+
+def probes(
+    run_id: int | Iterable[int] | None = None, db: str | Engine | None = None
+) -> pd.DataFrame:
+    """Probe responses (participants' and models'), in recording order."""
+    stmt = _table_query(ProbeResponse, [ProbeResponse.id], run_id=_ids(run_id))
+    return query(stmt, db, table_kinds("probe_response"))
+
+
+def fits(db: str | Engine | None = None) -> pd.DataFrame:
+    """Model fits, with ``participant_code``."""
+    from data.schema import Fit
+
+    stmt = (
+        select(*Fit.__table__.columns, Participant.code.label("participant_code"))
+        .join(Participant, Participant.id == Fit.participant_id)
+        .order_by(Fit.id)
+    )
+    return query(stmt, db, table_kinds("fit") | {"participant_code": "str"})
+
+
+def table(name: str, db: str | Engine | None = None) -> pd.DataFrame:
+    """A whole schema table by name, ordered by its primary key."""
+    tbl = Base.metadata.tables[name]
+    stmt = select(*tbl.columns).order_by(*tbl.primary_key.columns)
+    return query(stmt, db, column_kinds(tbl))
+
+
+RUN_SUMMARY_KINDS = {
+    "run_id": "int",
+    "session_id": "int",
+    "participant_code": "str",
+    "participant_kind": "str",
+    "mode": "str",
+    "level_id": "str",
+    "level_hash": "str",
+    "seed": "int",
+    "order": "int",
+    "attempt": "int",
+    "status": "str",
+    "started_at": "datetime",
+    "ended_at": "datetime",
+    "duration_s": "float",
+    "n_frames": "int",
+    "n_model_frames": "int",
+    "n_events": "int",
+    "n_probes": "int",
+    "crash_frames": "int",
+    "mean_rating": "float",
+}
+
+
+def run_summary(db: str | Engine | None = None) -> pd.DataFrame:
+    """One tidy row per run: identity, counts from the tables, and ``summary.*`` columns.
+
+    ``n_frames`` etc. are counted in the database; ``summary.n_frames`` is what the
+    recorder was given, so the two agreeing shows that no frame was lost.
+    """
+
+    def counted(model: Any, name: str, where: Any = None) -> Any:
+        sub = select(model.run_id, func.count().label(name))
+        if where is not None:
+            sub = sub.where(where)
+        return sub.group_by(model.run_id).subquery()
+
+    nf = counted(Frame, "n")
+    nm = counted(ModelFrame, "n")
+    ne = counted(Event, "n")
+    npb = counted(ProbeResponse, "n")
+    nc = counted(Frame, "n", Frame.crash.is_(True))
+    rating = (
+        select(ProbeResponse.run_id, func.avg(ProbeResponse.rating).label("r"))
+        .group_by(ProbeResponse.run_id)
+        .subquery()
+    )
+    stmt = (
+        select(
+            Run.id.label("run_id"),
+            Run.session_id,
+            Participant.code.label("participant_code"),
+            Participant.kind.label("participant_kind"),
+            Session.mode,
+            Run.level_id,
+            Run.level_hash,
+            Run.seed,
+            Run.order,
+            Run.attempt,
+            Run.status,
+            Run.started_at,
+            Run.ended_at,
+            func.coalesce(nf.c.n, 0).label("n_frames"),
+            func.coalesce(nm.c.n, 0).label("n_model_frames"),
+            func.coalesce(ne.c.n, 0).label("n_events"),
+            func.coalesce(npb.c.n, 0).label("n_probes"),
+            func.coalesce(nc.c.n, 0).label("crash_frames"),
+            rating.c.r.label("mean_rating"),
+            Run.summary,
+        )
+        .join(Session, Session.id == Run.session_id)
+        .join(Participant, Participant.id == Session.participant_id)
+        .outerjoin(nf, nf.c.run_id == Run.id)
+        .outerjoin(nm, nm.c.run_id == Run.id)
+        .outerjoin(ne, ne.c.run_id == Run.id)
+        .outerjoin(npb, npb.c.run_id == Run.id)
+        .outerjoin(nc, nc.c.run_id == Run.id)
+        .outerjoin(rating, rating.c.run_id == Run.id)
+        .order_by(Run.session_id, Run.order, Run.attempt, Run.id)
+    )
+    engine = engine_for(db)
+    with engine.connect() as conn:
+        result = conn.execute(stmt)
+        df = pd.DataFrame(result.all(), columns=list(result.keys()))
+    summary = df.pop("summary") if "summary" in df else pd.Series(dtype=object)
+    df = coerce(df, RUN_SUMMARY_KINDS)
+    df.insert(
+        df.columns.get_loc("ended_at") + 1,
+        "duration_s",
+        (df["ended_at"] - df["started_at"]).dt.total_seconds(),
+    )
+    flat = pd.json_normalize([s if isinstance(s, dict) else {} for s in summary], sep=".")
+    flat.columns = [f"summary.{c}" for c in flat.columns]
+    flat.index = df.index
+    return pd.concat([df, flat], axis=1)

@@ -1,0 +1,298 @@
+"""The background writer: batches rows off the caller's loop and writes them in bulk.
+
+The 60 Hz participant loop must not wait for the disk. :class:`Writer` is a
+daemon thread that takes rows from a queue, buffers them per table and writes them
+in one transaction
+
+* at the latest ``flush_interval`` seconds (default 0.5 s) after the oldest
+  buffered row arrived, so at most about that much is lost if the process is
+  killed;
+* as soon as ``max_rows`` rows are waiting (bulk simulations);
+* whenever a caller asks for it through :meth:`Writer.barrier` (each run's end,
+  ``flush()``, ``close()``).
+
+Frames and model frames use the fastest path each backend offers: ``executemany``
+of plain tuples on SQLite, ``COPY … FROM STDIN`` on PostgreSQL. Every
+``heartbeat_interval`` seconds the thread also stamps ``session.heartbeat_at`` of
+the sessions it was told are open, which is how a later start tells a dead
+session from a live one.
+
+Transient database errors (a lock, a dropped connection, a full disk) keep the
+buffered rows and are retried; once they persist for ``fail_after`` seconds, or
+on a non-transient error, the writer stores the exception in :attr:`Writer.error`
+and the :class:`~data.recorder.Recorder` raises it on the caller's next call.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from itertools import repeat
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Connection, Engine, update
+from sqlalchemy.exc import DBAPIError, OperationalError
+
+from data.schema import Event, ProbeResponse, Session, utcnow
+
+FRAME_COLUMNS = ("run_id", "tick", "t", "x", "y", "input", "drift", "crash", "suspended")
+MODEL_FRAME_COLUMNS = (
+    "run_id",
+    "tick",
+    "ll_soc",
+    "hl_soc",
+    "k",
+    "f",
+    "pi",
+    "drift_estimate",
+    "goal_x",
+    "strategy",
+    "field_size",
+)
+
+
+@dataclass
+class Barrier:
+    """A flush request; the caller waits on ``done`` and then looks at ``error``."""
+
+    done: threading.Event = field(default_factory=threading.Event)
+    error: BaseException | None = None
+
+
+@dataclass
+class _Buffers:
+    frames: list[tuple[Any, ...]] = field(default_factory=list)
+    model_frames: list[tuple[Any, ...]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    probes: list[dict[str, Any]] = field(default_factory=list)
+
+    def count(self) -> int:
+        return len(self.frames) + len(self.model_frames) + len(self.events) + len(self.probes)
+
+
+class Writer(threading.Thread):
+    """Daemon thread owning all bulk writes of one :class:`~data.recorder.Recorder`."""
+
+    def __init__(
+        self,
+        engine: Engine,
+        *,
+        flush_interval: float = 0.5,
+        heartbeat_interval: float = 2.0,
+        max_rows: int = 100_000,
+        fail_after: float = 10.0,
+    ) -> None:
+        super().__init__(name="soclab-db-writer", daemon=True)
+        self.engine = engine
+        self.flush_interval = flush_interval
+        self.heartbeat_interval = heartbeat_interval
+        self.max_rows = max_rows
+        self.fail_after = fail_after
+        self.error: BaseException | None = None
+        self.rows_written = 0
+        self._q: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self._buf = _Buffers()
+        self._oldest: float | None = None
+        self._failing_since: float | None = None
+        self._retry_at = 0.0
+        self._sessions: set[int] = set()
+        self._sessions_lock = threading.Lock()
+        self._pg = engine.dialect.name == "postgresql"
+
+    # -- called from the recording thread ------------------------------------------
+    def put(self, item: tuple[Any, ...]) -> None:
+        """Queue one item.
+
+        ``("f", row)`` / ``("m", row)``: one frame / model-frame tuple in column order;
+        ``("F", (run_id, columns))`` / ``("M", (run_id, columns))``: numpy columns of
+        many ticks (without run_id), turned into rows here, off the caller's thread;
+        ``("e", dict)`` an event row; ``("p", dict)`` a probe-response row.
+        """
+        self._q.put(item)
+
+    def barrier(self, timeout: float = 30.0, *, stop: bool = False) -> None:
+        """Block until everything queued before this call is committed (or raise)."""
+        b = Barrier()
+        self._q.put(("stop" if stop else "barrier", b))
+        if not b.done.wait(timeout):
+            raise TimeoutError(f"database writer did not flush within {timeout:.0f} s")
+        if b.error is not None:
+            raise b.error
+
+    def watch_session(self, session_id: int) -> None:
+        """Keep stamping this session's heartbeat."""
+        with self._sessions_lock:
+            self._sessions.add(session_id)
+
+    def unwatch_session(self, session_id: int) -> None:
+        with self._sessions_lock:
+            self._sessions.discard(session_id)
+
+    # -- the thread ----------------------------------------------------------------
+    def run(self) -> None:  # noqa: C901 - one loop, kept together for clarity
+        next_beat = time.monotonic() + self.heartbeat_interval
+        while True:
+            now = time.monotonic()
+            deadline = next_beat
+            if self._oldest is not None:
+                deadline = min(deadline, max(self._oldest + self.flush_interval, self._retry_at))
+            try:
+                item = self._q.get(timeout=max(0.0, deadline - now))
+            except queue.Empty:
+                item = None
+            waiters: list[Barrier] = []
+            stop: Barrier | None = None
+            while item is not None:
+                kind = item[0]
+                if kind == "barrier":
+                    waiters.append(item[1])
+                elif kind == "stop":
+                    stop = item[1]
+                    break
+                else:
+                    self._accept(item)
+                if self._buf.count() >= self.max_rows:
+                    self._flush(force=False)
+                try:
+                    item = self._q.get_nowait()
+                except queue.Empty:
+                    item = None
+            now = time.monotonic()
+            due = self._oldest is not None and now >= self._oldest + self.flush_interval
+            if waiters or stop is not None or due or self._buf.count() >= self.max_rows:
+                err = self._flush(force=bool(waiters) or stop is not None)
+                for w in [*waiters, *([stop] if stop else [])]:
+                    w.error = err if err is not None else self.error
+                    w.done.set()
+            if stop is not None:
+                return
+            if now >= next_beat:
+                self._heartbeat()
+                next_beat = now + self.heartbeat_interval
+
+    def _accept(self, item: tuple[Any, ...]) -> None:
+        kind, payload = item
+        if kind == "f":
+            self._buf.frames.append(payload)
+        elif kind == "F":
+            self._buf.frames.extend(_rows(*payload))
+        elif kind == "m":
+            self._buf.model_frames.append(payload)
+        elif kind == "M":
+            self._buf.model_frames.extend(_rows(*payload))
+        elif kind == "e":
+            self._buf.events.append(payload)
+        elif kind == "p":
+            self._buf.probes.append(payload)
+        else:  # pragma: no cover - a programming error inside the data layer
+            raise ValueError(f"unknown writer item {kind!r}")
+        if self._oldest is None:
+            self._oldest = time.monotonic()
+
+    def _flush(self, *, force: bool) -> BaseException | None:
+        """Write all buffered rows in one transaction; returns the error a waiter sees."""
+        if self._buf.count() == 0:
+            return None
+        if not force and time.monotonic() < self._retry_at:
+            return None
+        attempts = 3 if force else 1
+        last: BaseException | None = None
+        for attempt in range(attempts):
+            try:
+                with self.engine.connect() as conn:
+                    conn.execution_options(sqlite_immediate=True)
+                    with conn.begin():
+                        self._write(conn, self._buf)
+                self.rows_written += self._buf.count()
+                self._buf = _Buffers()
+                self._oldest = None
+                self._failing_since = None
+                return None
+            except Exception as exc:  # noqa: BLE001 - classified below
+                if not _transient(exc):
+                    self.error = exc
+                    return exc
+                now = time.monotonic()
+                self._failing_since = self._failing_since or now
+                self._retry_at = now + 0.5
+                if now - self._failing_since >= self.fail_after:
+                    self.error = exc
+                    return exc
+                if attempt + 1 < attempts:
+                    time.sleep(0.2)
+                last = exc
+        return last if force else None
+
+    def _write(self, conn: Connection, buf: _Buffers) -> None:
+        if buf.frames:
+            self._bulk(conn, "frame", FRAME_COLUMNS, buf.frames)
+        if buf.model_frames:
+            self._bulk(conn, "model_frame", MODEL_FRAME_COLUMNS, buf.model_frames)
+        if buf.events:
+            conn.execute(Event.__table__.insert(), buf.events)
+        if buf.probes:
+            conn.execute(ProbeResponse.__table__.insert(), buf.probes)
+
+    def _bulk(
+        self, conn: Connection, table: str, columns: Sequence[str], rows: list[tuple[Any, ...]]
+    ) -> None:
+        bulk_insert(conn, table, columns, rows)
+
+    def _heartbeat(self) -> None:
+        with self._sessions_lock:
+            ids = sorted(self._sessions)
+        if not ids:
+            return
+        try:
+            with self.engine.connect() as conn:
+                conn.execution_options(sqlite_immediate=True)
+                with conn.begin():
+                    conn.execute(
+                        update(Session)
+                        .where(Session.id.in_(ids), Session.status == "running")
+                        .values(heartbeat_at=utcnow())
+                    )
+        except Exception as exc:  # noqa: BLE001 - a missed heartbeat is retried next time
+            if not _transient(exc):
+                self.error = exc
+
+
+def bulk_insert(
+    conn: Connection, table: str, columns: Sequence[str], rows: Iterable[tuple[Any, ...]]
+) -> None:
+    """Insert plain tuples fast: COPY on PostgreSQL, executemany on SQLite."""
+    cols = ", ".join(f'"{c}"' for c in columns)
+    if conn.dialect.name == "postgresql":
+        raw = conn.connection.dbapi_connection
+        assert raw is not None
+        with raw.cursor() as cur:
+            with cur.copy(f'COPY "{table}" ({cols}) FROM STDIN') as copy:
+                for row in rows:
+                    copy.write_row(row)
+        return
+    marks = ", ".join("?" * len(columns))
+    conn.exec_driver_sql(f'INSERT INTO "{table}" ({cols}) VALUES ({marks})', list(rows))
+
+
+def _column_values(col: np.ndarray) -> list[Any]:
+    """A numpy column as Python values, NaN as None (SQL NULL) for float columns."""
+    if col.dtype.kind == "f" and np.isnan(col).any():
+        return [None if v != v else v for v in col.tolist()]
+    return col.tolist()
+
+
+def _rows(run_id: int, columns: Sequence[np.ndarray]) -> Iterable[tuple[Any, ...]]:
+    return zip(repeat(run_id), *(_column_values(c) for c in columns), strict=False)
+
+
+def _transient(exc: BaseException) -> bool:
+    """Errors worth retrying: locks, lost connections, a full disk."""
+    if isinstance(exc, OperationalError):
+        return True
+    if isinstance(exc, DBAPIError) and exc.connection_invalidated:
+        return True
+    return False
