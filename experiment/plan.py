@@ -1,0 +1,75 @@
+"""Planning a participant session: codes, counterbalanced level order, run seeds.
+
+The order of the study levels is a row of a **balanced Latin square** chosen by the
+participant's number, so every level appears equally often at every position and
+follows every other level equally often (Williams design). The row (the
+*counterbalancing cell*) and every run seed are stored with the session, so a
+resumed session keeps both.
+
+Run seeds come from ``SeedSequence([master, participant, session, order])``
+(SPEC §3): the same participant, session and level position always meet the same
+disturbance, and no two positions share one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+
+import numpy as np
+
+from levels.errors import BadInput
+
+CODE_PATTERN = re.compile(r"^[A-Za-z0-9_-]{2,32}$")
+
+
+def validate_code(code: str) -> str:
+    """A pseudonymous participant code: 2-32 letters, digits, '_' or '-'."""
+    if not isinstance(code, str) or not CODE_PATTERN.match(code):
+        raise BadInput(
+            f"--participant {code!r}: a participant code is 2-32 letters, digits, '_' or '-' "
+            "(pseudonymous; never a name)"
+        )
+    return code
+
+
+def participant_number(code: str) -> int:
+    """The number in a code like 'P017' (17); codes without digits hash to a number."""
+    digits = re.findall(r"\d+", code)
+    if digits:
+        return int(digits[-1])
+    return int.from_bytes(hashlib.sha256(code.encode()).digest()[:4], "big")
+
+
+def balanced_latin_square(n: int) -> list[list[int]]:
+    """Rows of a balanced Latin square over n conditions (2n rows when n is odd)."""
+    if n < 1:
+        raise ValueError("need at least one condition")
+    first = [0]
+    lo, hi = 1, n - 1
+    for k in range(1, n):
+        if k % 2 == 1:
+            first.append(lo)
+            lo += 1
+        else:
+            first.append(hi)
+            hi -= 1
+    rows = [[(c + r) % n for c in first] for r in range(n)]
+    if n % 2 == 1:
+        rows += [row[::-1] for row in rows]
+    return rows
+
+
+def level_order(levels: list[str], participant: int) -> tuple[int, list[str]]:
+    """The counterbalancing cell and the level order for a participant number."""
+    rows = balanced_latin_square(len(levels))
+    cell = participant % len(rows)
+    return cell, [levels[i] for i in rows[cell]]
+
+
+def run_seed(master: int, participant: int, session: int, order: int) -> int:
+    """The seed of one run, from SeedSequence(master, participant, session, run)."""
+    state = np.random.SeedSequence([master, participant, session, order]).generate_state(
+        1, np.uint64
+    )
+    return int(state[0] >> np.uint64(1))  # fits a signed 64-bit database column

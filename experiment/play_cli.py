@@ -1,0 +1,109 @@
+"""``soclab play``: a participant session in the pygame app."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from experiment.cliutil import add_db_argument
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("play", help="run a participant session (keyboard, bot or model)")
+    p.add_argument(
+        "--participant",
+        required=True,
+        metavar="CODE",
+        help="pseudonymous code, e.g. P001 (its number picks the level order)",
+    )
+    p.add_argument(
+        "--pilot",
+        action="store_true",
+        help="windowed, with a visible PILOT marker; the session is flagged pilot",
+    )
+    p.add_argument(
+        "--levels",
+        default=None,
+        help="comma-separated level ids, aliases or files (default: the six paper levels)",
+    )
+    p.add_argument(
+        "--agent",
+        default="keyboard",
+        choices=["keyboard", "bot", "model"],
+        help="who steers: a person, the scripted bot, or the model",
+    )
+    p.add_argument(
+        "--no-practice", dest="practice", action="store_false", help="skip the practice level"
+    )
+    p.add_argument(
+        "--scale", default="1-7", choices=["1-7", "0-100"], help="probe scale (default 1-7)"
+    )
+    p.add_argument(
+        "--probe-every",
+        type=float,
+        default=None,
+        metavar="T",
+        help="also probe every T seconds of play",
+    )
+    p.add_argument(
+        "--break-seconds",
+        type=float,
+        default=10.0,
+        help="minimum break between levels (default 10)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="master seed of the study (default 2021)")
+    p.add_argument(
+        "--model", default="0.5,0.5", metavar="K,T", help="K and CCL threshold for --agent model"
+    )
+    p.add_argument(
+        "--protocol",
+        default=None,
+        help="protocol file with the participant texts (default: protocol.md)",
+    )
+    p.add_argument(
+        "--screenshot-dir", default=None, help="where F12 (and --auto-screenshots) save PNGs"
+    )
+    p.add_argument(
+        "--auto-screenshots",
+        action="store_true",
+        help="save screenshots of consent, gameplay, a marked zone and a probe",
+    )
+    add_db_argument(p)
+    p.set_defaults(func=cmd_play)
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    from experiment.session import DEFAULT_MASTER_SEED, PlayOptions, run_session, summary_line
+    from levels.errors import BadInput
+
+    try:
+        k, t = (float(v) for v in args.model.split(","))
+    except ValueError:
+        raise BadInput(f"--model {args.model!r}: expected K,T such as 0.5,0.3") from None
+    for name, v in (("K", k), ("T", t)):
+        if not 0 <= v <= 1:
+            raise BadInput(f"--model {args.model}: {name} must lie in [0, 1], got {v:g}")
+    opts = PlayOptions(
+        participant=args.participant,
+        db=getattr(args, "db", None),
+        pilot=args.pilot,
+        levels=[s for s in args.levels.split(",") if s] if args.levels else None,
+        agent=args.agent,
+        practice=args.practice,
+        scale=args.scale,
+        probe_every=args.probe_every,
+        break_seconds=args.break_seconds,
+        master_seed=DEFAULT_MASTER_SEED if args.seed is None else args.seed,
+        model_k=k,
+        model_threshold=t,
+        protocol=args.protocol,
+        screenshot_dir=args.screenshot_dir,
+        auto_screenshots=args.auto_screenshots,
+    )
+    if opts.agent != "keyboard" and not os.environ.get("DISPLAY"):
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    result = run_session(opts)
+    print(summary_line(result, opts), file=sys.stderr if result else sys.stdout)
+    return result

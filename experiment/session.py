@@ -1,0 +1,239 @@
+"""A whole participant session: checks, consent, practice, study levels, breaks, end.
+
+Everything that can be wrong with the command (participant code, levels, database)
+is checked before the window opens. The session row is created before the first
+level with the counterbalancing cell, the level order and all run seeds, so a
+session interrupted by a crash resumes at its first unfinished level with the same
+order and the same disturbances.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import pygame
+
+from experiment.agents import BotAgent, KeyboardAgent, ModelAgent
+from experiment.app import App, AppConfig, QuitSession
+from experiment.plan import level_order, participant_number, run_seed, validate_code
+from experiment.texts import ParticipantTexts
+from levels.errors import BadInput
+from levels.format import Level
+from levels.registry import PAPER_LEVELS, PRACTICE_LEVEL, load_level
+
+DEFAULT_MASTER_SEED = 2021
+
+
+@dataclass
+class PlayOptions:
+    participant: str
+    db: str | None = None
+    pilot: bool = False
+    levels: list[str] | None = None
+    agent: str = "keyboard"
+    practice: bool = True
+    scale: str = "1-7"
+    probe_every: float | None = None
+    break_seconds: float = 10.0
+    master_seed: int = DEFAULT_MASTER_SEED
+    model_k: float = 0.5
+    model_threshold: float = 0.5
+    protocol: str | None = None
+    screenshot_dir: str | None = None
+    auto_screenshots: bool = False
+    window_scale: float = 1.5
+
+
+def _check_options(opts: PlayOptions) -> tuple[str, list[Level], Level | None, ParticipantTexts]:
+    code = validate_code(opts.participant)
+    if opts.agent not in ("keyboard", "bot", "model"):
+        raise BadInput(f"--agent {opts.agent!r}: expected keyboard, bot or model")
+    if opts.scale not in ("1-7", "0-100"):
+        raise BadInput(f"--scale {opts.scale!r}: expected 1-7 or 0-100")
+    if opts.probe_every is not None and opts.probe_every <= 0:
+        raise BadInput(f"--probe-every {opts.probe_every:g}: must be > 0 seconds")
+    if opts.break_seconds < 0:
+        raise BadInput(f"--break-seconds {opts.break_seconds:g}: must be >= 0")
+    names = opts.levels or list(PAPER_LEVELS)
+    study = [load_level(n) for n in names]
+    ids = [lv.id for lv in study]
+    if len(set(ids)) != len(ids):
+        raise BadInput(f"--levels {','.join(names)}: a level appears twice")
+    practice = load_level(PRACTICE_LEVEL) if opts.practice else None
+    texts = ParticipantTexts.load(opts.protocol)
+    return code, study, practice, texts
+
+
+def _agent(opts: PlayOptions, seed: int):
+    if opts.agent == "bot":
+        return BotAgent(seed)
+    if opts.agent == "model":
+        from model.params import ModelParams
+
+        return ModelAgent(ModelParams.full(k=opts.model_k, threshold=opts.model_threshold), seed)
+    return KeyboardAgent()
+
+
+def run_session(opts: PlayOptions) -> int:
+    """Run (or resume) a session; returns 0 when completed, 3 when quit early."""
+    from data.read import sessions
+    from data.recorder import Recorder
+
+    code, study, practice, texts = _check_options(opts)
+    by_id = {lv.id: lv for lv in study}
+    if practice is not None:
+        by_id[practice.id] = practice
+    rec = Recorder(opts.db)  # an unreachable or bad database stops us here, before any window
+    resume = rec.find_resumable(code)
+    past = sessions(rec.engine)
+    past = past[past["participant_code"] == code] if len(past) else past
+    if resume is None and len(past) and (past["status"] == "completed").any():
+        rec.close()
+        raise BadInput(
+            f"--participant {code}: this code already completed a session; use the next code"
+        )
+    if resume is not None:
+        row = past[past["id"] == resume.session_id].iloc[0]
+        config = row["config"] or {}
+        order, seeds = list(resume.level_order), list(config.get("seeds", []))
+        missing = [lv for lv in order if lv not in by_id]
+        for lv in missing:
+            by_id[lv] = load_level(lv)
+        if len(seeds) != len(order):
+            rec.close()
+            raise BadInput(
+                f"session {resume.session_id} of {code}: its stored config has no run seeds; cannot resume"
+            )
+        cell = resume.counterbalancing_cell
+    else:
+        session_no = len(past)
+        cell, study_order = level_order([lv.id for lv in study], participant_number(code))
+        order = ([practice.id] if practice is not None else []) + study_order
+        seeds = [
+            run_seed(opts.master_seed, participant_number(code), session_no, i)
+            for i in range(len(order))
+        ]
+        config = {"seeds": seeds, "session_no": session_no}
+
+    agent = _agent(opts, seeds[0])
+    cfg = AppConfig(
+        pilot=opts.pilot,
+        scale=opts.scale,
+        probe_every=opts.probe_every,
+        break_seconds=opts.break_seconds,
+        fullscreen=not opts.pilot,
+        window_scale=opts.window_scale,
+        screenshot_dir=Path(opts.screenshot_dir) if opts.screenshot_dir else None,
+        auto_screenshots=opts.auto_screenshots,
+    )
+    app = App(cfg, agent, rec, texts)
+    title = "soclab" + (" — PILOT" if opts.pilot else "")
+    display = app.open(title)
+    kind = "model" if opts.agent == "model" else "human"
+    try:
+        if resume is not None:
+            rec.resume_session(resume.session_id)
+            sid = resume.session_id
+            start_at = resume.next_order
+        else:
+            consent = app.wait_keys(
+                texts.lines("consent"),
+                {pygame.K_y: "yes", pygame.K_n: "no"},
+                title="Welcome",
+                auto="yes",
+                shot="consent",
+            )
+            if consent != "yes":
+                rec.close()
+                return 3
+            config.update(
+                {
+                    "app": {
+                        k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()
+                    },
+                    "agent": opts.agent,
+                    "protocol": texts.source,
+                }
+            )
+            sid = rec.start_session(
+                participant_code=code,
+                kind=kind,
+                mode="pilot" if opts.pilot else "run",
+                master_seed=opts.master_seed,
+                config=config,
+                counterbalancing_cell=cell,
+                level_order=order,
+                display=display,
+            )
+            start_at = 0
+            app.wait_keys(
+                texts.lines("instructions"),
+                {pygame.K_SPACE: "go"},
+                title="Instructions",
+                auto="go",
+                shot="instructions",
+            )
+        return _play_levels(app, rec, sid, order, seeds, by_id, start_at, texts, cfg)
+    finally:
+        rec.close()
+        pygame.display.quit()
+
+
+def _play_levels(
+    app: App,
+    rec,
+    sid: int,
+    order: list[str],
+    seeds: list[int],
+    by_id: dict[str, Level],
+    start_at: int,
+    texts: ParticipantTexts,
+    cfg: AppConfig,
+) -> int:
+    for i in range(start_at, len(order)):
+        level = by_id[order[i]]
+        if i > start_at:
+            app.wait_keys(
+                texts.lines("break"),
+                {pygame.K_SPACE: "go"},
+                title="Break",
+                min_seconds=cfg.break_seconds,
+                auto="go",
+            )
+        run_id = rec.start_run(
+            sid, level_id=level.id, level_hash=level.content_hash, seed=seeds[i], order=i
+        )
+        label = (
+            "practice"
+            if level.id == PRACTICE_LEVEL
+            else f"level {i + (0 if order[0] == PRACTICE_LEVEL else 1)} of {len(order) - (1 if order[0] == PRACTICE_LEVEL else 0)}"
+        )
+        try:
+            stats = app.play_level(level, run_id, seeds[i], label)
+        except QuitSession as exc:
+            app.log("session_quit", {"reason": str(exc)}, time.perf_counter_ns())
+            rec.end_run(run_id, status="aborted", summary=app._stats.summary(app.refresh_hz))
+            rec.end_session(sid, status="aborted")
+            return 3
+        rec.end_run(run_id, status="completed", summary=stats.summary(app.refresh_hz))
+    rec.end_session(sid, status="completed")
+    app.wait_keys(
+        texts.lines("end"),
+        {pygame.K_SPACE: "done", pygame.K_RETURN: "done", pygame.K_ESCAPE: "done"},
+        title="Thank you",
+        min_seconds=1.0,
+        auto="done",
+        shot="end",
+    )
+    return 0
+
+
+def summary_line(result: int, opts: PlayOptions) -> str:
+    where = opts.db or os.environ.get("SOCLAB_DB") or "data/soclab.sqlite"
+    return {
+        0: f"session of {opts.participant} completed; recorded in {where}",
+        3: f"session of {opts.participant} stopped early; data kept in {where}",
+    }.get(result, "")
