@@ -1,0 +1,159 @@
+"""Model parameters: the two free ones of the paper (K, CCL threshold) and the rest.
+
+The paper varies two parameters (§4.1): the Kalman gain K of the SCL's
+compensation component (fixed in {0.3, 0.5, 0.7} or *dynamic*, eq. 2) and the CCL
+threshold below which HL SoC triggers a strategy change ({0.3, 0.5, 0.7}). They are
+the ones a per-participant fit estimates. Everything else here is a structural
+choice of this implementation, documented in ``model/NOTES.md``; it has a default
+and may be changed, but is not meant to be fitted.
+
+Bad values raise :class:`levels.errors.BadInput` with one line that names the
+parameter and the value, which the command line turns into exit status 2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from levels.errors import BadInput
+
+#: Parameters that may differ between the agents of one batch (per-agent arrays).
+PER_AGENT = ("variant", "k", "threshold")
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Parameters of one agent. Build them with :meth:`full` or :meth:`baseline`.
+
+    ``k`` is the fixed Kalman gain in [0, 1], or ``None`` for the dynamic gain of
+    eq. 2. ``threshold`` is the CCL threshold in [0, 1] (``None`` for the baseline,
+    which has no CCL).
+    """
+
+    variant: str = "full"  # "full" (CCL + SCL) or "baseline" (SCL only)
+    k: float | None = 0.5
+    threshold: float | None = 0.5
+
+    # --- SCL: evaluation window and hypotheses
+    window_ticks: int = 15  # SCL evaluation window (250 ms): 1 bin = 1 px per window = 4 px/s
+    n_half: int = 30  # hypotheses -n_half..+n_half (61 bins, as COMPAS)
+    evidence_sigma: float = 1.0  # width (bins) of the bottom-up likelihood around the error
+    soc_sigma: float = 1.0  # sigma (bins) of the LL SoC kernel, eq. 6 (COMPAS: 1 bin)
+    history: int = 30  # prediction errors pooled for the precision, eq. 3 (COMPAS: 30)
+    initial_soc: float = 1.0  # LL and HL SoC at the start of a run
+    # --- SCL: top-down compensation prior from the CCL bias
+    prior_weight: float = 0.5  # weight of the CCL's drift prediction in P+ (lambda)
+    bias_sigma: float = 3.0  # width (bins) of the Gaussian drift prediction of a colour
+    # --- SCL: scalar Kalman smoothing of the MAP drift (filterpy's 1-D KalmanFilter)
+    drift_q: float = 0.5  # process variance (bins^2 per tick)
+    drift_r: float = 2.0  # measurement variance of the MAP (bins^2)
+    # --- SCL: damped spring motor control
+    omega: float = 4.0  # natural frequency of the spring (1/s)
+    zeta: float = 1.0  # damping ratio (1 = critically damped)
+    dead_band: float = 40.0  # |planned velocity| below this (px/s) presses no key
+    goal_margin: float = 12.0  # keep the goal this far (px) from walls, beyond the half hull
+    # --- baseline goal
+    lookahead_s: float = 0.5  # the baseline aims at the centre of the free gap this far ahead
+    # --- CCL
+    cycle_ticks: int = 3  # one production per 50 ms (3 ticks at 60 Hz)
+    monitor_window_s: float = 0.3  # action monitoring is halted this long after a selection
+    strategy_offset: float = 50.0  # aO / Oa / aOO / OOa aim this far (px) beside an obstacle
+    retrieval_noise: float = 0.05  # ACT-R transient activation noise s on chunk reliabilities
+    field_size: int = 3  # at most this many strategies in the action field
+    memory: str | None = None  # path of the declarative-memory TOML; None = model/strategies.toml
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def full(cls, k: float = 0.5, threshold: float = 0.5, **kw: Any) -> ModelParams:
+        """The full model (CCL + SCL) with a fixed K and a CCL threshold (paper §4.1)."""
+        return cls(variant="full", k=k, threshold=threshold, **kw).validated()
+
+    @classmethod
+    def baseline(cls, **kw: Any) -> ModelParams:
+        """The baseline: SCL only, dynamic K, goal = centre of the free gap ahead."""
+        return cls(variant="baseline", k=None, threshold=None, **kw).validated()
+
+    @property
+    def dynamic_k(self) -> bool:
+        return self.k is None
+
+    @property
+    def uses_ccl(self) -> bool:
+        return self.variant == "full"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (JSON-ready) for the session's model-parameter record."""
+        return asdict(self)
+
+    def replace(self, **kw: Any) -> ModelParams:
+        return replace(self, **kw).validated()
+
+    def shared_key(self) -> tuple:
+        """The structural parameters, which all agents of one batch must share."""
+        return tuple(getattr(self, f.name) for f in fields(self) if f.name not in PER_AGENT)
+
+    # --------------------------------------------------------------- validate
+    def validated(self) -> ModelParams:
+        """Return self if every value is usable, else raise a one-line BadInput."""
+        if self.variant not in ("full", "baseline"):
+            raise BadInput(
+                f"model parameter 'variant': must be 'full' or 'baseline', got {self.variant!r}"
+            )
+        if self.variant == "full":
+            _unit("k", self.k, allow_none=True)
+            _unit("threshold", self.threshold, allow_none=False)
+        else:
+            _unit("k", self.k, allow_none=True)
+            if self.threshold is not None:
+                raise BadInput(
+                    f"model parameter 'threshold': the baseline has no CCL, got {self.threshold!r}"
+                )
+        for name in ("evidence_sigma", "soc_sigma", "bias_sigma", "omega", "zeta", "drift_r"):
+            _positive(name, getattr(self, name))
+        for name in ("dead_band", "goal_margin", "lookahead_s", "monitor_window_s", "drift_q"):
+            _nonnegative(name, getattr(self, name))
+        _unit("prior_weight", self.prior_weight, allow_none=False)
+        _unit("initial_soc", self.initial_soc, allow_none=False)
+        _nonnegative("strategy_offset", self.strategy_offset)
+        _nonnegative("retrieval_noise", self.retrieval_noise)
+        for name, lo in (
+            ("window_ticks", 1),
+            ("n_half", 1),
+            ("history", 1),
+            ("cycle_ticks", 1),
+            ("field_size", 1),
+        ):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                raise BadInput(
+                    f"model parameter '{name}': must be a whole number >= {lo}, got {v!r}"
+                )
+        return self
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise BadInput(f"model parameter '{name}': must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _unit(name: str, value: Any, *, allow_none: bool) -> None:
+    if value is None:
+        if allow_none:
+            return
+        raise BadInput(f"model parameter '{name}': a value in [0, 1] is required")
+    v = _number(name, value)
+    if not 0.0 <= v <= 1.0:
+        raise BadInput(f"model parameter '{name}': must lie in [0, 1], got {value!r}")
+
+
+def _positive(name: str, value: Any) -> None:
+    if _number(name, value) <= 0:
+        raise BadInput(f"model parameter '{name}': must be > 0, got {value!r}")
+
+
+def _nonnegative(name: str, value: Any) -> None:
+    if _number(name, value) < 0:
+        raise BadInput(f"model parameter '{name}': must be >= 0, got {value!r}")

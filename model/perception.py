@@ -1,0 +1,194 @@
+"""What the model reads off an :class:`levels.engine.Observation`, batched.
+
+Only what is visible is used: the walls and marker colours at the sampled rows, the
+obstacles in the field of view, and the ship's own position. Nothing here sees the
+drift. Every method takes (N, ...) observation arrays and returns (N,) arrays; all
+reductions run along a per-agent axis, so no agent's result depends on the batch.
+
+The observation rows (``rows_dy``) are fixed for a level, so :class:`Vision`
+precomputes which rows lie ahead and within the look-ahead once, as slices; the
+per-tick work is then a few reductions on views.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from levels.engine import Observation
+
+#: Lanes of the situated state (SPEC §4.3): left / centre / right thirds of the corridor.
+LANE_LEFT, LANE_CENTRE, LANE_RIGHT = 0, 1, 2
+#: Formation codes: bit 4 = left lane blocked, 2 = centre, 1 = right; CONE = funnel ahead.
+FORMATION_CONE = 8
+FORMATION_NAMES = ("---", "--o", "-o-", "-oo", "o--", "o-o", "oo-", "ooo", "cone")
+#: Obstacles whose centres lie within this many px (in y) of the nearest one form one formation.
+FORMATION_DY = 60.0
+#: A corridor narrowing by more than this within view (px) counts as a cone ahead.
+CONE_NARROWING = 40.0
+_LANE_BITS = np.array([4, 2, 1])
+_LANE_CENTRES = np.array([1 / 6, 1 / 2, 5 / 6])
+
+
+def lane_of(x_rel: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Lane (0 left, 1 centre, 2 right) of relative x within the corridor [lo, hi]."""
+    third = (hi - lo) * (1.0 / 3.0)
+    return (x_rel >= lo + third).astype(np.int64) + (x_rel > hi - third)
+
+
+class Vision:
+    """Perception of one level's observations (rows fixed by the level)."""
+
+    def __init__(
+        self, rows_dy: np.ndarray, lookahead: float, half_w: float, half_h: float, margin: float
+    ) -> None:
+        rows_dy = np.asarray(rows_dy, dtype=np.float64)
+        if np.any(np.diff(rows_dy) <= 0):
+            raise ValueError("observation rows must be increasing")
+        self.rows_dy = rows_dy
+        self.i0 = int(np.searchsorted(rows_dy, 0.0, side="left"))  # first row at/ahead of the ship
+        i1 = int(np.searchsorted(rows_dy, lookahead, side="right"))
+        self.ahead = slice(self.i0, rows_dy.size)
+        self.near = slice(self.i0, max(i1, self.i0 + 1))  # ship .. look-ahead
+        self.ship_row = int(np.argmin(np.abs(rows_dy)))
+        self.lookahead = float(lookahead)
+        self.half_w, self.half_h, self.margin = float(half_w), float(half_h), float(margin)
+
+    # ------------------------------------------------------------- corridor
+    def corridor_near(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """Narrowest corridor (left, right; relative) from the ship to the look-ahead."""
+        return obs.wall_left[:, self.near].max(axis=1), obs.wall_right[:, self.near].min(axis=1)
+
+    def clip_goal(self, obs: Observation, goal: np.ndarray) -> np.ndarray:
+        """Keep an absolute goal x inside the corridor ahead (walls + half hull + margin).
+
+        If the corridor is narrower than the hull plus margins, its middle is used.
+        """
+        lo, hi = self.corridor_near(obs)
+        pad = self.half_w + self.margin
+        lo = obs.x + lo + pad
+        hi = obs.x + hi - pad
+        clipped = np.minimum(np.maximum(goal, lo), hi)
+        return np.where(lo <= hi, clipped, 0.5 * (lo + hi))
+
+    def free_gap_centre(self, obs: Observation) -> np.ndarray:
+        """Absolute x of the centre of the free gap to aim for, up to the look-ahead.
+
+        Obstacles that are not yet behind the ship and start within the look-ahead
+        block [dx − r − half_w − margin, dx + r + half_w + margin]; the walls bound
+        the corridor (its narrowest part up to the look-ahead). Of the gaps left,
+        the one nearest to the ship that the hull fits through is chosen (the widest
+        if none fits). This is the baseline's goal (SPEC §4.2).
+        """
+        lo_wall, hi_wall = self.corridor_near(obs)
+        pad0 = self.half_w + self.margin
+        lo_wall = lo_wall + pad0
+        hi_wall = hi_wall - pad0
+        ob = obs.obstacles
+        dx, dy, r = ob[..., 0], ob[..., 1], ob[..., 2]
+        reach_y = r + self.half_h
+        relevant = obs.obstacle_mask & (dy >= -reach_y) & (dy <= self.lookahead + reach_y)
+        if not relevant.any():
+            return obs.x + 0.5 * (lo_wall + hi_wall)
+        pad = r + pad0
+        left = np.where(relevant, dx - pad, np.inf)
+        right = np.where(relevant, dx + pad, -np.inf)
+        order = np.argsort(left, axis=1, kind="stable")
+        left = np.take_along_axis(left, order, axis=1)
+        right = np.take_along_axis(right, order, axis=1)
+        reach = np.maximum.accumulate(right, axis=1)  # furthest right edge so far
+        n, m = left.shape
+        # gap k lies between the blocked run before obstacle k and obstacle k; one more at the end
+        g_lo = np.empty((n, m + 1))
+        g_hi = np.empty((n, m + 1))
+        g_lo[:, 0] = lo_wall
+        g_lo[:, 1:] = np.maximum(reach, lo_wall[:, None])
+        g_hi[:, :m] = np.minimum(left, hi_wall[:, None])
+        g_hi[:, m] = hi_wall
+        width = g_hi - g_lo
+        fits = width >= 0
+        dist = np.maximum(np.maximum(g_lo, -g_hi), 0.0)  # distance from the ship (0) to the gap
+        best = np.argmin(np.where(fits, dist, np.inf), axis=1)
+        best = np.where(fits.any(axis=1), best, np.argmax(width, axis=1))
+        rows = np.arange(n)
+        return obs.x + 0.5 * (g_lo[rows, best] + g_hi[rows, best])
+
+    # ---------------------------------------------------------- situation
+    def marker_ahead(self, obs: Observation) -> np.ndarray:
+        """Marker code (0 none … 4 purple) of the nearest marked row at or ahead of the ship."""
+        mk = obs.marker[:, self.ahead]
+        first = np.argmax(mk > 0, axis=1)  # 0 if none is marked, and then mk[., 0] == 0
+        return mk[np.arange(mk.shape[0]), first].astype(np.int64)
+
+    def position(self, obs: Observation) -> np.ndarray:
+        """The ship's own lane (0 left, 1 centre, 2 right) in the corridor at its row."""
+        i = self.ship_row
+        return lane_of(0.0, obs.wall_left[:, i], obs.wall_right[:, i])
+
+    def cone_ahead(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """Whether the corridor narrows by more than ``CONE_NARROWING`` px within view,
+        and the absolute x of the centre of its narrowest visible part (the gap)."""
+        wl, wr = obs.wall_left[:, self.ahead], obs.wall_right[:, self.ahead]
+        width = wr - wl
+        narrow = np.argmin(width, axis=1)
+        rows = np.arange(width.shape[0])
+        gap_x = obs.x + 0.5 * (wl[rows, narrow] + wr[rows, narrow])
+        return width.max(axis=1) - width[rows, narrow] > CONE_NARROWING, gap_x
+
+    def formation(self, obs: Observation) -> dict[str, np.ndarray]:
+        """The obstacle formation (or cone) the ship is heading into, per agent.
+
+        The formation is the set of visible obstacles whose centres lie within
+        ``FORMATION_DY`` of the nearest obstacle not yet passed. Its code has one bit
+        per blocked lane (left 4, centre 2, right 1), lanes being thirds of the
+        corridor at the obstacles' height; with no obstacle ahead, a corridor that
+        narrows within view is a cone (code 8).
+
+        Returns code, lead obstacle id (the nearest; -1 for none), the leftmost and
+        rightmost obstacle x (absolute; the ship's x when there is none), and the x
+        of the free lane nearest to the ship (the cone's gap in a cone).
+        """
+        n = obs.x.shape[0]
+        rows = np.arange(n)
+        ob = obs.obstacles
+        dx, dy, r = ob[..., 0], ob[..., 1], ob[..., 2]
+        ahead = obs.obstacle_mask & (dy >= -(r + self.half_h))
+        cone, gap_x = self.cone_ahead(obs)
+        if not ahead.any():
+            i = self.ship_row
+            lo, hi = obs.wall_left[:, i], obs.wall_right[:, i]
+            centres = lo[:, None] + (hi - lo)[:, None] * _LANE_CENTRES
+            free = np.argmin(np.abs(centres), axis=1)
+            free_x = np.where(cone, gap_x, obs.x + centres[rows, free])
+            return {
+                "code": np.where(cone, FORMATION_CONE, 0),
+                "lead_id": np.full(n, -1, dtype=np.int64),
+                "xmin": obs.x,
+                "xmax": obs.x,
+                "free_x": free_x,
+            }
+        dy_a = np.where(ahead, dy, np.inf)
+        nearest = np.argmin(dy_a, axis=1)
+        has_obst = ahead.any(axis=1)
+        y_lead = dy_a[rows, nearest]
+        member = dy_a <= (y_lead + FORMATION_DY)[:, None]
+        # corridor at the formation's height (nearest sampled row)
+        y_ref = np.where(has_obst, y_lead, 0.0)
+        ri = np.abs(self.rows_dy - y_ref[:, None]).argmin(axis=1)
+        lo = obs.wall_left[rows, ri]
+        hi = obs.wall_right[rows, ri]
+        lanes = lane_of(dx, lo[:, None], hi[:, None])
+        code = np.bitwise_or.reduce(np.where(member, _LANE_BITS[lanes], 0), axis=1)
+        xmin = obs.x + np.where(member, dx, np.inf).min(axis=1)
+        xmax = obs.x + np.where(member, dx, -np.inf).max(axis=1)
+        centres = lo[:, None] + (hi - lo)[:, None] * _LANE_CENTRES
+        blocked = (code[:, None] & _LANE_BITS) > 0
+        free = np.argmin(np.where(blocked, np.inf, np.abs(centres)), axis=1)
+        free_x = obs.x + np.where(blocked.all(axis=1), 0.0, centres[rows, free])
+        cone = cone & ~has_obst
+        return {
+            "code": np.where(cone, FORMATION_CONE, code),
+            "lead_id": np.where(has_obst, obs.obstacle_id[rows, nearest], -1),
+            "xmin": np.where(has_obst, xmin, obs.x),
+            "xmax": np.where(has_obst, xmax, obs.x),
+            "free_x": np.where(cone, gap_x, free_x),
+        }

@@ -1,0 +1,259 @@
+"""Sensorimotor control layer (SCL), batched over agents (paper §3.2, §3.4.3; SPEC §4.2).
+
+Per tick and per agent the SCL
+
+1. **perceives** its own movement over the evaluation window (W ticks): the
+   perceived displacement m′ = x_t − x_{t−W} and the intended (motor) displacement
+   m_I = Σ u · steer_speed · dt of the keys it pressed in that window;
+2. **infers the drift** with the belief update of eq. 1–4 over 61 hypotheses: the
+   deviation, in px per window, of the ship from where its own keys alone would
+   have put it (reference = the predicted position x_{t−W} + m_I). Bottom-up
+   evidence P⁻ is a Gaussian likelihood around the prediction error e = m′ − m_I;
+   the top-down prediction P⁺ mixes the last posterior (empirical prior) with the
+   CCL's drift prediction for the announced disturbance class;
+3. **evaluates control**: LL SoC, eq. 5–6, compares m′ with the movement it
+   predicted (motor displacement plus the compensation it expected);
+4. **acts**: a damped spring whose equilibrium is the movement goal shifted
+   against the inferred drift gives a planned lateral velocity, which a dead band
+   turns into the key input u ∈ {−1, 0, +1}.
+
+All state is held in (N,) and (N, 61) arrays; the per-tick path has no per-agent
+Python loop and no reduction across agents, so an agent's numbers are the same in a
+batch of 1 and of 1000.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from model import belief
+from model.params import ModelParams
+
+#: Disturbance classes the CCL can announce (SPEC §4.3), by marker code.
+BIAS_NONE, BIAS_WEAK, BIAS_MEDIUM, BIAS_STRONG, BIAS_STOCHASTIC = 0, 1, 2, 3, 4
+BIAS_NAMES = ("none", "weak", "medium", "strong", "stochastic")
+#: Centre of the CCL's drift prediction as a fraction of the hypothesis range (SPEC §4.2).
+BIAS_FRACTION = {BIAS_WEAK: 0.2, BIAS_MEDIUM: 0.5, BIAS_STRONG: 1.0}
+
+
+def ll_soc_likelihood(m_perceived: np.ndarray, m_intended: np.ndarray, sigma: float) -> np.ndarray:
+    """Eq. 6 with peak 1: p(m′) = exp(−(m′ − m_I)² / (2σ²)).
+
+    The paper prints a normaliser 1/√(2πσ); with it p could exceed 1 (σ < 1/2π)
+    and LL SoC would leave [0, 1], which eq. 7 compares against HL SoC in [0, 1].
+    COMPAS's ``gaussian()`` drops it too, so p(m′) = 1 for a perfect prediction.
+    """
+    d = m_perceived - m_intended
+    return np.exp(-(d * d) / (2.0 * sigma * sigma))
+
+
+def ll_soc_update(s_prev: np.ndarray, K: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Eq. 5: ŝ_t = ŝ_{t−1} + K_t (p(m′) − ŝ_{t−1}); stays in [0, 1] for K, p in [0, 1]."""
+    return s_prev + K * (p - s_prev)
+
+
+def spring_step(
+    v: np.ndarray, x: np.ndarray, goal: np.ndarray, omega: float, zeta: float, dt: float
+) -> np.ndarray:
+    """One Euler step of the damped spring: v̇ = ω²(goal − x) − 2ζω v (SPEC §4.2).
+
+    The spring's equilibrium is the (compensated) movement goal; ``v`` is the
+    planned lateral velocity it produces (px/s).
+    """
+    return v * (1.0 - dt * 2.0 * zeta * omega) + (goal - x) * (dt * omega * omega)
+
+
+def key_from_velocity(v: np.ndarray, dead_band: np.ndarray) -> np.ndarray:
+    """Discrete key input from the planned velocity: sign(v) outside the dead band."""
+    return (v > dead_band).astype(np.int64) - (v < -dead_band)
+
+
+def compensated_goal(goal: np.ndarray, drift: np.ndarray, omega: float, zeta: float) -> np.ndarray:
+    """Shift the goal against the inferred drift (px/s) by the spring's steady offset.
+
+    A constant drift d displaces the spring's equilibrium by 2ζd/ω; moving the goal
+    by the same amount the other way puts the ship back on the goal.
+    """
+    return goal - drift * (2.0 * zeta / omega)
+
+
+class SCL:
+    """The sensorimotor layers of N agents; see the module docstring for one tick."""
+
+    def __init__(self, params: list[ModelParams], dt: float, steer_speed: float) -> None:
+        p0 = params[0]
+        self.n = len(params)
+        self.dt = dt
+        self.steer = float(steer_speed)
+        self.W = p0.window_ticks
+        self.n_half = p0.n_half
+        self.hyp = np.arange(-p0.n_half, p0.n_half + 1, dtype=np.float64)
+        self.n_hyp = self.hyp.size
+        self.history = p0.history
+        self.evidence_sigma = p0.evidence_sigma
+        self.soc_sigma = p0.soc_sigma
+        self.prior_weight = p0.prior_weight
+        self.drift_q, self.drift_r = p0.drift_q, p0.drift_r
+        self.initial_soc = p0.initial_soc
+        self.dead_band = p0.dead_band
+        self.omega, self.zeta = p0.omega, p0.zeta
+        #: px/s of drift per bin (1 bin = 1 px of deviation per window)
+        self.bin_speed = 1.0 / (self.W * dt)
+        k = np.array([np.nan if p.k is None else p.k for p in params], dtype=np.float64)
+        self.dynamic = np.isnan(k)
+        self.k_fixed = np.where(self.dynamic, 0.0, k)
+        self.any_dynamic = bool(self.dynamic.any())
+        self.all_dynamic = bool(self.dynamic.all())
+        self._prior_table = self._build_prior_table(p0)
+        self._neg_inv2s2 = -1.0 / (2.0 * self.evidence_sigma**2)
+        self._smooth_norm = 1.0 + self.n_hyp * belief.SMOOTHING
+
+    def _build_prior_table(self, p: ModelParams) -> np.ndarray:
+        """The CCL's drift prediction G[class, side] over the hypotheses.
+
+        side 0: drift to the left (negative bins), 2: to the right, 1: direction not
+        yet known (both peaks). A colour announces strength, not direction, so the
+        side is read from the sign of the current bottom-up error (NOTES.md).
+        Class none has no prediction (weight 0); stochastic predicts a flat drift.
+        """
+        g = np.zeros((5, 3, self.n_hyp))
+        g[BIAS_NONE] = 1.0 / self.n_hyp
+        g[BIAS_STOCHASTIC] = 1.0 / self.n_hyp
+        for cls, frac in BIAS_FRACTION.items():
+            c = frac * self.n_half
+            right = np.exp(-((self.hyp - c) ** 2) / (2 * p.bias_sigma**2))
+            left = right[::-1]
+            g[cls, 0] = left / left.sum()
+            g[cls, 2] = right / right.sum()
+            g[cls, 1] = 0.5 * (g[cls, 0] + g[cls, 2])
+        return g
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, x: np.ndarray) -> None:
+        n = self.n
+        self.t = 0
+        self.x_ring = np.repeat(np.asarray(x, dtype=np.float64)[:, None], self.W, axis=1)
+        self.u_ring = np.zeros((n, self.W), dtype=np.int64)
+        self.u_sum = np.zeros(n, dtype=np.int64)
+        self.post = np.full((n, self.n_hyp), 1.0 / self.n_hyp)
+        self.err_sq = np.zeros((n, self.history))
+        self.n_err = 0
+        self.ll_soc = np.full(n, self.initial_soc)
+        self.k = np.where(self.dynamic, 0.5, self.k_fixed)
+        self.free_energy = np.zeros(n)
+        self.precision = np.zeros(n)
+        self.map_bin = np.zeros(n)
+        self.drift_bins = np.zeros(n)  # smoothed drift estimate, px per window
+        self.drift_var = 100.0
+        self.v_plan = np.zeros(n)
+        self.goal_c = np.asarray(x, dtype=np.float64).copy()
+        self.error = np.zeros(n)
+        self.p_move = np.ones(n)
+        self.action = np.zeros(n, dtype=np.int64)
+
+    @property
+    def drift_estimate(self) -> np.ndarray:
+        """The inferred drift in px/s (positive: to the right)."""
+        return self.drift_bins * self.bin_speed
+
+    # ------------------------------------------------------------------- tick
+    def step(
+        self, x: np.ndarray, crashed: np.ndarray, goal: np.ndarray, bias: np.ndarray
+    ) -> np.ndarray:
+        """One tick for all agents: perceive, infer drift, update LL SoC, choose keys.
+
+        ``x`` is each ship's observed position, ``crashed`` marks ships that were
+        just put back after a crash (their window is restarted), ``goal`` is the
+        movement goal (absolute x) and ``bias`` the CCL's disturbance class.
+        """
+        slot = self.t % self.W
+        crashed_any = bool(crashed.any())
+        if crashed_any:
+            self._restart_window(x, crashed)
+
+        # 1. perceived vs intended movement over the window (px = bins)
+        m_perceived = x - self.x_ring[:, slot]
+        m_motor = self.u_sum * (self.steer * self.dt)
+        err = np.minimum(np.maximum(m_perceived - m_motor, -self.n_half), self.n_half)
+        self.error = err
+
+        # 2. bottom-up evidence P- (likelihood of the error, normalised and smoothed
+        #    in one pass: (L/S + s) / (1 + n s)) and top-down prediction P+
+        d = self.hyp - err[:, None]
+        lik = np.exp(d * d * self._neg_inv2s2)
+        tot = lik.sum(axis=1)
+        p_bottom = (lik + (belief.SMOOTHING * tot)[:, None]) * (1.0 / (tot * self._smooth_norm))[
+            :, None
+        ]
+        if self.prior_weight > 0 and bias.any():
+            side = np.where(err > 1.0, 2, np.where(err < -1.0, 0, 1))
+            lam = np.where(bias == BIAS_NONE, 0.0, self.prior_weight)
+            p_top = self.post + lam[:, None] * (self._prior_table[bias, side] - self.post)
+        else:
+            p_top = self.post  # no top-down drift prediction: the empirical prior alone
+
+        # 3. free energy (eq. 4), pooled precision (eq. 3), Kalman gain (eq. 2)
+        # eq. 4 as the cross-entropy: H(P+) + KL(P+||P-) = -sum P+ ln P-
+        F = -(p_top * np.log(p_bottom)).sum(axis=1)
+        diff = p_bottom - p_top
+        # eq. 3 pooled over the last `history` error vectors; their mean is 0 because
+        # P- and P+ both sum to 1, so the pooled variance is the mean squared error.
+        self.err_sq[:, self.t % self.history] = (diff * diff).sum(axis=1)
+        self.n_err = min(self.n_err + 1, self.history)
+        sq = (
+            self.err_sq.sum(axis=1)
+            if self.n_err == self.history
+            else self.err_sq[:, : self.n_err].sum(axis=1)
+        )
+        pi = -np.log(np.maximum(sq * (1.0 / (self.n_err * self.n_hyp)), belief.VAR_FLOOR))
+        if self.all_dynamic:
+            # F > 0 (P+ is smoothed) and pi >= 0 (|error| <= 1), so F/(F+pi) lies in [0, 1]
+            K = F / (F + pi)
+        elif self.any_dynamic:
+            K = np.where(self.dynamic, F / (F + pi), self.k_fixed)
+        else:
+            K = self.k_fixed
+        self.free_energy, self.precision, self.k = F, pi, K
+
+        # 4. posterior (eq. 1) and its MAP decision, smoothed by a scalar Kalman filter
+        post = p_top + K[:, None] * diff
+        post += belief.SMOOTHING
+        post *= (1.0 / post.sum(axis=1))[:, None]
+        self.post = post
+        self.map_bin = self.hyp[np.argmax(post, axis=1)]
+        # (the filter's variance and gain do not depend on the data: one scalar for all)
+        drift_prev = self.drift_bins
+        var = self.drift_var + self.drift_q
+        gain = var / (var + self.drift_r)
+        self.drift_bins = drift_prev + gain * (self.map_bin - drift_prev)
+        self.drift_var = (1.0 - gain) * var
+
+        # 5. LL SoC (eq. 5-6): perceived vs predicted movement (motor + expected drift)
+        p = ll_soc_likelihood(m_perceived, m_motor + drift_prev, self.soc_sigma)
+        if crashed_any:
+            p = np.where(crashed, 0.0, p)
+        self.p_move = p
+        self.ll_soc = ll_soc_update(self.ll_soc, K, p)
+
+        # 6. motor control: damped spring towards the compensated goal -> key
+        self.goal_c = goal_c = compensated_goal(
+            goal, self.drift_bins * self.bin_speed, self.omega, self.zeta
+        )
+        self.v_plan = v = spring_step(self.v_plan, x, goal_c, self.omega, self.zeta, self.dt)
+        u = key_from_velocity(v, self.dead_band)
+
+        # 7. remember this tick for the window
+        self.u_sum += u - self.u_ring[:, slot]
+        self.u_ring[:, slot] = u
+        self.x_ring[:, slot] = x
+        self.action = u
+        self.t += 1
+        return u
+
+    def _restart_window(self, x: np.ndarray, crashed: np.ndarray) -> None:
+        """After a crash the ship was put back: restart its window at the new x."""
+        c = crashed[:, None]
+        self.x_ring = np.where(c, x[:, None], self.x_ring)
+        self.u_ring = np.where(c, 0, self.u_ring)
+        self.u_sum = np.where(crashed, 0, self.u_sum)
+        self.v_plan = np.where(crashed, 0.0, self.v_plan)
