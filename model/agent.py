@@ -255,6 +255,8 @@ TRACE_KEYS = (
     "pi",
     "drift_estimate",
     "goal_x",
+    "movement_goal_x",
+    "bias",
     "strategy",
     "field_size",
 )

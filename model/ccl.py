@@ -114,6 +114,8 @@ class CCL:
         self.field_cap = p0.field_size
         self.vision = vision
         self.memory = load_memory(p0.memory)
+        #: baseline agents in a mixed batch carry a CCL that is never used: no events
+        self.enabled = np.array([p.uses_ccl for p in params])
         self.threshold = np.array(
             [p.threshold if p.threshold is not None else -1.0 for p in params], dtype=np.float64
         )
@@ -246,7 +248,7 @@ class CCL:
             self.strategy = np.where(execute, self.intention, self.strategy)
             self.last_selection = np.where(execute, now, self.last_selection)
             self.n_selections += execute
-            self._ev_selected = execute
+            self._ev_selected = execute & self.enabled
             self._ev_tick = True
             new_state = np.where(execute, IDLE, new_state)
         new_state = np.where(build, SELECT, new_state)
@@ -274,7 +276,7 @@ class CCL:
         self.field = np.where(mask[:, None], fld, self.field)
         self.field_n = np.where(mask, n_ok, self.field_n)
         self.n_retrievals += mask
-        self._ev_rebuilt = mask
+        self._ev_rebuilt = mask & self.enabled
         self._ev_tick = True
 
     # ----------------------------------------------------------------- events

@@ -214,6 +214,7 @@ class SCL:
         else:
             K = self.k_fixed
         self.free_energy, self.precision, self.k = F, pi, K
+        self.p_top, self.p_bottom = p_top, p_bottom
 
         # 4. posterior (eq. 1) and its MAP decision, smoothed by a scalar Kalman filter
         post = p_top + K[:, None] * diff
