@@ -9,7 +9,9 @@ newer soclab, a read-only file or directory, a (nearly) full disk.
 
 from __future__ import annotations
 
+import os
 import shutil
+import tempfile
 import uuid
 
 from sqlalchemy import Engine, insert
@@ -43,6 +45,7 @@ def open_for_recording(
     parsed = parse_url(resolve_url(url))
     prepare_target(parsed)
     if is_sqlite(parsed):
+        _check_writable(parsed)
         _check_free_space(parsed, min_free_bytes)
     engine = make_engine(parsed)
     try:
@@ -89,6 +92,26 @@ def probe_write(engine: Engine) -> None:
                 tx.rollback()
     except (DBAPIError, OSError) as exc:
         raise BadInput(f"database {where}: cannot write: {describe_error(exc)}") from None
+
+
+def _check_writable(url: URL) -> None:
+    """SQLite says only "unable to open database file"; find out what is wrong."""
+    path = sqlite_path(url)
+    try:
+        with tempfile.TemporaryFile(dir=path.parent):
+            pass
+    except OSError as exc:
+        raise BadInput(
+            f"database {path}: directory {path.parent} is not writable "
+            f"({exc.strerror or exc}); SQLite needs it for its journal"
+        ) from None
+    if path.exists():
+        try:
+            os.close(os.open(path, os.O_RDWR))
+        except OSError as exc:
+            raise BadInput(
+                f"database {path}: file is not writable ({exc.strerror or exc})"
+            ) from None
 
 
 def _check_free_space(url: URL, min_free_bytes: int) -> None:

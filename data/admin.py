@@ -1,0 +1,68 @@
+"""Database administration behind ``soclab db init`` and ``soclab db upgrade``.
+
+``init`` also creates a missing PostgreSQL database (connecting to the server's
+``postgres`` maintenance database with the same credentials), so a lab can point
+a fresh server at soclab and go. Both map every problem to ``BadInput``.
+"""
+
+from __future__ import annotations
+
+from sqlalchemy import text
+from sqlalchemy.engine import URL
+from sqlalchemy.exc import DBAPIError
+
+from data.db import describe_error, display_url, is_sqlite, make_engine, parse_url, resolve_url
+from data.migrate import prepare_target, upgrade
+from levels.errors import BadInput
+
+
+def init_database(url: str | None = None) -> tuple[str, str | None, str | None]:
+    """Create the database if needed and upgrade it to head: (url, before, after)."""
+    parsed = parse_url(resolve_url(url))
+    prepare_target(parsed)
+    if not is_sqlite(parsed):
+        _create_pg_database_if_missing(parsed)
+    return _upgrade(parsed)
+
+
+def upgrade_database(url: str | None = None) -> tuple[str, str | None, str | None]:
+    """Upgrade an existing (or empty) database to head: (url, before, after)."""
+    parsed = parse_url(resolve_url(url))
+    prepare_target(parsed)
+    return _upgrade(parsed)
+
+
+def _upgrade(parsed: URL) -> tuple[str, str | None, str | None]:
+    engine = make_engine(parsed)
+    try:
+        before, after = upgrade(engine)
+    finally:
+        engine.dispose()
+    return display_url(parsed), before, after
+
+
+def _create_pg_database_if_missing(parsed: URL) -> None:
+    name = parsed.database
+    if not name:
+        raise BadInput(f"database URL {display_url(parsed)} names no database")
+    engine = make_engine(parsed)
+    try:
+        with engine.connect():
+            return  # it exists
+    except DBAPIError as exc:
+        if "does not exist" not in str(exc.orig):
+            raise BadInput(f"database {display_url(parsed)}: {describe_error(exc)}") from None
+    finally:
+        engine.dispose()
+    admin = make_engine(parsed.set(database="postgres"))
+    try:
+        with admin.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
+            quoted = '"' + name.replace('"', '""') + '"'
+            conn.execute(text(f"CREATE DATABASE {quoted}"))
+    except DBAPIError as exc:
+        raise BadInput(
+            f"database {display_url(parsed)} does not exist and cannot be created: "
+            f"{describe_error(exc)}"
+        ) from None
+    finally:
+        admin.dispose()
