@@ -304,11 +304,12 @@ def simulate(
         u = agent.act(obs)
         res = eng.step(u)
         obs = eng.observe()
-        internals = agent.internals()
-        sum_ll += np.where(active, internals["ll_soc"], 0.0)
-        sum_hl += np.where(active, internals["hl_soc"], 0.0)
+        sum_ll += np.where(active, agent.scl.ll_soc, 0.0)
+        if agent.ccl is not None:
+            sum_hl += np.where(active, agent.ccl.hl_soc, 0.0)
         ticks += active
         if record_internals:
+            internals = agent.internals()
             for k in TRACE_KEYS:
                 traces[k].append(np.array(internals[k], copy=True))
             active_ticks.append(active.copy())
@@ -350,7 +351,7 @@ def simulate(
         crashes=eng.crashes.copy(),
         strategy_selections=n_sel,
         mean_ll_soc=sum_ll / denom,
-        mean_hl_soc=sum_hl / denom,
+        mean_hl_soc=np.where(agent.ccl_on, sum_hl / denom, np.nan),
         ticks=ticks,
         selections=selections,
         events=events,

@@ -107,6 +107,7 @@ class SCL:
         self._prior_table = self._build_prior_table(p0)
         self._neg_inv2s2 = -1.0 / (2.0 * self.evidence_sigma**2)
         self._smooth_norm = 1.0 + self.n_hyp * belief.SMOOTHING
+        self._smooth_floor = belief.SMOOTHING / self._smooth_norm
 
     def _build_prior_table(self, p: ModelParams) -> np.ndarray:
         """The CCL's drift prediction G[class, side] over the hypotheses.
@@ -177,14 +178,12 @@ class SCL:
         err = np.minimum(np.maximum(m_perceived - m_motor, -self.n_half), self.n_half)
         self.error = err
 
-        # 2. bottom-up evidence P- (likelihood of the error, normalised and smoothed
-        #    in one pass: (L/S + s) / (1 + n s)) and top-down prediction P+
+        # 2. bottom-up evidence P-: the likelihood of the error, normalised and
+        #    smoothed in one pass, (L/S + s) / (1 + n s) = L / (S (1 + n s)) + s / (1 + n s)
         d = self.hyp - err[:, None]
         lik = np.exp(d * d * self._neg_inv2s2)
-        tot = lik.sum(axis=1)
-        p_bottom = (lik + (belief.SMOOTHING * tot)[:, None]) * (1.0 / (tot * self._smooth_norm))[
-            :, None
-        ]
+        scale = 1.0 / (lik.sum(axis=1) * self._smooth_norm)
+        p_bottom = lik * scale[:, None] + self._smooth_floor
         if self.prior_weight > 0 and bias.any():
             side = np.where(err > 1.0, 2, np.where(err < -1.0, 0, 1))
             lam = np.where(bias == BIAS_NONE, 0.0, self.prior_weight)
