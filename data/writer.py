@@ -4,9 +4,9 @@ The 60 Hz participant loop must not wait for the disk. :class:`Writer` is a
 daemon thread that takes rows from a queue, buffers them per table and writes them
 in one transaction
 
-* at the latest ``flush_interval`` seconds (default 0.5 s) after the oldest
-  buffered row arrived, so at most about that much is lost if the process is
-  killed;
+* every ``flush_interval`` seconds (default 0.5 s), so a killed process loses at
+  most that much plus one write; the caller only appends to a deque and the
+  writer is not woken per tick, which keeps thread switches off the 60 Hz loop;
 * as soon as ``max_rows`` rows are waiting (bulk simulations);
 * whenever a caller asks for it through :meth:`Writer.barrier` (each run's end,
   ``flush()``, ``close()``).
@@ -25,9 +25,9 @@ and the :class:`~data.recorder.Recorder` raises it on the caller's next call.
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from itertools import repeat
@@ -94,9 +94,9 @@ class Writer(threading.Thread):
         self.fail_after = fail_after
         self.error: BaseException | None = None
         self.rows_written = 0
-        self._q: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self._items: deque[tuple[Any, ...]] = deque()
+        self._wake = threading.Event()
         self._buf = _Buffers()
-        self._oldest: float | None = None
         self._failing_since: float | None = None
         self._retry_at = 0.0
         self._sessions: set[int] = set()
@@ -105,19 +105,22 @@ class Writer(threading.Thread):
 
     # -- called from the recording thread ------------------------------------------
     def put(self, item: tuple[Any, ...]) -> None:
-        """Queue one item.
+        """Queue one item (a deque append: the writer is not woken per tick).
 
         ``("f", row)`` / ``("m", row)``: one frame / model-frame tuple in column order;
         ``("F", (run_id, columns))`` / ``("M", (run_id, columns))``: numpy columns of
         many ticks (without run_id), turned into rows here, off the caller's thread;
         ``("e", dict)`` an event row; ``("p", dict)`` a probe-response row.
         """
-        self._q.put(item)
+        self._items.append(item)
+        if item[0] in ("F", "M") and len(item[1][1][0]) >= self.max_rows // 10:
+            self._wake.set()  # bulk data: start writing now
 
     def barrier(self, timeout: float = 30.0, *, stop: bool = False) -> None:
         """Block until everything queued before this call is committed (or raise)."""
         b = Barrier()
-        self._q.put(("stop" if stop else "barrier", b))
+        self._items.append(("stop" if stop else "barrier", b))
+        self._wake.set()
         if not b.done.wait(timeout):
             raise TimeoutError(f"database writer did not flush within {timeout:.0f} s")
         if b.error is not None:
@@ -133,46 +136,40 @@ class Writer(threading.Thread):
             self._sessions.discard(session_id)
 
     # -- the thread ----------------------------------------------------------------
-    def run(self) -> None:  # noqa: C901 - one loop, kept together for clarity
+    def run(self) -> None:
+        """Wake every ``flush_interval`` (or when asked), drain the queue, write, beat."""
         next_beat = time.monotonic() + self.heartbeat_interval
         while True:
-            now = time.monotonic()
-            deadline = next_beat
-            if self._oldest is not None:
-                deadline = min(deadline, max(self._oldest + self.flush_interval, self._retry_at))
-            try:
-                item = self._q.get(timeout=max(0.0, deadline - now))
-            except queue.Empty:
-                item = None
+            wait = min(self.flush_interval, max(0.0, next_beat - time.monotonic()))
+            self._wake.wait(wait)
+            self._wake.clear()
             waiters: list[Barrier] = []
             stop: Barrier | None = None
-            while item is not None:
+            while True:
+                try:
+                    item = self._items.popleft()
+                except IndexError:
+                    break
                 kind = item[0]
                 if kind == "barrier":
                     waiters.append(item[1])
                 elif kind == "stop":
                     stop = item[1]
-                    break
                 else:
                     self._accept(item)
-                if self._buf.count() >= self.max_rows:
-                    self._flush(force=False)
-                try:
-                    item = self._q.get_nowait()
-                except queue.Empty:
-                    item = None
-            now = time.monotonic()
-            due = self._oldest is not None and now >= self._oldest + self.flush_interval
-            if waiters or stop is not None or due or self._buf.count() >= self.max_rows:
-                err = self._flush(force=bool(waiters) or stop is not None)
+                    if self._buf.count() >= self.max_rows:
+                        self._flush(force=False)
+            forced = bool(waiters) or stop is not None
+            if forced or self._buf.count():
+                err = self._flush(force=forced)
                 for w in [*waiters, *([stop] if stop else [])]:
                     w.error = err if err is not None else self.error
                     w.done.set()
             if stop is not None:
                 return
-            if now >= next_beat:
+            if time.monotonic() >= next_beat:
                 self._heartbeat()
-                next_beat = now + self.heartbeat_interval
+                next_beat = time.monotonic() + self.heartbeat_interval
 
     def _accept(self, item: tuple[Any, ...]) -> None:
         kind, payload = item
@@ -190,8 +187,6 @@ class Writer(threading.Thread):
             self._buf.probes.append(payload)
         else:  # pragma: no cover - a programming error inside the data layer
             raise ValueError(f"unknown writer item {kind!r}")
-        if self._oldest is None:
-            self._oldest = time.monotonic()
 
     def _flush(self, *, force: bool) -> BaseException | None:
         """Write all buffered rows in one transaction; returns the error a waiter sees."""
@@ -209,7 +204,6 @@ class Writer(threading.Thread):
                         self._write(conn, self._buf)
                 self.rows_written += self._buf.count()
                 self._buf = _Buffers()
-                self._oldest = None
                 self._failing_since = None
                 return None
             except Exception as exc:  # noqa: BLE001 - classified below
