@@ -182,6 +182,7 @@ class Recorder:
         heartbeat_interval: float = 2.0,
         stale_after: float = 10.0,
         min_free_bytes: int = MIN_FREE_BYTES,
+        fail_after: float = 120.0,
     ) -> None:
         if flush_interval <= 0 or flush_interval > 1.0:
             raise ValueError(
@@ -197,7 +198,10 @@ class Recorder:
         self._closed = False
         self.aborted_on_start = self.mark_dead_sessions()
         self._writer = Writer(
-            self.engine, flush_interval=flush_interval, heartbeat_interval=heartbeat_interval
+            self.engine,
+            flush_interval=flush_interval,
+            heartbeat_interval=heartbeat_interval,
+            fail_after=fail_after,
         )
         self._writer.start()
         atexit.register(self.close)
@@ -207,7 +211,11 @@ class Recorder:
         return self
 
     def __exit__(self, exc_type: Any, *_: Any) -> None:
-        self.close(abort_open=True)
+        try:
+            self.close(abort_open=True)
+        except RecordingError:
+            if exc_type is None:  # do not mask the exception that ended the block
+                raise
 
     def _raise_writer_error(self) -> None:
         err = self._writer.error
@@ -234,7 +242,7 @@ class Recorder:
             return
         try:
             self._writer.barrier(timeout)
-        except (DBAPIError, OSError) as exc:
+        except (DBAPIError, OSError, TimeoutError) as exc:
             raise RecordingError(
                 f"database {self.where}: recording failed: {describe_error(exc)}"
             ) from exc
@@ -245,19 +253,32 @@ class Recorder:
         return self._writer.rows_written
 
     def close(self, abort_open: bool = True) -> None:
-        """Flush, stop the writer, and mark sessions this recorder left open as aborted."""
+        """Flush, stop the writer, and mark sessions this recorder left open as aborted.
+
+        Raises :class:`RecordingError` (after cleaning up) if buffered rows could
+        not be written.
+        """
         if self._closed:
             return
         self._closed = True
         atexit.unregister(self.close)
+        failure: BaseException | None = None
         try:
             self._writer.barrier(60.0, stop=True)
-        finally:
-            self._writer.join(timeout=5.0)
-            if abort_open:
-                for sid in [s for s in self._sessions]:
+        except Exception as exc:  # noqa: BLE001 - reported below, after cleanup
+            failure = exc
+        self._writer.join(timeout=5.0)
+        if abort_open:
+            for sid in list(self._sessions):
+                try:
                     self._finish_session(sid, "aborted", reason="closed without end_session")
-            self.engine.dispose()
+                except Exception as exc:  # noqa: BLE001 - the database may be gone
+                    failure = failure or exc
+        self.engine.dispose()
+        if failure is not None:
+            raise RecordingError(
+                f"database {self.where}: recording failed: {describe_error(failure)}"
+            ) from failure
 
     def mark_dead_sessions(self) -> list[int]:
         """Mark sessions whose process died as aborted (see :mod:`data.lifecycle`)."""

@@ -55,6 +55,12 @@ MODEL_FRAME_COLUMNS = (
 )
 
 
+#: Pause between attempts to write after a transient error.
+RETRY_S = 0.25
+#: How long ``close()`` keeps retrying through a transient error before giving up.
+STOP_GRACE_S = 30.0
+
+
 @dataclass
 class Barrier:
     """A flush request; the caller waits on ``done`` and then looks at ``error``."""
@@ -84,7 +90,7 @@ class Writer(threading.Thread):
         flush_interval: float = 0.5,
         heartbeat_interval: float = 2.0,
         max_rows: int = 100_000,
-        fail_after: float = 10.0,
+        fail_after: float = 120.0,
     ) -> None:
         super().__init__(name="soclab-db-writer", daemon=True)
         self.engine = engine
@@ -93,6 +99,7 @@ class Writer(threading.Thread):
         self.max_rows = max_rows
         self.fail_after = fail_after
         self.error: BaseException | None = None
+        self.last_error: BaseException | None = None
         self.rows_written = 0
         self._items: deque[tuple[Any, ...]] = deque()
         self._wake = threading.Event()
@@ -137,14 +144,22 @@ class Writer(threading.Thread):
 
     # -- the thread ----------------------------------------------------------------
     def run(self) -> None:
-        """Wake every ``flush_interval`` (or when asked), drain the queue, write, beat."""
+        """Wake every ``flush_interval`` (or when asked), drain the queue, write, beat.
+
+        A barrier is answered once its rows are committed, or with the error when
+        writing has failed for good; through a transient failure it waits while
+        the rows are retried (a stop gives up after ``STOP_GRACE_S``).
+        """
         next_beat = time.monotonic() + self.heartbeat_interval
+        waiters: list[Barrier] = []
+        stop: Barrier | None = None
+        stop_since = 0.0
         while True:
             wait = min(self.flush_interval, max(0.0, next_beat - time.monotonic()))
+            if waiters or stop is not None:
+                wait = min(wait, RETRY_S)
             self._wake.wait(wait)
             self._wake.clear()
-            waiters: list[Barrier] = []
-            stop: Barrier | None = None
             while True:
                 try:
                     item = self._items.popleft()
@@ -154,19 +169,23 @@ class Writer(threading.Thread):
                 if kind == "barrier":
                     waiters.append(item[1])
                 elif kind == "stop":
-                    stop = item[1]
+                    stop, stop_since = item[1], time.monotonic()
                 else:
                     self._accept(item)
                     if self._buf.count() >= self.max_rows:
-                        self._flush(force=False)
+                        self._flush()
             forced = bool(waiters) or stop is not None
-            if forced or self._buf.count():
-                err = self._flush(force=forced)
+            err = self._flush(force=forced) if (forced or self._buf.count()) else None
+            done = err is None or self.error is not None
+            if stop is not None and time.monotonic() - stop_since > STOP_GRACE_S:
+                done = True
+            if done:
                 for w in [*waiters, *([stop] if stop else [])]:
-                    w.error = err if err is not None else self.error
+                    w.error = err
                     w.done.set()
-            if stop is not None:
-                return
+                waiters = []
+                if stop is not None:
+                    return
             if time.monotonic() >= next_beat:
                 self._heartbeat()
                 next_beat = time.monotonic() + self.heartbeat_interval
@@ -188,38 +207,36 @@ class Writer(threading.Thread):
         else:  # pragma: no cover - a programming error inside the data layer
             raise ValueError(f"unknown writer item {kind!r}")
 
-    def _flush(self, *, force: bool) -> BaseException | None:
-        """Write all buffered rows in one transaction; returns the error a waiter sees."""
+    def _flush(self, *, force: bool = False) -> BaseException | None:
+        """Write all buffered rows in one transaction; returns the error, if any.
+
+        A transient error keeps the rows for a retry (no sooner than ``RETRY_S``
+        unless forced); it becomes :attr:`error` once it has lasted ``fail_after``.
+        """
         if self._buf.count() == 0:
-            return None
+            return self.error
         if not force and time.monotonic() < self._retry_at:
             return None
-        attempts = 3 if force else 1
-        last: BaseException | None = None
-        for attempt in range(attempts):
-            try:
-                with self.engine.connect() as conn:
-                    conn.execution_options(sqlite_immediate=True)
-                    with conn.begin():
-                        self._write(conn, self._buf)
-                self.rows_written += self._buf.count()
-                self._buf = _Buffers()
-                self._failing_since = None
-                return None
-            except Exception as exc:  # noqa: BLE001 - classified below
-                if not _transient(exc):
-                    self.error = exc
-                    return exc
-                now = time.monotonic()
-                self._failing_since = self._failing_since or now
-                self._retry_at = now + 0.5
-                if now - self._failing_since >= self.fail_after:
-                    self.error = exc
-                    return exc
-                if attempt + 1 < attempts:
-                    time.sleep(0.2)
-                last = exc
-        return last if force else None
+        try:
+            with self.engine.connect() as conn:
+                conn.execution_options(sqlite_immediate=True)
+                with conn.begin():
+                    self._write(conn, self._buf)
+        except Exception as exc:  # noqa: BLE001 - classified below
+            now = time.monotonic()
+            self.last_error = exc
+            if not _transient(exc):
+                self.error = exc
+                return exc
+            self._failing_since = self._failing_since or now
+            self._retry_at = now + RETRY_S
+            if now - self._failing_since >= self.fail_after:
+                self.error = exc
+            return exc
+        self.rows_written += self._buf.count()
+        self._buf = _Buffers()
+        self._failing_since = None
+        return None
 
     def _write(self, conn: Connection, buf: _Buffers) -> None:
         if buf.frames:
@@ -283,10 +300,22 @@ def _rows(run_id: int, columns: Sequence[np.ndarray]) -> Iterable[tuple[Any, ...
     return zip(repeat(run_id), *(_column_values(c) for c in columns), strict=False)
 
 
+#: SQLSTATE classes worth retrying: connection lost (08), out of resources such as a
+#: full disk (53), server shutting down or restarting (57), serialisation/deadlock (40).
+_TRANSIENT_SQLSTATE = ("08", "40", "53", "57")
+_TRANSIENT_SQLITE = ("locked", "busy", "disk is full", "disk i/o error")
+
+
 def _transient(exc: BaseException) -> bool:
-    """Errors worth retrying: locks, lost connections, a full disk."""
+    """Errors worth retrying with the rows kept: locks, lost connections, a full disk."""
+    if not isinstance(exc, DBAPIError):
+        return isinstance(exc, OSError)
+    if exc.connection_invalidated:
+        return True
+    sqlstate = getattr(exc.orig, "sqlstate", None)
+    if sqlstate:
+        return str(sqlstate)[:2] in _TRANSIENT_SQLSTATE
     if isinstance(exc, OperationalError):
-        return True
-    if isinstance(exc, DBAPIError) and exc.connection_invalidated:
-        return True
+        text = str(exc.orig).lower()
+        return any(word in text for word in _TRANSIENT_SQLITE) or "connection" in text
     return False
