@@ -1,0 +1,18 @@
+"""soclab's data layer: one database schema for participants and models.
+
+Modules, one job each:
+
+* :mod:`data.schema` — SQLAlchemy typed models (SPEC §6);
+* :mod:`data.db` — which database (``--db`` / ``$SOCLAB_DB`` / ``data/soclab.sqlite``)
+  and connection settings (SQLite WAL, foreign keys, busy timeout; psycopg 3);
+* :mod:`data.migrate` and ``data/migrations`` — Alembic schema versions;
+* :mod:`data.preflight` — open a database or fail with one ``BadInput`` line;
+* :mod:`data.recorder` — the recording API used by the app and the model;
+* :mod:`data.writer` — the background thread that batches rows into the database;
+* :mod:`data.lifecycle` — dead-session detection and resume;
+* :mod:`data.read` — pandas DataFrames for analysis;
+* :mod:`data.export` — CSV/Parquet export and its loader;
+* :mod:`data.admin`, :mod:`data.cli` — ``soclab db init | upgrade | export``;
+* :mod:`data.bench` — recorder benchmark for ``soclab bench``;
+* :mod:`data.pgtest` — a throw-away PostgreSQL server for tests.
+"""

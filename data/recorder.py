@@ -44,7 +44,10 @@ calls and ``record_fit`` are synchronous: they happen between levels.
 
 Errors: construction (and :meth:`Recorder.check`) raise ``levels.errors.BadInput``
 for every database problem a user can cause, before anybody plays. A write that
-fails later in the background raises :class:`RecordingError` on the next call.
+fails later in the background is retried with the rows kept (lost connection,
+lock, full disk) for up to ``fail_after`` seconds; a write that fails for good
+raises :class:`RecordingError` on the next call, and ``close()`` saves rows it
+could not write to a rescue file (:mod:`data.rescue`) instead of dropping them.
 Misuse by calling code (ticks going backwards, unknown run ids) raises
 ``ValueError``.
 """
@@ -276,8 +279,18 @@ class Recorder:
                     failure = failure or exc
         self.engine.dispose()
         if failure is not None:
+            saved = ""
+            if self._writer.pending_rows():
+                from data import rescue
+
+                try:
+                    saved = (
+                        f"; unwritten rows saved to {rescue.dump(self._writer.buffers, self.where)}"
+                    )
+                except OSError as exc:
+                    saved = f"; unwritten rows LOST: {exc}"
             raise RecordingError(
-                f"database {self.where}: recording failed: {describe_error(failure)}"
+                f"database {self.where}: recording failed: {describe_error(failure)}{saved}"
             ) from failure
 
     def mark_dead_sessions(self) -> list[int]:

@@ -133,6 +133,19 @@ class Writer(threading.Thread):
         if b.error is not None:
             raise b.error
 
+    def pending_rows(self) -> int:
+        """Rows held but not yet committed (only meaningful once the thread stopped)."""
+        return self._buf.count() + sum(1 for i in self._items if i[0] not in ("barrier", "stop"))
+
+    @property
+    def buffers(self) -> _Buffers:
+        """The rows not yet committed, draining what is still queued (thread stopped)."""
+        while self._items:
+            item = self._items.popleft()
+            if item[0] not in ("barrier", "stop"):
+                self._accept(item)
+        return self._buf
+
     def watch_session(self, session_id: int) -> None:
         """Keep stamping this session's heartbeat."""
         with self._sessions_lock:

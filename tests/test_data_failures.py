@@ -78,3 +78,37 @@ def test_a_fatal_write_error_surfaces_on_the_next_call(db_url):
     with pytest.raises(RecordingError):
         rec.close()
     assert read.sessions(db_url)["status"].tolist() == ["aborted"]
+
+
+def test_rows_that_cannot_be_written_are_rescued_and_restored(sqlite_url, tmp_path, monkeypatch):
+    from data.rescue import restore
+    from data.schema import Base
+
+    monkeypatch.chdir(tmp_path)
+    rec = Recorder(sqlite_url)
+    sid = rec.start_session("P001", "human", "run", 1, level_order=["a"])
+    rid = rec.start_run(sid, "a", "h", 1, 0)
+    rec.record_frames(rid, tick=0, t=0.0, x=1.0, y=0.0, input=0, drift=0.0)
+    rec.flush()
+    engine = make_engine(parse_url(sqlite_url))
+    with engine.begin() as conn:
+        conn.execute(text("DROP TABLE frame"))
+    for tick in range(1, 50):
+        rec.record_frames(rid, tick=tick, t=tick / 60, x=1.0, y=float(tick), input=1, drift=2.0)
+    rec.record_event(rid, 3, "crash", payload={"obstacle": 2})
+    with pytest.raises(RecordingError, match="saved to") as info:
+        rec.close()
+    path = str(info.value).split("saved to ")[1]
+    assert path.startswith(str(tmp_path / "soclab-rescue"))
+
+    Base.metadata.tables["frame"].create(engine)  # the administrator repairs the database
+    engine.dispose()
+    assert restore(path, sqlite_url) == {
+        "frame": 49,
+        "model_frame": 0,
+        "event": 1,
+        "probe_response": 0,
+    }
+    frames = read.frames(rid, sqlite_url)
+    assert frames["tick"].tolist() == list(range(1, 50)) and (frames["drift"] == 2.0).all()
+    assert read.events(rid, sqlite_url)["payload"].tolist() == [{"obstacle": 2}]
