@@ -150,6 +150,14 @@ def _seed(value: Any, what: str) -> int:
     return seed
 
 
+def _text(value: Any, what: str, max_len: int) -> str:
+    """``value`` as text that fits its column on every backend (SQLite would not check)."""
+    text = str(value)
+    if not text or len(text) > max_len:
+        raise BadInput(f"{what} {text!r} must be 1-{max_len} characters")
+    return text
+
+
 def _finite(name: str, value: float) -> float:
     value = float(value)
     if not math.isfinite(value):
@@ -489,6 +497,8 @@ class Recorder:
         """
         self._raise_writer_error()
         sess = self._known_session(session_id)
+        level_id = _text(level_id, "level id", 64)
+        level_hash = _text(level_hash, "level hash", 64)
         seed = _seed(seed, "run seed")
         order = int(order)
         if order < 0:
@@ -568,8 +578,8 @@ class Recorder:
             rows.append(
                 {
                     "session_id": session_id,
-                    "level_id": str(spec["level_id"]),
-                    "level_hash": str(spec["level_hash"]),
+                    "level_id": _text(spec["level_id"], "level id", 64),
+                    "level_hash": _text(spec["level_hash"], "level hash", 64),
                     "seed": _seed(spec["seed"], "run seed"),
                     "order": int(spec["order"]),
                     "attempt": int(spec.get("attempt", 0)),
@@ -690,7 +700,7 @@ class Recorder:
                 run_id,
                 tick,
                 *(_opt_float(v) for v in floats),
-                None if strategy is None else str(strategy),
+                None if strategy is None else _text(strategy, "strategy", 16),
                 None if field_size is None else int(field_size),
             )
             st.last_model_tick = tick
@@ -740,7 +750,7 @@ class Recorder:
                     "session_id": sid,
                     "run_id": run_id,
                     "tick": None if tick is None else int(tick),
-                    "kind": str(kind)[:32],
+                    "kind": _text(kind, "event kind", 32),
                     "t_ns": None if t_ns is None else int(t_ns),
                     "payload": dict(payload) if payload is not None else None,
                 },
@@ -781,7 +791,7 @@ class Recorder:
                 {
                     "run_id": run_id,
                     "tick": int(tick),
-                    "probe": str(probe),
+                    "probe": _text(probe, "probe name", 64),
                     "question": str(question),
                     "scale": scale,
                     "rating": value,
@@ -831,8 +841,8 @@ class Recorder:
                 insert(Fit)
                 .values(
                     participant_id=pid,
-                    model_variant=model_variant,
-                    method=method,
+                    model_variant=_text(model_variant, "model variant", 32),
+                    method=_text(method, "fit method", 64),
                     params=dict(params),
                     uncertainty=dict(uncertainty) if uncertainty is not None else None,
                     objective=_opt_float(objective),
@@ -899,6 +909,7 @@ def _strategy_col(strategy: Any, n: int) -> np.ndarray:
     if len(values) != n:
         raise ValueError(f"strategy column has {len(values)} values, expected {n}")
     out[:] = [
-        None if v is None or (isinstance(v, float) and math.isnan(v)) else str(v) for v in values
+        None if v is None or (isinstance(v, float) and math.isnan(v)) else _text(v, "strategy", 16)
+        for v in values
     ]
     return out

@@ -279,6 +279,12 @@ def test_misuse_is_refused(sqlite_url):
             rec.record_probe(rid, tick=1, probe="p", question="q", scale="1-7", rating=9)
         with pytest.raises(ValueError, match="not started"):
             rec.record_frames(rid + 100, tick=1, t=0.0, x=0.0, y=0.0, input=0, drift=0.0)
+        with pytest.raises(BadInput, match="level hash"):
+            rec.start_run(sid, LEVELS[1], "sha256:" + "0" * 64, 1, 1)  # too long for its column
+        with pytest.raises(BadInput, match="strategy"):
+            rec.record_model_frames(rid, tick=np.arange(2), strategy=["aO", "x" * 17])
+        with pytest.raises(BadInput, match="event kind"):
+            rec.record_event(rid, 1, "k" * 33)
         rec.end_run(rid)
         with pytest.raises(ValueError, match="ended"):
             rec.record_frames(rid, tick=8, t=0.0, x=0.0, y=0.0, input=0, drift=0.0)
