@@ -133,7 +133,14 @@ def downgrade(engine: Engine, revision: str = "base") -> tuple[str | None, str |
     return _migrate(engine, revision, up=False)
 
 
-def _migrate(engine: Engine, revision: str, *, up: bool) -> tuple[str | None, str | None]:
+def _migrate(
+    engine: Engine, revision: str, *, up: bool, only_if_empty: bool = False
+) -> tuple[str | None, str | None]:
+    """Run Alembic under the migration lock; the state is read again once locked.
+
+    ``only_if_empty``: build an empty database, but refuse (``BadInput``) to touch
+    one at an older revision (recording never upgrades behind the user's back).
+    """
     where = display_url(engine.url)
     try:
         with engine.connect() as conn:
@@ -142,6 +149,14 @@ def _migrate(engine: Engine, revision: str, *, up: bool) -> tuple[str | None, st
                 take_lock(conn)
                 state = schema_state(conn)
                 check_state(state, where)
+                if only_if_empty and not state.empty:
+                    if not state.up_to_date:
+                        raise BadInput(
+                            f"database {where} is at schema revision {state.current}, older "
+                            f"than this soclab (head {state.head}); run "
+                            f"`soclab db upgrade --db {where}` first"
+                        )
+                    return state.current, state.current  # another station built it
                 cfg = alembic_config()
                 cfg.attributes["connection"] = conn
                 if up:
@@ -162,7 +177,9 @@ def ensure_schema(engine: Engine, *, upgrade_empty: bool = True) -> SchemaState:
     """Check the schema version before recording; build it in an empty database.
 
     A database at an older revision is not upgraded behind the user's back (other
-    stations may still run the old soclab): ``soclab db upgrade`` does that.
+    stations may still run the old soclab): ``soclab db upgrade`` does that. The
+    common case (up to date) takes no lock; anything else is decided under the
+    migration lock, because another station may be building the schema right now.
     """
     where = display_url(engine.url)
     try:
@@ -173,16 +190,16 @@ def ensure_schema(engine: Engine, *, upgrade_empty: bool = True) -> SchemaState:
         if _is_db_error(exc):
             raise BadInput(f"database {where}: {describe_error(exc)}") from None
         raise
-    check_state(state, where)
-    if state.empty and upgrade_empty:
-        upgrade(engine)
-        return SchemaState(current=head_revision(), head=state.head, foreign_tables=())
-    if not state.empty and not state.up_to_date:
-        raise BadInput(
-            f"database {where} is at schema revision {state.current}, older than this soclab "
-            f"(head {state.head}); run `soclab db upgrade --db {where}` first"
-        )
-    return state
+    if state.up_to_date:
+        return state
+    if state.current is not None:
+        check_state(state, where)  # a newer revision: refuse without waiting for a lock
+    if not upgrade_empty:
+        check_state(state, where)
+        if state.empty:
+            raise BadInput(f"database {where} has no soclab schema (run `soclab db init`)")
+    _migrate(engine, "head", up=True, only_if_empty=True)
+    return SchemaState(current=head_revision(), head=state.head, foreign_tables=())
 
 
 def _is_db_error(exc: BaseException) -> bool:

@@ -55,18 +55,19 @@ Misuse by calling code (ticks going backwards, unknown run ids) raises
 from __future__ import annotations
 
 import atexit
+import contextlib
 import math
 import os
 import re
 import socket
 import threading
 import uuid
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, insert, select, update
+from sqlalchemy import Connection, func, insert, select, update
 from sqlalchemy.exc import DBAPIError, IntegrityError
 
 from data import lifecycle
@@ -241,6 +242,15 @@ class Recorder:
         conn.execution_options(sqlite_immediate=True)
         return conn
 
+    @contextlib.contextmanager
+    def _tx(self) -> Iterator[Connection]:
+        """One write transaction; driver errors become :class:`RecordingError`."""
+        try:
+            with self._lock, self._sync() as conn, conn.begin():
+                yield conn
+        except DBAPIError as exc:
+            raise RecordingError(f"database {self.where}: {describe_error(exc)}") from exc
+
     def check(self) -> None:
         """Re-check schema version and writability now (``BadInput`` on a problem)."""
         ensure_schema(self.engine, upgrade_empty=False)
@@ -303,7 +313,7 @@ class Recorder:
 
     def mark_dead_sessions(self) -> list[int]:
         """Mark sessions whose process died as aborted (see :mod:`data.lifecycle`)."""
-        with self._sync() as conn, conn.begin():
+        with self._tx() as conn:
             return lifecycle.mark_dead_sessions(
                 conn, station=self.station, stale_after=self.stale_after
             )
@@ -369,7 +379,7 @@ class Recorder:
             "model_params": dict(model_params) if model_params is not None else None,
             "summaries_only": bool(summaries_only),
         }
-        with self._lock, self._sync() as conn, conn.begin():
+        with self._tx() as conn:
             pid = self._participant_id(conn, code, kind)
             if kind == "human":
                 self._refuse_parallel_session(conn, pid, code)
@@ -420,7 +430,7 @@ class Recorder:
 
     def _finish_session(self, session_id: int, status: str, reason: str | None = None) -> None:
         now = utcnow()
-        with self._lock, self._sync() as conn, conn.begin():
+        with self._tx() as conn:
             conn.execute(
                 update(Run)
                 .where(Run.session_id == session_id, Run.status == "running")
@@ -462,7 +472,7 @@ class Recorder:
     def resume_session(self, session_id: int) -> ResumeInfo:
         """Continue recording into an aborted participant session; returns where to go on."""
         self._raise_writer_error()
-        with self._lock, self._sync() as conn, conn.begin():
+        with self._tx() as conn:
             row = conn.execute(
                 select(Session.status, Session.summaries_only, Participant.code, Participant.kind)
                 .join(Participant, Participant.id == Session.participant_id)
@@ -509,7 +519,7 @@ class Recorder:
                     f"run order {order} of session {session_id} is level "
                     f"{sess.level_order[order]!r} in the session's level order, not {level_id!r}"
                 )
-        with self._lock, self._sync() as conn, conn.begin():
+        with self._tx() as conn:
             prior = conn.execute(
                 select(Run.attempt, Run.level_id, Run.seed)
                 .where(Run.session_id == session_id, Run.order == order)
@@ -554,7 +564,7 @@ class Recorder:
         if not st.summaries_only:
             summ.setdefault("n_frames", st.n_frames)
             summ.setdefault("n_model_frames", st.n_model_frames)
-        with self._lock, self._sync() as conn, conn.begin():
+        with self._tx() as conn:
             conn.execute(
                 update(Run)
                 .where(Run.id == run_id)
@@ -591,7 +601,7 @@ class Recorder:
             )
         if not rows:
             return []
-        with self._lock, self._sync() as conn, conn.begin():
+        with self._tx() as conn:
             try:
                 result = conn.execute(
                     insert(Run).returning(Run.id, sort_by_parameter_order=True), rows
@@ -831,7 +841,7 @@ class Recorder:
     ) -> int:
         """Store a per-participant fit (SPEC §7) for an existing participant; returns its id."""
         code = validate_participant_code(participant_code)
-        with self._lock, self._sync() as conn, conn.begin():
+        with self._tx() as conn:
             pid = conn.execute(
                 select(Participant.id).where(Participant.code == code)
             ).scalar_one_or_none()

@@ -108,7 +108,6 @@ class Writer(threading.Thread):
         self._retry_at = 0.0
         self._sessions: set[int] = set()
         self._sessions_lock = threading.Lock()
-        self._pg = engine.dialect.name == "postgresql"
 
     # -- called from the recording thread ------------------------------------------
     def put(self, item: tuple[Any, ...]) -> None:
@@ -157,6 +156,36 @@ class Writer(threading.Thread):
 
     # -- the thread ----------------------------------------------------------------
     def run(self) -> None:
+        """The thread's body: the write loop; if it ever breaks, fail loudly, not silently."""
+        try:
+            self._loop()
+        except BaseException as exc:  # noqa: BLE001 - recorded, then reported to every caller
+            self.error = self.error or exc
+            self._answer_until_stopped()
+
+    def _answer_until_stopped(self) -> None:
+        """After a crash: answer every barrier with the error until told to stop.
+
+        Data rows stay queued, so that ``close()`` can still rescue them.
+        """
+        while True:
+            self._wake.wait(RETRY_S)
+            self._wake.clear()
+            kept: list[tuple[Any, ...]] = []
+            stopped = False
+            while self._items:
+                item = self._items.popleft()
+                if item[0] in ("barrier", "stop"):
+                    item[1].error = self.error
+                    item[1].done.set()
+                    stopped = stopped or item[0] == "stop"
+                else:
+                    kept.append(item)
+            self._items.extendleft(reversed(kept))
+            if stopped:
+                return
+
+    def _loop(self) -> None:
         """Wake every ``flush_interval`` (or when asked), drain the queue, write, beat.
 
         A barrier is answered once its rows are committed, or with the error when
