@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -109,6 +110,9 @@ class App:
     # ------------------------------------------------------------ window
     def open(self, title: str) -> dict[str, Any]:
         """Open the window and measure the display's refresh; returns display info."""
+        # The window's X11 class is "soclab", so lab scripts (and our Xvfb test) find it
+        # with `xdotool search --class soclab`.
+        os.environ["SDL_VIDEO_X11_WMCLASS"] = "soclab"  # pygame sets argv[0] on import
         pygame.display.init()
         pygame.font.init()
         size = (800, 600)

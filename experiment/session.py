@@ -130,7 +130,7 @@ def run_session(opts: PlayOptions) -> int:
         auto_screenshots=opts.auto_screenshots,
     )
     app = App(cfg, agent, rec, texts)
-    title = "soclab" + (" — PILOT" if opts.pilot else "")
+    title = "soclab" + (" - PILOT" if opts.pilot else "")
     display = app.open(title)
     kind = "model" if opts.agent == "model" else "human"
     try:

@@ -1,0 +1,355 @@
+"""The participant app end to end: bot sessions headless, kill and resume, bad input, real window."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from data import read
+from experiment.plan import level_order, participant_number
+
+REPO = Path(__file__).resolve().parents[1]
+
+LEVEL = """
+[level]
+id = "{id}"
+length = {length}
+[walls]
+left = [[250, 0], [250, {length}]]
+right = [[550, 0], [550, {length}]]
+[[obstacles]]
+x = 400
+y = {oy}
+r = 25
+[[drift]]
+y0 = 300
+y1 = {dy1}
+direction = "right"
+strength = 30
+marker = "{marker}"
+[[probes]]
+y = 500
+"""
+
+
+def write_levels(tmp: Path, n: int, length: int = 900) -> list[str]:
+    paths = []
+    for i in range(n):
+        p = tmp / f"lv{i}.toml"
+        marker = "yellow" if i % 2 == 0 else "none"
+        p.write_text(
+            LEVEL.format(
+                id=f"short_{i}", length=length, oy=length - 300, dy1=length - 100, marker=marker
+            )
+        )
+        paths.append(str(p))
+    return paths
+
+
+def env() -> dict[str, str]:
+    e = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
+    e.pop("DISPLAY", None)
+    return e
+
+
+def play(db: str, code: str, levels: list[str], *extra: str, **kw) -> subprocess.CompletedProcess:
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiment.cli",
+        "--db",
+        db,
+        "play",
+        "--participant",
+        code,
+        "--pilot",
+        "--agent",
+        "bot",
+        "--levels",
+        ",".join(levels),
+        "--no-practice",
+        "--break-seconds",
+        "0",
+        *extra,
+    ]
+    return subprocess.run(
+        cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120, **kw
+    )
+
+
+@pytest.mark.slow
+def test_bot_session_over_two_levels_is_recorded_completely(tmp_path):
+    db = f"sqlite:///{tmp_path / 'app.sqlite'}"
+    levels = write_levels(tmp_path, 2)
+    proc = play(db, "P007", levels)
+    assert proc.returncode == 0, proc.stderr
+    sess = read.sessions(db)
+    assert list(sess["status"]) == ["completed"] and list(sess["mode"]) == ["pilot"]
+    cell, order = level_order(["short_0", "short_1"], participant_number("P007"))
+    assert (
+        sess.iloc[0]["counterbalancing_cell"] == cell and list(sess.iloc[0]["level_order"]) == order
+    )
+    assert sess.iloc[0]["display"]["refresh_hz"] > 0
+    runs = read.runs(db)
+    assert list(runs["level_id"]) == order and set(runs["status"]) == {"completed"}
+    for _, run in runs.iterrows():
+        frames = read.frames(int(run["id"]), db=db)
+        assert len(frames) == run["summary"]["ticks"] > 250
+        assert list(frames["tick"]) == list(range(1, len(frames) + 1))  # no tick lost
+        assert {"dropped_frames", "frame_intervals_ms"} <= set(run["summary"])
+        assert len(run["summary"]["frame_intervals_ms"]) == run["summary"]["frames"]
+        ev = read.events(db=db)
+        ev = ev[ev["run_id"] == run["id"]]
+        keys = ev[ev["kind"].isin(["key_down", "key_up"])]
+        assert len(keys) >= 2 and keys["t_ns"].notna().all()
+        # Steering in the frames comes from those key events.
+        assert (frames["input"] != 0).any()
+        probes = read.probes(db=db)
+        probes = probes[probes["run_id"] == run["id"]]
+        assert list(probes["probe"]) == ["soc", "level_end"]
+        assert probes["rating"].between(1, 7).all() and (probes["rt_ms"] > 0).all()
+
+
+@pytest.mark.slow
+def test_kill_mid_level_then_resume_at_the_unfinished_level(tmp_path):
+    db = f"sqlite:///{tmp_path / 'kill.sqlite'}"
+    levels = write_levels(tmp_path, 3, length=1500)
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiment.cli",
+        "--db",
+        db,
+        "play",
+        "--participant",
+        "P011",
+        "--pilot",
+        "--agent",
+        "bot",
+        "--levels",
+        ",".join(levels),
+        "--no-practice",
+        "--break-seconds",
+        "0",
+    ]
+    proc = subprocess.Popen(
+        cmd, cwd=REPO, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        deadline = time.monotonic() + 90
+        seen_tick = 0
+        while time.monotonic() < deadline:
+            time.sleep(0.3)
+            try:
+                runs = read.runs(db)
+            except Exception:
+                continue
+            if len(runs) >= 2 and runs.iloc[0]["status"] == "completed":
+                second = int(runs.iloc[1]["id"])
+                frames = read.frames(second, db=db)
+                if len(frames) > 120:
+                    seen_tick = int(frames["tick"].max())
+                    break
+        assert seen_tick, "the session did not reach its second level"
+        time.sleep(1.5)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    read.dispose()
+    frames = read.frames(second, db=db)
+    # Everything up to at most 1 s before the kill is there: the tick seen 1.5 s before it, and more.
+    assert frames["tick"].max() >= seen_tick + 20
+    assert list(frames["tick"]) == list(range(1, len(frames) + 1))
+    first = read.runs(db).iloc[0]
+    assert len(read.frames(int(first["id"]), db=db)) == first["summary"]["ticks"]
+
+    # The next start marks the dead session aborted and resumes at the second level.
+    proc = play(db, "P011", levels)
+    assert proc.returncode == 0, proc.stderr
+    read.dispose()
+    sess = read.sessions(db)
+    assert len(sess) == 1 and sess.iloc[0]["status"] == "completed"
+    ev = read.events(db=db)
+    assert (ev["kind"].str.contains("abort")).any() or (ev["kind"].str.contains("resum")).any()
+    runs = read.runs(db)
+    by_order = runs.groupby("order")
+    assert len(by_order.get_group(0)) == 1  # the finished level is not played again
+    again = by_order.get_group(1)
+    assert (
+        len(again) == 2
+        and again["seed"].nunique() == 1
+        and list(again["status"]) == ["aborted", "completed"]
+    )
+    assert runs[runs["order"] == 2]["status"].tolist() == ["completed"]
+
+
+@pytest.mark.parametrize(
+    ("args", "expect"),
+    [
+        (["--participant", "P001", "--levels", "zz_unknown"], "level 'zz_unknown'"),
+        (["--participant", "Hans Müller"], "--participant 'Hans Müller'"),
+        (
+            ["--db", "postgresql+psycopg://nobody@127.0.0.1:1/none", "--participant", "P001"],
+            "127.0.0.1",
+        ),
+    ],
+)
+def test_bad_input_one_line_exit_2_before_any_window(tmp_path, args, expect):
+    if "--db" not in args:
+        args = ["--db", f"sqlite:///{tmp_path / 'x.sqlite'}", *args]
+    db_at = args.index("--db")
+    db_args, rest = args[db_at : db_at + 2], args[:db_at] + args[db_at + 2 :]
+    cmd = [sys.executable, "-m", "experiment.cli", *db_args, "play", "--agent", "bot", *rest]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_completed_code_is_refused(tmp_path):
+    db = f"sqlite:///{tmp_path / 'done.sqlite'}"
+    levels = write_levels(tmp_path, 1, length=500)
+    assert play(db, "P020", levels).returncode == 0
+    again = play(db, "P020", levels)
+    assert again.returncode == 2 and "already completed" in again.stderr
+
+
+def _xvfb_display():
+    if shutil.which("xdotool") is None or (
+        shutil.which("Xvfb") is None and not os.environ.get("SOCLAB_TEST_DISPLAY")
+    ):
+        pytest.skip(
+            "Xvfb and xdotool are needed for the real-window test (apt-get install xvfb xdotool)"
+        )
+    if os.environ.get("SOCLAB_TEST_DISPLAY"):
+        return os.environ["SOCLAB_TEST_DISPLAY"], None
+    display = ":93"
+    server = subprocess.Popen(
+        ["Xvfb", display, "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(1.0)
+    return display, server
+
+
+def wait_for(cond, timeout: float = 20.0) -> None:
+    """Poll the database (flushed twice a second) until ``cond`` holds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if cond():
+                return
+        except (KeyError, IndexError, ValueError):
+            pass
+        time.sleep(0.2)
+    raise AssertionError("timed out waiting for the app")
+
+
+def wait_for_event(db: str, probe: str) -> None:
+    def shown() -> bool:
+        ev = read.events(db=db)
+        ev = ev[ev["kind"] == "probe_shown"]
+        return any(p.get("probe") == probe for p in ev["payload"])
+
+    wait_for(shown)
+
+
+@pytest.mark.xvfb
+@pytest.mark.slow
+def test_real_window_with_xdotool_keys(tmp_path):
+    display, server = _xvfb_display()
+    db = f"sqlite:///{tmp_path / 'x.sqlite'}"
+    levels = write_levels(tmp_path, 1)
+    shots = tmp_path / "shots"
+    e = dict(os.environ, DISPLAY=display, SDL_AUDIODRIVER="dummy")
+    e.pop("SDL_VIDEODRIVER", None)
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiment.cli",
+        "--db",
+        db,
+        "play",
+        "--participant",
+        "X01",
+        "--pilot",
+        "--levels",
+        levels[0],
+        "--no-practice",
+        "--break-seconds",
+        "0",
+        "--screenshot-dir",
+        str(shots),
+    ]
+    app = subprocess.Popen(
+        cmd, cwd=REPO, env=e, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+
+    def key(*a: str, wait: float = 0.4) -> None:
+        subprocess.run(["xdotool", *a], env=e, check=True)
+        time.sleep(wait)
+
+    try:
+        found = subprocess.run(
+            ["xdotool", "search", "--sync", "--class", "soclab"],
+            env=e,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+        assert found.stdout.strip(), "no soclab window appeared"
+        time.sleep(0.8)
+        key("key", "y")  # consent
+        key("key", "space")  # instructions
+        key("keydown", "Right", wait=0.7)
+        key("key", "F12", wait=0.1)  # screenshot of gameplay
+        key("keyup", "Right", wait=0.3)
+        key("keydown", "Left", wait=0.5)
+        key("keyup", "Left", wait=0.2)
+        wait_for_event(db, "soc")  # the probe at y=500
+        key("key", "F12")  # screenshot of the probe
+        key("key", "Right")
+        key("key", "Return", wait=0.2)
+        wait_for_event(db, "level_end")
+        key("key", "Return", wait=0.2)
+        wait_for(lambda: read.sessions(db).iloc[0]["status"] == "completed")
+        key("key", "space", wait=1.2)  # the end screen accepts keys after 1 s
+        key("key", "space", wait=0.2)
+        out, err = app.communicate(timeout=20)
+    finally:
+        if app.poll() is None:
+            app.kill()
+        if server is not None:
+            server.terminate()
+    assert app.returncode == 0, err
+    ev = read.events(db=db)
+    keys = ev[ev["kind"].isin(["key_down", "key_up"])]
+    sent = [(k, p["key"]) for k, p in zip(keys["kind"], keys["payload"], strict=True)]
+    assert sent[:4] == [
+        ("key_down", "right"),
+        ("key_up", "right"),
+        ("key_down", "left"),
+        ("key_up", "left"),
+    ]
+    assert not any(p["injected"] for p in keys["payload"])
+    frames = read.frames(int(read.runs(db).iloc[0]["id"]), db=db)
+    right = frames[frames["input"] == 1]
+    left = frames[frames["input"] == -1]
+    assert (
+        25 <= len(right) <= 70 and 15 <= len(left) <= 50
+    )  # ~0.8 s and ~0.5 s of held keys at 60 Hz
+    assert right["tick"].max() < left["tick"].min()
+    probe = read.probes(db=db)
+    assert probe.iloc[0]["rating"] == 5.0  # one step right of the middle
+    pngs = sorted(shots.glob("*.png"))
+    assert len(pngs) == 2
