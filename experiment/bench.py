@@ -21,7 +21,8 @@ BENCHES = (
     ("data.bench", "bench_recorder"),
     ("model.bench", "bench_model"),
     ("experiment.app_bench", "bench_app"),
-    ("analysis.bench", "bench_analysis"),
+    ("analysis.paper_bench", "bench_paper"),
+    ("analysis.fit_bench", "bench_fit"),
 )
 
 
@@ -71,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--only",
         default=None,
-        help="comma-separated bench names (engine, recorder, model, app, analysis)",
+        help="comma-separated bench names (engine, recorder, model, app, paper, fit)",
     )
     p.set_defaults(func=cmd_bench)
 
