@@ -36,8 +36,19 @@ from sqlalchemy import (
 )
 from sqlalchemy.sql.type_api import TypeEngine
 
+from data.db import parse_url, resolve_url
 from data.preflight import open_for_reading
-from data.schema import Base, Event, Frame, ModelFrame, Participant, ProbeResponse, Run, Session
+from data.schema import (
+    Base,
+    Event,
+    Fit,
+    Frame,
+    ModelFrame,
+    Participant,
+    ProbeResponse,
+    Run,
+    Session,
+)
 
 _engines: dict[str, Engine] = {}
 _engines_lock = threading.Lock()
@@ -47,8 +58,6 @@ def engine_for(db: str | Engine | None = None) -> Engine:
     """An engine for reading ``db`` (cached per URL for the life of the process)."""
     if isinstance(db, Engine):
         return db
-    from data.db import parse_url, resolve_url
-
     key = parse_url(resolve_url(db)).render_as_string(hide_password=False)
     with _engines_lock:
         engine = _engines.get(key)
@@ -226,8 +235,6 @@ def probes(
 
 def fits(db: str | Engine | None = None) -> pd.DataFrame:
     """Model fits, with ``participant_code``."""
-    from data.schema import Fit
-
     stmt = (
         select(*Fit.__table__.columns, Participant.code.label("participant_code"))
         .join(Participant, Participant.id == Fit.participant_id)
