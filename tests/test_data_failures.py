@@ -57,7 +57,8 @@ def test_killed_server_connections_lose_no_rows(pg_url):
     assert len(read.events(rid, pg_url)) == 600
 
 
-def test_a_fatal_write_error_surfaces_on_the_next_call(db_url):
+def test_a_fatal_write_error_surfaces_on_the_next_call(db_url, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # close() writes a rescue file here
     rec = Recorder(db_url)
     sid = rec.start_session("M1", "model", "sim", 1)
     rid = rec.start_run(sid, "a", "h", 1, 0)
@@ -75,8 +76,9 @@ def test_a_fatal_write_error_surfaces_on_the_next_call(db_url):
             rec.record_model_frames(rid, tick=tick, ll_soc=0.0)
             tick += 1
             time.sleep(0.05)
-    with pytest.raises(RecordingError):
+    with pytest.raises(RecordingError, match="saved to"):
         rec.close()
+    assert len(list((tmp_path / "soclab-rescue").glob("rescue-*.json"))) == 1
     assert read.sessions(db_url)["status"].tolist() == ["aborted"]
 
 
