@@ -173,6 +173,13 @@ class Engine:
         self._advance_pieces()
         self._next_probe = np.searchsorted(self._probe_y, lv.start_y, side="left")
         self._next_probe = np.full(self.n, self._next_probe, dtype=np.int64)
+        # y of each ship's next probe (inf when none is left), for a one-compare check.
+        self._probe_y_inf = np.append(self._probe_y, np.inf)
+        self._next_probe_y = self._probe_y_inf[self._next_probe]
+        self._no_probe = np.full(self.n, -1, dtype=np.int64)
+        self._no_probe.setflags(write=False)
+        self._all_false = np.zeros(self.n, dtype=bool)
+        self._all_false.setflags(write=False)
         self.zone = self._zone_of_piece()
         return self.observe()
 
@@ -244,26 +251,34 @@ class Engine:
         u = np.asarray(action, dtype=np.int64)
         if u.ndim == 0:
             u = np.full(self.n, int(u), dtype=np.int64)
-        if u.shape != (self.n,) or np.any(np.abs(u) > 1):
+        if u.shape != (self.n,) or u.min() < -1 or u.max() > 1:
             raise ValueError(f"action must be {self.n} values in {{-1, 0, 1}}")
+        # Ships that have finished stand still; while none has (the usual case) the
+        # masks are skipped, which matters for small batches.
+        all_active = not self.done.any()
         active = ~self.done
-        u = np.where(active, u, 0)
-
         drift = self._flat_values[self._row_base + self._piece]
-        drift = np.where(active, drift, 0.0)
+        if not all_active:
+            u = np.where(active, u, 0)
+            drift = np.where(active, drift, 0.0)
         steer = u * lv.steer_speed
         if self.use_input_noise and self._noise_y.size:
             k = np.searchsorted(self._noise_y, self.y, side="right") - 1
             steer = steer * np.where(k >= 0, self._noise_m[np.maximum(k, 0)], 1.0)
         self.x = self.x + (steer + drift) * self.dt
-        self.y = np.where(active, self.y + lv.descent_speed * self.dt, self.y)
+        if all_active:
+            self.y = self.y + lv.descent_speed * self.dt
+        else:
+            self.y = np.where(active, self.y + lv.descent_speed * self.dt, self.y)
         self.tick += 1
 
         suspended = self.y < self.suspended_until
-        check = active & ~suspended
         hit = rect_hits_walls(self.left, self.right, self.x, self.y, self.half_w, self.half_h)
-        hit |= self.obstacles.hits_rect(self.x, self.y, self.half_w, self.half_h)
-        crashed = hit & check
+        if self.obstacles.n:
+            hit |= self.obstacles.hits_rect(self.x, self.y, self.half_w, self.half_h)
+        crashed = hit & ~suspended
+        if not all_active:
+            crashed &= active
         if crashed.any():
             middle = 0.5 * (self.left.x_at(self.y) + self.right.x_at(self.y))
             self.x = np.where(crashed, middle, self.x)
@@ -273,20 +288,26 @@ class Engine:
             self.crashes = self.crashes + crashed
             suspended = suspended | crashed
 
-        probe = np.full(self.n, -1, dtype=np.int64)
+        probe = self._no_probe
         if self._probe_y.size:
-            nxt = np.minimum(self._next_probe, self._probe_y.size - 1)
-            due = active & (self._next_probe < self._probe_y.size) & (self.y >= self._probe_y[nxt])
-            probe = np.where(due, self._next_probe, -1)
-            self._next_probe = self._next_probe + due
+            due = self.y >= self._next_probe_y
+            if not all_active:
+                due &= active
+            if due.any():
+                probe = np.where(due, self._next_probe, -1)
+                self._next_probe = self._next_probe + due
+                self._next_probe_y = self._probe_y_inf[self._next_probe]
 
         self._advance_pieces()
         zone = self._zone_of_piece()
-        zone_changed = (zone != self.zone) & active
+        zone_changed = zone != self.zone
         self.zone = zone
-
-        terminated = active & (self.y >= lv.length)
-        truncated = active & ~terminated & (self.tick * self.dt >= lv.time_limit)
+        terminated = self.y >= lv.length
+        truncated = ~terminated if self.tick * self.dt >= lv.time_limit else self._all_false
+        if not all_active:
+            zone_changed &= active
+            terminated &= active
+            truncated = truncated & active
         self.done = self.done | terminated | truncated
         return StepResult(
             tick=self.tick,

@@ -15,6 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
+try:  # the compiled kernel behind np.interp, without its Python-level argument checks
+    from numpy._core._multiarray_umath import interp as _interp
+except ImportError:  # pragma: no cover - older numpy
+    _interp = np.interp
+
 
 class WallProfile:
     """One wall polyline with vectorised x(y) and extreme-over-span queries."""
@@ -32,14 +37,17 @@ class WallProfile:
 
     def x_at(self, y: np.ndarray) -> np.ndarray:
         """x of the wall at y; on a horizontal step, the value below the step."""
-        return np.interp(y, self.ys, self.xs)
+        return _interp(y, self.ys, self.xs)
 
     def extreme_over(self, y0: np.ndarray, y1: np.ndarray, take_max: bool) -> np.ndarray:
         """max (or min) of the wall's x over each closed span [y0, y1]."""
         pick = np.maximum if take_max else np.minimum
         out = pick(self.x_at(y0), self.x_at(y1))
         # Vertices inside the closed span, including both points of a horizontal step.
-        i = np.searchsorted(self.ys, y0, side="left")
+        i = self.ys.searchsorted(y0, side="left")
+        inside_any = self.ys.searchsorted(y1, side="right") > i
+        if not inside_any.any():  # the common case: no vertex within any hull span
+            return out
         for k in range(self._span_vertices):
             j = i + k
             inside = j < self.n
