@@ -1,0 +1,290 @@
+"""The shared measures (SPEC §5): strategy-change detector, SoC around changes, crashes.
+
+Hand-made inputs first (what counts and what does not), then the same functions on
+a human-like recorded run (the scripted bot, through the Recorder and
+``data.read``) and on a recorded model run.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.measures import (
+    DT,
+    count_strategy_changes,
+    crashes,
+    mean_soc_around_changes,
+    measures_by_run,
+    run_measures,
+    soc_around_changes,
+    step_directions,
+    strategy_change_mask,
+    strategy_changes,
+    strategy_changes_batch,
+)
+from levels.errors import BadInput
+
+REPO = Path(__file__).resolve().parents[1]
+STEP = 3  # ticks per 50 ms step at 60 Hz
+
+
+def seq(*parts: tuple[int, int]) -> np.ndarray:
+    """Input per tick from (value, number of 50 ms steps) pairs."""
+    return np.concatenate([np.full(n * STEP, v, dtype=np.int8) for v, n in parts])
+
+
+# ------------------------------------------------------------- hand-made inputs
+def test_reversal_held_six_steps_counts_at_its_onset():
+    u = seq((0, 10), (1, 8), (-1, 6), (0, 4))
+    times = strategy_changes(u)
+    # first held run (right) at step 10, the reversal (left) at step 18
+    np.testing.assert_allclose(times, [10 * 0.05, 18 * 0.05])
+    np.testing.assert_allclose(strategy_changes(u, count_first=False), [18 * 0.05])
+
+
+def test_reversal_held_five_steps_does_not_count():
+    u = seq((0, 10), (1, 8), (-1, 5), (0, 10))
+    np.testing.assert_allclose(strategy_changes(u), [0.5])
+    assert strategy_changes(u, count_first=False).size == 0
+    # ... and with a minimum hold of 5 it would
+    assert strategy_changes(u, min_hold=5).size == 2
+
+
+def test_reversal_cut_short_by_the_end_of_the_run_does_not_count():
+    u = seq((0, 2), (1, 7), (-1, 5))
+    assert strategy_changes(u).size == 1
+
+
+def test_jitter_is_not_a_strategy_change():
+    ticks = 600
+    per_tick = np.where(np.arange(ticks) % 2 == 0, 1, -1)  # alternate every tick
+    per_step = np.repeat(np.where(np.arange(ticks // STEP) % 2 == 0, 1, -1), STEP)
+    rng = np.random.default_rng(5)
+    # random bursts of 1-4 steps, alternating direction: never held for 6 steps
+    bursts = np.concatenate([np.full(STEP * int(rng.integers(1, 5)), (-1) ** i) for i in range(80)])
+    for u in (per_tick, per_step, bursts):
+        assert strategy_changes(u).size == 0
+    # pulsing 1 tick in 3 (as when compensating a weak drift) is below significance
+    pulse = np.tile([1, 0, 0], 100)
+    assert strategy_changes(pulse).size == 0
+    # 2 ticks in 3 is a significant direction, and held for 100 steps it counts once
+    assert strategy_changes(np.tile([1, 1, 0], 100)).size == 1
+
+
+def test_same_direction_after_a_pause_or_a_short_opposite_burst_is_one_strategy():
+    assert strategy_changes(seq((1, 6), (0, 20), (1, 6))).size == 1
+    assert strategy_changes(seq((1, 6), (-1, 3), (1, 6))).size == 1
+    # but a held opposite run in between makes both later runs changes
+    assert strategy_changes(seq((1, 6), (-1, 6), (1, 6))).size == 3
+
+
+def test_step_directions_use_mean_input_with_significance():
+    u = np.array([1, 1, 0, 1, 0, 0, -1, -1, -1, 1, -1, 0, 1])
+    d, starts = step_directions(u)
+    assert starts.tolist() == [0, 3, 6, 9, 12]
+    assert d[0].tolist() == [1, 0, -1, 0, 1]  # the last, partial step is its one tick
+    d, _ = step_directions(u, significance=1 / 3)
+    assert d[0].tolist() == [1, 1, -1, 0, 1]
+
+
+def test_general_step_length_and_times_use_t0():
+    u = seq((0, 4), (1, 10))  # 12 ticks of lead-in
+    # 100 ms steps of 6 ticks: onset at tick 12 = step 2
+    np.testing.assert_allclose(strategy_changes(u, step_s=0.1, min_hold=3), [0.2])
+    # 40 ms steps (2.4 ticks, uneven): onset is the first step whose mean is directional
+    times = strategy_changes(u, step_s=0.04, min_hold=6, t0=1.0)
+    assert times.size == 1 and 1.0 + 12 * DT - 0.04 <= times[0] <= 1.0 + 12 * DT + 0.04
+
+
+def test_batched_detector_matches_the_single_run_function_and_honours_lengths():
+    rng = np.random.default_rng(11)
+    # piecewise-constant random steering, 60 runs of 20 s
+    n, ticks = 60, 1200
+    seg = rng.integers(1, 40, size=(n, 200)).cumsum(axis=1)
+    vals = rng.integers(-1, 2, size=(n, 200))
+    u = np.zeros((n, ticks), dtype=np.int8)
+    for i in range(n):
+        idx = np.searchsorted(seg[i], np.arange(ticks), side="right")
+        u[i] = vals[i][np.minimum(idx, 199)]
+    lengths = rng.integers(600, ticks + 1, size=n)
+    counts = count_strategy_changes(u, lengths=lengths)
+    times = strategy_changes_batch(u, lengths=lengths)
+    for i in range(n):
+        alone = strategy_changes(u[i, : lengths[i]])
+        np.testing.assert_allclose(times[i], alone)
+        assert counts[i] == alone.size
+    assert counts.sum() > n  # the random steering does contain changes
+    mask, _ = strategy_change_mask(u)
+    np.testing.assert_array_equal(mask.sum(axis=1), count_strategy_changes(u))
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [np.array([0, 2, 1]), np.array([0.0, np.nan]), np.array([0.5, 1.0]), np.zeros((2, 2, 2))],
+)
+def test_bad_input_is_refused(bad):
+    with pytest.raises(BadInput):
+        count_strategy_changes(bad)
+
+
+def test_bad_parameters_are_refused():
+    u = seq((1, 10))
+    for kw in ({"min_hold": 0}, {"significance": 0.0}, {"step_s": -1.0}, {"step_s": 0.001}):
+        with pytest.raises(BadInput):
+            strategy_changes(u, **kw)
+    with pytest.raises(BadInput):
+        strategy_changes(np.zeros((2, 30), dtype=int))
+    with pytest.raises(BadInput):
+        count_strategy_changes(np.zeros((2, 30), dtype=int), lengths=[5])
+
+
+# ------------------------------------------------------------ SoC around changes
+def test_soc_around_changes_uses_150_ms_before_and_600_ms_after():
+    t = np.arange(1, 301) * DT  # ticks 1..300, as recorded
+    soc = np.where(t < 2.0, 0.2, 0.9)
+    soc[(t >= 2.0) & (t < 2.1)] = 0.5  # 6 samples of 0.5 right after the change
+    tc = t[119]  # tick 120 = 2.0 s
+    before, after = soc_around_changes(t, soc, [tc])
+    assert before[0] == pytest.approx(0.2)  # ticks 111..119 (9 samples)
+    assert after[0] == pytest.approx((6 * 0.5 + 31 * 0.9) / 37)  # ticks 120..156
+    # a change at the first sample has no "before"; one past the end has neither
+    b, a = soc_around_changes(t, soc, [t[0], 10.0])
+    assert np.isnan(b).all() and not np.isnan(a[0]) and np.isnan(a[1])
+    # NaN samples (the baseline's HL SoC) are skipped
+    hl = np.full_like(soc, np.nan)
+    assert np.isnan(mean_soc_around_changes(t, hl, [tc])).all()
+    with pytest.raises(BadInput):
+        soc_around_changes(t[::-1], soc, [tc])
+
+
+# ---------------------------------------------------------------------- crashes
+def test_crashes_from_arrays_and_frames():
+    assert crashes(np.array([0, 1, 0, 0, 1])) == 2
+    np.testing.assert_array_equal(crashes(np.array([[0, 1, 1], [0, 0, 0]], bool)), [2, 0])
+    df = pd.DataFrame({"run_id": [1, 1, 2, 2], "crash": [True, False, False, False]})
+    assert crashes(df).to_dict() == {1: 1, 2: 0}
+    assert crashes(df[df.run_id == 1]) == 1
+    with pytest.raises(BadInput):
+        crashes(df.drop(columns="crash"))
+
+
+# ------------------------------------------------- human-like and model runs
+def _bot_run(level_id: str, seed: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """The scripted bot with a human-like reaction delay and key noise."""
+    from experiment.bot import LookAheadBot
+    from levels.engine import Engine
+    from levels.registry import load_level
+
+    level = load_level(level_id)
+    eng = Engine(level, 1)
+    obs = eng.reset([seed])
+    bot = LookAheadBot(1, reaction_ticks=15, noise=0.03, seed=seed)
+    inputs, crash = [], []
+    while True:
+        res = eng.step(bot.act(obs))
+        obs = eng.observe()
+        inputs.append(int(res.action[0]))
+        crash.append(bool(res.crashed[0]))
+        if res.terminated[0] or res.truncated[0]:
+            return np.array(inputs), np.array(crash), int(eng.crashes[0])
+
+
+def test_same_function_on_a_recorded_human_like_run(tmp_path):
+    from data import read
+    from data.recorder import Recorder
+
+    u, crash, n_crash = _bot_run("b_obstacles_left_center", 4)
+    db = f"sqlite:///{tmp_path / 'bot.sqlite'}"
+    with Recorder(db) as rec:
+        sid = rec.start_session("P042", kind="human", mode="pilot", master_seed=1)
+        rid = rec.start_run(sid, "b_obstacles_left_center", "x" * 8, seed=4, order=0)
+        ticks = np.arange(1, u.size + 1)
+        rec.record_frames(
+            rid,
+            tick=ticks,
+            t=ticks * DT,
+            x=0.0 * ticks,
+            y=0.0 * ticks,
+            input=u,
+            drift=0.0,
+            crash=crash,
+        )
+        rec.end_run(rid)
+        rec.end_session(sid)
+    frames = read.frames(db=db)
+    times = strategy_changes(frames)
+    # the same changes as on the raw array, on the frames' clock (first tick at t = DT)
+    np.testing.assert_allclose(times, strategy_changes(u, t0=DT))
+    # the obstacles force the bot off the centre line at least once; the same seed, the same changes
+    assert times.size >= 1
+    assert times.size == strategy_changes(_bot_run("b_obstacles_left_center", 4)[0]).size
+    assert crashes(frames) == n_crash == int(crash.sum())
+    by_run = measures_by_run(frames)
+    assert by_run.loc[0, "strategy_changes"] == times.size
+
+
+@pytest.mark.slow
+def test_same_function_on_a_soclab_play_bot_session(tmp_path):
+    from data import read
+
+    level = tmp_path / "lv.toml"
+    level.write_text(
+        '[level]\nid = "short"\nlength = 900\n'
+        "[walls]\nleft = [[250, 0], [250, 900]]\nright = [[550, 0], [550, 900]]\n"
+        "[[obstacles]]\nx = 400\ny = 600\nr = 25\n"
+    )
+    db = f"sqlite:///{tmp_path / 'play.sqlite'}"
+    cmd = [sys.executable, "-m", "experiment.cli", "--db", db, "play", "--participant", "P003",
+           "--pilot", "--agent", "bot", "--levels", str(level), "--no-practice",
+           "--break-seconds", "0"]  # fmt: skip
+    env = {"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "PATH": "/usr/bin:/bin"}
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    frames = read.frames(db=db)
+    m = run_measures(frames)
+    assert m["crashes"] == 0 and m["strategy_changes"] >= 1  # it steers round the obstacle
+    np.testing.assert_allclose(
+        strategy_changes(frames), strategy_changes(frames["input"].to_numpy(), t0=DT)
+    )
+
+
+def test_same_function_on_a_recorded_model_run(tmp_path):
+    from data import read
+    from data.recorder import Recorder
+    from levels.registry import load_level
+    from model.agent import simulate
+    from model.params import ModelParams
+    from model.recording import record_simulation
+
+    level = load_level("b_obstacles_left_center")
+    res = simulate(
+        level,
+        ModelParams.full(k=0.5, threshold=0.5),
+        [7],
+        record_internals=True,
+        record_frames=True,
+    )
+    n = int(res.ticks[0])
+    u = res.traces["input"][:n, 0]
+    ll = res.traces["ll_soc"][:n, 0]
+    t = np.arange(1, n + 1) * DT
+    db = f"sqlite:///{tmp_path / 'model.sqlite'}"
+    with Recorder(db) as rec:
+        (rid,) = record_simulation(rec, level, res)
+    frames, mframes = read.frames(rid, db=db), read.model_frames(rid, db=db)
+    m = run_measures(frames, mframes)
+    times = strategy_changes(u, t0=DT)
+    assert m["strategy_changes"] == times.size >= 2  # two obstacle formations to pass
+    assert m["crashes"] == int(res.crashes[0])
+    before, after = mean_soc_around_changes(t, ll, times)
+    assert m["ll_soc_before"] == pytest.approx(before)
+    assert m["ll_soc_after"] == pytest.approx(after)
+    assert m["mean_ll_soc"] == pytest.approx(res.mean_ll_soc[0])
+    # the batched counter on simulate's (ticks, N) trace agrees
+    assert count_strategy_changes(res.traces["input"].T, lengths=res.ticks)[0] == times.size
