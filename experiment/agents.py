@@ -31,6 +31,13 @@ class KeyboardAgent:
 
     name = "keyboard"
     automatic = False
+    last_probe: dict | None = None
+
+    def internals(self) -> dict | None:
+        return None
+
+    def model_events(self) -> list[dict]:
+        return []
 
     def steer(self, obs: Observation, held: set[int]) -> None:
         return None
@@ -46,6 +53,13 @@ class _InjectingAgent:
     """Turns a desired steering input per tick into key down/up events."""
 
     automatic = True
+    last_probe: dict | None = None
+
+    def internals(self) -> dict | None:
+        return None
+
+    def model_events(self) -> list[dict]:
+        return []
 
     def steer(self, obs: Observation, held: set[int]) -> None:
         u = self.decide(obs)
@@ -114,5 +128,30 @@ class ModelAgent(_InjectingAgent):
         return int(self._agent.act(obs)[0])
 
     def probe_answer(self, scale: str) -> float:
+        """round(1 + 6 HL) or 100 HL (SPEC §4.6); the raw LL/HL go with the answer."""
         answer = self._agent.answer_probe(scale=scale)
-        return float(np.asarray(answer["rating"]).ravel()[0])
+        first = {k: np.asarray(v).ravel()[0] for k, v in answer.items()}
+        self.last_probe = {
+            k: (None if np.isnan(first[k]) else float(first[k])) for k in ("ll_soc", "hl_soc")
+        }
+        return float(first["rating"])
+
+    def model_events(self) -> list[dict]:
+        """This tick's CCL events (strategy selected, action field rebuilt)."""
+        return [
+            {k: v for k, v in ev.items() if k not in ("tick", "agent")}
+            for ev in self._agent.events()
+        ]
+
+    def internals(self) -> dict:
+        """The model's state this tick (SPEC §4.5), for the model_frame rows."""
+        from model.agent import SoCAgent
+
+        raw = self._agent.internals()
+        out = {
+            k: np.asarray(raw[k]).ravel()[0]
+            for k in ("ll_soc", "hl_soc", "k", "f", "pi", "drift_estimate", "goal_x", "field_size")
+        }
+        code = int(np.asarray(raw["strategy"]).ravel()[0])
+        out["strategy"] = SoCAgent.strategy_name(code) if code >= 0 else None
+        return out

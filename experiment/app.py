@@ -233,22 +233,46 @@ class App:
 
     # ------------------------------------------------------------ screens
     def draw_text(
-        self, lines: list[str], *, title: str | None = None, footer: str | None = None
+        self, paragraphs: list[str], *, title: str | None = None, footer: str | None = None
     ) -> None:
+        """A text screen: paragraphs wrapped to the screen, in the largest size that fits."""
         self.screen.fill(BG)
-        y = 60
+        top = 60
         if title:
             img = self.font(44).render(title, True, ACCENT)
-            self.screen.blit(img, (400 - img.get_width() // 2, y))
-            y += 70
+            self.screen.blit(img, (400 - img.get_width() // 2, top))
+            top += 70
+        for size in (28, 26, 24, 22, 20, 18):
+            font = self.font(size)
+            lines = self._wrap(paragraphs, font, 680)
+            step = round(size * 1.1)
+            if top + len(lines) * step <= 540:
+                break
+        y = top
         for line in lines:
-            img = self.font(28).render(line, True, TEXT)
-            self.screen.blit(img, (60, y))
-            y += 30
+            if line:
+                self.screen.blit(font.render(line, True, TEXT), (60, y))
+            y += step
         if footer:
             img = self.font(26).render(footer, True, ACCENT)
             self.screen.blit(img, (400 - img.get_width() // 2, 560))
         self._pilot_marker()
+
+    @staticmethod
+    def _wrap(paragraphs: list[str], font: pygame.font.Font, width: int) -> list[str]:
+        """Words flowed into lines no wider than ``width`` px; a blank line between paragraphs."""
+        lines: list[str] = []
+        for para in paragraphs:
+            line = ""
+            for word in para.split():
+                trial = f"{line} {word}".strip()
+                if font.size(trial)[0] <= width or not line:
+                    line = trial
+                else:
+                    lines.append(line)
+                    line = word
+            lines += [line, ""]
+        return lines[:-1]
 
     def _pilot_marker(self) -> None:
         if self.cfg.pilot:
@@ -289,7 +313,7 @@ class App:
 
     def confirm_quit(self) -> bool:
         answer = self.wait_keys(
-            ["Do you really want to stop the session?", "", "Everything recorded so far is kept."],
+            ["Do you really want to stop the session?", "Everything recorded so far is kept."],
             {pygame.K_y: "yes", pygame.K_n: "no", pygame.K_ESCAPE: "no"},
             title="Quit?",
             footer="Y = stop the session    N = go back",
@@ -467,6 +491,11 @@ class App:
                     crash=bool(res.crashed[0]),
                     suspended=bool(res.suspended[0]),
                 )
+                model_state = self.agent.internals()
+                if model_state is not None:
+                    self.rec.record_model_frames(run_id, tick=res.tick, **model_state)
+                for ev in self.agent.model_events():
+                    self.log(ev.pop("kind"), ev)
                 for ev in res.events(0):
                     kind = ev.pop("kind")
                     if kind != "probe_due":
@@ -513,10 +542,8 @@ class App:
                     stats.dropped += 1
                     self.log("dropped_frame", {"interval_ms": round(interval, 3)})
             if self.cfg.auto_screenshots:
-                for tag, cond in (
-                    ("gameplay", self.tick >= 150),
-                    ("marked_zone", bool((obs.marker > 0).any())),
-                ):
+                marker_in_view = bool((obs.marker[0][obs.rows_dy <= 200] > 0).any())
+                for tag, cond in (("gameplay", self.tick >= 150), ("marked_zone", marker_in_view)):
                     if cond and tag not in shot_taken:
                         shot_taken.add(tag)
                         self.save_screenshot(f"{level.id}_{tag}")
@@ -527,6 +554,7 @@ class App:
         return stats
 
     def _record_probe(self, run_id: int, tick: int, probe: str, answer: dict[str, Any]) -> None:
+        soc = self.agent.last_probe or {}  # the model's raw LL/HL SoC with its answer (SPEC §4.6)
         self.rec.record_probe(
             run_id,
             tick=tick,
@@ -537,4 +565,6 @@ class App:
             rt_ms=answer["rt_ms"],
             respondent="human" if self.agent.name != "model" else "model",
             marker_path=answer["marker_path"],
+            ll_soc=soc.get("ll_soc"),
+            hl_soc=soc.get("hl_soc"),
         )

@@ -7,7 +7,6 @@ the app shows exactly those lines, so the protocol and the screens cannot disagr
 from __future__ import annotations
 
 import re
-import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,10 +39,6 @@ class ParticipantTexts:
             )
         return cls(blocks, str(p))
 
-    def lines(self, name: str, width: int = 56) -> list[str]:
-        """The block as screen lines: paragraphs re-wrapped to ``width`` characters."""
-        out: list[str] = []
-        for para in self.blocks[name].split("\n\n"):
-            out += textwrap.wrap(" ".join(para.split()), width) or [""]
-            out.append("")
-        return out[:-1]
+    def lines(self, name: str) -> list[str]:
+        """The block as paragraphs (blank-line separated), whitespace normalised."""
+        return [" ".join(para.split()) for para in self.blocks[name].split("\n\n")]
