@@ -353,3 +353,15 @@ def test_real_window_with_xdotool_keys(tmp_path):
     assert probe.iloc[0]["rating"] == 5.0  # one step right of the middle
     pngs = sorted(shots.glob("*.png"))
     assert len(pngs) == 2
+    import numpy as np
+    import pygame
+
+    from experiment.app import ACCENT
+    from levels.render import CORRIDOR, to_rgb_array
+
+    def has(img, rgb) -> bool:
+        return bool(np.all(img == np.array(rgb, dtype=np.uint8), axis=2).sum() > 500)
+
+    game, probe_shot = (to_rgb_array(pygame.image.load(str(p))) for p in pngs)
+    assert has(game, CORRIDOR) and not has(game, ACCENT)  # the game, no probe panel
+    assert has(probe_shot, ACCENT)  # the probe's panel and marker
