@@ -1,0 +1,125 @@
+"""Run independent tasks serially, on local processes, or on Dask — with the same results.
+
+``map_tasks(fn, tasks, scheduler=None, workers=None)`` is the one entry point the
+fitting, recovery and (if it wants) the paper grid use::
+
+    results = map_tasks(simulate_chunk, chunks)                      # serial
+    results = map_tasks(simulate_chunk, chunks, workers=2)           # 2 local processes
+    results = map_tasks(simulate_chunk, chunks, scheduler="local")   # a distributed.LocalCluster
+    results = map_tasks(simulate_chunk, chunks, scheduler="tcp://10.0.0.5:8786")  # a cluster
+
+``TaskRunner`` is the same as a context manager, so a fit that maps many rounds keeps
+one pool or cluster alive. Results come back in task order whatever the backend.
+
+Why results are identical across backends: a task is a pure function of its
+arguments (every random draw comes from seeds inside the task, never from a global
+RNG or from which worker runs it), and model agents are bit-identical whatever
+batch they run in (SPEC §3), so how tasks are split over workers cannot change a
+number. ``fn`` must be a module-level function (it is pickled).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from levels.errors import BadInput
+
+LOCAL_CLUSTER = ("local", "dask", "localcluster")
+
+
+def default_workers() -> int:
+    """Worker count when none is given: the CPUs this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class TaskRunner:
+    """Maps a function over tasks on one backend; use as a context manager.
+
+    ``scheduler``: ``None`` → local processes (``workers`` > 1) or serial;
+    ``"local"`` → a new ``distributed.LocalCluster`` with ``workers`` single-threaded
+    worker processes; any other string → the address of a running Dask scheduler.
+    """
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None) -> None:
+        if workers is not None and workers < 1:
+            raise BadInput(f"--workers {workers}: must be >= 1")
+        self.scheduler = scheduler
+        self.workers = workers
+        self.backend = "serial"
+        self._pool: cf.ProcessPoolExecutor | None = None
+        self._client: Any = None
+        self._cluster: Any = None
+
+    def __enter__(self) -> TaskRunner:
+        if self.scheduler is not None:
+            try:
+                from distributed import Client, LocalCluster
+            except ImportError as exc:  # pragma: no cover - dask[distributed] is a dependency
+                raise BadInput(
+                    f"--dask/--scheduler: dask.distributed is not installed ({exc})"
+                ) from None
+            if self.scheduler.lower() in LOCAL_CLUSTER:
+                self._cluster = LocalCluster(
+                    n_workers=self.workers or min(2, default_workers()),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
+                self._client = Client(self._cluster)
+                self.backend = "dask-localcluster"
+            else:
+                try:
+                    self._client = Client(self.scheduler, timeout=10)
+                except OSError as exc:
+                    raise BadInput(f"--scheduler {self.scheduler}: cannot connect: {exc}") from None
+                self.backend = f"dask-scheduler {self.scheduler}"
+        elif self.workers is not None and self.workers > 1:
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=mp.get_context("spawn")
+            )
+            self.backend = f"processes x{self.workers}"
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def map(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> list[Any]:
+        """``[fn(t) for t in tasks]``, run on this runner's backend, in task order."""
+        tasks = list(tasks)
+        if not tasks:
+            return []
+        if self._client is not None:
+            futures = self._client.map(fn, tasks, pure=False)
+            return self._client.gather(futures)
+        if self._pool is not None and len(tasks) > 1:
+            return list(self._pool.map(fn, tasks))
+        return [fn(t) for t in tasks]
+
+
+def map_tasks(
+    fn: Callable[[Any], Any],
+    tasks: Iterable[Any],
+    scheduler: str | None = None,
+    workers: int | None = None,
+) -> list[Any]:
+    """One-shot :class:`TaskRunner` map (see the module docstring)."""
+    with TaskRunner(scheduler, workers) as runner:
+        return runner.map(fn, tasks)
