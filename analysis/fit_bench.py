@@ -1,0 +1,34 @@
+"""``bench_fit`` for ``soclab bench``: wall time of one per-participant fit (SPEC §9: < 3 min on 2 cores).
+
+A synthetic participant (K = 0.3, threshold = 0.8, one run per paper level, not the
+defaults) is fitted with the default settings of ``soclab fit`` on 2 local worker
+processes, from an empty simulation bank — what ``soclab fit`` costs for a real
+participant. A benchmark, not a timed test.
+"""
+
+from __future__ import annotations
+
+import time
+
+
+def bench_fit(workers: int = 2) -> dict:
+    """Time one full fit (grid + DE starts + baseline) of a synthetic participant."""
+    from analysis.fit import FitSettings, SimBank, fit_observed, synthetic_observed
+    from analysis.scaleout import TaskRunner
+    from levels.registry import PAPER_LEVELS
+    from model.params import ModelParams
+
+    settings = FitSettings()
+    obs = synthetic_observed("bench", ModelParams.full(k=0.3, threshold=0.8), PAPER_LEVELS, 1, 11)
+    t0 = time.perf_counter()
+    with TaskRunner(None, workers) as runner:
+        bank = SimBank(PAPER_LEVELS, settings.sim_reps, settings.seed, runner)
+        res = fit_observed(obs, bank, settings)
+    seconds = time.perf_counter() - t0
+    return {
+        "fit_seconds_one_participant": round(seconds, 2),
+        "fit_workers": workers,
+        "fit_simulated_runs": res.n_simulated_runs,
+        "fit_lattice_points": res.n_evaluations,
+        "fit_target_seconds": 180,
+    }

@@ -1,0 +1,219 @@
+"""``soclab fit`` and ``soclab recover`` (SPEC §7, §8).
+
+    soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S]
+               [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
+    soclab recover [--n N] [--reps R[,R...]] [--n-baseline M] [--sim-reps R] [--out DIR]
+               [--workers N | --dask | --scheduler ADDRESS] [--json]
+
+``fit`` estimates fixed K and the CCL threshold for one participant from per-level
+crash and strategy-change counts (synthetic likelihood, common random numbers,
+differential evolution on a 0.025 lattice from several starts; see
+:mod:`analysis.fit`), scores the baseline as the competitor and stores both in the
+``fit`` table. ``recover`` runs the same pipeline on synthetic participants with
+known parameters (see :mod:`analysis.recover`).
+
+``--dask`` starts a ``distributed.LocalCluster``; ``--scheduler ADDRESS`` uses a
+running cluster; otherwise ``--workers N`` local processes (default 2 for fit,
+serial with 1). Same seeds give the same numbers on every backend.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from experiment.cliutil import add_db_argument, print_json
+from levels.errors import BadInput
+
+
+def _pos_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _reps_list(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        try:
+            v = int(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"--reps: {part!r} in {text!r} is not a whole number"
+            ) from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"--reps: {v} in {text!r} must be >= 1")
+        out.append(v)
+    return out
+
+
+def _backend_args(p: argparse.ArgumentParser, default_workers: int | None) -> None:
+    p.add_argument("--workers", type=_pos_int, default=default_workers, help="worker processes")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--dask", action="store_true", help="run on a new distributed.LocalCluster")
+    g.add_argument(
+        "--scheduler", metavar="ADDRESS", default=None, help="run on this Dask scheduler"
+    )
+
+
+def _scheduler(args: argparse.Namespace) -> str | None:
+    if args.scheduler:
+        return args.scheduler
+    return "local" if args.dask else None
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``fit`` and ``recover``."""
+    p = subparsers.add_parser(
+        "fit",
+        help="fit K and the CCL threshold to one participant (baseline as competitor)",
+        description="Simulation-based fit of the SoC model to one participant's crash and "
+        "strategy-change counts per level.",
+    )
+    p.add_argument("participant", metavar="PARTICIPANT", help="participant code")
+    _fit_args(p)
+    p.add_argument("--no-record", action="store_true", help="do not store the fit in the database")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    _backend_args(p, 2)
+    add_db_argument(p)
+    p.set_defaults(func=fit_handler)
+
+    r = subparsers.add_parser(
+        "recover",
+        help="parameter and model recovery on the paper protocol",
+        description="Fit synthetic participants with known parameters through the fit pipeline.",
+    )
+    r.add_argument("--n", type=_pos_int, default=50, help="synthetic full-model participants (50)")
+    r.add_argument(
+        "--reps", type=_reps_list, default=[1, 3], help="runs per level, e.g. 1,3,10 (1,3)"
+    )
+    r.add_argument("--n-baseline", type=int, default=None, help="baseline participants (n/5)")
+    r.add_argument("--design-seed", type=int, default=7, help="seed of the parameter design")
+    r.add_argument(
+        "--out", metavar="DIR", default=None, help="write scatter plots and recovery.json"
+    )
+    _fit_args(r)
+    r.add_argument("--json", action="store_true", help="print one JSON document")
+    _backend_args(r, 2)
+    add_db_argument(r)
+    r.set_defaults(func=recover_handler)
+
+
+def _fit_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--sim-reps", type=_pos_int, default=10, help="simulated runs per level and candidate (10)"
+    )
+    p.add_argument("--starts", type=_pos_int, default=2, help="optimiser starts (2)")
+    p.add_argument("--popsize", type=_pos_int, default=6, help="DE population multiplier (6)")
+    p.add_argument("--maxiter", type=_pos_int, default=8, help="DE generations per start (8)")
+    p.add_argument(
+        "--seed", type=int, default=20210, help="master seed of the CRN simulation seeds"
+    )
+
+
+def _settings(args: argparse.Namespace):
+    from analysis.fit import FitSettings
+
+    return FitSettings(
+        sim_reps=args.sim_reps,
+        seed=args.seed,
+        starts=args.starts,
+        popsize=args.popsize,
+        maxiter=args.maxiter,
+    )
+
+
+def fit_handler(args: argparse.Namespace) -> int:
+    from analysis.fit import fit_participant
+
+    doc = fit_participant(
+        args.participant,
+        getattr(args, "db", None),
+        _settings(args),
+        scheduler=_scheduler(args),
+        workers=args.workers,
+        record=not args.no_record,
+    )
+    if args.json:
+        print_json(doc)
+        return 0
+    u = doc["uncertainty"]
+    print(
+        f"fit of {doc['participant']} ({doc['method']}, {doc['backend']}, {doc['seconds']:.1f} s)"
+    )
+    print(
+        f"  levels: {', '.join(doc['level_ids'])}; {doc['n_counts']} counts from {len(doc['run_ids'])} runs"
+    )
+    for name in ("k", "threshold"):
+        e = u[name]
+        print(
+            f"  {name:<9} = {doc[name]:.3f}  (posterior mean {e['posterior_mean']:.3f}, SD {e['sd']:.3f}, "
+            f"95% {e['ci95'][0]:.2f}..{e['ci95'][1]:.2f})"
+        )
+    print(f"  full model: logL {doc['loglik']:.2f}, AIC {doc['aic']:.2f}, BIC {doc['bic']:.2f}")
+    print(
+        f"  baseline:   logL {doc['baseline_loglik']:.2f}, AIC {doc['baseline_aic']:.2f}, BIC {doc['baseline_bic']:.2f}"
+    )
+    print(
+        f"  preferred by AIC: {doc['preferred_by_aic']}; {doc['n_simulated_runs']} simulated runs"
+    )
+    for note in doc["skipped"]:
+        print(f"  skipped {note}")
+    if doc.get("fit_ids"):
+        print(
+            f"  stored as fit {doc['fit_ids']['full']} (full) and {doc['fit_ids']['baseline']} (baseline)"
+        )
+    return 0
+
+
+def recover_handler(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from analysis.recover import run_recovery
+
+    if args.n_baseline is not None and args.n_baseline < 0:
+        raise BadInput(f"--n-baseline {args.n_baseline}: must be >= 0")
+    doc = run_recovery(
+        args.n,
+        args.reps,
+        n_baseline=args.n_baseline,
+        settings=_settings(args),
+        seed=args.design_seed,
+        scheduler=_scheduler(args),
+        workers=args.workers,
+        out_dir=args.out,
+    )
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "recovery.json").write_text(json.dumps(doc, indent=2, default=float))
+    if args.json:
+        print_json(doc)
+        return 0
+    print(
+        f"recovery: n = {doc['n']} full + {doc['n_baseline']} baseline synthetic participants, "
+        f"{len(doc['levels'])} levels, {doc['seconds']:.0f} s, {doc['n_simulated_runs']} simulated runs"
+    )
+
+    def fmt(v: float | None) -> str:
+        return "n/a" if v is None else f"{v:.2f}"
+
+    for e in doc["by_reps"]:
+        rec = e["recovery"]
+        print(f"  {e['reps']:>3} reps/level:")
+        for name in ("k", "threshold"):
+            x = rec[name]
+            print(f"      {name:<9} r {fmt(x['r'])}  bias {x['bias']:+.3f}  RMSE {x['rmse']:.3f}")
+        c = e["model_confusion"]
+        print(
+            f"      r(K^, T^) {fmt(rec['r_recovered_k_threshold'])}; model recovery (AIC): "
+            f"full->full {c['full']['full']}, full->baseline {c['full']['baseline']}, "
+            f"baseline->baseline {c['baseline']['baseline']}, baseline->full {c['baseline']['full']}"
+        )
+    print(f"  recommendation: {doc['recommendation']['note']}")
+    return 0
