@@ -1,0 +1,49 @@
+"""``soclab report [--participant CODE] [--out DIR] [--json] [--db URL]`` (SPEC §7, §8).
+
+Crashes by level × agent kind (Poisson GLM, GEE by participant) and probe ratings
+against shadow-model SoC (MixedLM by participant), as tables and plots in ``--out``
+(default ``report``); see :mod:`analysis.report` for every statistical choice.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from experiment.cliutil import add_db_argument, print_json
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("report", help="statistics and plots of the recorded data")
+    p.add_argument(
+        "--participant", metavar="CODE", default=None, help="only this participant's runs"
+    )
+    p.add_argument("--out", metavar="DIR", default="report", help="report directory (report)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    add_db_argument(p)
+    p.set_defaults(func=handler)
+
+
+def _line(name: str, res: dict[str, Any]) -> str:
+    if res.get("estimated"):
+        return f"  {name}: estimated ({res.get('formula') or res.get('model')})"
+    return f"  {name}: not estimated — {res.get('why')}"
+
+
+def handler(args: argparse.Namespace) -> int:
+    from analysis.report import build_report
+
+    doc = build_report(getattr(args, "db", None), args.out, args.participant)
+    if args.json:
+        print_json(doc)
+        return 0
+    print(
+        f"report in {doc['out']}: {doc['crashes']['n_runs']} runs, {doc['ratings']['n_pairs']} rating/model pairs"
+    )
+    for key in ("glm", "glm_main_effects", "gee"):
+        if key in doc["crashes"]:
+            print(_line(f"crashes {key}", doc["crashes"][key]))
+    print(_line("ratings mixedlm", doc["ratings"]["mixedlm"]))
+    for f in doc["files"]:
+        print(f"  wrote {f}")
+    return 0
