@@ -463,7 +463,6 @@ class App:
         game_frame = renderer.draw(float(engine.x[0]), float(engine.y[0]), tick=0)
         done = False
         while not done:
-            self.agent.steer(obs, self.held)
             self.handle_events(in_level=True)
             now = time.perf_counter()
             acc += now - last
@@ -476,6 +475,11 @@ class App:
                     self.log("stall", {"skipped_s": acc})
                     acc = 0.0
                     break
+                if self.agent.automatic:
+                    # A simulated participant decides once per tick, from this tick's
+                    # view, and its key events pass through the queue like real ones.
+                    self.agent.steer(obs, self.held)
+                    self.handle_events(in_level=True)
                 u = self.steering_input()
                 res = engine.step([u])
                 self.tick = res.tick

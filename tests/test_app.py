@@ -365,3 +365,50 @@ def test_real_window_with_xdotool_keys(tmp_path):
     game, probe_shot = (to_rgb_array(pygame.image.load(str(p))) for p in pngs)
     assert has(game, CORRIDOR) and not has(game, ACCENT)  # the game, no probe panel
     assert has(probe_shot, ACCENT)  # the probe's panel and marker
+
+
+@pytest.mark.slow
+def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
+    """The app's model agent decides once per tick, so its run equals model.agent.simulate."""
+    import numpy as np
+
+    from levels.format import load_level_file
+    from model.agent import simulate
+    from model.params import ModelParams
+
+    db = f"sqlite:///{tmp_path / 'm.sqlite'}"
+    levels = write_levels(tmp_path, 1)
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiment.cli",
+        "--db",
+        db,
+        "play",
+        "--participant",
+        "M05",
+        "--pilot",
+        "--agent",
+        "model",
+        "--model",
+        "0.5,0.7",
+        "--levels",
+        levels[0],
+        "--no-practice",
+        "--break-seconds",
+        "0",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    run = read.runs(db).iloc[0]
+    frames = read.frames(int(run["id"]), db=db)
+    result = simulate(
+        load_level_file(levels[0]),
+        ModelParams.full(k=0.5, threshold=0.7),
+        [int(run["seed"])],
+        record_frames=True,
+    )
+    alone = result.frames["action"][: len(frames), 0]
+    assert np.array_equal(frames["input"].to_numpy(), alone)
+    assert np.array_equal(frames["x"].to_numpy(), result.frames["x"][: len(frames), 0])
+    assert len(read.model_frames(int(run["id"]), db=db)) == len(frames)
