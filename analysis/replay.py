@@ -183,6 +183,15 @@ def resolve_level(run: RecordedRun, level_file: str | Path | None = None) -> Lev
     if level_file is not None:
         level = load_level_file(level_file)
         source = str(level_file)
+    elif run.level_id in (run.session_config.get("level_files") or {}):
+        # The session stored the text of the level file it was played from.
+        import tomllib
+
+        from levels.format import parse_level
+
+        source = f"the level file stored with session {run.session_id}"
+        text = run.session_config["level_files"][run.level_id]
+        level = parse_level(tomllib.loads(text), source)
     else:
         level_id = resolve_id(run.level_id)
         if level_id is None:

@@ -67,6 +67,22 @@ def _check_options(opts: PlayOptions) -> tuple[str, list[Level], Level | None, P
     return code, study, practice, texts
 
 
+def _level_files(levels) -> dict[str, str]:
+    """The text of every level played from a file (not bundled), keyed by level id.
+
+    Stored with the session, so a replay can rebuild exactly that level (its content
+    hash is checked) even when the file has moved or changed since.
+    """
+    from levels.registry import BUNDLED_DIR
+
+    out = {}
+    for lv in levels:
+        path = Path(lv.source)
+        if lv.source and path.is_file() and path.resolve().parent != BUNDLED_DIR:
+            out[lv.id] = path.read_text(encoding="utf-8")
+    return out
+
+
 def _agent(opts: PlayOptions, seed: int):
     if opts.agent == "bot":
         return BotAgent(seed)
@@ -116,7 +132,11 @@ def run_session(opts: PlayOptions) -> int:
             run_seed(opts.master_seed, participant_number(code), session_no, i)
             for i in range(len(order))
         ]
-        config = {"seeds": seeds, "session_no": session_no}
+        config = {
+            "seeds": seeds,
+            "session_no": session_no,
+            "level_files": _level_files(by_id.values()),
+        }
 
     agent = _agent(opts, seeds[0])
     cfg = AppConfig(

@@ -232,19 +232,11 @@ def test_bot_session_played_through_the_app_replays_bit_exactly(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
     rid = int(read.runs(db).iloc[0]["id"])
+    # The session stored the level file's text: the replay needs no --level, even
+    # after the file is gone.
+    Path(levels[0]).unlink()
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "experiment.cli",
-            "--db",
-            db,
-            "replay",
-            str(rid),
-            "--level",
-            levels[0],
-            "--json",
-        ],
+        [sys.executable, "-m", "experiment.cli", "--db", db, "replay", str(rid), "--json"],
         capture_output=True,
         text=True,
         cwd=REPO,
