@@ -22,18 +22,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from experiment.cliutil import add_db_argument, print_json
+from experiment.cliutil import add_db_argument, positive_int, print_json
 from levels.errors import BadInput
-
-
-def _pos_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
 
 
 def _reps_list(text: str) -> list[int]:
@@ -52,7 +42,12 @@ def _reps_list(text: str) -> list[int]:
 
 
 def _backend_args(p: argparse.ArgumentParser, default_workers: int | None) -> None:
-    p.add_argument("--workers", type=_pos_int, default=default_workers, help="worker processes")
+    p.add_argument(
+        "--workers",
+        type=positive_int("--workers"),
+        default=default_workers,
+        help="worker processes",
+    )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--dask", action="store_true", help="run on a new distributed.LocalCluster")
     g.add_argument(
@@ -87,7 +82,9 @@ def add_parser(subparsers: Any) -> None:
         help="parameter and model recovery on the paper protocol",
         description="Fit synthetic participants with known parameters through the fit pipeline.",
     )
-    r.add_argument("--n", type=_pos_int, default=50, help="synthetic full-model participants (50)")
+    r.add_argument(
+        "--n", type=positive_int("--n"), default=50, help="synthetic full-model participants (50)"
+    )
     r.add_argument(
         "--reps", type=_reps_list, default=[1, 3], help="runs per level, e.g. 1,3,10 (1,3)"
     )
@@ -105,11 +102,20 @@ def add_parser(subparsers: Any) -> None:
 
 def _fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--sim-reps", type=_pos_int, default=10, help="simulated runs per level and candidate (10)"
+        "--sim-reps",
+        type=positive_int("--sim-reps"),
+        default=10,
+        help="simulated runs per level and candidate (10)",
     )
-    p.add_argument("--starts", type=_pos_int, default=2, help="optimiser starts (2)")
-    p.add_argument("--popsize", type=_pos_int, default=6, help="DE population multiplier (6)")
-    p.add_argument("--maxiter", type=_pos_int, default=8, help="DE generations per start (8)")
+    p.add_argument(
+        "--starts", type=positive_int("--starts"), default=2, help="optimiser starts (2)"
+    )
+    p.add_argument(
+        "--popsize", type=positive_int("--popsize"), default=6, help="DE population multiplier (6)"
+    )
+    p.add_argument(
+        "--maxiter", type=positive_int("--maxiter"), default=8, help="DE generations per start (8)"
+    )
     p.add_argument(
         "--seed", type=int, default=20210, help="master seed of the CRN simulation seeds"
     )

@@ -17,21 +17,6 @@ from typing import Any
 from analysis.paper import DEFAULT_MASTER_SEED, DEFAULT_SEEDS
 
 
-def _whole(name: str):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{name} must be a whole number, got {text!r}"
-            ) from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {v}")
-        return v
-
-    return parse
-
-
 def _seed(text: str) -> int:
     try:
         v = int(text)
@@ -44,7 +29,7 @@ def _seed(text: str) -> int:
 
 def add_parser(subparsers: Any) -> None:
     """Register ``paper`` on the soclab command line."""
-    from experiment.cliutil import add_db_argument
+    from experiment.cliutil import add_db_argument, positive_int
 
     p = subparsers.add_parser(
         "paper",
@@ -56,12 +41,15 @@ def add_parser(subparsers: Any) -> None:
         ),
     )
     p.add_argument(
-        "--seeds", type=_whole("--seeds"), default=DEFAULT_SEEDS, help="seeds per cell (default 20)"
+        "--seeds",
+        type=positive_int("--seeds"),
+        default=DEFAULT_SEEDS,
+        help="seeds per cell (default 20)",
     )
     p.add_argument("--out", default="paper-out", help="output directory (default paper-out)")
     p.add_argument(
         "--workers",
-        type=_whole("--workers"),
+        type=positive_int("--workers"),
         default=None,
         help="worker processes (default: the machine's cores)",
     )

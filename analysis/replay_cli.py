@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from experiment.cliutil import add_db_argument, print_json
+from experiment.cliutil import add_db_argument, positive_int, print_json
 from levels.errors import BadInput
 
 
@@ -48,26 +48,6 @@ def parse_kt(text: str) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def _run_id(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"RUN_ID must be a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"RUN_ID must be >= 1, got {v}")
-    return v
-
-
-def _every(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--every must be a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"--every must be >= 1, got {v}")
-    return v
-
-
 def add_parser(subparsers: Any) -> None:
     """Register ``replay`` on the soclab command line."""
     p = subparsers.add_parser(
@@ -75,14 +55,21 @@ def add_parser(subparsers: Any) -> None:
         help="re-simulate a recorded run exactly, let the model play it, or shadow it",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
-    p.add_argument("run_id", metavar="RUN_ID", type=_run_id, help="id of the recorded run")
+    p.add_argument(
+        "run_id", metavar="RUN_ID", type=positive_int("RUN_ID"), help="id of the recorded run"
+    )
     p.add_argument(
         "--level", metavar="FILE", default=None, help="level file (for non-bundled levels)"
     )
     p.add_argument(
         "--render", metavar="DIR", default=None, help="write PNG frames (and a video) here"
     )
-    p.add_argument("--every", type=_every, default=6, help="render every K-th tick (default 6)")
+    p.add_argument(
+        "--every",
+        type=positive_int("--every"),
+        default=6,
+        help="render every K-th tick (default 6)",
+    )
     p.add_argument("--no-video", action="store_true", help="PNG frames only")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
