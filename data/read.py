@@ -18,6 +18,7 @@ import threading
 from collections.abc import Iterable
 from typing import Any
 
+import numpy as np
 import pandas as pd
 from sqlalchemy import (
     JSON,
@@ -155,8 +156,8 @@ def query(stmt: Select[Any], db: str | Engine | None, kinds: dict[str, str]) -> 
 def _ids(value: int | Iterable[int] | None) -> list[int] | None:
     if value is None:
         return None
-    if isinstance(value, int):
-        return [value]
+    if isinstance(value, int | np.integer):  # a run id straight from a DataFrame is np.int64
+        return [int(value)]
     return [int(v) for v in value]
 
 

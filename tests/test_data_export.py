@@ -149,3 +149,31 @@ def test_export_rejects_unknown_format(sqlite_url, tmp_path):
         pass
     with pytest.raises(BadInput, match="format"):
         export(sqlite_url, tmp_path, "xlsx")
+
+
+def test_readers_accept_numpy_run_ids(sqlite_url):
+    """Ids taken from one DataFrame can be passed straight to another reader."""
+    import numpy as np
+
+    from data import read
+    from data.recorder import Recorder
+
+    with Recorder(sqlite_url) as rec:
+        sid = rec.start_session(
+            participant_code="NP01", kind="human", mode="pilot", master_seed=1, level_order=["a"]
+        )
+        rid = rec.start_run(sid, level_id="a", level_hash="h", seed=1, order=0)
+        rec.record_frames(
+            rid,
+            tick=np.arange(1, 4),
+            t=np.arange(1, 4) / 60,
+            x=np.full(3, 400.0),
+            y=np.arange(3.0),
+            input=np.zeros(3, int),
+            drift=np.zeros(3),
+        )
+        rec.end_run(rid)
+        rec.end_session(sid)
+    run_id = read.runs(sqlite_url)["id"].iloc[0]
+    assert isinstance(run_id, np.integer)
+    assert len(read.frames(run_id, db=sqlite_url)) == 3
