@@ -300,14 +300,21 @@ def simulate(
     selections: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     probes: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     active_ticks: list[np.ndarray] = []
+    all_active = True  # while no run has ended, the masks below are skipped
     for _ in range(limit):
         u = agent.act(obs)
         res = eng.step(u)
         obs = eng.observe()
-        sum_ll += np.where(active, agent.scl.ll_soc, 0.0)
-        if agent.ccl is not None:
-            sum_hl += np.where(active, agent.ccl.hl_soc, 0.0)
-        ticks += active
+        if all_active:
+            sum_ll += agent.scl.ll_soc
+            if agent.ccl is not None:
+                sum_hl += agent.ccl.hl_soc
+            ticks += 1
+        else:
+            sum_ll += np.where(active, agent.scl.ll_soc, 0.0)
+            if agent.ccl is not None:
+                sum_hl += np.where(active, agent.ccl.hl_soc, 0.0)
+            ticks += active
         if record_internals:
             internals = agent.internals()
             for k in TRACE_KEYS:
@@ -324,8 +331,8 @@ def simulate(
                 events[i].append(e)
                 if ev["kind"] == "strategy_selected":
                     selections[i].append(e)
-        due = np.flatnonzero(res.probe >= 0)
-        if due.size:
+        due = np.flatnonzero(res.probe >= 0) if res.probe.max() >= 0 else ()
+        if len(due):
             ans = agent.answer_probe(probe_scale)
             for i in due:
                 probes[i].append(
@@ -339,9 +346,12 @@ def simulate(
                         "hl_soc": None if np.isnan(ans["hl_soc"][i]) else float(ans["hl_soc"][i]),
                     }
                 )
-        active = active & ~(res.terminated | res.truncated)
-        if not active.any():
-            break
+        ended = res.terminated | res.truncated
+        if ended.any():
+            active = active & ~ended
+            all_active = False
+            if not active.any():
+                break
     n_sel = np.array([len(s) for s in selections], dtype=np.int64)
     denom = np.maximum(ticks, 1)
     result = SimulationResult(

@@ -52,11 +52,15 @@ class Vision:
         self.ship_row = int(np.argmin(np.abs(rows_dy)))
         self.lookahead = float(lookahead)
         self.half_w, self.half_h, self.margin = float(half_w), float(half_h), float(margin)
+        self._pad = np.array(self.half_w + self.margin)
 
     # ------------------------------------------------------------- corridor
     def corridor_near(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """Narrowest corridor (left, right; relative) from the ship to the look-ahead."""
-        return obs.wall_left[:, self.near].max(axis=1), obs.wall_right[:, self.near].min(axis=1)
+        return (
+            np.maximum.reduce(obs.wall_left[:, self.near], axis=1),
+            np.minimum.reduce(obs.wall_right[:, self.near], axis=1),
+        )
 
     def clip_goal(self, obs: Observation, goal: np.ndarray) -> np.ndarray:
         """Keep an absolute goal x inside the corridor ahead (walls + half hull + margin).
@@ -64,11 +68,16 @@ class Vision:
         If the corridor is narrower than the hull plus margins, its middle is used.
         """
         lo, hi = self.corridor_near(obs)
-        pad = self.half_w + self.margin
-        lo = obs.x + lo + pad
-        hi = obs.x + hi - pad
+        pad = self._pad
+        lo = obs.x + lo
+        lo += pad
+        hi = obs.x + hi
+        hi -= pad
         clipped = np.minimum(np.maximum(goal, lo), hi)
-        return np.where(lo <= hi, clipped, 0.5 * (lo + hi))
+        narrow = lo > hi  # (the rare case is handled apart: np.where costs as much as the rest)
+        if narrow.any():
+            return np.where(narrow, 0.5 * (lo + hi), clipped)
+        return clipped
 
     def free_gap_centre(self, obs: Observation) -> np.ndarray:
         """Absolute x of the centre of the free gap to aim for, up to the look-ahead.

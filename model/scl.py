@@ -151,6 +151,50 @@ class SCL:
         self.error = np.zeros(n)
         self.p_move = np.ones(n)
         self.action = np.zeros(n, dtype=np.int64)
+        self._alloc_buffers()
+
+    def _alloc_buffers(self) -> None:
+        """Per-tick work arrays and 0-d constants, allocated once per run.
+
+        The per-tick path writes its (N, 61) intermediates into these buffers
+        (``out=``) and multiplies by 0-d float64 arrays rather than Python floats,
+        which NumPy 2 handles faster; every operation and its order are those of the
+        plain formulas, so the numbers are bit-identical to them.
+        """
+        n, h = self.n, self.n_hyp
+        self._d = np.empty((n, h))
+        self._lik = np.empty((n, h))
+        self._pb = np.empty((n, h))
+        self._pt = np.empty((n, h))
+        self._diff = np.empty((n, h))
+        self._tmp = np.empty((n, h))
+        self._post_alt = np.empty((n, h))
+        # (N,) results that are broadcast over the hypotheses, with their (N, 1) views
+        self._err = np.empty(n)
+        self._err_col = self._err[:, None]
+        self._scale = np.empty(n)
+        self._scale_col = self._scale[:, None]
+        self._recip = np.empty(n)
+        self._recip_col = self._recip[:, None]
+        self._k_fixed_col = self.k_fixed[:, None]
+        self._c_motor = np.array(self.steer * self.dt)
+        self._c_neg_inv2s2 = np.array(self._neg_inv2s2)
+        self._c_smooth_norm = np.array(self._smooth_norm)
+        self._c_smooth_floor = np.array(self._smooth_floor)
+        self._c_smoothing = np.array(belief.SMOOTHING)
+        self._c_var_floor = np.array(belief.VAR_FLOOR)
+        self._c_lo = np.array(float(-self.n_half))
+        self._c_hi = np.array(float(self.n_half))
+        self._c_one = np.array(1.0)
+        self._c_neg_2s2 = np.array(-(2.0 * self.soc_sigma * self.soc_sigma))
+        self._c_bin_speed = np.array(self.bin_speed)
+        self._c_goal_shift = np.array(2.0 * self.zeta / self.omega)
+        self._c_v_keep = np.array(1.0 - self.dt * 2.0 * self.zeta * self.omega)
+        self._c_v_pull = np.array(self.dt * self.omega * self.omega)
+        self._c_dead = np.array(float(self.dead_band))
+        self._c_ndead = np.array(-float(self.dead_band))
+        self._c_prior_weight = np.array(self.prior_weight)
+        self._c_pool = np.array(1.0 / (self.history * self.n_hyp))
 
     @property
     def drift_estimate(self) -> np.ndarray:
@@ -166,45 +210,69 @@ class SCL:
         ``x`` is each ship's observed position, ``crashed`` marks ships that were
         just put back after a crash (their window is restarted), ``goal`` is the
         movement goal (absolute x) and ``bias`` the CCL's disturbance class.
+
+        Each line names the formula it computes; the buffers only save allocations.
         """
+        sub, mul, add = np.subtract, np.multiply, np.add
         slot = self.t % self.W
-        crashed_any = bool(crashed.any())
+        crashed_any = crashed.any()
         if crashed_any:
             self._restart_window(x, crashed)
 
         # 1. perceived vs intended movement over the window (px = bins)
         m_perceived = x - self.x_ring[:, slot]
-        m_motor = self.u_sum * (self.steer * self.dt)
-        err = np.minimum(np.maximum(m_perceived - m_motor, -self.n_half), self.n_half)
+        m_motor = self.u_sum * self._c_motor
+        err = sub(m_perceived, m_motor, out=self._err)
+        np.maximum(err, self._c_lo, out=err)
+        np.minimum(err, self._c_hi, out=err)  # clipped to the hypothesis range
         self.error = err
 
         # 2. bottom-up evidence P-: the likelihood of the error, normalised and
         #    smoothed in one pass, (L/S + s) / (1 + n s) = L / (S (1 + n s)) + s / (1 + n s)
-        d = self.hyp - err[:, None]
-        lik = np.exp(d * d * self._neg_inv2s2)
-        scale = 1.0 / (lik.sum(axis=1) * self._smooth_norm)
-        p_bottom = lik * scale[:, None] + self._smooth_floor
+        d = sub(self.hyp, self._err_col, out=self._d)
+        mul(d, d, out=d)
+        mul(d, self._c_neg_inv2s2, out=d)
+        lik = np.exp(d, out=self._lik)
+        scale = mul(add.reduce(lik, axis=1), self._c_smooth_norm, out=self._scale)
+        np.divide(self._c_one, scale, out=scale)
+        p_bottom = mul(lik, self._scale_col, out=self._pb)
+        add(p_bottom, self._c_smooth_floor, out=p_bottom)
+        post_prev = self.post
         if self.prior_weight > 0 and bias.any():
-            side = np.where(err > 1.0, 2, np.where(err < -1.0, 0, 1))
-            lam = np.where(bias == BIAS_NONE, 0.0, self.prior_weight)
-            p_top = self.post + lam[:, None] * (self._prior_table[bias, side] - self.post)
+            # side 0 / 1 / 2 for e < -1 / |e| <= 1 / e > 1 bin (direction from the error)
+            side = (err > 1.0).astype(np.int64)
+            side += 1
+            side -= err < -1.0
+            lam = (bias != BIAS_NONE) * self._c_prior_weight
+            # P+ = P_{t-1} + lam (G - P_{t-1})
+            p_top = sub(self._prior_table[bias, side], post_prev, out=self._pt)
+            mul(p_top, lam[:, None], out=p_top)
+            add(post_prev, p_top, out=p_top)
         else:
-            p_top = self.post  # no top-down drift prediction: the empirical prior alone
+            p_top = post_prev  # no top-down drift prediction: the empirical prior alone
 
         # 3. free energy (eq. 4), pooled precision (eq. 3), Kalman gain (eq. 2)
         # eq. 4 as the cross-entropy: H(P+) + KL(P+||P-) = -sum P+ ln P-
-        F = -(p_top * np.log(p_bottom)).sum(axis=1)
-        diff = p_bottom - p_top
+        tmp = np.log(p_bottom, out=self._tmp)
+        mul(p_top, tmp, out=tmp)
+        F = np.negative(add.reduce(tmp, axis=1))
+        diff = sub(p_bottom, p_top, out=self._diff)
         # eq. 3 pooled over the last `history` error vectors; their mean is 0 because
         # P- and P+ both sum to 1, so the pooled variance is the mean squared error.
-        self.err_sq[:, self.t % self.history] = (diff * diff).sum(axis=1)
-        self.n_err = min(self.n_err + 1, self.history)
-        sq = (
-            self.err_sq.sum(axis=1)
-            if self.n_err == self.history
-            else self.err_sq[:, : self.n_err].sum(axis=1)
-        )
-        pi = -np.log(np.maximum(sq * (1.0 / (self.n_err * self.n_hyp)), belief.VAR_FLOOR))
+        mul(diff, diff, out=tmp)
+        self.err_sq[:, self.t % self.history] = add.reduce(tmp, axis=1)
+        if self.n_err < self.history:
+            self.n_err += 1
+        if self.n_err == self.history:
+            sq = add.reduce(self.err_sq, axis=1)
+            pool = self._c_pool
+        else:
+            sq = add.reduce(self.err_sq[:, : self.n_err], axis=1)
+            pool = 1.0 / (self.n_err * self.n_hyp)
+        mul(sq, pool, out=sq)
+        np.maximum(sq, self._c_var_floor, out=sq)
+        pi = np.log(sq, out=sq)
+        np.negative(pi, out=pi)
         if self.all_dynamic:
             # F > 0 (P+ is smoothed) and pi >= 0 (|error| <= 1), so F/(F+pi) lies in [0, 1]
             K = F / (F + pi)
@@ -216,31 +284,44 @@ class SCL:
         self.p_top, self.p_bottom = p_top, p_bottom
 
         # 4. posterior (eq. 1) and its MAP decision, smoothed by a scalar Kalman filter
-        post = p_top + K[:, None] * diff
-        post += belief.SMOOTHING
-        post *= (1.0 / post.sum(axis=1))[:, None]
+        #    (written into the spare buffer: P_{t-1} may be P+ itself)
+        post = mul(
+            diff, K[:, None] if K is not self.k_fixed else self._k_fixed_col, out=self._post_alt
+        )
+        add(p_top, post, out=post)
+        add(post, self._c_smoothing, out=post)
+        np.divide(self._c_one, add.reduce(post, axis=1), out=self._recip)
+        mul(post, self._recip_col, out=post)
+        self._post_alt = post_prev
         self.post = post
-        self.map_bin = self.hyp[np.argmax(post, axis=1)]
+        self.map_bin = self.hyp[post.argmax(axis=1)]
         # (the filter's variance and gain do not depend on the data: one scalar for all)
         drift_prev = self.drift_bins
         var = self.drift_var + self.drift_q
         gain = var / (var + self.drift_r)
-        self.drift_bins = drift_prev + gain * (self.map_bin - drift_prev)
+        self.drift_bins = drift_prev + np.array(gain) * (self.map_bin - drift_prev)
         self.drift_var = (1.0 - gain) * var
 
-        # 5. LL SoC (eq. 5-6): perceived vs predicted movement (motor + expected drift)
-        p = ll_soc_likelihood(m_perceived, m_motor + drift_prev, self.soc_sigma)
+        # 5. LL SoC (eq. 5-6): perceived vs predicted movement (motor + expected drift);
+        #    p = exp(-(d^2) / (2 sigma^2)), written as d^2 / (-2 sigma^2) (the same number)
+        dm = sub(m_perceived, add(m_motor, drift_prev))
+        mul(dm, dm, out=dm)
+        np.divide(dm, self._c_neg_2s2, out=dm)
+        p = np.exp(dm, out=dm)
         if crashed_any:
             p = np.where(crashed, 0.0, p)
         self.p_move = p
-        self.ll_soc = ll_soc_update(self.ll_soc, K, p)
+        ll = self.ll_soc
+        self.ll_soc = add(ll, mul(K, sub(p, ll)))
 
         # 6. motor control: damped spring towards the compensated goal -> key
-        self.goal_c = goal_c = compensated_goal(
-            goal, self.drift_bins * self.bin_speed, self.omega, self.zeta
-        )
-        self.v_plan = v = spring_step(self.v_plan, x, goal_c, self.omega, self.zeta, self.dt)
-        u = key_from_velocity(v, self.dead_band)
+        goal_c = sub(goal, mul(mul(self.drift_bins, self._c_bin_speed), self._c_goal_shift))
+        self.goal_c = goal_c
+        v = mul(self.v_plan, self._c_v_keep)
+        add(v, mul(sub(goal_c, x), self._c_v_pull), out=v)
+        self.v_plan = v
+        u = (v > self._c_dead).astype(np.int64)
+        u -= v < self._c_ndead
 
         # 7. remember this tick for the window
         self.u_sum += u - self.u_ring[:, slot]
