@@ -87,7 +87,7 @@ class SoCAgent:
         self.ccl_on = np.array([p.uses_ccl for p in self.params])
         self.any_ccl = bool(self.ccl_on.any())
         self.all_ccl = bool(self.ccl_on.all())
-        self.scl = SCL(self.params, DT, level.steer_speed)
+        self.scl = SCL(self.params, DT, level.steer_speed, [agent_seed(s) for s in self.seeds])
         self.vision: perception.Vision | None = None
         self.ccl: CCL | None = None
         self._obs: Observation | None = None
@@ -147,6 +147,7 @@ class SoCAgent:
         s = self.scl
         out = {
             "input": s.action,
+            "motor_command": s.command,
             "ll_soc": s.ll_soc,
             "hl_soc": self.ccl.hl_soc if self.ccl is not None else np.full(self.n, np.nan),
             "k": s.k,
@@ -248,6 +249,7 @@ class SimulationResult:
 
 TRACE_KEYS = (
     "input",
+    "motor_command",
     "ll_soc",
     "hl_soc",
     "k",

@@ -21,6 +21,8 @@ from levels.errors import BadInput
 
 #: Parameters that may differ between the agents of one batch (per-agent arrays).
 PER_AGENT = ("variant", "k", "threshold")
+#: The sensorimotor noise switched off: the noise-free model of earlier versions, exactly.
+NOISE_OFF = {"perception_noise": 0.0, "motor_delay_ticks": 0, "motor_jitter": 0.0}
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,10 @@ class ModelParams:
     retrieval_noise: float = 0.05  # ACT-R transient activation noise s on chunk reliabilities
     field_size: int = 3  # at most this many strategies in the action field
     memory: str | None = None  # path of the declarative-memory TOML; None = model/strategies.toml
+    # --- sensorimotor noise (NOTES.md, "Sensorimotor noise"); all 0 = the noise-free model
+    perception_noise: float = 1.0  # sigma (px) of Gaussian noise on the ship x the SCL perceives
+    motor_delay_ticks: int = 3  # key commands reach the key 3 ticks = 50 ms later (ACT-R)
+    motor_jitter: float = 0.5  # P(a key change lands 1 tick early or late), half each (ACT-R)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -82,6 +88,15 @@ class ModelParams:
     @property
     def uses_ccl(self) -> bool:
         return self.variant == "full"
+
+    @property
+    def noisy(self) -> bool:
+        """Whether any sensorimotor noise (perception, motor delay or jitter) is on."""
+        return any(getattr(self, name) != off for name, off in NOISE_OFF.items())
+
+    def without_noise(self) -> ModelParams:
+        """The same agent without sensorimotor noise (the noise-free model, bit for bit)."""
+        return self.replace(**NOISE_OFF)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-ready) for the session's model-parameter record."""
@@ -118,18 +133,26 @@ class ModelParams:
         _unit("initial_soc", self.initial_soc, allow_none=False)
         _nonnegative("strategy_offset", self.strategy_offset)
         _nonnegative("retrieval_noise", self.retrieval_noise)
+        _nonnegative("perception_noise", self.perception_noise)
+        _unit("motor_jitter", self.motor_jitter, allow_none=False)
         for name, lo in (
             ("window_ticks", 1),
             ("n_half", 1),
             ("history", 1),
             ("cycle_ticks", 1),
             ("field_size", 1),
+            ("motor_delay_ticks", 0),
         ):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise BadInput(
                     f"model parameter '{name}': must be a whole number >= {lo}, got {v!r}"
                 )
+        if self.motor_jitter > 0 and self.motor_delay_ticks < 1:
+            raise BadInput(
+                "model parameter 'motor_jitter': a key change can land a tick early only "
+                f"after a delay; needs motor_delay_ticks >= 1, got {self.motor_delay_ticks!r}"
+            )
         return self
 
 

@@ -77,10 +77,51 @@ def compensated_goal(goal: np.ndarray, drift: np.ndarray, omega: float, zeta: fl
     return goal - drift * (2.0 * zeta / omega)
 
 
+#: Sub-streams of an agent's SeedSequence for the SCL's noise (the CCL uses the stream itself).
+PERCEPTION_STREAM, MOTOR_STREAM = 1, 2
+#: Ticks of noise drawn per agent at a time (one call per agent and block, not per tick).
+NOISE_BLOCK = 256
+
+
+class NoiseBank:
+    """Per-agent, per-tick random numbers, drawn in blocks from each agent's own stream.
+
+    Agent i's value at tick t is the t-th number of its own generator, whatever the
+    batch and whatever the agent did, so runs stay bit-identical alone and in a
+    batch. ``kind`` is ``"normal"`` (standard normal) or ``"uniform"`` ([0, 1)).
+    """
+
+    def __init__(self, seeds: list[np.random.SeedSequence], stream: int, kind: str) -> None:
+        self.gens = [
+            np.random.Generator(
+                np.random.PCG64(np.random.SeedSequence(s.entropy, spawn_key=(*s.spawn_key, stream)))
+            )
+            for s in seeds
+        ]
+        self.kind = kind
+        self.block = np.empty((NOISE_BLOCK, len(seeds)))  # (tick in block, agent): rows contiguous
+
+    def at(self, t: int) -> np.ndarray:
+        """The (N,) numbers of tick t (ticks must be asked for in order, from 0)."""
+        i = t % NOISE_BLOCK
+        if i == 0:
+            for j, g in enumerate(self.gens):
+                self.block[:, j] = (
+                    g.standard_normal(NOISE_BLOCK) if self.kind == "normal" else g.random(NOISE_BLOCK)
+                )
+        return self.block[i]
+
+
 class SCL:
     """The sensorimotor layers of N agents; see the module docstring for one tick."""
 
-    def __init__(self, params: list[ModelParams], dt: float, steer_speed: float) -> None:
+    def __init__(
+        self,
+        params: list[ModelParams],
+        dt: float,
+        steer_speed: float,
+        seeds: list[np.random.SeedSequence] | None = None,
+    ) -> None:
         p0 = params[0]
         self.n = len(params)
         self.dt = dt
@@ -108,6 +149,15 @@ class SCL:
         self._neg_inv2s2 = -1.0 / (2.0 * self.evidence_sigma**2)
         self._smooth_norm = 1.0 + self.n_hyp * belief.SMOOTHING
         self._smooth_floor = belief.SMOOTHING / self._smooth_norm
+        # sensorimotor noise (NOTES.md, "Sensorimotor noise"), shared by the batch
+        self.perception_sigma = float(p0.perception_noise)
+        self.delay = int(p0.motor_delay_ticks)
+        self.jitter = float(p0.motor_jitter)
+        self.seeds = seeds
+        if (self.perception_sigma > 0 or self.jitter > 0) and (
+            seeds is None or len(seeds) != self.n
+        ):
+            raise ValueError("SCL noise needs one agent SeedSequence per agent")
 
     def _build_prior_table(self, p: ModelParams) -> np.ndarray:
         """The CCL's drift prediction G[class, side] over the hypotheses.
@@ -151,6 +201,20 @@ class SCL:
         self.error = np.zeros(n)
         self.p_move = np.ones(n)
         self.action = np.zeros(n, dtype=np.int64)
+        self.command = self.action
+        self.perceived_x = np.asarray(x, dtype=np.float64).copy()
+        # noise streams restart with every run, so a run is a function of its seed
+        self._pnoise = (
+            NoiseBank(self.seeds, PERCEPTION_STREAM, "normal") if self.perception_sigma > 0 else None
+        )
+        self._mnoise = NoiseBank(self.seeds, MOTOR_STREAM, "uniform") if self.jitter > 0 else None
+        # motor commands in flight: the last delay + 2 ticks of commands and whether each
+        # (a key change) lands a tick early or late
+        L = self.delay + 2
+        self._cmd_ring = np.zeros((n, L), dtype=np.int64)
+        self._early = np.zeros((n, L), dtype=bool)
+        self._late = np.zeros((n, L), dtype=bool)
+        self._prev_cmd = np.zeros(n, dtype=np.int64)
         self._alloc_buffers()
 
     def _alloc_buffers(self) -> None:
@@ -195,6 +259,7 @@ class SCL:
         self._c_ndead = np.array(-float(self.dead_band))
         self._c_prior_weight = np.array(self.prior_weight)
         self._c_pool = np.array(1.0 / (self.history * self.n_hyp))
+        self._c_psigma = np.array(self.perception_sigma)
 
     @property
     def drift_estimate(self) -> np.ndarray:
@@ -215,6 +280,10 @@ class SCL:
         """
         sub, mul, add = np.subtract, np.multiply, np.add
         slot = self.t % self.W
+        if self._pnoise is not None:
+            # 0. perception: the SCL sees its ship's x with Gaussian noise
+            x = x + self._pnoise.at(self.t) * self._c_psigma
+            self.perceived_x = x
         crashed_any = crashed.any()
         if crashed_any:
             self._restart_window(x, crashed)
@@ -322,14 +391,53 @@ class SCL:
         self.v_plan = v
         u = (v > self._c_dead).astype(np.int64)
         u -= v < self._c_ndead
+        self.command = u
 
-        # 7. remember this tick for the window
-        self.u_sum += u - self.u_ring[:, slot]
-        self.u_ring[:, slot] = u
+        # 7. motor execution: the key the engine gets, and the one the SCL expects
+        if self.delay or self._mnoise is not None:
+            executed, expected = self._execute(u)
+        else:
+            executed = expected = u
+
+        # 8. remember this tick for the window (the efference copy is the expected key)
+        self.u_sum += expected - self.u_ring[:, slot]
+        self.u_ring[:, slot] = expected
         self.x_ring[:, slot] = x
-        self.action = u
+        self.action = executed
         self.t += 1
-        return u
+        return executed
+
+    def _execute(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Motor delay and jitter: (key executed this tick, key the SCL expects now).
+
+        A command issued at tick s reaches the key at s + D (D = ``delay``); a key
+        *change* lands at s + D - 1 or s + D + 1 instead with probability jitter/2
+        each. At tick t the key is the latest command that has landed: the one of
+        t - D + 1 if it was early, else that of t - D unless it is late, else that of
+        t - D - 1 (which has always landed). A change overtaken by a later one that
+        lands first never shows. The SCL's efference copy knows the nominal delay
+        (a forward model of its own latency) but not the jitter: it expects the
+        command of t - D.
+        """
+        t, L, D = self.t, self.delay + 2, self.delay
+        cmd = self._cmd_ring
+        cmd[:, t % L] = u
+        s0 = (t - D) % L
+        expected = cmd[:, s0].copy()
+        if self._mnoise is None:
+            return expected, expected
+        r = self._mnoise.at(t)
+        change = u != self._prev_cmd
+        self._prev_cmd = u
+        half = 0.5 * self.jitter
+        self._early[:, t % L] = change & (r < half)
+        self._late[:, t % L] = change & (r >= 1.0 - half)
+        s1, sm = (t - D + 1) % L, (t - D - 1) % L
+        executed = np.where(self._late[:, s0], cmd[:, sm], expected)
+        early = self._early[:, s1]
+        if early.any():
+            executed = np.where(early, cmd[:, s1], executed)
+        return executed, expected
 
     def _restart_window(self, x: np.ndarray, crashed: np.ndarray) -> None:
         """After a crash the ship was put back: restart its window at the new x."""

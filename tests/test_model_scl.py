@@ -82,8 +82,10 @@ def test_scl_belief_matches_equations(params: ModelParams) -> None:
 @pytest.mark.parametrize("direction,sign", [("right", 1), ("left", -1)])
 @pytest.mark.parametrize("strength", [30, 60, 120])
 def test_drift_estimate_converges_to_true_drift(direction: str, sign: int, strength: float) -> None:
+    """Noise-free: exactly 0 before the zone, the right sign throughout once settled."""
     lv = drift_level(strength=strength, direction=direction)
-    r = simulate(lv, ModelParams.baseline(), [0], record_internals=True, record_frames=True)
+    params = ModelParams.baseline().without_noise()
+    r = simulate(lv, params, [0], record_internals=True, record_frames=True)
     y = r.frames["y"][:, 0]
     est = r.traces["drift_estimate"][:, 0]
     before = est[y < 880]
@@ -94,9 +96,27 @@ def test_drift_estimate_converges_to_true_drift(direction: str, sign: int, stren
     assert np.abs(settled.mean() - sign * strength) < 4.0
 
 
+@pytest.mark.parametrize("direction,sign", [("right", 1), ("left", -1)])
+@pytest.mark.parametrize("strength", [30, 60, 120])
+def test_drift_estimate_converges_under_noise(direction: str, sign: int, strength: float) -> None:
+    """With the default sensorimotor noise the estimate jitters but is right on average."""
+    lv = drift_level(strength=strength, direction=direction)
+    r = simulate(lv, ModelParams.baseline(), [0, 1, 2], record_internals=True, record_frames=True)
+    for i in range(3):
+        y = r.frames["y"][:, i]
+        est = r.traces["drift_estimate"][:, i]
+        assert np.abs(est[y < 880].mean()) < 4.0
+        settled = est[(y > 1500) & (y < 2600)]
+        assert np.mean(np.sign(settled) == sign) > 0.95
+        assert np.abs(settled.mean() - sign * strength) < 4.0
+
+
 def test_ll_soc_drops_on_unmarked_drift_and_recovers() -> None:
+    """Noise-free (the mechanism). Under the default noise LL SoC sits near 0.5 and the
+    drop at the drift onset is lost in the noise; see NOTES.md, "Effect of noise"."""
     lv = drift_level(strength=60)
     for params in (ModelParams.baseline(), ModelParams.full(k=0.5, threshold=0.5)):
+        params = params.without_noise()
         r = simulate(lv, params, [0], record_internals=True, record_frames=True)
         y = r.frames["y"][:, 0]
         ll = r.traces["ll_soc"][:, 0]
@@ -106,11 +126,15 @@ def test_ll_soc_drops_on_unmarked_drift_and_recovers() -> None:
         assert ll[(y > 1500) & (y < 2600)].min() > 0.9, "and recover once compensated"
 
 
-def test_compensation_keeps_the_ship_near_its_goal() -> None:
-    """With compensation the steady offset from the goal is small despite the drift."""
+@pytest.mark.parametrize("noise", [False, True])
+def test_compensation_keeps_the_ship_near_its_goal(noise: bool) -> None:
+    """With compensation the steady offset from the goal is small despite the drift
+    (120 px/s = full steering speed). The 50 ms motor delay adds a few px of lag."""
     lv = drift_level(strength=120)
-    r = simulate(lv, ModelParams.baseline(), [0], record_internals=True, record_frames=True)
-    y, x = r.frames["y"][:, 0], r.frames["x"][:, 0]
-    settled = (y > 1600) & (y < 2600)
-    assert np.abs(x[settled] - 400).max() < 20
-    assert r.crashes[0] == 0
+    params = ModelParams.baseline() if noise else ModelParams.baseline().without_noise()
+    r = simulate(lv, params, [0, 1], record_internals=True, record_frames=True)
+    for i in range(2):
+        y, x = r.frames["y"][:, i], r.frames["x"][:, i]
+        settled = (y > 1600) & (y < 2600)
+        assert np.abs(x[settled] - 400).max() < (30 if noise else 20)
+        assert r.crashes[i] == 0
