@@ -88,27 +88,43 @@ class NoiseBank:
 
     Agent i's value at tick t is the t-th number of its own generator, whatever the
     batch and whatever the agent did, so runs stay bit-identical alone and in a
-    batch. ``kind`` is ``"normal"`` (standard normal) or ``"uniform"`` ([0, 1)).
+    batch. ``kind`` is ``"normal"`` (standard normal, times ``scale``) or
+    ``"jitter"`` (a uniform u in [0, 1) per tick, kept as the two events
+    u < ``scale``/2 — early — and u >= 1 − ``scale``/2 — late).
     """
 
-    def __init__(self, seeds: list[np.random.SeedSequence], stream: int, kind: str) -> None:
+    def __init__(
+        self, seeds: list[np.random.SeedSequence], stream: int, kind: str, scale: float
+    ) -> None:
         self.gens = [
             np.random.Generator(
                 np.random.PCG64(np.random.SeedSequence(s.entropy, spawn_key=(*s.spawn_key, stream)))
             )
             for s in seeds
         ]
-        self.kind = kind
-        self.block = np.empty((NOISE_BLOCK, len(seeds)))  # (tick in block, agent): rows contiguous
+        self.kind, self.scale = kind, scale
+        n = len(seeds)
+        # (tick in block, agent): the rows of one tick are contiguous
+        self.block = np.empty((NOISE_BLOCK, n))
+        self.early = np.empty((NOISE_BLOCK, n), dtype=bool)
+        self.late = np.empty((NOISE_BLOCK, n), dtype=bool)
+
+    def refill(self) -> None:
+        normal = self.kind == "normal"
+        for j, g in enumerate(self.gens):
+            self.block[:, j] = g.standard_normal(NOISE_BLOCK) if normal else g.random(NOISE_BLOCK)
+        if normal:
+            self.block *= self.scale
+        else:
+            half = 0.5 * self.scale
+            np.less(self.block, half, out=self.early)
+            np.greater_equal(self.block, 1.0 - half, out=self.late)
 
     def at(self, t: int) -> np.ndarray:
         """The (N,) numbers of tick t (ticks must be asked for in order, from 0)."""
         i = t % NOISE_BLOCK
         if i == 0:
-            for j, g in enumerate(self.gens):
-                self.block[:, j] = (
-                    g.standard_normal(NOISE_BLOCK) if self.kind == "normal" else g.random(NOISE_BLOCK)
-                )
+            self.refill()
         return self.block[i]
 
 
@@ -205,9 +221,13 @@ class SCL:
         self.perceived_x = np.asarray(x, dtype=np.float64).copy()
         # noise streams restart with every run, so a run is a function of its seed
         self._pnoise = (
-            NoiseBank(self.seeds, PERCEPTION_STREAM, "normal") if self.perception_sigma > 0 else None
+            NoiseBank(self.seeds, PERCEPTION_STREAM, "normal", self.perception_sigma)
+            if self.perception_sigma > 0
+            else None
         )
-        self._mnoise = NoiseBank(self.seeds, MOTOR_STREAM, "uniform") if self.jitter > 0 else None
+        self._mnoise = (
+            NoiseBank(self.seeds, MOTOR_STREAM, "jitter", self.jitter) if self.jitter > 0 else None
+        )
         # motor commands in flight: the last delay + 2 ticks of commands and whether each
         # (a key change) lands a tick early or late
         L = self.delay + 2
@@ -259,7 +279,6 @@ class SCL:
         self._c_ndead = np.array(-float(self.dead_band))
         self._c_prior_weight = np.array(self.prior_weight)
         self._c_pool = np.array(1.0 / (self.history * self.n_hyp))
-        self._c_psigma = np.array(self.perception_sigma)
 
     @property
     def drift_estimate(self) -> np.ndarray:
@@ -282,7 +301,7 @@ class SCL:
         slot = self.t % self.W
         if self._pnoise is not None:
             # 0. perception: the SCL sees its ship's x with Gaussian noise
-            x = x + self._pnoise.at(self.t) * self._c_psigma
+            x = x + self._pnoise.at(self.t)  # (the bank holds sigma * N(0, 1))
             self.perceived_x = x
         crashed_any = crashed.any()
         if crashed_any:
@@ -426,14 +445,18 @@ class SCL:
         expected = cmd[:, s0].copy()
         if self._mnoise is None:
             return expected, expected
-        r = self._mnoise.at(t)
+        bank = self._mnoise
+        bank.at(t)
+        i = t % NOISE_BLOCK
         change = u != self._prev_cmd
         self._prev_cmd = u
-        half = 0.5 * self.jitter
-        self._early[:, t % L] = change & (r < half)
-        self._late[:, t % L] = change & (r >= 1.0 - half)
+        np.logical_and(change, bank.early[i], out=self._early[:, t % L])
+        np.logical_and(change, bank.late[i], out=self._late[:, t % L])
         s1, sm = (t - D + 1) % L, (t - D - 1) % L
-        executed = np.where(self._late[:, s0], cmd[:, sm], expected)
+        executed = expected
+        late = self._late[:, s0]
+        if late.any():
+            executed = np.where(late, cmd[:, sm], executed)
         early = self._early[:, s1]
         if early.any():
             executed = np.where(early, cmd[:, s1], executed)
