@@ -13,9 +13,16 @@ from levels.engine import DT
 
 
 def bench_model(
-    level_id: str = "a_cone_marked_light", n_agents: int = 1000, repeats: int = 3
+    level_id: str = "a_cone_marked_light",
+    n_agents: int = 1000,
+    repeats: int = 3,
+    single_repeats: int = 7,
 ) -> dict:
-    """Single-agent real-time multiple (target >= 100) and batched level-runs/s (target >= 200)."""
+    """Single-agent real-time multiple (target >= 100) and batched level-runs/s (target >= 200).
+
+    The model runs with its default sensorimotor noise. Each figure is the best of
+    several runs (a single run takes ~0.2 s, so it is easily hit by other load).
+    """
     from levels.registry import load_level
     from model.agent import simulate
     from model.params import ModelParams
@@ -25,7 +32,7 @@ def bench_model(
     simulate(level, params, [0], max_ticks=60)  # warm-up (imports, caches)
     best_single = float("inf")
     ticks = 0
-    for r in range(repeats):
+    for r in range(single_repeats):
         t0 = time.perf_counter()
         res = simulate(level, params, [r])
         best_single = min(best_single, time.perf_counter() - t0)
