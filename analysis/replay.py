@@ -404,8 +404,13 @@ class ShadowAgent(SoCAgent):
             u = np.asarray(imposed, dtype=np.int64).reshape(self.n)
             scl = self.scl
             slot = (scl.t - 1) % scl.W  # the slot SCL.step just wrote
-            scl.u_sum += u - scl.u_ring[:, slot]
-            scl.u_ring[:, slot] = u
+            # Where the imposed key is the one the model executed anyway, keep the
+            # model's own efference copy (under motor jitter it is the nominally
+            # delayed command, not the executed key); elsewhere the imposed key
+            # becomes the intended movement.
+            new = np.where(u == own, scl.u_ring[:, slot], u)
+            scl.u_sum += new - scl.u_ring[:, slot]
+            scl.u_ring[:, slot] = new
             scl.action = u
         return own
 

@@ -79,31 +79,32 @@ def test_common_random_numbers_same_seeds_for_every_candidate():
 
 @pytest.mark.slow
 def test_known_parameters_are_recovered_within_what_the_data_identify():
-    """A high threshold (0.95) is identified (level f: > 0.9 changes the counts); K is not.
+    """Synthetic participants with known, non-default parameters are fitted.
 
-    Tolerance: the fitted threshold lies in (0.9 - 0.025, 1] (the identified interval,
-    one lattice step of slack), a low threshold (0.35) is fitted below 0.9; for K the
-    honest statement is that the reported 95% interval holds the true value and is wide.
+    Tolerance (stated): the fitted CCL threshold lies within 0.2 of the true one and
+    the true value is inside the reported 95 % interval. K has no measurable effect on
+    crash and strategy-change counts (model/NOTES.md, "Sensorimotor noise"), so for K
+    the honest check is that its 95 % interval holds the true value and is wide.
     """
-    levels = ["f_unmarked_light_long", "c_cone_stochastic"]
+    levels = ["c_cone_stochastic", "d_unmarked_medium_long", "f_unmarked_light_long"]
     bank = SimBank(levels, 6, 3)
     s = FitSettings(sim_reps=6, starts=2, popsize=4, maxiter=4, seed=3)
-    hi = fit_observed(
-        synthetic_observed("hi", ModelParams.full(k=0.3, threshold=0.95), levels, 3, 9), bank, s
-    )
-    assert hi.threshold > 0.875
-    lo = fit_observed(
-        synthetic_observed("lo", ModelParams.full(k=0.7, threshold=0.35), levels, 3, 9), bank, s
-    )
-    assert lo.threshold < 0.9
-    for res, k in ((hi, 0.3), (lo, 0.7)):
+    for k, threshold in ((0.3, 0.8), (0.7, 0.3)):
+        res = fit_observed(
+            synthetic_observed("p", ModelParams.full(k=k, threshold=threshold), levels, 5, 9),
+            bank,
+            s,
+        )
+        assert abs(res.threshold - threshold) <= 0.2, (threshold, res.threshold)
+        lo, hi = res.uncertainty["threshold"]["ci95"]
+        assert lo <= threshold <= hi
         ci = res.uncertainty["k"]["ci95"]
         assert ci[0] <= k <= ci[1] and res.uncertainty["k"]["sd"] > 0.1
         assert res.aic == pytest.approx(4 - 2 * res.loglik) and res.baseline_aic == pytest.approx(
             -2 * res.baseline_loglik
         )
         assert len(res.starts) == 2 and res.n_simulated_runs > 0
-    assert hi.loglik > hi.baseline_loglik  # the f-level counts of T=0.95 are not the baseline's
+        assert res.loglik > res.baseline_loglik  # the full model explains them better
 
 
 @pytest.mark.slow
