@@ -80,13 +80,21 @@ class Condition:
 
 
 def paper_conditions(
-    ks: Sequence[float] = KS, thresholds: Sequence[float] = THRESHOLDS
+    ks: Sequence[float] = KS, thresholds: Sequence[float] = THRESHOLDS, *, noise: bool = True
 ) -> list[Condition]:
-    """Baseline first, then K × threshold with K varying slowest (the paper's 10 setups)."""
-    out = [Condition("baseline", ModelParams.baseline())]
+    """Baseline first, then K × threshold with K varying slowest (the paper's 10 setups).
+
+    ``noise=False`` runs every setup without the model's sensorimotor noise
+    (model/NOTES.md, "Sensorimotor noise"), for a sensitivity comparison.
+    """
+
+    def setup(params: ModelParams) -> ModelParams:
+        return params if noise else params.without_noise()
+
+    out = [Condition("baseline", setup(ModelParams.baseline()))]
     for k in ks:
         for t in thresholds:
-            out.append(Condition(f"K={k:g} T={t:g}", ModelParams.full(k=k, threshold=t)))
+            out.append(Condition(f"K={k:g} T={t:g}", setup(ModelParams.full(k=k, threshold=t))))
     return out
 
 
@@ -248,7 +256,10 @@ class Example:
 
 
 def simulate_examples(
-    master_seed: int = DEFAULT_MASTER_SEED, examples: Sequence[tuple] = EXAMPLES
+    master_seed: int = DEFAULT_MASTER_SEED,
+    examples: Sequence[tuple] = EXAMPLES,
+    *,
+    noise: bool = True,
 ) -> list[Example]:
     """Re-simulate the example runs with frames and internals (bit-identical to the grid's)."""
     from levels.registry import PAPER_LEVELS, load_level
@@ -258,6 +269,7 @@ def simulate_examples(
     for panel, level_id, k, thr, seed_index in examples:
         level = load_level(level_id)
         params = ModelParams.full(k=k, threshold=thr)
+        params = params if noise else params.without_noise()
         seed = run_seed(master_seed, PAPER_LEVELS.index(level.id), seed_index)
         res = simulate(level, params, [seed], record_internals=True, record_frames=True)
         n = int(res.ticks[0])
@@ -357,6 +369,7 @@ def run_paper(
     progress: bool = True,
     record: bool = True,
     log: Callable[[str], None] | None = None,
+    noise: bool = True,
 ) -> dict[str, Any]:
     """The whole study: grid, database, figures, claim tests, ``report.md`` and ``cells.csv``.
 
@@ -374,14 +387,14 @@ def run_paper(
     say = log or (lambda _msg: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    conditions = paper_conditions()
+    conditions = paper_conditions(noise=noise)
     runs = run_grid(
         n_seeds, master_seed=master_seed, workers=workers, conditions=conditions, progress=progress
     )
     timings["grid_s"] = time.perf_counter() - t0
     say(f"grid: {len(runs)} runs in {timings['grid_s']:.1f} s")
     t1 = time.perf_counter()
-    examples = simulate_examples(master_seed)
+    examples = simulate_examples(master_seed, noise=noise)
     timings["examples_s"] = time.perf_counter() - t1
     stored: dict[str, Any] = {}
     if record:
@@ -402,6 +415,7 @@ def run_paper(
         "master_seed": master_seed,
         "workers": workers or os.cpu_count() or 1,
         "n_runs": len(runs),
+        "noise": noise,
         "timings": {k: round(v, 2) for k, v in timings.items()},
         "database": stored,
     }

@@ -59,6 +59,11 @@ def add_parser(subparsers: Any) -> None:
         default=DEFAULT_MASTER_SEED,
         help=f"master seed of the run seeds (default {DEFAULT_MASTER_SEED})",
     )
+    p.add_argument(
+        "--no-noise",
+        action="store_true",
+        help="run the model without its sensorimotor noise (a sensitivity check; model/NOTES.md)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
@@ -81,6 +86,7 @@ def handler(args: argparse.Namespace) -> int:
         master_seed=args.seed,
         progress=not args.no_progress,
         log=log,
+        noise=not args.no_noise,
     )
     if args.json:
         from experiment.cliutil import print_json

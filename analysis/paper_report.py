@@ -89,6 +89,21 @@ def _verdict_md(v: str) -> str:
     return f"**{v}**"
 
 
+def _noise_line(noise: bool) -> str:
+    """How the model's sensorimotor noise was set for this study."""
+    from model.params import ModelParams
+
+    p = ModelParams.full(k=0.5, threshold=0.5)
+    if not noise:
+        return "**Model noise:** off (`--no-noise`): no perceptual noise, no motor delay or jitter."
+    return (
+        f"**Model noise:** perceptual σ = {p.perception_noise:g} px on the ship position the SCL sees, "
+        f"motor delay {p.motor_delay_ticks} ticks ({1000 * p.motor_delay_ticks / 60:.0f} ms), "
+        f'key-change jitter probability {p.motor_jitter:g} (model/NOTES.md, "Sensorimotor noise"; '
+        "defaults chosen from the literature before any result was seen, not tuned)."
+    )
+
+
 def write_report(
     out: Path,
     runs: pd.DataFrame,
@@ -120,7 +135,8 @@ def write_report(
     w("")
     w(
         f"Generated {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')} by "
-        f"`soclab paper --seeds {n_seeds} --seed {meta['master_seed']} --workers {meta['workers']}` "
+        f"`soclab paper --seeds {n_seeds} --seed {meta['master_seed']} --workers {meta['workers']}"
+        f"{'' if meta.get('noise', True) else ' --no-noise'}` "
         f"(soclab {software_version()}, commit {git_commit() or 'unknown'})."
     )
     w("")
@@ -130,6 +146,8 @@ def write_report(
         f"{meta['n_runs']} runs. Run seeds: `SeedSequence({meta['master_seed']}, spawn_key=(level, seed))`; "
         "all conditions meet the same seeds on a level (common random numbers)."
     )
+    w("")
+    w(_noise_line(meta.get("noise", True)))
     w("")
     w(
         f"**Wall time:** {timings.get('total_s', float('nan')):.1f} s in all "
@@ -241,19 +259,31 @@ def write_report(
     w("## Limits of this comparison")
     w("")
     crash_levels = sorted(full.loc[full["crashes"] > 0, "level_id"].unique())
-    w(
-        f"- **The model rarely crashes.** Full model: {full['crashes'].mean():.3f} crashes per run, "
-        f"{100 * (full['crashes'] > 0).mean():.1f} % of runs with any crash, only on "
-        f"{', '.join(crash_levels) or 'no level'}; baseline {base['crashes'].mean():.3f} per run. "
-        "The paper's figure shows crash counts on every setup. The engine has no sensor or motor "
-        "noise (level input noise is off on the paper levels) and the SCL infers a uniform drift "
-        "nearly exactly, so the crash claims (3, 5, 6) cannot be tested; they are reported as such."
+    crash_rate = (full["crashes"] > 0).mean()
+    line = (
+        f"- **Crashes.** Full model: {full['crashes'].mean():.3f} crashes per run, "
+        f"{100 * crash_rate:.1f} % of runs with any crash, on {', '.join(crash_levels) or 'no level'}; "
+        f"baseline {base['crashes'].mean():.3f} per run."
+    )
+    if crash_rate < MIN_CRASH_RATE:
+        line += " Too few crashes to test the crash claims; they are reported as not testable."
+    w(line)
+    distinct = runs.groupby(["condition", "level_id"]).apply(
+        lambda g: g[["crashes", "strategy_changes", "mean_ll_soc"]].drop_duplicates().shape[0],
+        include_groups=False,
     )
     w(
-        "- **Little variation across seeds.** Only `c_cone_stochastic` draws its disturbance from the "
-        "seed; elsewhere the only randomness is the CCL's retrieval noise (s = 0.05), which rarely "
-        "changes the chosen strategy. The CIs over seeds are therefore often zero-width: they show "
-        "that the result is reproducible, not that it generalises."
+        f"- **Variation across seeds.** Distinct outcomes (crashes, changes, mean LL SoC) among the "
+        f"{n_seeds} seeds of a cell: median {distinct.median():.0f}, minimum {distinct.min():.0f}. "
+        "Where seeds repeat the same run, the CIs over seeds show reproducibility, not generality."
+    )
+    by_k = full.groupby("k")[["strategy_changes", "crashes", "mean_ll_soc"]].mean()
+    spread = (by_k.max() - by_k.min()).to_dict()
+    w(
+        "- **What K changes.** Means by K differ by at most "
+        f"{spread['strategy_changes']:.2f} strategy changes, {spread['crashes']:.3f} crashes and "
+        f"{spread['mean_ll_soc']:.3f} LL SoC per run: K shapes each run but barely moves the averages, "
+        "which is why the K claims (4, 5, 7) are hard to show and K is hard to fit (`soclab recover`)."
     )
     w(
         "- **Strategy changes (input measure) vs CCL selections.** The measure (SPEC §5) counts the "
@@ -279,18 +309,20 @@ def write_report(
                 "obstacle after the hidden disturbance; our model compensates the drift and "
                 "passes the obstacle (" + e.level_id + ")."
             )
+    mean_ll = float(full["mean_ll_soc"].mean())
     w(
         "- **Why HL SoC sits above LL SoC (claim 1).** Eq. 7 raises HL by 0.1 whenever LL > HL "
-        "but lowers it only when LL < HL − 0.1, so HL stays up to 0.1 above a slowly falling LL "
-        "and returns to 1 as soon as LL exceeds 0.9; with LL near 1 most of the time, HL ≥ LL "
-        "follows from the update rule itself."
+        "but lowers it only when LL < HL − 0.1, so HL stays up to 0.1 above a slowly changing LL; "
+        "HL ≥ LL follows largely from the update rule itself."
     )
-    w(
-        "- **Proposal, not applied:** a paper-grounded noise source would make crash claims testable — "
-        "e.g. the COMPAS levels' `input_noise` (multiplicative steering noise by y, already supported "
-        "by the engine but off on our paper levels) or motor noise on the SCL's key output. Adding it "
-        "changes the model's behaviour and needs the model owner's decision; nothing was tuned here."
-    )
+    if mean_ll < 0.7:
+        w(
+            f"- **LL SoC is low on average ({mean_ll:.2f}).** The eq. 6 kernel is 1 bin wide (as in "
+            "COMPAS), narrower than the perceptual noise on the perceived movement, so even a correct "
+            "prediction scores well below 1 and LL SoC mostly tracks noise. A kernel that includes the "
+            "agent's own sensory noise would raise it; that is an open modelling decision "
+            "(model/NOTES.md). `soclab paper --no-noise` shows the noise-free model for comparison."
+        )
     w("")
     report_path = out / "report.md"
     report_path.write_text("\n".join(lines) + "\n", encoding="utf-8")
