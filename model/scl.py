@@ -270,7 +270,12 @@ class SCL:
         self._c_lo = np.array(float(-self.n_half))
         self._c_hi = np.array(float(self.n_half))
         self._c_one = np.array(1.0)
-        self._c_neg_2s2 = np.array(-(2.0 * self.soc_sigma * self.soc_sigma))
+        # The eq. 6 kernel is the likelihood of the perceived movement under the
+        # prediction, so it includes the agent's own expected sensory noise: m' is the
+        # difference of two perceived positions, each with sigma_p (NOTES item 32).
+        # With no perceptual noise this is soc_sigma itself.
+        kernel_var = self.soc_sigma**2 + 2.0 * self.perception_sigma**2
+        self._c_neg_2s2 = np.array(-2.0 * kernel_var)
         self._c_bin_speed = np.array(self.bin_speed)
         self._c_goal_shift = np.array(2.0 * self.zeta / self.omega)
         self._c_v_keep = np.array(1.0 - self.dt * 2.0 * self.zeta * self.omega)
