@@ -10,7 +10,12 @@ from __future__ import annotations
 import argparse
 import importlib
 
-SUBMODULES = ("analysis.paper_cli", "analysis.replay_cli", "analysis.fit_cli", "analysis.report_cli")
+SUBMODULES = (
+    "analysis.paper_cli",
+    "analysis.replay_cli",
+    "analysis.fit_cli",
+    "analysis.report_cli",
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

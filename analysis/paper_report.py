@@ -179,9 +179,10 @@ def write_report(
         "its seeds. *Runs* (seeds × levels, reported too): units are single runs paired by level and "
         f"seed. A directional claim holds when the cell-level difference has the claimed sign and "
         f"p < {ALPHA}. Crash claims are *not testable* when fewer than {100 * MIN_CRASH_RATE:.0f} % "
-        "of the compared runs crash at all. Why cells decide: on five of the six levels the engine "
-        "is deterministic and the model's only noise is its retrieval noise, so seeds often repeat "
-        "the same run (distinct runs among the seeds of a cell, at most: "
+        "of the compared runs crash at all. Why cells decide: the seeds of one cell share level and "
+        "parameters, and where the model's noise is small they can repeat the same run, which a "
+        "run-level test would count as independent evidence (distinct runs among the seeds of a "
+        "cell, at most: "
         + ", ".join(f"{k.split('_')[0]} {v}" for k, v in sorted(distinct.items()))
         + "); a run-level test would count the copies as independent evidence."
     )

@@ -9,10 +9,10 @@ two-sided Wilcoxon signed-rank test (zero differences dropped, ``zero_method=
 
 * **cell level (primary, decides the verdict):** the units are the grid cells
   that the claim pools over (e.g. K × level for a threshold effect), each the mean
-  over its seeds. On five of the six levels the engine is deterministic and the
-  model's only noise is its retrieval noise, so many seeds repeat the same run; a
-  test over seeds would count those copies as independent evidence. The cell test
-  does not.
+  over its seeds. Five of the six levels are deterministic, so the seeds of a cell
+  differ only by the model's own noise; where that is small (e.g. ``--no-noise``)
+  seeds repeat the same run, and a test over seeds would count those copies as
+  independent evidence. The cell test does not.
 * **run level (seeds × levels, reported):** the units are single (level, seed)
   runs — what the brief asked for, and what a study with noisy agents would use.
 
