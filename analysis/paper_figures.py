@@ -154,12 +154,12 @@ def _mean_soc(ax: Any, per_seed: pd.DataFrame) -> None:
     ax.plot([], [], "o", color="black", label="LL SoC")
     ax.plot([], [], "s", color="black", label="HL SoC")
     lo = np.nanmin([m - c for m, c in (*ll.values(), *hl.values())])
-    ax.set_ylim(max(0.0, np.floor((lo - 0.01) * 50) / 50), 1.0)
+    ax.set_ylim(max(0.0, np.floor((lo - 0.06) * 20) / 20), 1.0)
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel("mean SoC over the run")
     ax.set_title("Mean LL and HL SoC (whole run)", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
     ax.grid(axis="y", alpha=0.3)
 
 
@@ -226,8 +226,8 @@ def results_figure(runs: pd.DataFrame) -> plt.Figure:
         0.5,
         0.015,
         "Bars/points: mean over six levels and all seeds. Error bars: 95 % CI of the mean over "
-        "seeds (t; one value per seed = its six-level average). On the five levels without "
-        "stochastic drift most seeds repeat the same run, so many CIs are (nearly) zero-width. "
+        "seeds (t; one value per seed = its six-level average); a narrow CI means the result "
+        "repeats across seeds (disturbance and model noise drawn from each seed). "
         "SoC before/after: mean over each run's changes, runs without a change left out.",
         ha="center",
         fontsize=8,
