@@ -45,15 +45,18 @@ def bench_recorder(
             rec.close()
         backend = rec.engine.dialect.name
     costs_ms = np.asarray(tick_costs) / 1e6
+    # Prefixed, because soclab bench merges every layer's figures into one document.
     return {
-        "backend": backend,
-        "ticks": int(ticks),
-        "tick_mean_ms": float(costs_ms.mean()),
-        "tick_p99_ms": float(np.percentile(costs_ms, 99)),
-        "tick_max_ms": float(costs_ms.max()),
-        "bulk_frames": int(bulk_frames),
-        "bulk_frames_per_s": float(bulk),
-        "raw_insert_frames_per_s": float(raw),
+        "recorder_backend": backend,
+        "recorder_ticks": int(ticks),
+        "recorder_tick_mean_ms": float(costs_ms.mean()),
+        "recorder_tick_p99_ms": float(np.percentile(costs_ms, 99)),
+        "recorder_tick_max_ms": float(costs_ms.max()),
+        "recorder_tick_target_ms": 0.5,
+        "recorder_bulk_frames": int(bulk_frames),
+        "recorder_bulk_frames_per_s": float(bulk),
+        "recorder_bulk_target_frames_per_s": 100_000,
+        "recorder_raw_insert_frames_per_s": float(raw),
     }
 
 
