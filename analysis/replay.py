@@ -551,8 +551,7 @@ def shadow_code(params: ModelParams) -> str:
 
 def record_shadow(rec: Any, level: Level, run: RecordedRun, result: ShadowResult) -> int:
     """Store a shadow replay as a model session linked to the source run; returns the run id."""
-    from model.memory import STRATEGY_NAMES
-    from model.recording import PROBE_QUESTION
+    from model.recording import PROBE_QUESTION, record_model_traces
 
     sid = rec.start_session(
         participant_code=shadow_code(result.params),
@@ -585,20 +584,7 @@ def record_shadow(rec: Any, level: Level, run: RecordedRun, result: ShadowResult
             crash=fr["crash"].astype(bool),
             suspended=fr["suspended"].astype(bool),
         )
-        tr = result.traces
-        rec.record_model_frames(
-            rid,
-            tick=fr["tick"],
-            ll_soc=tr["ll_soc"],
-            hl_soc=tr["hl_soc"],
-            k=tr["k"],
-            f=tr["f"],
-            pi=tr["pi"],
-            drift_estimate=tr["drift_estimate"],
-            goal_x=tr["goal_x"],
-            strategy=[None if c < 0 else STRATEGY_NAMES[c] for c in tr["strategy"]],
-            field_size=tr["field_size"],
-        )
+        record_model_traces(rec, rid, fr["tick"], result.traces)
     for ev in result.events:
         payload = {k: v for k, v in ev.items() if k not in ("kind", "tick")}
         rec.record_event(rid, int(ev["tick"]), ev["kind"], payload=payload)

@@ -31,6 +31,27 @@ def participant_code(params: ModelParams) -> str:
     return f"model-full-k{k}-t{round(params.threshold * 100)}"
 
 
+def record_model_traces(recorder: Any, run_id: int, ticks: np.ndarray, traces: dict) -> None:
+    """One run's per-tick model internals (SPEC §4.5) as model_frame rows.
+
+    ``traces`` holds 1-D arrays of one agent (ll_soc, hl_soc, k, f, pi,
+    drift_estimate, goal_x, strategy codes, field_size), aligned with ``ticks``.
+    """
+    recorder.record_model_frames(
+        run_id,
+        tick=ticks,
+        ll_soc=traces["ll_soc"],
+        hl_soc=traces["hl_soc"],
+        k=traces["k"],
+        f=traces["f"],
+        pi=traces["pi"],
+        drift_estimate=traces["drift_estimate"],
+        goal_x=traces["goal_x"],
+        strategy=[None if c < 0 else STRATEGY_NAMES[c] for c in traces["strategy"]],
+        field_size=traces["field_size"],
+    )
+
+
 def record_simulation(
     recorder: Any,
     level: Level,
@@ -84,20 +105,7 @@ def record_simulation(
             crash=fr["crashed"],
             suspended=fr["suspended"],
         )
-        tr = {k: v[:n, i] for k, v in result.traces.items()}
-        recorder.record_model_frames(
-            rid,
-            tick=ticks,
-            ll_soc=tr["ll_soc"],
-            hl_soc=tr["hl_soc"],
-            k=tr["k"],
-            f=tr["f"],
-            pi=tr["pi"],
-            drift_estimate=tr["drift_estimate"],
-            goal_x=tr["goal_x"],
-            strategy=[None if c < 0 else STRATEGY_NAMES[c] for c in tr["strategy"]],
-            field_size=tr["field_size"],
-        )
+        record_model_traces(recorder, rid, ticks, {k: v[:n, i] for k, v in result.traces.items()})
         for t in np.flatnonzero(fr["crashed"]):
             recorder.record_event(
                 rid,
