@@ -59,28 +59,24 @@ def env() -> dict[str, str]:
     return e
 
 
+def play_cmd(db: str, code: str, levels: list[str], *extra: str, agent: str = "bot") -> list[str]:
+    """``soclab play`` for a pilot session on short levels, no practice, no breaks."""
+    return [
+        sys.executable, "-m", "experiment.cli", "--db", db, "play", "--participant", code,
+        "--pilot", "--agent", agent, "--levels", ",".join(levels), "--no-practice",
+        "--break-seconds", "0", *extra,
+    ]  # fmt: skip
+
+
 def play(db: str, code: str, levels: list[str], *extra: str, **kw) -> subprocess.CompletedProcess:
-    cmd = [
-        sys.executable,
-        "-m",
-        "experiment.cli",
-        "--db",
-        db,
-        "play",
-        "--participant",
-        code,
-        "--pilot",
-        "--agent",
-        "bot",
-        "--levels",
-        ",".join(levels),
-        "--no-practice",
-        "--break-seconds",
-        "0",
-        *extra,
-    ]
     return subprocess.run(
-        cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120, **kw
+        play_cmd(db, code, levels, *extra),
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env=env(),
+        timeout=120,
+        **kw,
     )
 
 
@@ -121,24 +117,7 @@ def test_bot_session_over_two_levels_is_recorded_completely(tmp_path):
 def test_kill_mid_level_then_resume_at_the_unfinished_level(tmp_path):
     db = f"sqlite:///{tmp_path / 'kill.sqlite'}"
     levels = write_levels(tmp_path, 3, length=1500)
-    cmd = [
-        sys.executable,
-        "-m",
-        "experiment.cli",
-        "--db",
-        db,
-        "play",
-        "--participant",
-        "P011",
-        "--pilot",
-        "--agent",
-        "bot",
-        "--levels",
-        ",".join(levels),
-        "--no-practice",
-        "--break-seconds",
-        "0",
-    ]
+    cmd = play_cmd(db, "P011", levels)
     proc = subprocess.Popen(
         cmd, cwd=REPO, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -378,26 +357,7 @@ def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
 
     db = f"sqlite:///{tmp_path / 'm.sqlite'}"
     levels = write_levels(tmp_path, 1)
-    cmd = [
-        sys.executable,
-        "-m",
-        "experiment.cli",
-        "--db",
-        db,
-        "play",
-        "--participant",
-        "M05",
-        "--pilot",
-        "--agent",
-        "model",
-        "--model",
-        "0.5,0.7",
-        "--levels",
-        levels[0],
-        "--no-practice",
-        "--break-seconds",
-        "0",
-    ]
+    cmd = play_cmd(db, "M05", levels, "--model", "0.5,0.7", agent="model")
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
     run = read.runs(db).iloc[0]

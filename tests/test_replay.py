@@ -23,7 +23,7 @@ from levels.registry import load_level
 from model.agent import simulate
 from model.params import ModelParams
 from model.recording import record_simulation
-from tests.test_app import env, write_levels
+from tests.test_app import env, play_cmd, write_levels
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -211,24 +211,7 @@ def test_bad_replay_arguments_exit_2(bot_run, capsys):
 def test_bot_session_played_through_the_app_replays_bit_exactly(tmp_path):
     db = f"sqlite:///{tmp_path / 'app.sqlite'}"
     levels = write_levels(tmp_path, 1, length=700)
-    cmd = [
-        sys.executable,
-        "-m",
-        "experiment.cli",
-        "--db",
-        db,
-        "play",
-        "--participant",
-        "P001",
-        "--pilot",
-        "--agent",
-        "bot",
-        "--levels",
-        levels[0],
-        "--no-practice",
-        "--break-seconds",
-        "0",
-    ]
+    cmd = play_cmd(db, "P001", levels)
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
     rid = int(read.runs(db).iloc[0]["id"])
