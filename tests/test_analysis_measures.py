@@ -288,3 +288,61 @@ def test_same_function_on_a_recorded_model_run(tmp_path):
     assert m["mean_ll_soc"] == pytest.approx(res.mean_ll_soc[0])
     # the batched counter on simulate's (ticks, N) trace agrees
     assert count_strategy_changes(res.traces["input"].T, lengths=res.ticks)[0] == times.size
+
+
+# ------------------------------------------------------------- drift response
+def _zones(*y0s: float):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(drift=[SimpleNamespace(y0=y0) for y0 in y0s])
+
+
+def test_drift_response_is_the_peak_excursion_in_the_window_after_zone_entry():
+    from analysis.measures import drift_response
+
+    ticks = 120
+    y = np.arange(ticks, dtype=float)[None, :].repeat(3, axis=0)  # 1 px of y per tick
+    x = np.full((3, ticks), 400.0)
+    # run 0: drift from tick 20 on carries the ship 1 px/tick for 10 ticks, then back
+    x[0, 20:30] = 400.0 - np.arange(1, 11)
+    x[0, 30:40] = 390.0 + np.arange(1, 11)
+    # run 1: the same excursion but 2 px/tick; a much later excursion is outside the window
+    x[1, 20:30] = 400.0 + 2 * np.arange(1, 11)
+    x[1, 30:] = 420.0
+    x[1, 100:] = 480.0
+    # run 2: a crash at tick 25 (put back to the middle) cuts the window there
+    x[2, 20:25] = 400.0 - np.arange(1, 6)
+    x[2, 25:] = 300.0
+    crashed = np.zeros((3, ticks), dtype=bool)
+    crashed[2, 25] = True
+    win = 45 * DT  # 45 ticks
+    out = drift_response(x, y, _zones(20.0, 200.0), win, crashed=crashed)
+    assert out.shape == (3, 2)
+    np.testing.assert_allclose(out[:, 0], [10.0, 20.0, 5.0])
+    assert np.isnan(out[:, 1]).all()  # never entered
+    # a run that ends before its window is over uses the ticks it played; none -> NaN
+    short = drift_response(x, y, _zones(20.0), win, lengths=[25, 120, 20])[:, 0]
+    np.testing.assert_allclose(short[:2], [5.0, 20.0])
+    assert np.isnan(short[2])
+    # one run as 1-D, and a level without drift
+    assert drift_response(x[0], y[0], _zones(20.0), win)[0, 0] == 10.0
+    assert drift_response(x, y, _zones(), win).shape == (3, 0)
+    with pytest.raises(BadInput):
+        drift_response(x, y[:, :10], _zones(20.0))
+
+
+def test_drift_response_of_a_frames_table_equals_the_array_form():
+    from analysis.measures import drift_response, drift_response_frames
+
+    ticks = 80
+    x = 400.0 + np.concatenate(
+        [np.zeros(30), -np.arange(1, 11), -10 + np.arange(1, 11), np.zeros(30)]
+    )
+    frames = pd.DataFrame(
+        {"tick": np.arange(ticks)[::-1], "x": x[::-1], "y": np.arange(ticks)[::-1] * 3.0}
+    )
+    frames["crash"] = False
+    got = drift_response_frames(frames, _zones(90.0))
+    want = drift_response(x, np.arange(ticks) * 3.0, _zones(90.0))[0]
+    np.testing.assert_array_equal(got, want)
+    assert got[0] == 10.0
