@@ -28,6 +28,51 @@ Statistics and levels are treated as independent given θ; the log-likelihood is
 the sum over observed runs. This is Wood's (2010) synthetic likelihood with a
 count distribution instead of a Gaussian.
 
+**Optional statistic: the drift excursion (``--stats counts+drift``).** The counts
+carry almost nothing about K (mean crashes and strategy changes by K differ by less
+than 0.03 and 0.05 per run; r(K) ≈ 0.25 in recovery). K weighs bottom-up evidence
+in the drift inference (eq. 1) and is the gain of LL SoC (eq. 5), so it shows in how
+fast compensation takes hold when a drift starts. The statistic is
+:func:`analysis.measures.drift_response`: the peak |x − x at entry| over the first
+0.75 s in each drift zone, computed from the frames' x and y exactly as for humans
+(mean over a level's zones; every paper level has at most one, b none). Measured on
+the six paper levels, 20 seeds per K, threshold 0.5, the full model (px, mean ± SD
+for K = 0.1 / 0.3 / 0.5 / 0.7 / 0.9):
+
+* d and e (unmarked medium, 60 px/s): 19.1 ± 0.9 / 17.3 ± 1.0 / 16.7 ± 1.0 / 16.7 / 16.7
+  (Spearman ρ with K −0.55, one-way F 21.7);
+* f (unmarked light): 14.2 ± 1.9 / 13.1 ± 0.6 / 12.6 ± 0.6 / 12.6 / 12.7 (ρ −0.51, F 8.6);
+* a (marked light): 13.5 ± 1.6 / 12.8 / 12.6 / 12.7 / 12.8 (ρ −0.17, F 3.0);
+* c (stochastic): 18.3 ± 4.0 at every K (no effect, F 0.0).
+
+So a low K lets the drift carry the ship further before the SCL has inferred it;
+from K ≈ 0.5 on the inference is as fast as the 15-tick window allows and K no
+longer shows (at K = 0 the excursion is 28.6 px on d). Later windows (1–10 s), the
+mean excursion and the displacement at the end of the window were measured too and
+carry no K effect beyond seed noise (obstacle passing and CCL strategies dominate).
+
+Per level, the R simulated excursions give a mean and an SD (ddof 1) and an observed
+excursion is scored by that normal (Wood's Gaussian synthetic likelihood), added to
+the count log-likelihood; runs without a value (no zone, or a crash at the entry)
+are left out. The SD is floored at 1 px (``DRIFT_SD_FLOOR``): the model enters each
+zone at the same x in every seed, so the simulated SD can be near 0, and 1 px is the
+perceptual noise of the model (model NOTES item 28) and one tick of a 60 px/s drift,
+the resolution of the statistic. The simulations are the same as for the counts
+(the bank always stores both), so common random numbers and the cache are unchanged.
+
+*Default: counts.* With ``counts+drift`` the excursion dominates the information
+about K, and for a human it also reflects reaction time and steering habits the
+model does not have (the model's excursion is a few pixels for every K ≥ 0.5); a
+human who reacts slower than the model would be fitted a low K for that reason
+alone. It is therefore an option to use knowingly, not the default, and SPEC §7's
+data (counts) stay the default. BIC counts the drift values in n when they are used.
+
+Recovery (``soclab recover --n 50 --reps 1,3,10 --sim-reps 6``), r(K) / r(T) at 1, 3,
+10 reps per level: counts 0.27 / 0.82, 0.27 / 0.82, 0.24 / 0.87; counts+drift
+0.58 / 0.83, 0.61 / 0.78, 0.76 / 0.89. The gain is at low K (10 reps: mean |error| of
+K 0.01 for true K < 0.2, 0.06 for 0.2–0.4, but 0.16–0.32 for K ≥ 0.4, which are
+fitted ≈ 0.5–0.7 whatever the truth).
+
 **Common random numbers.** The R simulation seeds of a level are fixed for a fit
 (``SeedSequence([seed, crc32(level id)])``), and every candidate θ — and the
 baseline — is simulated with the same seeds. The objective is then a deterministic
@@ -63,6 +108,7 @@ baseline) and to ``--json``.
 from __future__ import annotations
 
 import time
+import warnings
 import zlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -75,6 +121,14 @@ from levels.errors import BadInput
 
 #: Statistics per run, in the order of the last axis of every stats array.
 STATS: tuple[str, ...] = ("crashes", "strategy_changes")
+#: The optional continuous statistic (``--stats counts+drift``).
+DRIFT_STAT = "drift_excursion"
+#: What ``--stats`` may name: the counts alone (default) or the counts and the drift response.
+STATS_CHOICES: tuple[str, ...] = ("counts", "counts+drift")
+#: Floor of the SD of the drift excursion's Gaussian (px); see the module docstring.
+DRIFT_SD_FLOOR = 1.0
+#: Log-density given to an observed excursion when no simulated run has one (5 floor SDs).
+_DRIFT_MISSING_LOGPDF = float(stats.norm.logpdf(5.0) - np.log(DRIFT_SD_FLOOR))
 #: Lattice: theta = index / LATTICE.
 LATTICE = 40
 #: Grid of cell midpoints (lattice indices 2, 6, …, 38 = 0.05, 0.15, …, 0.95).
@@ -98,13 +152,40 @@ def run_stats(inputs: np.ndarray, crashes: np.ndarray, lengths: np.ndarray) -> n
     return np.stack([np.asarray(crashes, dtype=np.int64), changes], axis=1)
 
 
+def run_drift(res: Any, level: Any) -> np.ndarray:
+    """(N,) drift excursion per run of a :func:`model.agent.simulate` result (frames recorded).
+
+    The mean over the level's drift zones of :func:`analysis.measures.drift_response`
+    (every paper level has at most one zone); NaN for a level without drift.
+    """
+    from analysis import measures
+
+    dr = measures.drift_response(
+        np.stack(res.frames["x"]).T,
+        np.stack(res.frames["y"]).T,
+        level,
+        crashed=np.stack(res.frames["crashed"]).T,
+        lengths=res.ticks,
+    )
+    return _zone_mean(dr)
+
+
+def _zone_mean(dr: np.ndarray) -> np.ndarray:
+    if dr.shape[1] == 0:
+        return np.full(dr.shape[0], np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(dr, axis=1)
+
+
 def simulate_stats_task(
     task: tuple[str, list[tuple[float, float] | None], list[int]],
-) -> np.ndarray:
-    """One level, M parameter points × R seeds → (M, R, len(STATS)) counts.
+) -> tuple[np.ndarray, np.ndarray]:
+    """One level, M parameter points × R seeds → (M, R, len(STATS)) counts and (M, R) drift.
 
-    ``None`` as a point is the baseline. A module-level function so that it can be
-    shipped to worker processes and Dask workers.
+    The drift excursion (:func:`run_drift`) is computed from the same runs whatever
+    ``--stats`` says, so one bank serves both. ``None`` as a point is the baseline. A
+    module-level function so that it can be shipped to worker processes and Dask workers.
     """
     from levels.registry import load_level
     from model.agent import simulate
@@ -122,7 +203,8 @@ def simulate_stats_task(
         params.extend([pp] * len(seeds))
     res = simulate(level, params, list(seeds) * len(points), record_frames=True)
     st = run_stats(res.frames["action"].T, res.crashes, res.ticks)
-    return st.reshape(len(points), len(seeds), len(STATS))
+    dr = run_drift(res, level)
+    return st.reshape(len(points), len(seeds), len(STATS)), dr.reshape(len(points), len(seeds))
 
 
 def point_of(index: tuple[int, int] | None) -> tuple[float, float] | None:
@@ -131,11 +213,12 @@ def point_of(index: tuple[int, int] | None) -> tuple[float, float] | None:
 
 
 class SimBank:
-    """Cache of simulated counts per lattice point under fixed CRN seeds.
+    """Cache of simulated statistics per lattice point under fixed CRN seeds.
 
     ``stats(indices)`` returns (M, L, R, S) counts for lattice indices (or ``None`` for
-    the baseline), simulating the missing ones as one batch per level (split into
-    ``chunk`` points per task) on ``runner``.
+    the baseline), ``drift(indices)`` the (M, L, R) drift excursions of the same runs,
+    simulating the missing points as one batch per level (split into ``chunk`` points
+    per task) on ``runner``.
     """
 
     def __init__(
@@ -155,6 +238,7 @@ class SimBank:
         self.runner = runner
         self.chunk = chunk
         self._cache: dict[tuple[int, int] | None, np.ndarray] = {}
+        self._drift: dict[tuple[int, int] | None, np.ndarray] = {}
         self.n_simulated_runs = 0
         self.sim_seconds = 0.0
 
@@ -177,10 +261,13 @@ class SimBank:
         else:
             results = self.runner.map(simulate_stats_task, tasks)
         out = np.zeros((len(missing), len(self.level_ids), self.reps, len(STATS)), dtype=np.int64)
-        for (li, a, n), res in zip(where, results, strict=True):
-            out[a : a + n, li] = res
+        drift = np.full((len(missing), len(self.level_ids), self.reps), np.nan)
+        for (li, a, n), (st, dr) in zip(where, results, strict=True):
+            out[a : a + n, li] = st
+            drift[a : a + n, li] = dr
         for j, idx in enumerate(missing):
             self._cache[idx] = out[j]
+            self._drift[idx] = drift[j]
         self.n_simulated_runs += len(missing) * len(self.level_ids) * self.reps
         self.sim_seconds += time.perf_counter() - t0
 
@@ -199,20 +286,32 @@ class SimBank:
         self.ensure(indices)
         return np.stack([self._cache[i] for i in indices])
 
+    def drift(self, indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
+        """(M, L, R) drift excursions (px; NaN on levels without drift) of the cached runs."""
+        self.ensure(indices)
+        return np.stack([self._drift[i] for i in indices])
+
 
 # ------------------------------------------------------------------- likelihood
 @dataclass
 class Observed:
-    """A participant's counts: ``counts[level_id]`` is (n_runs, len(STATS))."""
+    """A participant's data: ``counts[level_id]`` is (n_runs, len(STATS)),
+    ``drift[level_id]`` the (n_runs,) drift excursions of the same runs (NaN: none)."""
 
     participant: str
     counts: dict[str, np.ndarray]
     run_ids: list[int] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
+    drift: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def n_counts(self) -> int:
         return int(sum(c.size for c in self.counts.values()))
+
+    @property
+    def n_drift(self) -> int:
+        """Finite drift excursions (what the drift term scores)."""
+        return int(sum(np.isfinite(d).sum() for d in self.drift.values()))
 
     @property
     def level_ids(self) -> list[str]:
@@ -247,6 +346,37 @@ def synthetic_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndar
     return ll
 
 
+def drift_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndarray) -> np.ndarray:
+    """Gaussian synthetic log-likelihood of the drift excursions for each of M candidates.
+
+    ``sims`` is (M, L, R) simulated excursions in ``level_ids`` order (NaN: none); returns
+    (M,). Per level, the finite simulated values give a mean and an SD (ddof 1), the SD
+    floored at :data:`DRIFT_SD_FLOOR`; every finite observed excursion is scored by that
+    normal. A candidate with no finite simulated value on a level scores each observed
+    value as :data:`_DRIFT_MISSING_LOGPDF` (5 floor SDs away).
+    """
+    m = sims.shape[0]
+    ll = np.zeros(m)
+    for li, lv in enumerate(level_ids):
+        y = observed.drift.get(lv)
+        if y is None:
+            continue
+        y = y[np.isfinite(y)]
+        if y.size == 0:
+            continue
+        sim = sims[:, li, :]
+        fin = np.isfinite(sim)
+        nfin = fin.sum(axis=1)
+        z = np.where(fin, sim, 0.0)
+        mu = z.sum(axis=1) / np.maximum(nfin, 1)
+        ss = np.where(fin, (sim - mu[:, None]) ** 2, 0.0).sum(axis=1)
+        sd = np.sqrt(ss / np.maximum(nfin - 1, 1))
+        sd = np.maximum(np.where(nfin > 1, sd, 0.0), DRIFT_SD_FLOOR)
+        lp = stats.norm.logpdf(y[None, :], mu[:, None], sd[:, None]).sum(axis=1)
+        ll += np.where(nfin > 0, lp, _DRIFT_MISSING_LOGPDF * y.size)
+    return ll
+
+
 # ----------------------------------------------------------------------- fitting
 @dataclass
 class FitSettings:
@@ -257,13 +387,20 @@ class FitSettings:
     starts: int = 2
     popsize: int = 6
     maxiter: int = 8
+    stats: str = "counts"
 
     def validated(self) -> FitSettings:
         for name in ("sim_reps", "starts", "popsize", "maxiter"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise BadInput(f"fit setting {name}: must be a whole number >= 1, got {v!r}")
+        if self.stats not in STATS_CHOICES:
+            raise BadInput(f"--stats {self.stats!r}: must be one of {', '.join(STATS_CHOICES)}")
         return self
+
+    @property
+    def use_drift(self) -> bool:
+        return self.stats == "counts+drift"
 
 
 @dataclass
@@ -287,6 +424,7 @@ class FitResult:
     settings: dict[str, Any]
     run_ids: list[int] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
+    n_drift_values: int = 0
 
     @property
     def preferred(self) -> str:
@@ -320,10 +458,16 @@ def fit_observed(
     runs0 = bank.n_simulated_runs
     evaluated: dict[tuple[int, int], float] = {}
 
+    def total_loglik(indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
+        ll = synthetic_loglik(observed, bank.level_ids, bank.stats(indices))
+        if s.use_drift:
+            ll = ll + drift_loglik(observed, bank.level_ids, bank.drift(indices))
+        return ll
+
     def loglik_of(indices: list[tuple[int, int]]) -> np.ndarray:
         todo = [i for i in dict.fromkeys(indices) if i not in evaluated]
         if todo:
-            ll = synthetic_loglik(observed, bank.level_ids, bank.stats(todo))
+            ll = total_loglik(todo)
             evaluated.update(zip(todo, ll.tolist(), strict=True))
         return np.array([evaluated[i] for i in indices])
 
@@ -386,8 +530,9 @@ def fit_observed(
     # 3. the best lattice point evaluated anywhere
     best_idx, best_ll = max(evaluated.items(), key=lambda kv: (kv[1], -kv[0][0], -kv[0][1]))
     k_hat, t_hat = point_of(best_idx)
-    base_ll = float(synthetic_loglik(observed, bank.level_ids, bank.stats([None]))[0])
-    n = observed.n_counts
+    base_ll = float(total_loglik([None])[0])
+    n_drift = observed.n_drift if s.use_drift else 0
+    n = observed.n_counts + n_drift
     return FitResult(
         participant=observed.participant,
         k=float(k_hat),
@@ -399,7 +544,7 @@ def fit_observed(
         baseline_loglik=base_ll,
         baseline_aic=-2.0 * base_ll,
         baseline_bic=-2.0 * base_ll,
-        n_counts=n,
+        n_counts=observed.n_counts,
         n_evaluations=len(evaluated),
         n_simulated_runs=bank.n_simulated_runs - runs0,
         seconds=time.perf_counter() - t0,
@@ -408,6 +553,7 @@ def fit_observed(
         settings=asdict(s),
         run_ids=list(observed.run_ids),
         skipped=list(observed.skipped),
+        n_drift_values=n_drift,
     )
 
 
@@ -427,6 +573,7 @@ def observed_from_db(participant: str, db: Any = None) -> Observed:
     runs = read.runs(db, session_id=[int(i) for i in mine["id"]])
     runs = runs[runs["status"] == "completed"]
     counts: dict[str, list[np.ndarray]] = {}
+    drift: dict[str, list[float]] = {}
     used, skipped = [], []
     levels = bundled_levels()
     fr_all = read.frames([int(r) for r in runs["id"]], db) if len(runs) else None
@@ -449,6 +596,8 @@ def observed_from_db(participant: str, db: Any = None) -> Observed:
         counts.setdefault(lid, []).append(
             np.array([m["crashes"], m["strategy_changes"]], dtype=np.int64)
         )
+        dr = measures.drift_response_frames(fr, levels[lid])
+        drift.setdefault(lid, []).append(float(_zone_mean(dr[None, :])[0]))
         used.append(rid)
     order = [lv for lv in levels if lv in counts]
     return Observed(
@@ -456,6 +605,7 @@ def observed_from_db(participant: str, db: Any = None) -> Observed:
         counts={lv: np.stack(counts[lv]) for lv in order},
         run_ids=used,
         skipped=skipped,
+        drift={lv: np.array(drift[lv], dtype=float) for lv in order},
     )
 
 
@@ -497,11 +647,15 @@ def record_fit_result(result: FitResult, db: Any = None) -> dict[str, int]:
     """Store the full-model fit and the baseline's score as two ``fit`` rows."""
     from data.recorder import Recorder
 
+    drift_used = result.settings.get("stats") == "counts+drift"
     config = {
         "settings": result.settings,
         "levels": result.level_ids,
-        "stats": list(STATS),
-        "likelihood": "negative binomial by moments, var >= mean, mean >= 0.5/R",
+        "stats": list(STATS) + ([DRIFT_STAT] if drift_used else []),
+        "likelihood": "negative binomial by moments, var >= mean, mean >= 0.5/R"
+        + (
+            f"; drift excursion: normal by moments, SD >= {DRIFT_SD_FLOOR} px" if drift_used else ""
+        ),
         "lattice": LATTICE,
     }
     with Recorder(db) as rec:
@@ -575,20 +729,21 @@ def synthetic_batch(
     )
     out = []
     for i, name in enumerate(names):
-        counts = {
-            lv: res[i * reps : (i + 1) * reps] for lv, res in zip(level_ids, results, strict=True)
-        }
-        out.append(Observed(participant=name, counts=counts))
+        sl = slice(i * reps, (i + 1) * reps)
+        counts = {lv: st[sl] for lv, (st, _) in zip(level_ids, results, strict=True)}
+        drift = {lv: dr[sl] for lv, (_, dr) in zip(level_ids, results, strict=True)}
+        out.append(Observed(participant=name, counts=counts, drift=drift))
     return out
 
 
-def _synthetic_task(task: tuple[str, list[Any], list[int]]) -> np.ndarray:
+def _synthetic_task(task: tuple[str, list[Any], list[int]]) -> tuple[np.ndarray, np.ndarray]:
     from levels.registry import load_level
     from model.agent import simulate
 
     lv, plist, seeds = task
-    res = simulate(load_level(lv), plist, seeds, record_frames=True)
-    return run_stats(res.frames["action"].T, res.crashes, res.ticks)
+    level = load_level(lv)
+    res = simulate(level, plist, seeds, record_frames=True)
+    return run_stats(res.frames["action"].T, res.crashes, res.ticks), run_drift(res, level)
 
 
 def synthetic_observed(

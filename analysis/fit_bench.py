@@ -11,14 +11,17 @@ from __future__ import annotations
 import time
 
 
-def bench_fit(workers: int = 2) -> dict:
-    """Time one full fit (grid + DE starts + baseline) of a synthetic participant."""
+def bench_fit(workers: int = 2, stats: str = "counts") -> dict:
+    """Time one full fit (grid + DE starts + baseline) of a synthetic participant.
+
+    ``stats`` as ``soclab fit --stats`` (the simulations, and so the cost, are the same).
+    """
     from analysis.fit import FitSettings, SimBank, fit_observed, synthetic_observed
     from analysis.scaleout import TaskRunner
     from levels.registry import PAPER_LEVELS
     from model.params import ModelParams
 
-    settings = FitSettings()
+    settings = FitSettings(stats=stats)
     obs = synthetic_observed("bench", ModelParams.full(k=0.3, threshold=0.8), PAPER_LEVELS, 1, 11)
     t0 = time.perf_counter()
     with TaskRunner(None, workers) as runner:
@@ -28,6 +31,7 @@ def bench_fit(workers: int = 2) -> dict:
     return {
         "fit_seconds_one_participant": round(seconds, 2),
         "fit_workers": workers,
+        "fit_stats": stats,
         "fit_simulated_runs": res.n_simulated_runs,
         "fit_lattice_points": res.n_evaluations,
         "fit_target_seconds": 180,

@@ -1,12 +1,14 @@
 """``soclab fit`` and ``soclab recover`` (SPEC §7, §8).
 
-    soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S]
+    soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift]
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
     soclab recover [--n N] [--reps R[,R...]] [--n-baseline M] [--sim-reps R] [--out DIR]
+               [--stats counts|counts+drift]
                [--workers N | --dask | --scheduler ADDRESS] [--json]
 
 ``fit`` estimates fixed K and the CCL threshold for one participant from per-level
-crash and strategy-change counts (synthetic likelihood, common random numbers,
+crash and strategy-change counts (``--stats counts+drift``: and the peak drift
+excursion after each drift onset, which carries K; synthetic likelihood, common random numbers,
 differential evolution on a 0.025 lattice from several starts; see
 :mod:`analysis.fit`), scores the baseline as the competitor and stores both in the
 ``fit`` table. ``recover`` runs the same pipeline on synthetic participants with
@@ -119,6 +121,13 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--seed", type=int, default=20210, help="master seed of the CRN simulation seeds"
     )
+    p.add_argument(
+        "--stats",
+        choices=("counts", "counts+drift"),
+        default="counts",
+        help="fitted statistics: crash and strategy-change counts (default), or also the "
+        "peak drift excursion per level (see analysis.fit)",
+    )
 
 
 def _settings(args: argparse.Namespace):
@@ -130,6 +139,7 @@ def _settings(args: argparse.Namespace):
         starts=args.starts,
         popsize=args.popsize,
         maxiter=args.maxiter,
+        stats=args.stats,
     )
 
 
@@ -203,7 +213,8 @@ def recover_handler(args: argparse.Namespace) -> int:
         return 0
     print(
         f"recovery: n = {doc['n']} full + {doc['n_baseline']} baseline synthetic participants, "
-        f"{len(doc['levels'])} levels, {doc['seconds']:.0f} s, {doc['n_simulated_runs']} simulated runs"
+        f"{len(doc['levels'])} levels, {doc['seconds']:.0f} s, {doc['n_simulated_runs']} simulated runs, "
+        f"stats {doc['settings']['stats']}"
     )
 
     def fmt(v: float | None) -> str:

@@ -16,6 +16,9 @@ with the same CRN simulation bank, likelihood and optimiser):
 * **Model recovery.** Each synthetic participant is fitted by the full model and
   scored by the baseline; the one with lower AIC is "selected". The confusion
   matrix counts generating model × selected model.
+* **Statistics.** ``settings.stats`` (``--stats``) chooses what the fit scores: the
+  counts (default) or the counts and the drift excursion (:mod:`analysis.fit`). The
+  synthetic participants carry both, from the same runs.
 * **Sizing.** With several ``reps`` values (e.g. ``--reps 1,3,10``) the same
   participants (same parameters) are simulated and refitted at each protocol
   size, so one can read how r grows with the repetitions per level.

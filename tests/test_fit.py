@@ -9,11 +9,13 @@ import pytest
 from scipy import stats
 
 from analysis.fit import (
+    DRIFT_SD_FLOOR,
     LATTICE,
     FitSettings,
     Observed,
     SimBank,
     crn_seeds,
+    drift_loglik,
     fit_observed,
     participant_seeds,
     synthetic_loglik,
@@ -22,6 +24,7 @@ from analysis.fit import (
 from data import read
 from data.recorder import Recorder
 from experiment.cli import main
+from levels.errors import BadInput
 from levels.registry import load_level
 from model.agent import simulate
 from model.params import ModelParams
@@ -75,6 +78,49 @@ def test_common_random_numbers_same_seeds_for_every_candidate():
     np.testing.assert_array_equal(
         sa[0, 0, :, 1], count_strategy_changes(res.frames["action"].T, lengths=res.ticks)
     )
+    # the drift excursions of the same runs are cached alongside, batch-invariant too
+    from analysis.fit import run_drift
+
+    np.testing.assert_array_equal(a.drift(pts[:1])[0, 0], run_drift(res, level))
+    np.testing.assert_array_equal(a.drift(pts), b.drift(pts))
+    assert a.n_simulated_runs == runs
+
+
+def test_drift_likelihood_is_gaussian_by_moments_with_an_sd_floor():
+    obs = Observed("x", {"a": np.zeros((3, 2), int)}, drift={"a": np.array([10.0, 12.0, np.nan])})
+    sims = np.array([[[9.0, 11.0, 13.0, np.nan]], [[11.0, 11.0, 11.0, 11.0]]])  # (M=2, L=1, R=4)
+    ll = drift_loglik(obs, ["a"], sims)
+    want0 = stats.norm.logpdf([10.0, 12.0], 11.0, 2.0).sum()  # NaN runs left out, SD ddof 1
+    want1 = stats.norm.logpdf([10.0, 12.0], 11.0, DRIFT_SD_FLOOR).sum()  # zero variance: floor
+    np.testing.assert_allclose(ll, [want0, want1])
+    assert drift_loglik(obs, ["b"], sims).tolist() == [0.0, 0.0]  # a level not observed
+    nodrift = np.full((1, 1, 4), np.nan)  # e.g. a level without drift zone
+    assert (
+        drift_loglik(
+            Observed("y", {"a": np.zeros((1, 2), int)}, drift={"a": np.array([np.nan])}),
+            ["a"],
+            nodrift,
+        )[0]
+        == 0.0
+    )
+
+
+def test_drift_excursion_is_smaller_with_a_higher_k():
+    """The statistic carries K: measured on d (20 seeds per K): 19.1 +- 0.9 px at K = 0.1,
+    16.7 +- 1.0 px at K = 0.9 (threshold 0.5); K >= 0.5 are alike (analysis.fit docstring)."""
+    from analysis.fit import run_drift
+
+    level = load_level("d_unmarked_medium_long")
+    seeds = list(range(1000, 1020))
+    out = {}
+    for k in (0.1, 0.9):
+        res = simulate(
+            level, ModelParams.full(k=k, threshold=0.5), seeds, record_frames=True, max_ticks=400
+        )
+        out[k] = run_drift(res, level)
+    assert np.isfinite(out[0.1]).all() and np.isfinite(out[0.9]).all()
+    assert out[0.1].mean() - out[0.9].mean() > 1.5
+    assert stats.ttest_ind(out[0.1], out[0.9], equal_var=False).pvalue < 1e-6
 
 
 @pytest.mark.slow
@@ -85,6 +131,12 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
     the true value is inside the reported 95 % interval. K has no measurable effect on
     crash and strategy-change counts (model/NOTES.md, "Sensorimotor noise"), so for K
     the honest check is that its 95 % interval holds the true value and is wide.
+
+    With ``stats="counts+drift"`` (the drift excursion, analysis.fit docstring) a low
+    K is identified: for true K <= 0.3 the fitted K lies within 0.1 of it (recovery,
+    10 reps: MAE 0.01 for K < 0.2, 0.06 for 0.2-0.4). K >= 0.5 leaves the excursion
+    as it is at 0.5, so there the check stays that the 95 % interval (grid cell
+    midpoints, so widened by half a cell, 0.05) holds the truth.
     """
     levels = ["c_cone_stochastic", "d_unmarked_medium_long", "f_unmarked_light_long"]
     bank = SimBank(levels, 6, 3)
@@ -105,20 +157,36 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
         )
         assert len(res.starts) == 2 and res.n_simulated_runs > 0
         assert res.loglik > res.baseline_loglik  # the full model explains them better
+    sd = FitSettings(sim_reps=6, starts=2, popsize=4, maxiter=4, seed=3, stats="counts+drift")
+    for k, threshold in ((0.1, 0.5), (0.3, 0.8), (0.7, 0.3)):
+        obs = synthetic_observed("p", ModelParams.full(k=k, threshold=threshold), levels, 5, 9)
+        res = fit_observed(obs, bank, sd)  # the same bank: the drift is cached with the counts
+        ci = res.uncertainty["k"]["ci95"]  # on the grid of cell midpoints: +- half a cell
+        assert ci[0] - 0.05 <= k <= ci[1] + 0.05, (k, ci)
+        if k <= 0.3:
+            assert abs(res.k - k) <= 0.1, (k, res.k)
+        assert res.n_drift_values == 15  # one zone on each level, 5 runs
+        assert res.bic == pytest.approx(2 * np.log(res.n_counts + 15) - 2 * res.loglik)
 
 
 @pytest.mark.slow
 def test_fit_cli_stores_full_and_baseline_rows(tmp_path, capsys):
     db = f"sqlite:///{tmp_path / 'f.sqlite'}"
+    from analysis.fit import observed_from_db, run_drift
+
     params = ModelParams.full(k=0.3, threshold=0.95)
+    sim_drift = {}
     with Recorder(db) as rec:
         for lv in ("f", "d"):
             level = load_level(lv)
-            record_simulation(
-                rec,
-                level,
-                simulate(level, params, [1, 2], record_frames=True, record_internals=True),
-            )
+            res = simulate(level, params, [1, 2], record_frames=True, record_internals=True)
+            record_simulation(rec, level, res)
+            sim_drift[level.id] = run_drift(res, level)
+    # the drift excursion from the stored frames is the one of the simulation's arrays
+    obs = observed_from_db("model-full-k30-t95", db)
+    assert set(obs.drift) == set(sim_drift)
+    for lv, want in sim_drift.items():
+        np.testing.assert_allclose(obs.drift[lv], want)
     code = main(
         [
             "--db",
@@ -135,11 +203,14 @@ def test_fit_cli_stores_full_and_baseline_rows(tmp_path, capsys):
             "2",
             "--workers",
             "1",
+            "--stats",
+            "counts+drift",
             "--json",
         ]
     )
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
+    assert doc["settings"]["stats"] == "counts+drift" and doc["n_drift_values"] == 4
     assert (
         set(doc["level_ids"]) == {"f_unmarked_light_long", "d_unmarked_medium_long"}
         and doc["n_counts"] == 8
@@ -161,6 +232,11 @@ def test_fit_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--db", db, "fit", "P404", "--sim-reps", "0"])
     assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["--db", db, "fit", "P404", "--stats", "drift"])
+    assert exc.value.code == 2
+    with pytest.raises(BadInput):
+        FitSettings(stats="drift").validated()
     read.dispose()
 
 
