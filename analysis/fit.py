@@ -15,8 +15,9 @@ no free parameter.
 ℓ and statistic j (crashes, strategy changes) the simulated counts give a mean μ and
 a variance v, and an observed count y is scored by the negative binomial with that
 mean and variance (r = μ²/(v − μ), p = μ/v). Two guards, both needed because the
-model is nearly deterministic on most levels (no sensor or motor noise; model
-NOTES "Known limits"):
+simulated counts of a cell can have little or no spread (a noise-free model, or a
+level where the model's sensorimotor noise rarely changes the outcome; model NOTES
+"Sensorimotor noise"):
 
 * v is floored at μ (a Poisson): counts of a person are at least equidispersed, and
   a simulator with zero variance would otherwise give a likelihood of 0 to any
