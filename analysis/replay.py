@@ -401,17 +401,7 @@ class ShadowAgent(SoCAgent):
         own = super().act(obs)
         self.own_action = own.copy()
         if imposed is not None:
-            u = np.asarray(imposed, dtype=np.int64).reshape(self.n)
-            scl = self.scl
-            slot = (scl.t - 1) % scl.W  # the slot SCL.step just wrote
-            # Where the imposed key is the one the model executed anyway, keep the
-            # model's own efference copy (under motor jitter it is the nominally
-            # delayed command, not the executed key); elsewhere the imposed key
-            # becomes the intended movement.
-            new = np.where(u == own, scl.u_ring[:, slot], u)
-            scl.u_sum += new - scl.u_ring[:, slot]
-            scl.u_ring[:, slot] = new
-            scl.action = u
+            self.scl.impose_executed(np.asarray(imposed, dtype=np.int64).reshape(self.n), own)
         return own
 
 

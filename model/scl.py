@@ -431,6 +431,21 @@ class SCL:
         self.t += 1
         return executed
 
+    def impose_executed(self, u: np.ndarray, own: np.ndarray) -> None:
+        """Replace this tick's executed key by ``u`` (shadow replay of a participant).
+
+        Call right after :meth:`step`. The imposed key becomes the intended movement
+        m_I from the next tick on. Where it equals the key the model executed itself
+        (``own``), the model's own efference copy stays — under motor jitter that is
+        the nominally delayed command, not the executed key — so a shadow of a model
+        run with its own parameters reproduces that run exactly.
+        """
+        slot = (self.t - 1) % self.W  # the slot step() just wrote
+        new = np.where(u == own, self.u_ring[:, slot], u)
+        self.u_sum += new - self.u_ring[:, slot]
+        self.u_ring[:, slot] = new
+        self.action = u
+
     def _execute(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Motor delay and jitter: (key executed this tick, key the SCL expects now).
 
