@@ -54,12 +54,11 @@ def _condition_markdown(cond: pd.DataFrame) -> str:
 
 
 def _level_markdown(cells: pd.DataFrame, measure: str, nd: int = 2) -> str:
-    piv = cells.pivot_table(
-        index=["condition_index", "condition"],
-        columns="level_id",
-        values=f"{measure}_mean",
-        dropna=False,
-    )
+    # pivot, not pivot_table(dropna=False): the latter crosses every condition_index
+    # with every condition name, giving 10 x 10 rows of which 90 are empty
+    piv = cells.pivot(
+        index=["condition_index", "condition"], columns="level_id", values=f"{measure}_mean"
+    ).sort_index()
     levels = list(piv.columns)
     lines = [
         "| condition | " + " | ".join(lv.split("_")[0] for lv in levels) + " |",

@@ -43,6 +43,12 @@ def test_paper_seeds_2_smoke(tmp_path):
     assert cells.groupby("condition").size().eq(6).all()
     report = (out / "report.md").read_text()
     assert "![" in report and "results.png" in report and "dynamics.png" in report
+    # each per-level table has one row per condition, in the grid's order, filled
+    per_level = report.split("## Per level")[1].split("## Limits")[0]
+    crashes = per_level.split("**crashes**")[1].split("\n\n")[1].splitlines()[2:]
+    conditions = list(dict.fromkeys(cells.sort_values("condition_index")["condition"]))
+    assert [row.split(" | ")[0].strip("| ") for row in crashes] == conditions
+    assert all("–" not in row for row in crashes)
     assert [c["id"] for c in doc["claims"]] == [1, 2, 3, 4, 5, 6, 7]
     for c in doc["claims"]:
         assert c["verdict"].split()[0] in {"holds", "does", "partly", "not"}, c
