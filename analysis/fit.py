@@ -319,17 +319,24 @@ class Observed:
         return list(self.counts)
 
 
-def synthetic_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndarray) -> np.ndarray:
-    """Synthetic log-likelihood of ``observed`` for each of M candidates.
-
-    ``sims`` is (M, L, R, S) simulated counts in ``level_ids`` order; returns (M,).
-    Negative binomial by moments, variance floored at the mean (Poisson) and the
-    mean floored at 0.5 / R (see the module docstring).
-    """
-    m, _, r, _ = sims.shape
-    mu = sims.mean(axis=2)  # (M, L, S)
+def count_moments(sims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance (ddof 1) over the R runs of (M, L, R, S) simulated counts: (M, L, S) each."""
+    r = sims.shape[2]
+    mu = sims.mean(axis=2)
     var = sims.var(axis=2, ddof=1) if r > 1 else np.zeros_like(mu)
-    mu = np.maximum(mu, 0.5 / r)
+    return mu, var
+
+
+def count_loglik(
+    observed: Observed, level_ids: Sequence[str], mu: np.ndarray, var: np.ndarray, reps: int
+) -> np.ndarray:
+    """Negative-binomial log-likelihood of the observed counts given (M, L, S) moments.
+
+    The mean is floored at 0.5 / ``reps`` and the variance at the mean (a Poisson),
+    see the module docstring; returns (M,).
+    """
+    m = mu.shape[0]
+    mu = np.maximum(mu, 0.5 / reps)
     var = np.maximum(var, mu)
     ll = np.zeros(m)
     for li, lv in enumerate(level_ids):
@@ -347,6 +354,54 @@ def synthetic_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndar
     return ll
 
 
+def synthetic_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndarray) -> np.ndarray:
+    """Synthetic log-likelihood of ``observed`` for each of M candidates.
+
+    ``sims`` is (M, L, R, S) simulated counts in ``level_ids`` order; returns (M,).
+    Negative binomial by moments, variance floored at the mean (Poisson) and the
+    mean floored at 0.5 / R (see the module docstring).
+    """
+    return count_loglik(observed, level_ids, *count_moments(sims), reps=sims.shape[2])
+
+
+def drift_moments(sims: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, SD (ddof 1; 0 with fewer than 2 values) and number of the finite values of
+    (M, L, R) simulated excursions: (M, L) each."""
+    fin = np.isfinite(sims)
+    nfin = fin.sum(axis=2)
+    z = np.where(fin, sims, 0.0)
+    mu = z.sum(axis=2) / np.maximum(nfin, 1)
+    ss = np.where(fin, (sims - mu[..., None]) ** 2, 0.0).sum(axis=2)
+    sd = np.where(nfin > 1, np.sqrt(ss / np.maximum(nfin - 1, 1)), 0.0)
+    return mu, sd, nfin
+
+
+def drift_loglik_from_moments(
+    observed: Observed,
+    level_ids: Sequence[str],
+    mu: np.ndarray,
+    sd: np.ndarray,
+    nfin: np.ndarray,
+) -> np.ndarray:
+    """Gaussian log-likelihood of the observed excursions given (M, L) moments; (M,).
+
+    The SD is floored at :data:`DRIFT_SD_FLOOR`; a candidate without a simulated value
+    on a level (``nfin`` 0) scores each observed value :data:`_DRIFT_MISSING_LOGPDF`.
+    """
+    ll = np.zeros(mu.shape[0])
+    for li, lv in enumerate(level_ids):
+        y = observed.drift.get(lv)
+        if y is None:
+            continue
+        y = y[np.isfinite(y)]
+        if y.size == 0:
+            continue
+        sd_l = np.maximum(sd[:, li], DRIFT_SD_FLOOR)
+        lp = stats.norm.logpdf(y[None, :], mu[:, li, None], sd_l[:, None]).sum(axis=1)
+        ll += np.where(nfin[:, li] > 0, lp, _DRIFT_MISSING_LOGPDF * y.size)
+    return ll
+
+
 def drift_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndarray) -> np.ndarray:
     """Gaussian synthetic log-likelihood of the drift excursions for each of M candidates.
 
@@ -356,26 +411,34 @@ def drift_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndarray)
     normal. A candidate with no finite simulated value on a level scores each observed
     value as :data:`_DRIFT_MISSING_LOGPDF` (5 floor SDs away).
     """
-    m = sims.shape[0]
-    ll = np.zeros(m)
-    for li, lv in enumerate(level_ids):
-        y = observed.drift.get(lv)
-        if y is None:
-            continue
-        y = y[np.isfinite(y)]
-        if y.size == 0:
-            continue
-        sim = sims[:, li, :]
-        fin = np.isfinite(sim)
-        nfin = fin.sum(axis=1)
-        z = np.where(fin, sim, 0.0)
-        mu = z.sum(axis=1) / np.maximum(nfin, 1)
-        ss = np.where(fin, (sim - mu[:, None]) ** 2, 0.0).sum(axis=1)
-        sd = np.sqrt(ss / np.maximum(nfin - 1, 1))
-        sd = np.maximum(np.where(nfin > 1, sd, 0.0), DRIFT_SD_FLOOR)
-        lp = stats.norm.logpdf(y[None, :], mu[:, None], sd[:, None]).sum(axis=1)
-        ll += np.where(nfin > 0, lp, _DRIFT_MISSING_LOGPDF * y.size)
-    return ll
+    return drift_loglik_from_moments(observed, level_ids, *drift_moments(sims))
+
+
+def smooth_grid(values: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Average each grid cell with its neighbours: a separable [1, 2, 1] kernel over the
+    first two axes (K, T) of ``values`` (shape (G, G, ...)), renormalised at the edges.
+
+    ``weights`` (shape of ``values``) weigh each cell's contribution, e.g. the number
+    of simulated values behind it (0: the cell has none and does not count). Used by
+    :func:`fit_observed` on the grid's simulated moments (``FitSettings.smooth``).
+    """
+    v = np.asarray(values, dtype=float)
+    w = np.ones_like(v) if weights is None else np.asarray(weights, dtype=float)
+    num = np.where(w > 0, v, 0.0) * w
+    den = w.copy()
+    for axis in (0, 1):
+        num = _kernel_121(num, axis)
+        den = _kernel_121(den, axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+
+
+def _kernel_121(a: np.ndarray, axis: int) -> np.ndarray:
+    a = np.moveaxis(a, axis, 0)
+    out = 2.0 * a
+    out[1:] += a[:-1]
+    out[:-1] += a[1:]
+    return np.moveaxis(out, 0, axis)
 
 
 # ----------------------------------------------------------------------- fitting
@@ -389,12 +452,17 @@ class FitSettings:
     popsize: int = 6
     maxiter: int = 8
     stats: str = "counts"
+    #: Smooth the grid's simulated moments over neighbouring cells before the posterior
+    #: (see the module docstring, "Uncertainty"); the best lattice point is unaffected.
+    smooth: bool = False
 
     def validated(self) -> FitSettings:
         for name in ("sim_reps", "starts", "popsize", "maxiter"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise BadInput(f"fit setting {name}: must be a whole number >= 1, got {v!r}")
+        if not isinstance(self.smooth, bool):
+            raise BadInput(f"fit setting smooth: must be true or false, got {self.smooth!r}")
         if self.stats not in STATS_CHOICES:
             raise BadInput(f"--stats {self.stats!r}: must be one of {', '.join(STATS_CHOICES)}")
         return self
@@ -443,6 +511,38 @@ def _grid_indices() -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a in GRID_INDEX for b in GRID_INDEX]
 
 
+def _smoothed_grid_loglik(
+    observed: Observed, bank: SimBank, grid: list[tuple[int, int]], use_drift: bool
+) -> np.ndarray:
+    """Log-likelihood on the grid from simulated moments smoothed over neighbouring cells.
+
+    See ``FitSettings.smooth``: each cell's mean and variance are averaged with its
+    eight neighbours' (:func:`smooth_grid`) before the counts and excursions are scored.
+    """
+    g = GRID_INDEX.size
+    counts = bank.stats(grid)
+    mu, var = count_moments(counts)
+    shape = mu.shape
+    mu = smooth_grid(mu.reshape(g, g, *shape[1:])).reshape(shape)
+    var = smooth_grid(var.reshape(g, g, *shape[1:])).reshape(shape)
+    ll = count_loglik(observed, bank.level_ids, mu, var, reps=counts.shape[2])
+    if use_drift:
+        dmu, dsd, nfin = drift_moments(bank.drift(grid))
+        lshape = dmu.shape
+        n = nfin.reshape(g, g, -1).astype(float)
+        dmu = smooth_grid(dmu.reshape(g, g, -1), n).reshape(lshape)
+        dvar = smooth_grid((dsd**2).reshape(g, g, -1), np.maximum(n - 1, 0)).reshape(lshape)
+        present = np.isfinite(dmu)
+        ll = ll + drift_loglik_from_moments(
+            observed,
+            bank.level_ids,
+            np.where(present, dmu, 0.0),
+            np.sqrt(np.nan_to_num(dvar, nan=0.0)),
+            present.astype(np.int64),
+        )
+    return ll
+
+
 def fit_observed(
     observed: Observed,
     bank: SimBank,
@@ -475,6 +575,8 @@ def fit_observed(
     # 1. the grid: starting points and the approximate posterior
     grid = _grid_indices()
     ll_grid = loglik_of(grid)
+    if s.smooth:
+        ll_grid = _smoothed_grid_loglik(observed, bank, grid, s.use_drift)
     w = np.exp(ll_grid - ll_grid.max())
     w /= w.sum()
     pts = np.array([point_of(i) for i in grid])

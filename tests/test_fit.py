@@ -18,6 +18,7 @@ from analysis.fit import (
     drift_loglik,
     fit_observed,
     participant_seeds,
+    smooth_grid,
     synthetic_loglik,
     synthetic_observed,
 )
@@ -103,6 +104,24 @@ def test_drift_likelihood_is_gaussian_by_moments_with_an_sd_floor():
         )[0]
         == 0.0
     )
+
+
+def test_smooth_grid_is_a_renormalised_121_kernel_that_skips_empty_cells():
+    v = np.zeros((3, 3))
+    v[1, 1] = 16.0
+    out = smooth_grid(v)
+    # centre: weight 2*2 of 16 in a full 3x3 kernel (sum 16); corner: 1*1 of 9 (edges renormalised)
+    assert out[1, 1] == pytest.approx(4.0) and out[0, 0] == pytest.approx(16 / 9)
+    assert out[0, 1] == pytest.approx(2 * 16 / 12)
+    const = np.full((4, 5, 2), 3.0)  # a constant stays constant, trailing axes untouched
+    np.testing.assert_allclose(smooth_grid(const), const)
+    w = np.ones((3, 3))
+    w[0, 0] = 0.0  # a cell without simulated values does not count, whatever it holds
+    v2 = np.ones((3, 3))
+    v2[0, 0] = 1e9
+    np.testing.assert_allclose(smooth_grid(v2, w), np.ones((3, 3)))
+    lonely = np.zeros((3, 3))
+    assert np.isnan(smooth_grid(np.ones((3, 3)), lonely)).all()
 
 
 def test_drift_excursion_is_smaller_with_a_higher_k():
