@@ -2,7 +2,7 @@
 
     soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift]
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
-    soclab recover [--n N] [--reps R[,R...]] [--n-baseline M] [--sim-reps R] [--out DIR]
+    soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--n-baseline M] [--sim-reps R] [--out DIR]
                [--stats counts|counts+drift]
                [--workers N | --dask | --scheduler ADDRESS] [--json]
 
@@ -40,6 +40,28 @@ def _reps_list(text: str) -> list[int]:
         if v < 1:
             raise argparse.ArgumentTypeError(f"--reps: {v} in {text!r} must be >= 1")
         out.append(v)
+    return out
+
+
+def _levels_list(text: str) -> list[str]:
+    """Bundled level ids from a comma list of ids or aliases (fits use bundled levels only)."""
+    from levels.registry import PRACTICE_LEVEL, resolve_id
+
+    out = []
+    for part in text.split(","):
+        level_id = resolve_id(part.strip())
+        if level_id is None:
+            raise argparse.ArgumentTypeError(
+                f"--levels: {part!r} in {text!r} is not a bundled level id or alias "
+                "(see soclab levels list)"
+            )
+        if level_id == PRACTICE_LEVEL:
+            raise argparse.ArgumentTypeError(
+                f"--levels: {part!r} in {text!r} is the practice level, which fits leave out"
+            )
+        if level_id in out:
+            raise argparse.ArgumentTypeError(f"--levels: {part!r} appears twice in {text!r}")
+        out.append(level_id)
     return out
 
 
@@ -81,7 +103,7 @@ def add_parser(subparsers: Any) -> None:
 
     r = subparsers.add_parser(
         "recover",
-        help="parameter and model recovery on the paper protocol",
+        help="parameter and model recovery on a protocol (default: the paper levels)",
         description="Fit synthetic participants with known parameters through the fit pipeline.",
     )
     r.add_argument(
@@ -89,6 +111,13 @@ def add_parser(subparsers: Any) -> None:
     )
     r.add_argument(
         "--reps", type=_reps_list, default=[1, 3], help="runs per level, e.g. 1,3,10 (1,3)"
+    )
+    r.add_argument(
+        "--levels",
+        type=_levels_list,
+        default=None,
+        help="the protocol's levels, bundled ids or aliases, e.g. a,d,f "
+        "(default: the six paper levels)",
     )
     r.add_argument("--n-baseline", type=int, default=None, help="baseline participants (n/5)")
     r.add_argument("--design-seed", type=int, default=7, help="seed of the parameter design")
@@ -128,6 +157,12 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
         help="fitted statistics: crash and strategy-change counts (default), or also the "
         "peak drift excursion per level (see analysis.fit)",
     )
+    p.add_argument(
+        "--smooth",
+        action="store_true",
+        help="posterior from simulated moments smoothed over neighbouring grid cells "
+        "(see analysis.fit)",
+    )
 
 
 def _settings(args: argparse.Namespace):
@@ -140,6 +175,7 @@ def _settings(args: argparse.Namespace):
         popsize=args.popsize,
         maxiter=args.maxiter,
         stats=args.stats,
+        smooth=args.smooth,
     )
 
 
@@ -167,8 +203,8 @@ def fit_handler(args: argparse.Namespace) -> int:
     for name in ("k", "threshold"):
         e = u[name]
         print(
-            f"  {name:<9} = {doc[name]:.3f}  (posterior mean {e['posterior_mean']:.3f}, SD {e['sd']:.3f}, "
-            f"95% {e['ci95'][0]:.2f}..{e['ci95'][1]:.2f})"
+            f"  {name:<9} posterior mean {e['posterior_mean']:.3f} (SD {e['sd']:.3f}, "
+            f"95% {e['ci95'][0]:.2f}..{e['ci95'][1]:.2f}); best lattice point {doc[name]:.3f}"
         )
     print(f"  full model: logL {doc['loglik']:.2f}, AIC {doc['aic']:.2f}, BIC {doc['bic']:.2f}")
     print(
@@ -199,6 +235,7 @@ def recover_handler(args: argparse.Namespace) -> int:
         args.reps,
         n_baseline=args.n_baseline,
         settings=_settings(args),
+        level_ids=args.levels,
         seed=args.design_seed,
         scheduler=_scheduler(args),
         workers=args.workers,
@@ -221,14 +258,30 @@ def recover_handler(args: argparse.Namespace) -> int:
         return "n/a" if v is None else f"{v:.2f}"
 
     for e in doc["by_reps"]:
-        rec = e["recovery"]
-        print(f"  {e['reps']:>3} reps/level:")
-        for name in ("k", "threshold"):
-            x = rec[name]
-            print(f"      {name:<9} r {fmt(x['r'])}  bias {x['bias']:+.3f}  RMSE {x['rmse']:.3f}")
+        print(f"  {e['reps']:>3} runs/level:")
+        for label, key in (
+            ("posterior mean", "recovery_posterior_mean"),
+            ("best point", "recovery"),
+        ):
+            rec = e[key]
+            parts = [
+                f"{name} r {fmt(rec[name]['r'])} bias {rec[name]['bias']:+.3f} "
+                f"RMSE {rec[name]['rmse']:.3f}"
+                for name in ("k", "threshold")
+            ]
+            print(
+                f"      {label:<15} {'; '.join(parts)}; r(K^, T^) {fmt(rec['r_recovered_k_threshold'])}"
+            )
+        bins = e["recovery_posterior_mean"]["k"]["by_range"]
+        print(
+            "      RMSE of K (posterior mean) by true K: "
+            + ", ".join(
+                f"{b['true_from']:.1f}-{b['true_to']:.1f} {fmt(b['rmse'])}" for b in bins if b["n"]
+            )
+        )
         c = e["model_confusion"]
         print(
-            f"      r(K^, T^) {fmt(rec['r_recovered_k_threshold'])}; model recovery (AIC): "
+            f"      model recovery (AIC): "
             f"full->full {c['full']['full']}, full->baseline {c['full']['baseline']}, "
             f"baseline->baseline {c['baseline']['baseline']}, baseline->full {c['baseline']['full']}"
         )

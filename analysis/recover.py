@@ -7,12 +7,17 @@ with the same CRN simulation bank, likelihood and optimiser):
 * **Design.** ``n`` full-model participants with (K, T) from a scrambled Latin
   hypercube on [0, 1]² (``scipy.stats.qmc.LatinHypercube``, seeded), plus
   ``n_baseline`` baseline participants (dynamic K, no CCL) for model recovery.
-* **Protocol.** The six paper levels × ``reps`` runs per level. Each synthetic
-  participant gets its own seeds, disjoint from the fit's CRN seeds (otherwise the
-  fit would meet exactly the realisations that made the data).
+* **Protocol.** The levels (``level_ids``, ``--levels``; default the six paper
+  levels) × ``reps`` runs per level. Each synthetic participant gets its own seeds,
+  disjoint from the fit's CRN seeds (otherwise the fit would meet exactly the
+  realisations that made the data).
 * **Parameter recovery.** Per parameter: Pearson r between true and recovered, bias
-  (mean recovered − true), RMSE; and the correlation between recovered K and T
-  (a trade-off between them shows here). A scatter plot per parameter is written.
+  (mean recovered − true), RMSE, and bias and RMSE within bins of the true value
+  (``by_range``); and the correlation between recovered K and T (a trade-off
+  between them shows here). All of it twice: for the fit's best lattice point
+  (``recovery``) and for its posterior mean (``recovery_posterior_mean``); see
+  :func:`recommend` for why the posterior mean is the one a protocol is sized by.
+  A scatter plot per protocol size shows both.
 * **Model recovery.** Each synthetic participant is fitted by the full model and
   scored by the baseline; the one with lower AIC is "selected". The confusion
   matrix counts generating model × selected model.
@@ -58,15 +63,38 @@ def _pearson(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(np.corrcoef(a, b)[0, 1])
 
 
+#: Edges of the bins of the true value in which bias and RMSE are also reported.
+RANGE_EDGES = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+
+
 def recovery_stats(true: np.ndarray, est: np.ndarray) -> dict[str, Any]:
-    """r, bias and RMSE per parameter and the correlation of the recovered parameters."""
+    """r, bias and RMSE per parameter and the correlation of the recovered parameters.
+
+    ``by_range`` repeats bias and RMSE within bins of the true value (``RANGE_EDGES``):
+    a parameter can be recovered well in one part of its range and not at all in
+    another (K on the paper levels), which one r over the whole range hides.
+    """
     out: dict[str, Any] = {}
     for j, name in enumerate(("k", "threshold")):
         err = est[:, j] - true[:, j]
+        by_range = []
+        for lo, hi in zip(RANGE_EDGES[:-1], RANGE_EDGES[1:], strict=True):
+            inside = (true[:, j] >= lo) & ((true[:, j] < hi) | (hi == RANGE_EDGES[-1]))
+            e = err[inside]
+            by_range.append(
+                {
+                    "true_from": lo,
+                    "true_to": hi,
+                    "n": int(inside.sum()),
+                    "bias": float(e.mean()) if e.size else None,
+                    "rmse": float(np.sqrt(np.mean(e**2))) if e.size else None,
+                }
+            )
         out[name] = {
             "r": _pearson(true[:, j], est[:, j]),
             "bias": float(err.mean()),
             "rmse": float(np.sqrt(np.mean(err**2))),
+            "by_range": by_range,
         }
     out["r_recovered_k_threshold"] = _pearson(est[:, 0], est[:, 1])
     return out
@@ -114,6 +142,7 @@ def run_recovery(
             bank.precompute_lattice()
         for r in reps:
             est = np.zeros_like(truth)
+            post_mean = np.zeros_like(truth)
             sd = np.zeros_like(truth)
             confusion = {"full": {"full": 0, BASELINE: 0}, BASELINE: {"full": 0, BASELINE: 0}}
             rows = []
@@ -126,6 +155,8 @@ def run_recovery(
                 if i < n:
                     k, t = truth[i]
                     est[i] = (res.k, res.threshold)
+                    u = res.uncertainty
+                    post_mean[i] = (u["k"]["posterior_mean"], u["threshold"]["posterior_mean"])
                     sd[i] = (res.uncertainty["k"]["sd"], res.uncertainty["threshold"]["sd"])
                     confusion["full"][res.preferred] += 1
                     rows.append(
@@ -134,6 +165,8 @@ def run_recovery(
                             "true_threshold": float(t),
                             "k": res.k,
                             "threshold": res.threshold,
+                            "posterior_mean_k": float(post_mean[i, 0]),
+                            "posterior_mean_threshold": float(post_mean[i, 1]),
                         }
                     )
                 else:
@@ -141,6 +174,7 @@ def run_recovery(
             entry = {
                 "reps": r,
                 "recovery": recovery_stats(truth, est),
+                "recovery_posterior_mean": recovery_stats(truth, post_mean),
                 "mean_posterior_sd": {
                     "k": float(sd[:, 0].mean()),
                     "threshold": float(sd[:, 1].mean()),
@@ -150,7 +184,12 @@ def run_recovery(
             }
             if out_dir is not None:
                 entry["scatter_png"] = _scatter(
-                    truth, est, Path(out_dir) / f"recovery_reps{r}.png", r
+                    truth,
+                    est,
+                    post_mean,
+                    Path(out_dir) / f"recovery_reps{r}.png",
+                    r,
+                    len(level_ids),
                 )
             doc["by_reps"].append(entry)
         doc["backend"] = runner.backend
@@ -161,45 +200,97 @@ def run_recovery(
     return doc
 
 
-def recommend(by_reps: list[dict[str, Any]], target: float = 0.8) -> dict[str, Any]:
-    """The smallest tried protocol with r ≥ target for both parameters, or say there is none."""
+#: Point estimates a recovery scores: the key of their statistics in each ``by_reps`` entry.
+ESTIMATORS = {"posterior_mean": "recovery_posterior_mean", "map": "recovery"}
+
+
+def recommend(
+    by_reps: list[dict[str, Any]], target: float = 0.8, estimator: str = "posterior_mean"
+) -> dict[str, Any]:
+    """The smallest tried protocol with r ≥ target for both parameters, or say there is none.
+
+    ``estimator`` names the point estimate whose r counts: the posterior mean (default)
+    or the best lattice point (``map``). The posterior mean is the estimate for
+    analyses across participants: where the likelihood is flat in K (K above about
+    0.4 on the paper levels, model/NOTES.md "Identifiability of K"), the best lattice
+    point is wherever the simulation noise puts the highest bump, while the
+    posterior mean stays near the middle of the flat range, which is what minimises
+    the expected squared error, the loss that r and RMSE measure.
+    """
+    if estimator not in ESTIMATORS:
+        raise BadInput(f"estimator {estimator!r}: must be one of {', '.join(ESTIMATORS)}")
+    key = ESTIMATORS[estimator]
+
+    def r_of(entry: dict[str, Any], name: str) -> float | None:
+        rec = entry.get(key, entry["recovery"] if estimator == "map" else None)
+        return None if rec is None else rec[name]["r"]
+
     for entry in by_reps:
-        rk = entry["recovery"]["k"]["r"]
-        rt = entry["recovery"]["threshold"]["r"]
+        rk, rt = r_of(entry, "k"), r_of(entry, "threshold")
         if rk is not None and rt is not None and rk >= target and rt >= target:
             return {
                 "reps": entry["reps"],
                 "met": True,
-                "note": f"r >= {target} for K and threshold",
+                "estimator": estimator,
+                "note": f"r >= {target} for K and threshold ({estimator}) "
+                f"at {entry['reps']} runs per level: r(K) = {rk:.2f}, r(T) = {rt:.2f}",
             }
     best = by_reps[-1] if by_reps else None
-    note = f"no tried protocol reaches r >= {target} for both parameters" + (
-        f"; at {best['reps']} reps per level r(K) = {best['recovery']['k']['r']}, "
-        f"r(T) = {best['recovery']['threshold']['r']}"
-        if best
-        else ""
-    )
-    return {"reps": None, "met": False, "note": note}
+    note = f"no tried protocol reaches r >= {target} for both parameters ({estimator})"
+    if best:
+        rk, rt = r_of(best, "k"), r_of(best, "threshold")
+        note += f"; at {best['reps']} runs per level r(K) = {_fmt(rk)}, r(T) = {_fmt(rt)}"
+    return {"reps": None, "met": False, "estimator": estimator, "note": note}
 
 
-def _scatter(truth: np.ndarray, est: np.ndarray, path: Path, reps: int) -> str:
+def _fmt(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2f}"
+
+
+def _scatter(
+    truth: np.ndarray,
+    est: np.ndarray,
+    post_mean: np.ndarray,
+    path: Path,
+    reps: int,
+    n_levels: int,
+) -> str:
+    """True vs recovered per parameter: posterior means (filled) and best lattice points (open)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 2, figsize=(8, 4), constrained_layout=True)
+    fig, axes = plt.subplots(1, 2, figsize=(8.5, 4.3), constrained_layout=True)
     for j, (ax, name) in enumerate(zip(axes, ("K", "CCL threshold"), strict=True)):
-        ax.scatter(truth[:, j], est[:, j], s=14, alpha=0.7)
+        r_pm = _pearson(truth[:, j], post_mean[:, j])
+        r_map = _pearson(truth[:, j], est[:, j])
+        ax.scatter(
+            truth[:, j],
+            est[:, j],
+            s=18,
+            facecolors="none",
+            edgecolors="0.55",
+            lw=0.8,
+            label=f"best lattice point, r = {_fmt(r_map)}",
+        )
+        ax.scatter(
+            truth[:, j],
+            post_mean[:, j],
+            s=14,
+            color="C0",
+            alpha=0.85,
+            label=f"posterior mean, r = {_fmt(r_pm)}",
+        )
         ax.plot([0, 1], [0, 1], "k--", lw=0.8)
         ax.set_xlim(-0.02, 1.02)
         ax.set_ylim(-0.02, 1.02)
         ax.set_xlabel(f"true {name}")
         ax.set_ylabel(f"recovered {name}")
-        r = _pearson(truth[:, j], est[:, j])
-        ax.set_title(f"{name}: r = {'n/a' if r is None else f'{r:.2f}'}")
-    fig.suptitle(f"Parameter recovery, 6 levels x {reps} reps, n = {truth.shape[0]}")
+        ax.set_title(name)
+        ax.legend(loc="upper left", fontsize=8, frameon=False)
+    fig.suptitle(f"Parameter recovery, {n_levels} levels x {reps} runs, n = {truth.shape[0]}")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return str(path)

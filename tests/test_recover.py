@@ -7,6 +7,7 @@ import pytest
 
 from analysis.fit import FitSettings
 from analysis.recover import design, recommend, recovery_stats, run_recovery
+from levels.errors import BadInput
 
 
 def test_recovery_statistics_by_hand():
@@ -18,8 +19,28 @@ def test_recovery_statistics_by_hand():
     flat = est.copy()
     flat[:, 1] = 0.5
     assert recovery_stats(true, flat)["threshold"]["r"] is None  # undefined, not faked
-    assert not recommend([{"reps": 1, "recovery": recovery_stats(true, flat)}])["met"]
-    assert recommend([{"reps": 2, "recovery": st}])["reps"] == 2
+    bad = recovery_stats(true, flat)
+    # the recommendation is sized by the posterior mean unless told otherwise
+    entry = {"reps": 2, "recovery": bad, "recovery_posterior_mean": st}
+    assert recommend([entry])["reps"] == 2 and recommend([entry])["met"]
+    assert not recommend([entry], estimator="map")["met"]
+    assert recommend([{"reps": 3, "recovery": st, "recovery_posterior_mean": bad}])["reps"] is None
+    with pytest.raises(BadInput):
+        recommend([entry], estimator="median")
+
+
+def test_recovery_by_range_shows_where_a_parameter_is_recovered():
+    # K recovered exactly below 0.4 and stuck at 0.6 above: one r hides it, the bins do not
+    true = np.array([[0.1, 0.5], [0.3, 0.5], [0.5, 0.5], [0.7, 0.5], [0.9, 0.5], [1.0, 0.5]])
+    est = true.copy()
+    est[2:, 0] = 0.6
+    bins = recovery_stats(true, est)["k"]["by_range"]
+    assert [b["n"] for b in bins] == [1, 1, 1, 1, 2]  # the top bin holds 1.0 itself
+    assert bins[0]["rmse"] == 0 and bins[1]["rmse"] == 0
+    assert bins[2]["bias"] == pytest.approx(0.1) and bins[3]["bias"] == pytest.approx(-0.1)
+    assert bins[4]["rmse"] == pytest.approx(np.sqrt((0.3**2 + 0.4**2) / 2))
+    empty = recovery_stats(true[:2], est[:2])["k"]["by_range"]
+    assert empty[4] == {"true_from": 0.8, "true_to": 1.0, "n": 0, "bias": None, "rmse": None}
 
 
 def test_design_is_seeded_and_space_filling():
@@ -47,3 +68,25 @@ def test_tiny_recovery_runs_end_to_end(tmp_path):
         assert sum(c["full"].values()) == 4 and sum(c["baseline"].values()) == 2
         assert len(e["participants"]) == 4 and (tmp_path / f"recovery_reps{e['reps']}.png").exists()
         assert set(e["recovery"]) == {"k", "threshold", "r_recovered_k_threshold"}
+        assert set(e["recovery_posterior_mean"]) == set(e["recovery"])
+        for row in e["participants"]:  # the posterior mean is a weighted mean of grid midpoints
+            assert 0.05 <= row["posterior_mean_k"] <= 0.95
+            assert 0.05 <= row["posterior_mean_threshold"] <= 0.95
+
+
+def test_recover_levels_option_names_a_bad_level(capsys):
+    from experiment.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["recover", "--levels", "a,zz"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "--levels" in err[-1] and "'zz'" in err[-1]
+    with pytest.raises(SystemExit) as exc:
+        main(["recover", "--levels", "a,a_cone_marked_light"])  # an alias and its id
+    assert exc.value.code == 2
+    assert "twice" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["recover", "--levels", "d,practice"])
+    assert exc.value.code == 2
+    assert "practice" in capsys.readouterr().err
