@@ -99,6 +99,20 @@ is an approximate posterior: we report its mean, SD and the 2.5 % / 97.5 % point
 of each marginal. (The objective is a step function, so a curvature-based standard
 error would be undefined.) The SD cannot fall below ≈ 0.03 (a grid cell).
 
+*Smoothed moments (``smooth``, the default; ``--no-smooth`` turns it off).* Each
+grid cell has only R simulated runs per level, and where K leaves no trace in
+behaviour (K above about 0.4, model NOTES "Identifiability of K") the differences
+between cells' log-likelihoods are simulation noise, which grows with the number of
+observed runs; the posterior then follows the noise. With ``smooth`` the grid's
+simulated moments (per level: the counts' means and variances, the excursion's mean
+and variance, weighted by the number of simulated values) are first averaged with
+the neighbouring cells' by a separable [1, 2, 1] kernel, renormalised at the edges
+(:func:`smooth_grid`): up to seven times the effective R (1 / Σw² for an inner
+cell; fewer at the edges), for a blur of less than one cell (0.1) where an effect
+changes fast. Only the posterior (mean, SD, interval) and the choice of the DE
+starts use it; the best lattice point and its log-likelihood, AIC and BIC come from
+the point's own simulations either way.
+
 **Model comparison.** AIC = 2k − 2 ln L and BIC = k ln n − 2 ln L with k = 2 for the
 full model and 0 for the baseline, n = number of observed counts.
 
@@ -454,7 +468,7 @@ class FitSettings:
     stats: str = "counts"
     #: Smooth the grid's simulated moments over neighbouring cells before the posterior
     #: (see the module docstring, "Uncertainty"); the best lattice point is unaffected.
-    smooth: bool = False
+    smooth: bool = True
 
     def validated(self) -> FitSettings:
         for name in ("sim_reps", "starts", "popsize", "maxiter"):

@@ -1,9 +1,9 @@
 """``soclab fit`` and ``soclab recover`` (SPEC §7, §8).
 
-    soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift]
+    soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift] [--no-smooth]
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
-    soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--n-baseline M] [--sim-reps R] [--out DIR]
-               [--stats counts|counts+drift]
+    soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--replications N]
+               [--n-baseline M] [--sim-reps R] [--out DIR] [--stats counts|counts+drift] [--no-smooth]
                [--workers N | --dask | --scheduler ADDRESS] [--json]
 
 ``fit`` estimates fixed K and the CCL threshold for one participant from per-level
@@ -119,6 +119,13 @@ def add_parser(subparsers: Any) -> None:
         help="the protocol's levels, bundled ids or aliases, e.g. a,d,f "
         "(default: the six paper levels)",
     )
+    r.add_argument(
+        "--replications",
+        type=positive_int("--replications"),
+        default=1,
+        help="repeat with new participants and new CRN seeds; the recommendation takes "
+        "the lowest r (1)",
+    )
     r.add_argument("--n-baseline", type=int, default=None, help="baseline participants (n/5)")
     r.add_argument("--design-seed", type=int, default=7, help="seed of the parameter design")
     r.add_argument(
@@ -159,9 +166,10 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--smooth",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=True,
         help="posterior from simulated moments smoothed over neighbouring grid cells "
-        "(see analysis.fit)",
+        "(default; --no-smooth: each cell's own simulations; see analysis.fit)",
     )
 
 
@@ -237,6 +245,7 @@ def recover_handler(args: argparse.Namespace) -> int:
         settings=_settings(args),
         level_ids=args.levels,
         seed=args.design_seed,
+        replications=args.replications,
         scheduler=_scheduler(args),
         workers=args.workers,
         out_dir=args.out,
@@ -285,5 +294,21 @@ def recover_handler(args: argparse.Namespace) -> int:
             f"full->full {c['full']['full']}, full->baseline {c['full']['baseline']}, "
             f"baseline->baseline {c['baseline']['baseline']}, baseline->full {c['baseline']['full']}"
         )
-    print(f"  recommendation: {doc['recommendation']['note']}")
+    if doc["replications"] > 1:
+        print(f"  across {doc['replications']} replications (r: mean (lowest to highest)):")
+        for e in doc["across_replications"]:
+            parts = []
+            for label, key in (
+                ("posterior mean", "recovery_posterior_mean"),
+                ("best point", "recovery"),
+            ):
+                rs = "; ".join(
+                    f"{name} {fmt(e[key][name]['mean'])} ({fmt(e[key][name]['lowest'])} to "
+                    f"{fmt(e[key][name]['highest'])})"
+                    for name in ("k", "threshold")
+                )
+                parts.append(f"{label}: {rs}")
+            print(f"  {e['reps']:>5} runs/level  " + " | ".join(parts))
+    rec = doc["recommendation"]
+    print(f"  recommendation ({rec['basis']}, --stats {rec['stats']}): {rec['note']}")
     return 0

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -108,23 +109,30 @@ def run_recovery(
     settings: FitSettings | None = None,
     level_ids: Sequence[str] | None = None,
     seed: int = 7,
+    replications: int = 1,
     scheduler: str | None = None,
     workers: int | None = None,
     out_dir: str | Path | None = None,
     precompute: bool = True,
 ) -> dict[str, Any]:
-    """Simulate, fit and summarise; see the module docstring. Returns a JSON-ready dict."""
+    """Simulate, fit and summarise; see the module docstring. Returns a JSON-ready dict.
+
+    With ``replications`` > 1 the whole recovery is repeated with new participants
+    (design seed ``seed + i``) and new CRN seeds (fit seed ``settings.seed + i``);
+    ``by_reps`` holds the first replication in full, ``across_replications`` the
+    spread of r over all of them, and the recommendation is sized by the lowest r.
+    """
     from analysis.scaleout import TaskRunner
     from levels.registry import PAPER_LEVELS
-    from model.params import ModelParams
 
     s = (settings or FitSettings()).validated()
     reps = [int(r) for r in reps]
     if not reps or min(reps) < 1:
         raise BadInput(f"--reps {reps}: every value must be >= 1")
+    if replications < 1:
+        raise BadInput(f"--replications {replications}: must be >= 1")
     level_ids = list(level_ids or PAPER_LEVELS)
     n_base = max(2, n // 5) if n_baseline is None else int(n_baseline)
-    truth = design(n, seed)
     t0 = time.perf_counter()
     doc: dict[str, Any] = {
         "n": n,
@@ -134,70 +142,160 @@ def run_recovery(
         "design": "scrambled Latin hypercube on [0,1]^2",
         "design_seed": seed,
         "settings": s.__dict__,
+        "replications": replications,
         "by_reps": [],
+        "replication_runs": [],
     }
+    n_simulated = n_points = 0
     with TaskRunner(scheduler, workers) as runner:
-        bank = SimBank(level_ids, s.sim_reps, s.seed, runner)
-        if precompute:
-            bank.precompute_lattice()
-        for r in reps:
-            est = np.zeros_like(truth)
-            post_mean = np.zeros_like(truth)
-            sd = np.zeros_like(truth)
-            confusion = {"full": {"full": 0, BASELINE: 0}, BASELINE: {"full": 0, BASELINE: 0}}
-            rows = []
-            names = [f"syn-full-{i}" for i in range(n)] + [f"syn-base-{i}" for i in range(n_base)]
-            params = [ModelParams.full(k=float(k), threshold=float(t)) for k, t in truth]
-            params += [ModelParams.baseline()] * n_base
-            observed = synthetic_batch(names, params, level_ids, r, seed, runner)
-            for i, obs in enumerate(observed):
-                res = fit_observed(obs, bank, s)
-                if i < n:
-                    k, t = truth[i]
-                    est[i] = (res.k, res.threshold)
-                    u = res.uncertainty
-                    post_mean[i] = (u["k"]["posterior_mean"], u["threshold"]["posterior_mean"])
-                    sd[i] = (res.uncertainty["k"]["sd"], res.uncertainty["threshold"]["sd"])
-                    confusion["full"][res.preferred] += 1
-                    rows.append(
-                        {
-                            "true_k": float(k),
-                            "true_threshold": float(t),
-                            "k": res.k,
-                            "threshold": res.threshold,
-                            "posterior_mean_k": float(post_mean[i, 0]),
-                            "posterior_mean_threshold": float(post_mean[i, 1]),
-                        }
-                    )
-                else:
-                    confusion[BASELINE][res.preferred] += 1
-            entry = {
-                "reps": r,
-                "recovery": recovery_stats(truth, est),
-                "recovery_posterior_mean": recovery_stats(truth, post_mean),
-                "mean_posterior_sd": {
-                    "k": float(sd[:, 0].mean()),
-                    "threshold": float(sd[:, 1].mean()),
-                },
-                "model_confusion": confusion,
-                "participants": rows,
-            }
-            if out_dir is not None:
-                entry["scatter_png"] = _scatter(
-                    truth,
-                    est,
-                    post_mean,
-                    Path(out_dir) / f"recovery_reps{r}.png",
+        for i in range(replications):
+            s_i = replace(s, seed=s.seed + i)
+            truth = design(n, seed + i)
+            bank = SimBank(level_ids, s_i.sim_reps, s_i.seed, runner)
+            if precompute:
+                bank.precompute_lattice()
+            by_reps = [
+                _recover_at(
                     r,
-                    len(level_ids),
-                )
-            doc["by_reps"].append(entry)
+                    truth,
+                    n_base,
+                    level_ids,
+                    seed + i,
+                    s_i,
+                    bank,
+                    runner,
+                    out_dir if i == 0 else None,
+                )  # fmt: skip
+                for r in reps
+            ]
+            if i == 0:
+                doc["by_reps"] = by_reps
+            doc["replication_runs"].append(
+                {
+                    "fit_seed": s_i.seed,
+                    "design_seed": seed + i,
+                    "by_reps": [
+                        {"reps": e["reps"]} | {key: _r_pair(e[key]) for key in ESTIMATORS.values()}
+                        for e in by_reps
+                    ],
+                }
+            )
+            n_simulated += bank.n_simulated_runs
+            n_points += len(bank)
         doc["backend"] = runner.backend
-    doc["n_simulated_runs"] = bank.n_simulated_runs
-    doc["lattice_points_simulated"] = len(bank)
+    doc["n_simulated_runs"] = n_simulated
+    doc["lattice_points_simulated"] = n_points
     doc["seconds"] = time.perf_counter() - t0
-    doc["recommendation"] = recommend(doc["by_reps"])
+    doc["across_replications"] = across_replications(doc["replication_runs"])
+    basis = doc["by_reps"] if replications == 1 else lowest_r_entries(doc["across_replications"])
+    doc["recommendation"] = recommend(basis) | {
+        "stats": s.stats,
+        "levels": level_ids,
+        "basis": "one replication"
+        if replications == 1
+        else f"lowest r of {replications} replications",
+    }
     return doc
+
+
+def _recover_at(
+    r: int,
+    truth: np.ndarray,
+    n_base: int,
+    level_ids: list[str],
+    seed: int,
+    s: FitSettings,
+    bank: SimBank,
+    runner: Any,
+    out_dir: str | Path | None,
+) -> dict[str, Any]:
+    """One protocol size: simulate the synthetic participants with r runs per level and fit them."""
+    from model.params import ModelParams
+
+    n = truth.shape[0]
+    est = np.zeros_like(truth)
+    post_mean = np.zeros_like(truth)
+    sd = np.zeros_like(truth)
+    confusion = {"full": {"full": 0, BASELINE: 0}, BASELINE: {"full": 0, BASELINE: 0}}
+    rows = []
+    names = [f"syn-full-{i}" for i in range(n)] + [f"syn-base-{i}" for i in range(n_base)]
+    params = [ModelParams.full(k=float(k), threshold=float(t)) for k, t in truth]
+    params += [ModelParams.baseline()] * n_base
+    observed = synthetic_batch(names, params, level_ids, r, seed, runner)
+    for i, obs in enumerate(observed):
+        res = fit_observed(obs, bank, s)
+        if i >= n:
+            confusion[BASELINE][res.preferred] += 1
+            continue
+        k, t = truth[i]
+        u = res.uncertainty
+        est[i] = (res.k, res.threshold)
+        post_mean[i] = (u["k"]["posterior_mean"], u["threshold"]["posterior_mean"])
+        sd[i] = (u["k"]["sd"], u["threshold"]["sd"])
+        confusion["full"][res.preferred] += 1
+        rows.append(
+            {
+                "true_k": float(k),
+                "true_threshold": float(t),
+                "k": res.k,
+                "threshold": res.threshold,
+                "posterior_mean_k": float(post_mean[i, 0]),
+                "posterior_mean_threshold": float(post_mean[i, 1]),
+            }
+        )
+    entry = {
+        "reps": r,
+        "recovery": recovery_stats(truth, est),
+        "recovery_posterior_mean": recovery_stats(truth, post_mean),
+        "mean_posterior_sd": {"k": float(sd[:, 0].mean()), "threshold": float(sd[:, 1].mean())},
+        "model_confusion": confusion,
+        "participants": rows,
+    }
+    if out_dir is not None:
+        entry["scatter_png"] = _scatter(
+            truth, est, post_mean, Path(out_dir) / f"recovery_reps{r}.png", r, len(level_ids)
+        )
+    return entry
+
+
+def _r_pair(rec: dict[str, Any]) -> dict[str, float | None]:
+    return {"k": rec["k"]["r"], "threshold": rec["threshold"]["r"]}
+
+
+def across_replications(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per protocol size, estimator and parameter: mean, lowest and highest r over replications.
+
+    A replication with an undefined r (None) makes the lowest None as well: a protocol
+    is not sized on an r that could not be computed.
+    """
+    out = []
+    for j, first in enumerate(runs[0]["by_reps"]):
+        entry: dict[str, Any] = {"reps": first["reps"]}
+        for key in ESTIMATORS.values():
+            entry[key] = {}
+            for name in ("k", "threshold"):
+                vals = [run["by_reps"][j][key][name] for run in runs]
+                ok = [v for v in vals if v is not None]
+                entry[key][name] = {
+                    "mean": float(np.mean(ok)) if ok else None,
+                    "lowest": None if len(ok) < len(vals) else float(min(ok)),
+                    "highest": float(max(ok)) if ok else None,
+                    "all": vals,
+                }
+        out.append(entry)
+    return out
+
+
+def lowest_r_entries(summary: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``by_reps``-shaped entries whose r is the lowest over the replications."""
+    return [
+        {"reps": e["reps"]}
+        | {
+            key: {name: {"r": e[key][name]["lowest"]} for name in ("k", "threshold")}
+            for key in ESTIMATORS.values()
+        }
+        for e in summary
+    ]
 
 
 #: Point estimates a recovery scores: the key of their statistics in each ``by_reps`` entry.

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from analysis.fit import FitSettings
-from analysis.recover import design, recommend, recovery_stats, run_recovery
+from analysis.recover import (
+    across_replications,
+    design,
+    lowest_r_entries,
+    recommend,
+    recovery_stats,
+    run_recovery,
+)
 from levels.errors import BadInput
 
 
@@ -41,6 +48,23 @@ def test_recovery_by_range_shows_where_a_parameter_is_recovered():
     assert bins[4]["rmse"] == pytest.approx(np.sqrt((0.3**2 + 0.4**2) / 2))
     empty = recovery_stats(true[:2], est[:2])["k"]["by_range"]
     assert empty[4] == {"true_from": 0.8, "true_to": 1.0, "n": 0, "bias": None, "rmse": None}
+
+
+def test_replications_size_the_protocol_by_the_lowest_r():
+    def run(rk, rt):
+        pair = {"k": rk, "threshold": rt}
+        return {"by_reps": [{"reps": 10, "recovery": pair, "recovery_posterior_mean": pair}]}
+
+    summary = across_replications([run(0.9, 0.95), run(0.79, 0.9), run(0.85, None)])
+    k = summary[0]["recovery_posterior_mean"]["k"]
+    assert (
+        k["lowest"] == 0.79 and k["highest"] == 0.9 and k["mean"] == pytest.approx(0.8467, abs=1e-4)
+    )
+    t = summary[0]["recovery_posterior_mean"]["threshold"]
+    assert t["lowest"] is None and t["all"] == [0.95, 0.9, None]  # an undefined r is never sized on
+    assert not recommend(lowest_r_entries(summary))["met"]
+    ok = across_replications([run(0.9, 0.95), run(0.81, 0.9)])
+    assert recommend(lowest_r_entries(ok))["reps"] == 10
 
 
 def test_design_is_seeded_and_space_filling():
