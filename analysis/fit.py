@@ -68,11 +68,13 @@ human who reacts slower than the model would be fitted a low K for that reason
 alone. It is therefore an option to use knowingly, not the default, and SPEC §7's
 data (counts) stay the default. BIC counts the drift values in n when they are used.
 
-Recovery (``soclab recover --n 50 --reps 1,3,10 --sim-reps 6``), r(K) / r(T) at 1, 3,
-10 reps per level: counts 0.27 / 0.82, 0.27 / 0.82, 0.24 / 0.87; counts+drift
-0.58 / 0.83, 0.61 / 0.78, 0.76 / 0.89. The gain is at low K (10 reps: mean |error| of
-K 0.01 for true K < 0.2, 0.06 for 0.2–0.4, but 0.16–0.32 for K ≥ 0.4, which are
-fitted ≈ 0.5–0.7 whatever the truth).
+Recovery, posterior mean (``soclab recover --n 50 --reps 1,3,10,20 --stats
+counts+drift --replications 3``, sim-reps 10, smoothed moments; docs/recovery/),
+r(K) / r(T) at 1, 3, 10, 20 runs per level, mean over 3 replications: 0.70 / 0.83,
+0.78 / 0.87, 0.80 / 0.91, 0.83 / 0.93; with the counts alone r(K) stays at
+0.24–0.27 (sim-reps 6, one replication). The gain is at low K: at 20 runs the
+RMSE of K is 0.05 for true K < 0.4 and 0.13–0.29 above, where the estimates lie
+between 0.45 and 0.75 whatever the truth (model NOTES "Identifiability of K").
 
 **Common random numbers.** The R simulation seeds of a level are fixed for a fit
 (``SeedSequence([seed, crc32(level id)])``), and every candidate θ — and the
