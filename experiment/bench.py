@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from experiment.cliutil import print_json
+from levels.errors import BadInput
 
 #: (module, function) of each layer's benchmark, in data-flow order.
 BENCHES = (
@@ -78,7 +79,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    names = [func.removeprefix("bench_") for _, func in BENCHES]
     wanted = set(args.only.split(",")) if args.only else None
+    unknown = sorted((wanted or set()) - set(names))
+    if unknown:
+        raise BadInput(
+            f"--only {args.only!r}: unknown bench {unknown[0]!r}; use {', '.join(names)}"
+        )
     results: dict = {}
     skipped: list[str] = []
     for module_name, func_name in BENCHES:

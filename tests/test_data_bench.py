@@ -24,3 +24,11 @@ def test_bench_recorder_reports_flat_figures(tmp_path):
         <= figures["recorder_tick_max_ms"]
     )
     assert all(isinstance(v, (int, float, str)) for v in figures.values())
+
+
+def test_bench_only_rejects_an_unknown_name(capsys):
+    from experiment.cli import main
+
+    assert main(["bench", "--only", "engine,fitt"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'fitt'" in err[0] and "fit" in err[0]
