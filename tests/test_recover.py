@@ -85,8 +85,18 @@ def test_tiny_recovery_runs_end_to_end(tmp_path):
         level_ids=["f_unmarked_light_long"],
         precompute=False,
         out_dir=tmp_path,
+        replications=2,
     )
     assert [e["reps"] for e in doc["by_reps"]] == [1, 2]
+    # each replication has new participants and new CRN seeds; the first is reported in full
+    runs = doc["replication_runs"]
+    assert [(r["fit_seed"], r["design_seed"]) for r in runs] == [(20210, 7), (20211, 8)]
+    first = [{"k": e["recovery_posterior_mean"]["k"]["r"]} for e in doc["by_reps"]]
+    assert [{"k": e["recovery_posterior_mean"]["k"]} for e in runs[0]["by_reps"]] == first
+    for e in doc["across_replications"]:
+        k = e["recovery_posterior_mean"]["k"]
+        assert len(k["all"]) == 2
+    assert doc["recommendation"]["basis"] == "lowest r of 2 replications"
     for e in doc["by_reps"]:
         c = e["model_confusion"]
         assert sum(c["full"].values()) == 4 and sum(c["baseline"].values()) == 2
