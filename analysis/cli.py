@@ -11,10 +11,10 @@ import argparse
 import importlib
 
 SUBMODULES = (
-    "analysis.paper_cli",
-    "analysis.replay_cli",
-    "analysis.fit_cli",
-    "analysis.report_cli",
+    "soclab.analysis.paper_cli",
+    "soclab.analysis.replay_cli",
+    "soclab.analysis.fit_cli",
+    "soclab.analysis.report_cli",
 )
 
 

@@ -133,8 +133,7 @@ from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
-
-from levels.errors import BadInput
+from soclab.levels.errors import BadInput
 
 #: Statistics per run, in the order of the last axis of every stats array.
 STATS: tuple[str, ...] = ("crashes", "strategy_changes")
@@ -163,7 +162,7 @@ def crn_seeds(level_id: str, reps: int, seed: int) -> list[int]:
 
 def run_stats(inputs: np.ndarray, crashes: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """(N, len(STATS)) counts from (N, ticks) inputs: crashes, strategy changes."""
-    from analysis import measures
+    from soclab.analysis import measures
 
     changes = measures.count_strategy_changes(inputs, lengths=lengths)
     return np.stack([np.asarray(crashes, dtype=np.int64), changes], axis=1)
@@ -175,7 +174,7 @@ def run_drift(res: Any, level: Any) -> np.ndarray:
     The mean over the level's drift zones of :func:`analysis.measures.drift_response`
     (every paper level has at most one zone); NaN for a level without drift.
     """
-    from analysis import measures
+    from soclab.analysis import measures
 
     dr = measures.drift_response(
         np.stack(res.frames["x"]).T,
@@ -204,9 +203,9 @@ def simulate_stats_task(
     ``--stats`` says, so one bank serves both. ``None`` as a point is the baseline. A
     module-level function so that it can be shipped to worker processes and Dask workers.
     """
-    from levels.registry import load_level
-    from model.agent import simulate
-    from model.params import ModelParams
+    from soclab.levels.registry import load_level
+    from soclab.model.agent import simulate
+    from soclab.model.params import ModelParams
 
     level_id, points, seeds = task
     level = load_level(level_id)
@@ -679,10 +678,10 @@ def fit_observed(
 # ---------------------------------------------------------------- participant data
 def observed_from_db(participant: str, db: Any = None) -> Observed:
     """A participant's per-level counts from the database (see the module docstring)."""
-    from analysis import measures
-    from data import read
-    from data.recorder import validate_participant_code
-    from levels.registry import PRACTICE_LEVEL, bundled_levels, resolve_id
+    from soclab.analysis import measures
+    from soclab.data import read
+    from soclab.data.recorder import validate_participant_code
+    from soclab.levels.registry import PRACTICE_LEVEL, bundled_levels, resolve_id
 
     code = validate_participant_code(participant)
     sess = read.sessions(db)
@@ -738,7 +737,7 @@ def fit_participant(
     record: bool = True,
 ) -> dict[str, Any]:
     """Fit one participant from the database; store both models in the ``fit`` table."""
-    from analysis.scaleout import TaskRunner
+    from soclab.analysis.scaleout import TaskRunner
 
     s = (settings or FitSettings()).validated()
     observed = observed_from_db(participant, db)
@@ -756,7 +755,7 @@ def fit_participant(
     doc["method"] = METHOD
     if record:
         doc["fit_ids"] = record_fit_result(result, db)
-    from data.provenance import software_version
+    from soclab.data.provenance import software_version
 
     doc["software_version"] = software_version()
     return doc
@@ -764,7 +763,7 @@ def fit_participant(
 
 def record_fit_result(result: FitResult, db: Any = None) -> dict[str, int]:
     """Store the full-model fit and the baseline's score as two ``fit`` rows."""
-    from data.recorder import Recorder
+    from soclab.data.recorder import Recorder
 
     drift_used = result.settings.get("stats") == "counts+drift"
     config = {
@@ -856,8 +855,8 @@ def synthetic_batch(
 
 
 def _synthetic_task(task: tuple[str, list[Any], list[int]]) -> tuple[np.ndarray, np.ndarray]:
-    from levels.registry import load_level
-    from model.agent import simulate
+    from soclab.levels.registry import load_level
+    from soclab.model.agent import simulate
 
     lv, plist, seeds = task
     level = load_level(lv)

@@ -16,10 +16,10 @@ def bench_fit(workers: int = 2, stats: str = "counts") -> dict:
 
     ``stats`` as ``soclab fit --stats`` (the simulations, and so the cost, are the same).
     """
-    from analysis.fit import FitSettings, SimBank, fit_observed, synthetic_observed
-    from analysis.scaleout import TaskRunner
-    from levels.registry import PAPER_LEVELS
-    from model.params import ModelParams
+    from soclab.analysis.fit import FitSettings, SimBank, fit_observed, synthetic_observed
+    from soclab.analysis.scaleout import TaskRunner
+    from soclab.levels.registry import PAPER_LEVELS
+    from soclab.model.params import ModelParams
 
     settings = FitSettings(stats=stats)
     obs = synthetic_observed("bench", ModelParams.full(k=0.3, threshold=0.8), PAPER_LEVELS, 1, 11)

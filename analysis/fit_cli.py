@@ -24,8 +24,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from experiment.cliutil import add_db_argument, positive_int, print_json
-from levels.errors import BadInput
+from soclab.experiment.cliutil import add_db_argument, positive_int, print_json
+from soclab.levels.errors import BadInput
 
 
 def _reps_list(text: str) -> list[int]:
@@ -45,7 +45,7 @@ def _reps_list(text: str) -> list[int]:
 
 def _levels_list(text: str) -> list[str]:
     """Bundled level ids from a comma list of ids or aliases (fits use bundled levels only)."""
-    from levels.registry import PRACTICE_LEVEL, resolve_id
+    from soclab.levels.registry import PRACTICE_LEVEL, resolve_id
 
     out = []
     for part in text.split(","):
@@ -174,7 +174,7 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
 
 
 def _settings(args: argparse.Namespace):
-    from analysis.fit import FitSettings
+    from soclab.analysis.fit import FitSettings
 
     return FitSettings(
         sim_reps=args.sim_reps,
@@ -188,7 +188,7 @@ def _settings(args: argparse.Namespace):
 
 
 def fit_handler(args: argparse.Namespace) -> int:
-    from analysis.fit import fit_participant
+    from soclab.analysis.fit import fit_participant
 
     doc = fit_participant(
         args.participant,
@@ -234,7 +234,7 @@ def recover_handler(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from analysis.recover import run_recovery
+    from soclab.analysis.recover import run_recovery
 
     if args.n_baseline is not None and args.n_baseline < 0:
         raise BadInput(f"--n-baseline {args.n_baseline}: must be >= 0")

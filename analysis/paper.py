@@ -37,10 +37,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-
-from analysis.measures import DT, mean_soc_around_changes, strategy_changes_batch
-from levels.errors import BadInput
-from model.params import ModelParams
+from soclab.analysis.measures import DT, mean_soc_around_changes, strategy_changes_batch
+from soclab.levels.errors import BadInput
+from soclab.model.params import ModelParams
 
 #: Master seed of the study unless ``--seed`` says otherwise.
 DEFAULT_MASTER_SEED = 2021
@@ -144,8 +143,8 @@ class Task:
 
 def run_task(task: Task) -> pd.DataFrame:
     """Simulate one batch and return one row per run with its measures (runs in a worker)."""
-    from levels.registry import load_level
-    from model.agent import simulate
+    from soclab.levels.registry import load_level
+    from soclab.model.agent import simulate
 
     level = load_level(task.level_id)
     seeds = [run_seed(task.master_seed, task.level_index, s) for s in task.seed_indices]
@@ -204,9 +203,8 @@ def run_grid(
     ``workers`` processes (default: the machine's cores); 1 runs in this process.
     A tqdm bar on stderr counts finished runs when ``progress``.
     """
+    from soclab.levels.registry import PAPER_LEVELS
     from tqdm import tqdm
-
-    from levels.registry import PAPER_LEVELS
 
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
         raise BadInput(f"paper: --seeds must be a whole number >= 1, got {n_seeds!r}")
@@ -262,8 +260,8 @@ def simulate_examples(
     noise: bool = True,
 ) -> list[Example]:
     """Re-simulate the example runs with frames and internals (bit-identical to the grid's)."""
-    from levels.registry import PAPER_LEVELS, load_level
-    from model.agent import simulate
+    from soclab.levels.registry import PAPER_LEVELS, load_level
+    from soclab.model.agent import simulate
 
     out = []
     for panel, level_id, k, thr, seed_index in examples:
@@ -307,8 +305,8 @@ def record_grid(
 
     Returns the database (display form), session ids per condition and example run ids.
     """
-    from data.recorder import Recorder
-    from model.recording import participant_code, record_simulation
+    from soclab.data.recorder import Recorder
+    from soclab.model.recording import participant_code, record_simulation
 
     config = {
         "study": "paper",
@@ -375,7 +373,7 @@ def run_paper(
 
     Returns a JSON-ready summary (timings, paths, verdicts).
     """
-    from analysis import paper_figures, paper_report, paper_stats
+    from soclab.analysis import paper_figures, paper_report, paper_stats
 
     out = Path(out)
     if out.exists() and not out.is_dir():

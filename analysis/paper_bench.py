@@ -17,7 +17,7 @@ from pathlib import Path
 
 def bench_paper(n_seeds: int = 20, workers: int | None = None) -> dict:
     """Wall time of the whole paper study (target < 120 s on 2 cores)."""
-    from analysis.paper import run_paper
+    from soclab.analysis.paper import run_paper
 
     workers = workers or os.cpu_count() or 1
     with tempfile.TemporaryDirectory(prefix="soclab-paper-bench-") as tmp:

@@ -14,7 +14,7 @@ import argparse
 import sys
 from typing import Any
 
-from analysis.paper import DEFAULT_MASTER_SEED, DEFAULT_SEEDS
+from soclab.analysis.paper import DEFAULT_MASTER_SEED, DEFAULT_SEEDS
 
 
 def _seed(text: str) -> int:
@@ -29,7 +29,7 @@ def _seed(text: str) -> int:
 
 def add_parser(subparsers: Any) -> None:
     """Register ``paper`` on the soclab command line."""
-    from experiment.cliutil import add_db_argument, positive_int
+    from soclab.experiment.cliutil import add_db_argument, positive_int
 
     p = subparsers.add_parser(
         "paper",
@@ -72,7 +72,7 @@ def add_parser(subparsers: Any) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     """Run the study and print where everything went, with the claims' verdicts."""
-    from analysis.paper import run_paper
+    from soclab.analysis.paper import run_paper
 
     def log(msg: str) -> None:
         if not args.json:
@@ -89,7 +89,7 @@ def handler(args: argparse.Namespace) -> int:
         noise=not args.no_noise,
     )
     if args.json:
-        from experiment.cliutil import print_json
+        from soclab.experiment.cliutil import print_json
 
         print_json(doc)
         return 0

@@ -24,9 +24,8 @@ import matplotlib.patches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-
-from analysis.measures import DT  # noqa: E402
-from analysis.paper import KS, THRESHOLDS  # noqa: E402
+from soclab.analysis.measures import DT  # noqa: E402
+from soclab.analysis.paper import KS, THRESHOLDS  # noqa: E402
 
 K_COLOURS = {0.3: "#1b9e77", 0.5: "#d95f02", 0.7: "#7570b3"}
 LL_COLOUR = "#1f77b4"
@@ -35,13 +34,13 @@ BASELINE_COLOUR = "#7f7f7f"
 
 
 def _per_seed(runs: pd.DataFrame) -> pd.DataFrame:
-    from analysis.paper_stats import seed_level_average
+    from soclab.analysis.paper_stats import seed_level_average
 
     return seed_level_average(runs)
 
 
 def _mean_ci(values: np.ndarray) -> tuple[float, float]:
-    from analysis.paper_stats import _ci95
+    from soclab.analysis.paper_stats import _ci95
 
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]

@@ -14,8 +14,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-
-from analysis.paper import MEASURES
+from soclab.analysis.paper import MEASURES
 
 LABELS = {
     "crashes": "crashes",
@@ -90,7 +89,7 @@ def _verdict_md(v: str) -> str:
 
 def _noise_line(noise: bool) -> str:
     """How the model's sensorimotor noise was set for this study."""
-    from model.params import ModelParams
+    from soclab.model.params import ModelParams
 
     p = ModelParams.full(k=0.5, threshold=0.5)
     if not noise:
@@ -113,8 +112,8 @@ def write_report(
     meta: dict[str, Any],
 ) -> dict[str, Path]:
     """Write ``cells.csv``, ``runs.csv`` and ``report.md`` into ``out``; returns their paths."""
-    from analysis.paper_stats import ALPHA, MIN_CRASH_RATE, condition_table
-    from data.provenance import git_commit, software_version
+    from soclab.analysis.paper_stats import ALPHA, MIN_CRASH_RATE, condition_table
+    from soclab.data.provenance import git_commit, software_version
 
     out = Path(out)
     cells_path = out / "cells.csv"

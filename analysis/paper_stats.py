@@ -32,8 +32,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from scipy import stats
-
-from analysis.paper import KS, MEASURES, THRESHOLDS
+from soclab.analysis.paper import KS, MEASURES, THRESHOLDS
 
 ALPHA = 0.05
 #: Below this fraction of runs with any crash, crash claims are not testable.

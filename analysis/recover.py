@@ -41,9 +41,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from analysis.fit import BASELINE, FitSettings, SimBank, fit_observed, synthetic_batch
-from levels.errors import BadInput
+from soclab.analysis.fit import BASELINE, FitSettings, SimBank, fit_observed, synthetic_batch
+from soclab.levels.errors import BadInput
 
 
 def design(n: int, seed: int) -> np.ndarray:
@@ -122,8 +121,8 @@ def run_recovery(
     ``by_reps`` holds the first replication in full, ``across_replications`` the
     spread of r over all of them, and the recommendation is sized by the lowest r.
     """
-    from analysis.scaleout import TaskRunner
-    from levels.registry import PAPER_LEVELS
+    from soclab.analysis.scaleout import TaskRunner
+    from soclab.levels.registry import PAPER_LEVELS
 
     s = (settings or FitSettings()).validated()
     reps = [int(r) for r in reps]
@@ -210,7 +209,7 @@ def _recover_at(
     out_dir: str | Path | None,
 ) -> dict[str, Any]:
     """One protocol size: simulate the synthetic participants with r runs per level and fit them."""
-    from model.params import ModelParams
+    from soclab.model.params import ModelParams
 
     n = truth.shape[0]
     est = np.zeros_like(truth)

@@ -48,12 +48,11 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-
-from levels.engine import DT, Engine
-from levels.errors import BadInput
-from levels.format import Level, load_level_file
-from model.agent import TRACE_KEYS, SoCAgent
-from model.params import ModelParams
+from soclab.levels.engine import DT, Engine
+from soclab.levels.errors import BadInput
+from soclab.levels.format import Level, load_level_file
+from soclab.model.agent import TRACE_KEYS, SoCAgent
+from soclab.model.params import ModelParams
 
 #: Engine frame columns in checksum order, with their canonical dtype.
 FRAME_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -117,10 +116,9 @@ class RecordedRun:
 
 def load_run(run_id: int, db: Any = None) -> RecordedRun:
     """Read run ``run_id`` with its session, frames, model frames and probes (BadInput if absent)."""
+    from soclab.data import read
+    from soclab.data.schema import Participant, Run, Session
     from sqlalchemy import select
-
-    from data import read
-    from data.schema import Participant, Run, Session
 
     stmt = (
         select(
@@ -178,7 +176,7 @@ def load_run(run_id: int, db: Any = None) -> RecordedRun:
 
 def resolve_level(run: RecordedRun, level_file: str | Path | None = None) -> Level:
     """The run's level, by id (bundled) or from ``level_file``; its content hash must match."""
-    from levels.registry import resolve_id
+    from soclab.levels.registry import resolve_id
 
     if level_file is not None:
         level = load_level_file(level_file)
@@ -187,7 +185,7 @@ def resolve_level(run: RecordedRun, level_file: str | Path | None = None) -> Lev
         # The session stored the text of the level file it was played from.
         import tomllib
 
-        from levels.format import parse_level
+        from soclab.levels.format import parse_level
 
         source = f"the level file stored with session {run.session_id}"
         text = run.session_config["level_files"][run.level_id]
@@ -199,7 +197,7 @@ def resolve_level(run: RecordedRun, level_file: str | Path | None = None) -> Lev
                 f"run {run.run_id}: level {run.level_id!r} is not a bundled level; "
                 "give its file with --level FILE"
             )
-        from levels.registry import bundled_levels
+        from soclab.levels.registry import bundled_levels
 
         level = bundled_levels()[level_id]
         source = f"bundled level {level_id}"
@@ -516,7 +514,7 @@ def shadow_params_for(run: RecordedRun, db: Any = None) -> tuple[ModelParams, st
     """
     if run.model_params:
         return ModelParams(**run.model_params).validated(), "the run's own model parameters"
-    from data import read
+    from soclab.data import read
 
     fits = read.fits(db)
     if len(fits):
@@ -534,14 +532,14 @@ def shadow_params_for(run: RecordedRun, db: Any = None) -> tuple[ModelParams, st
 
 def shadow_code(params: ModelParams) -> str:
     """Participant code of shadow sessions, e.g. ``shadow-full-k50-t30``."""
-    from model.recording import participant_code
+    from soclab.model.recording import participant_code
 
     return "shadow-" + participant_code(params).removeprefix("model-")
 
 
 def record_shadow(rec: Any, level: Level, run: RecordedRun, result: ShadowResult) -> int:
     """Store a shadow replay as a model session linked to the source run; returns the run id."""
-    from model.recording import PROBE_QUESTION, record_model_traces
+    from soclab.model.recording import PROBE_QUESTION, record_model_traces
 
     sid = rec.start_session(
         participant_code=shadow_code(result.params),
@@ -626,14 +624,14 @@ def probe_comparison(run: RecordedRun, result: ShadowResult) -> list[dict[str, A
 # -------------------------------------------------------------------- model on run
 def model_on_run(level: Level, seed: int, params: ModelParams):
     """The model playing ``level`` from ``seed`` (same disturbance as the recorded run)."""
-    from model.agent import simulate
+    from soclab.model.agent import simulate
 
     return simulate(level, params, [int(seed)], record_internals=True, record_frames=True)
 
 
 def record_model_on_run(rec: Any, level: Level, run: RecordedRun, result) -> int:
     """Store a model-on-run simulation as a model session linked to the source run."""
-    from model.recording import record_simulation
+    from soclab.model.recording import record_simulation
 
     ids = record_simulation(
         rec,
@@ -652,7 +650,7 @@ def record_model_on_run(rec: Any, level: Level, run: RecordedRun, result) -> int
 
 def run_measures(inputs: np.ndarray, crash: np.ndarray) -> dict[str, Any]:
     """Crashes and strategy changes of one run with the shared measures (:mod:`analysis.measures`)."""
-    from analysis import measures
+    from soclab.analysis import measures
 
     u = np.asarray(inputs, dtype=np.int64)
     return {
@@ -696,8 +694,7 @@ def render_run(
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import pygame
-
-    from levels.render import Renderer
+    from soclab.levels.render import Renderer
 
     if every < 1:
         raise BadInput(f"--every {every}: must be >= 1")

@@ -26,9 +26,8 @@ import sys
 from typing import Any
 
 import numpy as np
-
-from experiment.cliutil import add_db_argument, positive_int, print_json
-from levels.errors import BadInput
+from soclab.experiment.cliutil import add_db_argument, positive_int, print_json
+from soclab.levels.errors import BadInput
 
 
 def parse_kt(text: str) -> tuple[float, float]:
@@ -85,7 +84,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _participant_side(run) -> dict[str, Any]:
-    from analysis.replay import run_measures
+    from soclab.analysis.replay import run_measures
 
     side = run_measures(run.inputs, run.frames["crash"])
     probes = run.probes
@@ -105,7 +104,7 @@ def _participant_side(run) -> dict[str, Any]:
 
 def handler(args: argparse.Namespace) -> int:
     """Verify the run; then model / shadow / render as asked; print and record."""
-    from analysis import replay
+    from soclab.analysis import replay
 
     if args.params is not None and not args.shadow:
         raise BadInput(
@@ -156,9 +155,9 @@ def handler(args: argparse.Namespace) -> int:
 
 
 def _model_mode(args, run, level, db) -> dict[str, Any]:
-    from analysis import replay
-    from data.recorder import Recorder
-    from model.params import ModelParams
+    from soclab.analysis import replay
+    from soclab.data.recorder import Recorder
+    from soclab.model.params import ModelParams
 
     k, t = args.model
     params = ModelParams.full(k=k, threshold=t)
@@ -212,9 +211,9 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
 
 
 def _shadow_mode(args, run, level, db):
-    from analysis import replay
-    from data.recorder import Recorder
-    from model.params import ModelParams
+    from soclab.analysis import replay
+    from soclab.data.recorder import Recorder
+    from soclab.model.params import ModelParams
 
     if args.params is not None:
         params = ModelParams.full(k=args.params[0], threshold=args.params[1])

@@ -33,14 +33,13 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-
-from levels.errors import BadInput
+from soclab.levels.errors import BadInput
 
 
 def crash_table(db: Any = None, participant: str | None = None) -> pd.DataFrame:
     """One row per completed non-practice, non-shadow run: participant, kind, level, crashes."""
-    from data import read
-    from levels.registry import PRACTICE_LEVEL
+    from soclab.data import read
+    from soclab.levels.registry import PRACTICE_LEVEL
 
     runs = read.run_summary(db)
     if runs.empty:
@@ -73,7 +72,7 @@ def crash_table(db: Any = None, participant: str | None = None) -> pd.DataFrame:
 
 def probe_shadow_table(db: Any = None, participant: str | None = None) -> pd.DataFrame:
     """Participant probe ratings paired with shadow-model SoC at the same run and tick."""
-    from data import read
+    from soclab.data import read
 
     sess = read.sessions(db)
     if sess.empty:
@@ -255,7 +254,7 @@ def build_report(
     except OSError as exc:
         raise BadInput(f"--out {out}: cannot create the directory: {exc}") from None
     if participant is not None:
-        from data.recorder import validate_participant_code
+        from soclab.data.recorder import validate_participant_code
 
         validate_participant_code(participant)
     files: list[str] = []

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from experiment.cliutil import add_db_argument, print_json
+from soclab.experiment.cliutil import add_db_argument, print_json
 
 
 def add_parser(subparsers: Any) -> None:
@@ -31,7 +31,7 @@ def _line(name: str, res: dict[str, Any]) -> str:
 
 
 def handler(args: argparse.Namespace) -> int:
-    from analysis.report import build_report
+    from soclab.analysis.report import build_report
 
     doc = build_report(getattr(args, "db", None), args.out, args.participant)
     if args.json:

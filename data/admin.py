@@ -7,13 +7,19 @@ a fresh server at soclab and go. Both map every problem to ``BadInput``.
 
 from __future__ import annotations
 
+from soclab.data.db import (
+    describe_error,
+    display_url,
+    is_sqlite,
+    make_engine,
+    parse_url,
+    resolve_url,
+)
+from soclab.data.migrate import prepare_target, upgrade
+from soclab.levels.errors import BadInput
 from sqlalchemy import text
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
-
-from data.db import describe_error, display_url, is_sqlite, make_engine, parse_url, resolve_url
-from data.migrate import prepare_target, upgrade
-from levels.errors import BadInput
 
 
 def init_database(url: str | None = None) -> tuple[str, str | None, str | None]:

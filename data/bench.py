@@ -21,9 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from data.recorder import Recorder
-from data.writer import FRAME_COLUMNS, bulk_insert
+from soclab.data.recorder import Recorder
+from soclab.data.writer import FRAME_COLUMNS, bulk_insert
 
 
 def bench_recorder(

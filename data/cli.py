@@ -14,7 +14,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from levels.errors import BadInput
+from soclab.levels.errors import BadInput
 
 
 def _add_db_option(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +51,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_init(args: argparse.Namespace) -> int:
     """``soclab db init``: create the database if it is missing and build the schema."""
-    from data.admin import init_database
+    from soclab.data.admin import init_database
 
     where, before, after = init_database(getattr(args, "db", None))
     state = "created schema" if before is None else "schema already present"
@@ -61,7 +61,7 @@ def cmd_init(args: argparse.Namespace) -> int:
 
 def cmd_upgrade(args: argparse.Namespace) -> int:
     """``soclab db upgrade``: migrate the schema to the newest revision."""
-    from data.admin import upgrade_database
+    from soclab.data.admin import upgrade_database
 
     where, before, after = upgrade_database(getattr(args, "db", None))
     if before == after:
@@ -73,7 +73,7 @@ def cmd_upgrade(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """``soclab db export``: write every table and a per-run summary to ``--out``."""
-    from data.export import export
+    from soclab.data.export import export
 
     written = export(getattr(args, "db", None), args.out, args.format)
     for name, path in written.items():

@@ -27,12 +27,11 @@ import os
 from pathlib import Path
 from typing import Any
 
+from soclab.data.jsonutil import dumps_json
+from soclab.levels.errors import BadInput
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError
-
-from data.jsonutil import dumps_json
-from levels.errors import BadInput
 
 ENV_VAR = "SOCLAB_DB"
 DEFAULT_RELATIVE = Path("data") / "soclab.sqlite"

@@ -21,14 +21,13 @@ from typing import Any
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+from soclab.data import read
+from soclab.data.jsonutil import dumps_json
+from soclab.data.migrate import current_revision
+from soclab.data.provenance import software_version
+from soclab.data.schema import TABLES, Base
+from soclab.levels.errors import BadInput
 from sqlalchemy import Engine, select
-
-from data import read
-from data.jsonutil import dumps_json
-from data.migrate import current_revision
-from data.provenance import software_version
-from data.schema import TABLES, Base
-from levels.errors import BadInput
 
 FORMATS = ("csv", "parquet")
 CHUNK_ROWS = 200_000

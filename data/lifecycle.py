@@ -22,9 +22,8 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
+from soclab.data.schema import Event, Participant, Run, Session, utcnow
 from sqlalchemy import Connection, insert, select, update
-
-from data.schema import Event, Participant, Run, Session, utcnow
 
 
 @dataclass(frozen=True)

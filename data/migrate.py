@@ -20,12 +20,11 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
+from soclab.data.db import describe_error, display_url, is_sqlite, sqlite_path
+from soclab.data.schema import TABLES
+from soclab.levels.errors import BadInput
 from sqlalchemy import Connection, Engine, inspect, text
 from sqlalchemy.engine import URL
-
-from data.db import describe_error, display_url, is_sqlite, sqlite_path
-from data.schema import TABLES
-from levels.errors import BadInput
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
 #: Key of the PostgreSQL advisory lock that serialises schema upgrades.

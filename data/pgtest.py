@@ -148,7 +148,7 @@ class PgServer:
 
 def create_database(admin_url: str, prefix: str = "soclab_test") -> str:
     """Create a fresh, uniquely named database on the server; returns its URL."""
-    from data.db import parse_url
+    from soclab.data.db import parse_url
 
     admin = parse_url(admin_url)
     name = f"{prefix}_{uuid.uuid4().hex[:12]}"
@@ -163,7 +163,7 @@ def create_database(admin_url: str, prefix: str = "soclab_test") -> str:
 
 def drop_database(admin_url: str, url: str) -> None:
     """Drop a database made by :func:`create_database`, disconnecting its clients."""
-    from data.db import parse_url
+    from soclab.data.db import parse_url
 
     name = parse_url(url).database
     engine = create_engine(parse_url(admin_url), isolation_level="AUTOCOMMIT")

@@ -14,11 +14,7 @@ import shutil
 import tempfile
 import uuid
 
-from sqlalchemy import Engine, insert
-from sqlalchemy.engine import URL
-from sqlalchemy.exc import DBAPIError
-
-from data.db import (
+from soclab.data.db import (
     describe_error,
     display_url,
     is_sqlite,
@@ -27,9 +23,12 @@ from data.db import (
     resolve_url,
     sqlite_path,
 )
-from data.migrate import check_state, ensure_schema, prepare_target, schema_state
-from data.schema import Participant
-from levels.errors import BadInput
+from soclab.data.migrate import check_state, ensure_schema, prepare_target, schema_state
+from soclab.data.schema import Participant
+from soclab.levels.errors import BadInput
+from sqlalchemy import Engine, insert
+from sqlalchemy.engine import URL
+from sqlalchemy.exc import DBAPIError
 
 #: Refuse to start recording with less free space than this next to a SQLite file.
 MIN_FREE_BYTES = 50 * 1024 * 1024

@@ -15,7 +15,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from data.jsonutil import dumps_canonical
+from soclab.data.jsonutil import dumps_canonical
 
 REPO_DIR = Path(__file__).resolve().parents[1]
 

@@ -20,6 +20,19 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from soclab.data.db import parse_url, resolve_url
+from soclab.data.preflight import open_for_reading
+from soclab.data.schema import (
+    Base,
+    Event,
+    Fit,
+    Frame,
+    ModelFrame,
+    Participant,
+    ProbeResponse,
+    Run,
+    Session,
+)
 from sqlalchemy import (
     JSON,
     BigInteger,
@@ -36,20 +49,6 @@ from sqlalchemy import (
     select,
 )
 from sqlalchemy.sql.type_api import TypeEngine
-
-from data.db import parse_url, resolve_url
-from data.preflight import open_for_reading
-from data.schema import (
-    Base,
-    Event,
-    Fit,
-    Frame,
-    ModelFrame,
-    Participant,
-    ProbeResponse,
-    Run,
-    Session,
-)
 
 _engines: dict[str, Engine] = {}
 _engines_lock = threading.Lock()

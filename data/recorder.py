@@ -2,7 +2,7 @@
 
 Usage::
 
-    from data.recorder import Recorder
+    from soclab.data.recorder import Recorder
 
     with Recorder(url=None) as rec:           # --db URL, else $SOCLAB_DB, else ./data/soclab.sqlite
         sid = rec.start_session(
@@ -67,17 +67,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Connection, func, insert, select, update
-from sqlalchemy.exc import DBAPIError, IntegrityError
-
-from data import lifecycle
-from data.db import describe_error, display_url
-from data.lifecycle import ResumeInfo
-from data.migrate import ensure_schema
-from data.preflight import MIN_FREE_BYTES, open_for_recording, probe_write
-from data.provenance import config_hash as hash_config
-from data.provenance import git_commit, software_version
-from data.schema import (
+from soclab.data import lifecycle
+from soclab.data.db import describe_error, display_url
+from soclab.data.lifecycle import ResumeInfo
+from soclab.data.migrate import ensure_schema
+from soclab.data.preflight import MIN_FREE_BYTES, open_for_recording, probe_write
+from soclab.data.provenance import config_hash as hash_config
+from soclab.data.provenance import git_commit, software_version
+from soclab.data.schema import (
     PARTICIPANT_CODE_PATTERN,
     PARTICIPANT_KINDS,
     PROBE_SCALES,
@@ -91,8 +88,10 @@ from data.schema import (
     Session,
     utcnow,
 )
-from data.writer import Writer
-from levels.errors import BadInput
+from soclab.data.writer import Writer
+from soclab.levels.errors import BadInput
+from sqlalchemy import Connection, func, insert, select, update
+from sqlalchemy.exc import DBAPIError, IntegrityError
 
 _CODE_RE = re.compile(PARTICIPANT_CODE_PATTERN)
 _SEED_MAX = 2**63
@@ -299,7 +298,7 @@ class Recorder:
         if failure is not None:
             saved = ""
             if self._writer.pending_rows():
-                from data import rescue
+                from soclab.data import rescue
 
                 try:
                     saved = (

@@ -17,12 +17,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from soclab.data.jsonutil import to_jsonable
+from soclab.data.preflight import open_for_recording
+from soclab.data.schema import Event, ProbeResponse
+from soclab.data.writer import FRAME_COLUMNS, MODEL_FRAME_COLUMNS, bulk_insert
 from sqlalchemy import insert
-
-from data.jsonutil import to_jsonable
-from data.preflight import open_for_recording
-from data.schema import Event, ProbeResponse
-from data.writer import FRAME_COLUMNS, MODEL_FRAME_COLUMNS, bulk_insert
 
 RESCUE_DIR = "soclab-rescue"
 

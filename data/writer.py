@@ -34,10 +34,9 @@ from itertools import repeat
 from typing import Any
 
 import numpy as np
+from soclab.data.schema import Event, ProbeResponse, Session, utcnow
 from sqlalchemy import Connection, Engine, update
 from sqlalchemy.exc import DBAPIError, OperationalError
-
-from data.schema import Event, ProbeResponse, Session, utcnow
 
 FRAME_COLUMNS = ("run_id", "tick", "t", "x", "y", "input", "drift", "crash", "suspended")
 MODEL_FRAME_COLUMNS = (

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pygame
-
-from levels.engine import Observation
+from soclab.levels.engine import Observation
 
 LEFT_KEYS = (pygame.K_LEFT, pygame.K_a)
 RIGHT_KEYS = (pygame.K_RIGHT, pygame.K_d)
@@ -85,7 +84,7 @@ class BotAgent(_InjectingAgent):
     name = "bot"
 
     def __init__(self, seed: int, reaction_ms: float = 250.0, noise: float = 0.01) -> None:
-        from experiment.bot import LookAheadBot
+        from soclab.experiment.bot import LookAheadBot
 
         self._seed = np.random.SeedSequence([seed, 1])
         self._make = lambda s: LookAheadBot(
@@ -120,7 +119,7 @@ class ModelAgent(_InjectingAgent):
         self._seed = seed
 
     def level_started(self, level, seed: int) -> None:
-        from model.agent import SoCAgent
+        from soclab.model.agent import SoCAgent
 
         self._agent = SoCAgent(level, self.params, [seed])
 
@@ -145,7 +144,7 @@ class ModelAgent(_InjectingAgent):
 
     def internals(self) -> dict:
         """The model's state this tick (SPEC §4.5), for the model_frame rows."""
-        from model.agent import SoCAgent
+        from soclab.model.agent import SoCAgent
 
         raw = self._agent.internals()
         out = {

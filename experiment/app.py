@@ -25,12 +25,11 @@ from typing import Any
 
 import numpy as np
 import pygame
-
-from experiment.agents import LEFT_KEYS, RIGHT_KEYS
-from experiment.texts import ParticipantTexts
-from levels.engine import DT, Engine
-from levels.format import Level
-from levels.render import Renderer
+from soclab.experiment.agents import LEFT_KEYS, RIGHT_KEYS
+from soclab.experiment.texts import ParticipantTexts
+from soclab.levels.engine import DT, Engine
+from soclab.levels.format import Level
+from soclab.levels.render import Renderer
 
 QUESTION = "How much control did you feel over the spaceship just now?"
 LEVEL_QUESTION = "How much control did you feel over the spaceship in this level?"

@@ -19,7 +19,7 @@ import numpy as np
 
 def long_level(seconds: float):
     """A plain level lasting ``seconds``, with a marked drift and a few obstacles to render."""
-    from levels.format import parse_level
+    from soclab.levels.format import parse_level
 
     length = 60 + 180 * seconds
     obstacles = [
@@ -52,11 +52,10 @@ def bench_app(seconds: float = 60.0) -> dict:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import pygame
-
-    from data.recorder import Recorder
-    from experiment.agents import BotAgent
-    from experiment.app import App, AppConfig
-    from experiment.texts import ParticipantTexts
+    from soclab.data.recorder import Recorder
+    from soclab.experiment.agents import BotAgent
+    from soclab.experiment.app import App, AppConfig
+    from soclab.experiment.texts import ParticipantTexts
 
     level = long_level(seconds)
     with tempfile.TemporaryDirectory() as tmp:

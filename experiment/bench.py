@@ -12,18 +12,17 @@ import importlib
 import time
 
 import numpy as np
-
-from experiment.cliutil import print_json
-from levels.errors import BadInput
+from soclab.experiment.cliutil import print_json
+from soclab.levels.errors import BadInput
 
 #: (module, function) of each layer's benchmark, in data-flow order.
 BENCHES = (
-    ("experiment.bench", "bench_engine"),
-    ("data.bench", "bench_recorder"),
-    ("model.bench", "bench_model"),
-    ("experiment.app_bench", "bench_app"),
-    ("analysis.paper_bench", "bench_paper"),
-    ("analysis.fit_bench", "bench_fit"),
+    ("soclab.experiment.bench", "bench_engine"),
+    ("soclab.data.bench", "bench_recorder"),
+    ("soclab.model.bench", "bench_model"),
+    ("soclab.experiment.app_bench", "bench_app"),
+    ("soclab.analysis.paper_bench", "bench_paper"),
+    ("soclab.analysis.fit_bench", "bench_fit"),
 )
 
 
@@ -31,8 +30,8 @@ def bench_engine(
     n_ships: int = 1000, level_id: str = "a_cone_marked_light", repeats: int = 3
 ) -> dict:
     """Engine throughput for a batch of ships over a whole paper level (target 2e6 ship-ticks/s)."""
-    from levels.engine import Engine
-    from levels.registry import load_level
+    from soclab.levels.engine import Engine
+    from soclab.levels.registry import load_level
 
     level = load_level(level_id)
     rng = np.random.Generator(np.random.PCG64(12345))

@@ -16,8 +16,7 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-
-from levels.engine import Observation
+from soclab.levels.engine import Observation
 
 
 class LookAheadBot:

@@ -14,16 +14,16 @@ import os
 import sys
 from collections.abc import Sequence
 
-from levels.errors import BadInput
+from soclab.levels.errors import BadInput
 
 #: Modules that add subcommands, in the order of the data flow.
 COMMAND_MODULES = (
-    "levels.cli",
-    "model.cli",
-    "analysis.cli",
-    "experiment.play_cli",
-    "data.cli",
-    "experiment.bench",
+    "soclab.levels.cli",
+    "soclab.model.cli",
+    "soclab.analysis.cli",
+    "soclab.experiment.play_cli",
+    "soclab.data.cli",
+    "soclab.experiment.bench",
 )
 
 

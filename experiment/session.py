@@ -15,14 +15,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import pygame
-
-from experiment.agents import BotAgent, KeyboardAgent, ModelAgent
-from experiment.app import App, AppConfig, QuitSession
-from experiment.plan import level_order, participant_number, run_seed, validate_code
-from experiment.texts import ParticipantTexts
-from levels.errors import BadInput
-from levels.format import Level
-from levels.registry import PAPER_LEVELS, PRACTICE_LEVEL, load_level
+from soclab.experiment.agents import BotAgent, KeyboardAgent, ModelAgent
+from soclab.experiment.app import App, AppConfig, QuitSession
+from soclab.experiment.plan import level_order, participant_number, run_seed, validate_code
+from soclab.experiment.texts import ParticipantTexts
+from soclab.levels.errors import BadInput
+from soclab.levels.format import Level
+from soclab.levels.registry import PAPER_LEVELS, PRACTICE_LEVEL, load_level
 
 DEFAULT_MASTER_SEED = 2021
 
@@ -73,7 +72,7 @@ def _level_files(levels) -> dict[str, str]:
     Stored with the session, so a replay can rebuild exactly that level (its content
     hash is checked) even when the file has moved or changed since.
     """
-    from levels.registry import BUNDLED_DIR
+    from soclab.levels.registry import BUNDLED_DIR
 
     out = {}
     for lv in levels:
@@ -87,7 +86,7 @@ def _agent(opts: PlayOptions, seed: int):
     if opts.agent == "bot":
         return BotAgent(seed)
     if opts.agent == "model":
-        from model.params import ModelParams
+        from soclab.model.params import ModelParams
 
         return ModelAgent(ModelParams.full(k=opts.model_k, threshold=opts.model_threshold), seed)
     return KeyboardAgent()
@@ -95,8 +94,8 @@ def _agent(opts: PlayOptions, seed: int):
 
 def run_session(opts: PlayOptions) -> int:
     """Run (or resume) a session; returns 0 when completed, 3 when quit early."""
-    from data.read import sessions
-    from data.recorder import Recorder
+    from soclab.data.read import sessions
+    from soclab.data.recorder import Recorder
 
     code, study, practice, texts = _check_options(opts)
     by_id = {lv.id: lv for lv in study}

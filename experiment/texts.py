@@ -10,9 +10,9 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from levels.errors import BadInput
+from soclab.levels.errors import BadInput
 
-DEFAULT_PROTOCOL = Path(__file__).resolve().parents[1] / "protocol.md"
+DEFAULT_PROTOCOL = Path(__file__).with_name("protocol.md")
 REQUIRED = ("consent", "instructions", "break", "end")
 _BLOCK = re.compile(r"<!--\s*participant:(\w+)\s*-->\n(.*?)<!--\s*/participant\s*-->", re.S)
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from experiment.cliutil import print_json
-from levels.errors import BadInput
+from soclab.experiment.cliutil import print_json
+from soclab.levels.errors import BadInput
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -54,7 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from levels.registry import PAPER_LEVELS, bundled_levels
+    from soclab.levels.registry import PAPER_LEVELS, bundled_levels
 
     rows = [
         {
@@ -79,7 +79,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from levels.format import load_level_file
+    from soclab.levels.format import load_level_file
 
     for f in args.files:
         level = load_level_file(f)
@@ -90,7 +90,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    from levels.compas import import_compas
+    from soclab.levels.compas import import_compas
 
     out = Path(args.out)
     if out.suffix != ".toml" and not out.is_dir():
@@ -107,8 +107,8 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
     import os
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from levels.registry import PAPER_LEVELS, load_level
-    from levels.screenshot import screenshot
+    from soclab.levels.registry import PAPER_LEVELS, load_level
+    from soclab.levels.screenshot import screenshot
 
     if args.scale <= 0:
         raise BadInput(f"--scale: must be > 0, got {args.scale:g}")

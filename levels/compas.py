@@ -18,9 +18,8 @@ from pathlib import Path
 from typing import Any
 
 import tomli_w
-
-from levels.errors import BadInput
-from levels.format import Level, parse_level
+from soclab.levels.errors import BadInput
+from soclab.levels.format import Level, parse_level
 
 #: The original's marker colours and what they mean (SPEC §1, compas-levels/README).
 COMPAS_COLOURS: dict[str, str] = {

@@ -26,9 +26,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from levels.format import MARKER_CODES, Level
-from levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
+from soclab.levels.format import MARKER_CODES, Level
+from soclab.levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
 
 TICK_HZ = 60
 DT = 1.0 / TICK_HZ

@@ -1,7 +1,7 @@
 """Gymnasium environment: one ship of the batched engine, for RL tooling and checks.
 
 ``gymnasium.make("soclab/Moonlander-v0", level="a")`` after ``import levels.env``
-(or ``gymnasium.make("levels.env:soclab/Moonlander-v0")``). Actions are
+(or ``gymnasium.make("soclab.levels.env:soclab/Moonlander-v0")``). Actions are
 ``Discrete(3)``: 0 none, 1 left, 2 right. The observation is a flat float32
 vector of what is visible — the same content as :class:`levels.engine.Observation`:
 
@@ -21,11 +21,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-
-from levels.engine import Engine, Observation
-from levels.format import Level
-from levels.registry import load_level
-from levels.render import Renderer, to_rgb_array
+from soclab.levels.engine import Engine, Observation
+from soclab.levels.format import Level
+from soclab.levels.registry import load_level
+from soclab.levels.render import Renderer, to_rgb_array
 
 MAX_OBSTACLES = 4
 ACTION_TO_INPUT = np.array([0, -1, 1], dtype=np.int64)
@@ -151,4 +150,4 @@ class MoonlanderEnv(gym.Env):
 
 ENV_ID = "soclab/Moonlander-v0"
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="levels.env:MoonlanderEnv", max_episode_steps=None)
+    gym.register(id=ENV_ID, entry_point="soclab.levels.env:MoonlanderEnv", max_episode_steps=None)

@@ -12,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pygame
-
-from levels.engine import Engine
-from levels.format import Level
-from levels.render import Renderer
+from soclab.levels.engine import Engine
+from soclab.levels.format import Level
+from soclab.levels.render import Renderer
 
 
 def interesting_y(level: Level) -> float:
@@ -40,7 +39,7 @@ def screenshot(
     level: Level, out: str | Path, at_y: float | None = None, seed: int = 0, scale: float = 1.0
 ) -> Path:
     """Fly the bot to ``at_y`` on ``level`` and save the view there as a PNG."""
-    from experiment.bot import LookAheadBot
+    from soclab.experiment.bot import LookAheadBot
 
     target = interesting_y(level) if at_y is None else at_y
     engine = Engine(level, 1)

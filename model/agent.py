@@ -23,14 +23,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from levels.engine import DT, Engine, Observation
-from levels.errors import BadInput
-from levels.format import Level
-from model import perception
-from model.ccl import CCL, STRATEGY_NAMES
-from model.params import ModelParams
-from model.scl import BIAS_NAMES, BIAS_NONE, SCL
+from soclab.levels.engine import DT, Engine, Observation
+from soclab.levels.errors import BadInput
+from soclab.levels.format import Level
+from soclab.model import perception
+from soclab.model.ccl import CCL, STRATEGY_NAMES
+from soclab.model.params import ModelParams
+from soclab.model.scl import BIAS_NAMES, BIAS_NONE, SCL
 
 #: Spawn-key suffix of the agent's generator, so it never meets the engine's streams.
 AGENT_STREAM = 0x50C

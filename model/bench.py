@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 
-from levels.engine import DT
+from soclab.levels.engine import DT
 
 
 def bench_model(
@@ -23,9 +23,9 @@ def bench_model(
     The model runs with its default sensorimotor noise. Each figure is the best of
     several runs (a single run takes ~0.2 s, so it is easily hit by other load).
     """
-    from levels.registry import load_level
-    from model.agent import simulate
-    from model.params import ModelParams
+    from soclab.levels.registry import load_level
+    from soclab.model.agent import simulate
+    from soclab.model.params import ModelParams
 
     level = load_level(level_id)
     params = ModelParams.full(k=0.5, threshold=0.5)

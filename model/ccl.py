@@ -30,17 +30,16 @@ per-agent Python runs only to format the (rare) events.
 from __future__ import annotations
 
 import numpy as np
-
-from levels.format import Level
-from model import perception
-from model.memory import (
+from soclab.levels.format import Level
+from soclab.model import perception
+from soclab.model.memory import (
     DISTURBANCE_NAMES,
     POSITION_NAMES,
     STRATEGY_CODES,
     STRATEGY_NAMES,
     load_memory,
 )
-from model.params import ModelParams
+from soclab.model.params import ModelParams
 
 # decision states of the goal buffer
 IDLE, RETRIEVING, SELECT, EXECUTE = 0, 1, 2, 3

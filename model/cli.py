@@ -16,8 +16,7 @@ import os
 from typing import Any
 
 import numpy as np
-
-from levels.errors import BadInput
+from soclab.levels.errors import BadInput
 
 
 def run_seeds(master: int, n: int) -> list[int]:
@@ -88,9 +87,9 @@ def add_parser(subparsers: Any) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     """Run the simulation, print the outcome, record it when a database is named."""
-    from levels.registry import load_level
-    from model.agent import simulate
-    from model.params import ModelParams
+    from soclab.levels.registry import load_level
+    from soclab.model.agent import simulate
+    from soclab.model.params import ModelParams
 
     if args.baseline and (args.k is not None or args.threshold is not None):
         raise BadInput(
@@ -128,7 +127,7 @@ def handler(args: argparse.Namespace) -> int:
         "recorded_run_ids": run_ids,
     }
     if args.json:
-        from experiment.cliutil import print_json
+        from soclab.experiment.cliutil import print_json
 
         print_json(doc)
         return 0
@@ -161,8 +160,8 @@ def handler(args: argparse.Namespace) -> int:
 
 def record(db: str, level, result, master_seed: int) -> list[int]:
     """Record a simulation's runs in the database at ``db`` (see model.recording)."""
-    from data.recorder import Recorder
-    from model.recording import record_simulation
+    from soclab.data.recorder import Recorder
+    from soclab.model.recording import record_simulation
 
     with Recorder(db) as rec:
         return record_simulation(

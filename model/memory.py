@@ -12,9 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from levels.errors import BadInput
-from model.perception import FORMATION_NAMES
+from soclab.levels.errors import BadInput
+from soclab.model.perception import FORMATION_NAMES
 
 STRATEGY_NAMES = ("aO", "Oa", "aOO", "OOa", "OaO", "a", "stay")
 STRATEGY_CODES = {s: i for i, s in enumerate(STRATEGY_NAMES)}

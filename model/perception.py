@@ -13,8 +13,7 @@ per-tick work is then a few reductions on views.
 from __future__ import annotations
 
 import numpy as np
-
-from levels.engine import Observation
+from soclab.levels.engine import Observation
 
 #: Lanes of the situated state (SPEC §4.3): left / centre / right thirds of the corridor.
 LANE_LEFT, LANE_CENTRE, LANE_RIGHT = 0, 1, 2

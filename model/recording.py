@@ -12,12 +12,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-
-from levels.engine import DT
-from levels.format import Level
-from model.agent import SimulationResult
-from model.memory import STRATEGY_NAMES
-from model.params import ModelParams
+from soclab.levels.engine import DT
+from soclab.levels.format import Level
+from soclab.model.agent import SimulationResult
+from soclab.model.memory import STRATEGY_NAMES
+from soclab.model.params import ModelParams
 
 #: The question a model "answers" at a probe (as shown to participants, SPEC §5).
 PROBE_QUESTION = "How much control did you feel over the spaceship just now?"

@@ -25,9 +25,8 @@ batch of 1 and of 1000.
 from __future__ import annotations
 
 import numpy as np
-
-from model import belief
-from model.params import ModelParams
+from soclab.model import belief
+from soclab.model.params import ModelParams
 
 #: Disturbance classes the CCL can announce (SPEC §4.3), by marker code.
 BIAS_NONE, BIAS_WEAK, BIAS_MEDIUM, BIAS_STRONG, BIAS_STOCHASTIC = 0, 1, 2, 3, 4

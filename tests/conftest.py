@@ -34,7 +34,7 @@ PG_URL_ENV = "SOCLAB_TEST_PG_URL"
 @pytest.fixture(scope="session")
 def pg_admin_url():
     """Superuser URL of a running PostgreSQL server (started here if needed)."""
-    from data.pgtest import PgServer, find_pg_bin
+    from soclab.data.pgtest import PgServer, find_pg_bin
 
     url = os.environ.get(PG_URL_ENV)
     if url:
@@ -55,8 +55,8 @@ def pg_admin_url():
 @pytest.fixture
 def pg_url(pg_admin_url):
     """URL of a fresh, empty PostgreSQL database, dropped after the test."""
-    from data import read
-    from data.pgtest import create_database, drop_database
+    from soclab.data import read
+    from soclab.data.pgtest import create_database, drop_database
 
     url = create_database(pg_admin_url)
     yield url
@@ -67,7 +67,7 @@ def pg_url(pg_admin_url):
 @pytest.fixture
 def sqlite_url(tmp_path):
     """URL of a not yet existing SQLite file in a fresh directory."""
-    from data import read
+    from soclab.data import read
 
     yield f"sqlite:///{tmp_path / 'db' / 'soclab.sqlite'}"
     read.dispose()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from levels.format import Level, parse_level
+from soclab.levels.format import Level, parse_level
 
 BASE: dict[str, Any] = {
     "level": {"id": "t", "length": 2000},

@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-
-from analysis.measures import (
+from soclab.analysis.measures import (
     DT,
     count_strategy_changes,
     crashes,
@@ -28,7 +27,7 @@ from analysis.measures import (
     strategy_changes,
     strategy_changes_batch,
 )
-from levels.errors import BadInput
+from soclab.levels.errors import BadInput
 
 REPO = Path(__file__).resolve().parents[1]
 STEP = 3  # ticks per 50 ms step at 60 Hz
@@ -177,9 +176,9 @@ def test_crashes_from_arrays_and_frames():
 # ------------------------------------------------- human-like and model runs
 def _bot_run(level_id: str, seed: int) -> tuple[np.ndarray, np.ndarray, int]:
     """The scripted bot with a human-like reaction delay and key noise."""
-    from experiment.bot import LookAheadBot
-    from levels.engine import Engine
-    from levels.registry import load_level
+    from soclab.experiment.bot import LookAheadBot
+    from soclab.levels.engine import Engine
+    from soclab.levels.registry import load_level
 
     level = load_level(level_id)
     eng = Engine(level, 1)
@@ -196,8 +195,8 @@ def _bot_run(level_id: str, seed: int) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def test_same_function_on_a_recorded_human_like_run(tmp_path):
-    from data import read
-    from data.recorder import Recorder
+    from soclab.data import read
+    from soclab.data.recorder import Recorder
 
     u, crash, n_crash = _bot_run("b_obstacles_left_center", 4)
     db = f"sqlite:///{tmp_path / 'bot.sqlite'}"
@@ -231,7 +230,7 @@ def test_same_function_on_a_recorded_human_like_run(tmp_path):
 
 @pytest.mark.slow
 def test_same_function_on_a_soclab_play_bot_session(tmp_path):
-    from data import read
+    from soclab.data import read
 
     level = tmp_path / "lv.toml"
     level.write_text(
@@ -240,7 +239,7 @@ def test_same_function_on_a_soclab_play_bot_session(tmp_path):
         "[[obstacles]]\nx = 400\ny = 600\nr = 25\n"
     )
     db = f"sqlite:///{tmp_path / 'play.sqlite'}"
-    cmd = [sys.executable, "-m", "experiment.cli", "--db", db, "play", "--participant", "P003",
+    cmd = [sys.executable, "-m", "soclab.experiment.cli", "--db", db, "play", "--participant", "P003",
            "--pilot", "--agent", "bot", "--levels", str(level), "--no-practice",
            "--break-seconds", "0"]  # fmt: skip
     env = {"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "PATH": "/usr/bin:/bin"}
@@ -255,12 +254,12 @@ def test_same_function_on_a_soclab_play_bot_session(tmp_path):
 
 
 def test_same_function_on_a_recorded_model_run(tmp_path):
-    from data import read
-    from data.recorder import Recorder
-    from levels.registry import load_level
-    from model.agent import simulate
-    from model.params import ModelParams
-    from model.recording import record_simulation
+    from soclab.data import read
+    from soclab.data.recorder import Recorder
+    from soclab.levels.registry import load_level
+    from soclab.model.agent import simulate
+    from soclab.model.params import ModelParams
+    from soclab.model.recording import record_simulation
 
     level = load_level("b_obstacles_left_center")
     res = simulate(
@@ -298,7 +297,7 @@ def _zones(*y0s: float):
 
 
 def test_drift_response_is_the_peak_excursion_in_the_window_after_zone_entry():
-    from analysis.measures import drift_response
+    from soclab.analysis.measures import drift_response
 
     ticks = 120
     y = np.arange(ticks, dtype=float)[None, :].repeat(3, axis=0)  # 1 px of y per tick
@@ -332,7 +331,7 @@ def test_drift_response_is_the_peak_excursion_in_the_window_after_zone_entry():
 
 
 def test_drift_response_of_a_frames_table_equals_the_array_form():
-    from analysis.measures import drift_response, drift_response_frames
+    from soclab.analysis.measures import drift_response, drift_response_frames
 
     ticks = 80
     x = 400.0 + np.concatenate(

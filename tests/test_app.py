@@ -11,9 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-
-from data import read
-from experiment.plan import level_order, participant_number
+from soclab.data import read
+from soclab.experiment.plan import level_order, participant_number
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -62,7 +61,7 @@ def env() -> dict[str, str]:
 def play_cmd(db: str, code: str, levels: list[str], *extra: str, agent: str = "bot") -> list[str]:
     """``soclab play`` for a pilot session on short levels, no practice, no breaks."""
     return [
-        sys.executable, "-m", "experiment.cli", "--db", db, "play", "--participant", code,
+        sys.executable, "-m", "soclab.experiment.cli", "--db", db, "play", "--participant", code,
         "--pilot", "--agent", agent, "--levels", ",".join(levels), "--no-practice",
         "--break-seconds", "0", *extra,
     ]  # fmt: skip
@@ -187,7 +186,7 @@ def test_bad_input_one_line_exit_2_before_any_window(tmp_path, args, expect):
         args = ["--db", f"sqlite:///{tmp_path / 'x.sqlite'}", *args]
     db_at = args.index("--db")
     db_args, rest = args[db_at : db_at + 2], args[:db_at] + args[db_at + 2 :]
-    cmd = [sys.executable, "-m", "experiment.cli", *db_args, "play", "--agent", "bot", *rest]
+    cmd = [sys.executable, "-m", "soclab.experiment.cli", *db_args, "play", "--agent", "bot", *rest]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=60)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
@@ -255,7 +254,7 @@ def test_real_window_with_xdotool_keys(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "experiment.cli",
+        "soclab.experiment.cli",
         "--db",
         db,
         "play",
@@ -334,9 +333,8 @@ def test_real_window_with_xdotool_keys(tmp_path):
     assert len(pngs) == 2
     import numpy as np
     import pygame
-
-    from experiment.app import ACCENT
-    from levels.render import CORRIDOR, to_rgb_array
+    from soclab.experiment.app import ACCENT
+    from soclab.levels.render import CORRIDOR, to_rgb_array
 
     def has(img, rgb) -> bool:
         return bool(np.all(img == np.array(rgb, dtype=np.uint8), axis=2).sum() > 500)
@@ -350,10 +348,9 @@ def test_real_window_with_xdotool_keys(tmp_path):
 def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
     """The app's model agent decides once per tick, so its run equals model.agent.simulate."""
     import numpy as np
-
-    from levels.format import load_level_file
-    from model.agent import simulate
-    from model.params import ModelParams
+    from soclab.levels.format import load_level_file
+    from soclab.model.agent import simulate
+    from soclab.model.params import ModelParams
 
     db = f"sqlite:///{tmp_path / 'm.sqlite'}"
     levels = write_levels(tmp_path, 1)

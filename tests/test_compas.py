@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from levels.compas import import_compas
-from levels.engine import Engine
-from levels.errors import BadInput
-from levels.format import load_level_file
+from soclab.levels.compas import import_compas
+from soclab.levels.engine import Engine
+from soclab.levels.errors import BadInput
+from soclab.levels.format import load_level_file
 
 REPO = Path(__file__).resolve().parents[1]
 FILES = [
@@ -88,7 +87,7 @@ def test_import_compas_cli(compas_dir, tmp_path):
         [
             sys.executable,
             "-m",
-            "experiment.cli",
+            "soclab.experiment.cli",
             "levels",
             "import-compas",
             str(compas_dir / "level_training.json"),
@@ -105,7 +104,7 @@ def test_import_compas_cli(compas_dir, tmp_path):
         [
             sys.executable,
             "-m",
-            "experiment.cli",
+            "soclab.experiment.cli",
             "levels",
             "import-compas",
             str(tmp_path / "missing.json"),

@@ -10,8 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from data import read
+from soclab.data import read
 
 REPO = Path(__file__).resolve().parents[1]
 LEVELS = ["a_cone_marked_light", "b_obstacles_left_center", "c_cone_stochastic"]
@@ -21,7 +20,7 @@ LEVELS = ["a_cone_marked_light", "b_obstacles_left_center", "c_cone_stochastic"]
 STATION = r"""
 import json, os, sys, time
 import numpy as np
-from data.recorder import Recorder
+from soclab.data.recorder import Recorder
 a = json.loads(sys.argv[1])
 while not os.path.exists(a["go"]):
     time.sleep(0.005)

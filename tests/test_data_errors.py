@@ -10,14 +10,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from soclab.data import read
+from soclab.data.admin import init_database, upgrade_database
+from soclab.data.db import make_engine, parse_url
+from soclab.data.pgtest import free_port
+from soclab.data.recorder import Recorder, check
+from soclab.levels.errors import BadInput
 from sqlalchemy import text
-
-from data import read
-from data.admin import init_database, upgrade_database
-from data.db import make_engine, parse_url
-from data.pgtest import free_port
-from data.recorder import Recorder, check
-from levels.errors import BadInput
 
 
 def bad(call, *args, **kw) -> str:
@@ -64,7 +63,7 @@ def test_unreachable_server():
 
 @pytest.mark.postgres
 def test_missing_postgres_database_is_reported_and_init_creates_it(pg_admin_url):
-    from data.pgtest import drop_database
+    from soclab.data.pgtest import drop_database
 
     url = parse_url(pg_admin_url).set(database=f"soclab_missing_{os.getpid()}")
     url_s = url.render_as_string(hide_password=False)

@@ -7,12 +7,11 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-
-from data import read
-from data.export import export, load_export
-from data.recorder import Recorder
-from data.schema import TABLES
-from levels.errors import BadInput
+from soclab.data import read
+from soclab.data.export import export, load_export
+from soclab.data.recorder import Recorder
+from soclab.data.schema import TABLES
+from soclab.levels.errors import BadInput
 
 LEVELS = ["a_cone_marked_light", "b_obstacles_left_center"]
 
@@ -154,9 +153,8 @@ def test_export_rejects_unknown_format(sqlite_url, tmp_path):
 def test_readers_accept_numpy_run_ids(sqlite_url):
     """Ids taken from one DataFrame can be passed straight to another reader."""
     import numpy as np
-
-    from data import read
-    from data.recorder import Recorder
+    from soclab.data import read
+    from soclab.data.recorder import Recorder
 
     with Recorder(sqlite_url) as rec:
         sid = rec.start_session(

@@ -7,11 +7,10 @@ import time
 
 import numpy as np
 import pytest
+from soclab.data import read
+from soclab.data.db import make_engine, parse_url
+from soclab.data.recorder import Recorder, RecordingError
 from sqlalchemy import create_engine, text
-
-from data import read
-from data.db import make_engine, parse_url
-from data.recorder import Recorder, RecordingError
 
 
 @pytest.mark.postgres
@@ -83,8 +82,8 @@ def test_a_fatal_write_error_surfaces_on_the_next_call(db_url, tmp_path, monkeyp
 
 
 def test_rows_that_cannot_be_written_are_rescued_and_restored(sqlite_url, tmp_path, monkeypatch):
-    from data.rescue import restore
-    from data.schema import Base
+    from soclab.data.rescue import restore
+    from soclab.data.schema import Base
 
     monkeypatch.chdir(tmp_path)
     rec = Recorder(sqlite_url)

@@ -12,9 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
-
-from data import read
-from data.recorder import Recorder
+from soclab.data import read
+from soclab.data.recorder import Recorder
 
 REPO = Path(__file__).resolve().parents[1]
 LEVELS = ["a_cone_marked_light", "b_obstacles_left_center", "c_cone_stochastic"]
@@ -22,7 +21,7 @@ LEVELS = ["a_cone_marked_light", "b_obstacles_left_center", "c_cone_stochastic"]
 # A participant station: level 0 lasts 1 s, level 1 would last ~30 min; 60 Hz pacing.
 STATION = r"""
 import json, sys, time
-from data.recorder import Recorder
+from soclab.data.recorder import Recorder
 a = json.loads(sys.argv[1])
 rec = Recorder(a["url"], station=a["station"], heartbeat_interval=0.3)
 sid = rec.start_session(a["code"], "human", "run", master_seed=5, counterbalancing_cell=2,
@@ -159,7 +158,7 @@ def test_live_sessions_keep_their_heartbeat(db_url):
 
 
 def test_resume_refuses_what_cannot_be_resumed(db_url):
-    from levels.errors import BadInput
+    from soclab.levels.errors import BadInput
 
     with Recorder(db_url) as rec:
         sid = rec.start_session("P010", "human", "run", 1, level_order=LEVELS)

@@ -10,12 +10,11 @@ from pathlib import Path
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
+from soclab.data import migrate
+from soclab.data.db import make_engine, parse_url
+from soclab.data.schema import TABLES, Base, Frame, Participant, Run, Session
 from sqlalchemy import insert, inspect, text
 from sqlalchemy.exc import IntegrityError
-
-from data import migrate
-from data.db import make_engine, parse_url
-from data.schema import TABLES, Base, Frame, Participant, Run, Session
 
 REPO = Path(__file__).resolve().parents[1]
 

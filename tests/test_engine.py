@@ -6,10 +6,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from soclab.experiment.bot import LookAheadBot
+from soclab.levels.engine import DT, Engine
+from soclab.levels.registry import PAPER_LEVELS, load_level
 
-from experiment.bot import LookAheadBot
-from levels.engine import DT, Engine
-from levels.registry import PAPER_LEVELS, load_level
 from tests.levelkit import make_level
 
 

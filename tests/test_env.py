@@ -5,10 +5,9 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import soclab.levels.env  # noqa: F401  (registers soclab/Moonlander-v0)
 from gymnasium.utils.env_checker import check_env
-
-import levels.env  # noqa: F401  (registers soclab/Moonlander-v0)
-from levels.registry import bundled_levels
+from soclab.levels.registry import bundled_levels
 
 
 @pytest.mark.parametrize("level_id", list(bundled_levels()))

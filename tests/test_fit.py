@@ -7,8 +7,7 @@ import json
 import numpy as np
 import pytest
 from scipy import stats
-
-from analysis.fit import (
+from soclab.analysis.fit import (
     DRIFT_SD_FLOOR,
     LATTICE,
     FitSettings,
@@ -22,14 +21,14 @@ from analysis.fit import (
     synthetic_loglik,
     synthetic_observed,
 )
-from data import read
-from data.recorder import Recorder
-from experiment.cli import main
-from levels.errors import BadInput
-from levels.registry import load_level
-from model.agent import simulate
-from model.params import ModelParams
-from model.recording import record_simulation
+from soclab.data import read
+from soclab.data.recorder import Recorder
+from soclab.experiment.cli import main
+from soclab.levels.errors import BadInput
+from soclab.levels.registry import load_level
+from soclab.model.agent import simulate
+from soclab.model.params import ModelParams
+from soclab.model.recording import record_simulation
 
 FAST = FitSettings(sim_reps=4, starts=1, popsize=3, maxiter=3)
 
@@ -74,13 +73,13 @@ def test_common_random_numbers_same_seeds_for_every_candidate():
         a.seeds["c_cone_stochastic"],
         record_frames=True,
     )
-    from analysis.measures import count_strategy_changes
+    from soclab.analysis.measures import count_strategy_changes
 
     np.testing.assert_array_equal(
         sa[0, 0, :, 1], count_strategy_changes(res.frames["action"].T, lengths=res.ticks)
     )
     # the drift excursions of the same runs are cached alongside, batch-invariant too
-    from analysis.fit import run_drift
+    from soclab.analysis.fit import run_drift
 
     np.testing.assert_array_equal(a.drift(pts[:1])[0, 0], run_drift(res, level))
     np.testing.assert_array_equal(a.drift(pts), b.drift(pts))
@@ -127,7 +126,7 @@ def test_smooth_grid_is_a_renormalised_121_kernel_that_skips_empty_cells():
 def test_drift_excursion_is_smaller_with_a_higher_k():
     """The statistic carries K: measured on d (20 seeds per K): 19.1 +- 0.9 px at K = 0.1,
     16.7 +- 1.0 px at K = 0.9 (threshold 0.5); K >= 0.5 are alike (analysis.fit docstring)."""
-    from analysis.fit import run_drift
+    from soclab.analysis.fit import run_drift
 
     level = load_level("d_unmarked_medium_long")
     seeds = list(range(1000, 1020))
@@ -191,7 +190,7 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
 @pytest.mark.slow
 def test_fit_cli_stores_full_and_baseline_rows(tmp_path, capsys):
     db = f"sqlite:///{tmp_path / 'f.sqlite'}"
-    from analysis.fit import observed_from_db, run_drift
+    from soclab.analysis.fit import observed_from_db, run_drift
 
     params = ModelParams.full(k=0.3, threshold=0.95)
     sim_drift = {}
@@ -261,7 +260,7 @@ def test_fit_bad_input(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_dask_localcluster_and_local_processes_give_the_same_fit():
-    from analysis.scaleout import TaskRunner, map_tasks
+    from soclab.analysis.scaleout import TaskRunner, map_tasks
 
     levels = ["c_cone_stochastic", "f_unmarked_light_long"]
     obs = synthetic_observed("d1", ModelParams.full(k=0.6, threshold=0.75), levels, 2, 5)

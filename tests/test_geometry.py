@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pymunk
 import pytest
-
-from levels.engine import Engine
-from levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
-from levels.registry import load_level
+from soclab.levels.engine import Engine
+from soclab.levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
+from soclab.levels.registry import load_level
 
 
 def pymunk_world(level) -> pymunk.Space:

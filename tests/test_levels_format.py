@@ -7,10 +7,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from soclab.levels.errors import BadInput
+from soclab.levels.format import load_level_file, parse_level
+from soclab.levels.registry import PAPER_LEVELS, bundled_levels, load_level
 
-from levels.errors import BadInput
-from levels.format import load_level_file, parse_level
-from levels.registry import PAPER_LEVELS, bundled_levels, load_level
 from tests.levelkit import level_table, make_level
 
 REPO = Path(__file__).resolve().parents[1]
@@ -137,7 +137,7 @@ def test_toml_syntax_error_names_the_line(tmp_path):
 
 def _soclab(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "experiment.cli", *args], capture_output=True, text=True, cwd=REPO
+        [sys.executable, "-m", "soclab.experiment.cli", *args], capture_output=True, text=True, cwd=REPO
     )
 
 

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from levels.engine import Engine
-from levels.errors import BadInput
-from levels.registry import load_level, paper_levels
-from model.agent import SoCAgent, agent_seed, simulate
-from model.params import ModelParams
+from soclab.levels.engine import Engine
+from soclab.levels.errors import BadInput
+from soclab.levels.registry import load_level, paper_levels
+from soclab.model.agent import SoCAgent, agent_seed, simulate
+from soclab.model.params import ModelParams
 
 
 @pytest.mark.parametrize(

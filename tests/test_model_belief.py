@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from model import belief
+from soclab.model import belief
 
 
 def test_free_energy_uniform_equals_log_n() -> None:

@@ -6,16 +6,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from levels.engine import DT, Engine
-from levels.errors import BadInput
-from levels.format import parse_level
-from levels.registry import load_level
-from model.agent import SoCAgent, simulate
-from model.ccl import hl_soc_update, monitor_triggers
-from model.memory import STRATEGY_CODES, load_memory
-from model.params import ModelParams
-from model.perception import FORMATION_NAMES
+from soclab.levels.engine import DT, Engine
+from soclab.levels.errors import BadInput
+from soclab.levels.format import parse_level
+from soclab.levels.registry import load_level
+from soclab.model.agent import SoCAgent, simulate
+from soclab.model.ccl import hl_soc_update, monitor_triggers
+from soclab.model.memory import STRATEGY_CODES, load_memory
+from soclab.model.params import ModelParams
+from soclab.model.perception import FORMATION_NAMES
 
 FULL = ModelParams.full(k=0.5, threshold=0.5)
 

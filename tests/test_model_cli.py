@@ -7,8 +7,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-
-from experiment.cli import main
+from soclab.experiment.cli import main
 
 
 def test_simulate_json(capsys: pytest.CaptureFixture[str]) -> None:

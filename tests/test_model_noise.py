@@ -8,13 +8,12 @@ import json
 
 import numpy as np
 import pytest
-
-from analysis.measures import strategy_changes_batch
-from levels.engine import DT
-from levels.errors import BadInput
-from levels.registry import load_level, paper_levels
-from model.agent import simulate
-from model.params import NOISE_OFF, ModelParams
+from soclab.analysis.measures import strategy_changes_batch
+from soclab.levels.engine import DT
+from soclab.levels.errors import BadInput
+from soclab.levels.registry import load_level, paper_levels
+from soclab.model.agent import simulate
+from soclab.model.params import NOISE_OFF, ModelParams
 
 #: sha256 (16 hex) of the int8 input trace + the (tick, strategy) selections of seed 7 on
 #: each paper level, recorded with the noise-free model before noise existed (commit 58b31e4).
@@ -100,8 +99,8 @@ def test_noise_makes_seeds_differ_on_a_deterministic_level() -> None:
 def test_perception_noise_has_the_given_sigma() -> None:
     lv = load_level("a")
     p = ModelParams.baseline(perception_noise=2.0, motor_delay_ticks=0, motor_jitter=0.0)
-    from levels.engine import Engine
-    from model.agent import SoCAgent
+    from soclab.levels.engine import Engine
+    from soclab.model.agent import SoCAgent
 
     eng = Engine(lv, 1)
     obs = eng.reset([3])

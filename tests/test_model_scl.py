@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from levels.engine import Engine
-from levels.format import parse_level
-from model import belief
-from model.agent import SoCAgent, simulate
-from model.params import ModelParams
-from model.scl import ll_soc_likelihood, ll_soc_update
+from soclab.levels.engine import Engine
+from soclab.levels.format import parse_level
+from soclab.model import belief
+from soclab.model.agent import SoCAgent, simulate
+from soclab.model.params import ModelParams
+from soclab.model.scl import ll_soc_likelihood, ll_soc_update
 
 
 def drift_level(strength: float = 60, direction: str = "right", marker: str = "none", **extra):

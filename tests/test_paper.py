@@ -10,16 +10,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-
-from analysis import paper, paper_stats
-from analysis.measures import strategy_changes
+from soclab.analysis import paper, paper_stats
+from soclab.analysis.measures import strategy_changes
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def soclab(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "experiment.cli", *args],
+        [sys.executable, "-m", "soclab.experiment.cli", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
@@ -53,7 +52,7 @@ def test_paper_seeds_2_smoke(tmp_path):
     for c in doc["claims"]:
         assert c["verdict"].split()[0] in {"holds", "does", "partly", "not"}, c
         assert f"| {c['id']} | {c['claim']} | **{c['verdict']}** |" in report
-    from data import read
+    from soclab.data import read
 
     sessions = read.sessions(db)
     summ = sessions[sessions["summaries_only"]]

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from analysis.fit import FitSettings
-from analysis.recover import (
+from soclab.analysis.fit import FitSettings
+from soclab.analysis.recover import (
     across_replications,
     design,
     lowest_r_entries,
@@ -14,7 +13,7 @@ from analysis.recover import (
     recovery_stats,
     run_recovery,
 )
-from levels.errors import BadInput
+from soclab.levels.errors import BadInput
 
 
 def test_recovery_statistics_by_hand():
@@ -109,7 +108,7 @@ def test_tiny_recovery_runs_end_to_end(tmp_path):
 
 
 def test_recover_levels_option_names_a_bad_level(capsys):
-    from experiment.cli import main
+    from soclab.experiment.cli import main
 
     with pytest.raises(SystemExit) as exc:
         main(["recover", "--levels", "a,zz"])

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pygame
 import pytest
-
-from levels.engine import Engine
-from levels.format import MARKERS
-from levels.registry import PAPER_LEVELS, load_level
-from levels.render import Renderer, to_rgb_array
-from levels.screenshot import screenshot
+from soclab.levels.engine import Engine
+from soclab.levels.format import MARKERS
+from soclab.levels.registry import PAPER_LEVELS, load_level
+from soclab.levels.render import Renderer, to_rgb_array
+from soclab.levels.screenshot import screenshot
 
 
 def view(level_id: str, y: float, x: float = 400.0) -> np.ndarray:
@@ -30,7 +29,7 @@ def test_marked_zone_renders_its_colour_and_unmarked_none():
 
 
 def test_obstacles_and_cone_are_drawn():
-    from levels import render
+    from soclab.levels import render
 
     img = view("b", 1300)  # the first formation is ahead
     assert has_colour(img, render.OBSTACLE)
@@ -42,7 +41,7 @@ def test_obstacles_and_cone_are_drawn():
 def test_crash_flash_and_hud():
     level = load_level("a")
     img = to_rgb_array(Renderer(level).draw(400, 500, crash_flash=True, crashes=3))
-    from levels import render
+    from soclab.levels import render
 
     assert has_colour(img[:, :4], render.CRASH)
 

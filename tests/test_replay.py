@@ -10,19 +10,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from soclab.analysis import replay
+from soclab.data import read
+from soclab.data.recorder import Recorder
+from soclab.experiment.bot import LookAheadBot
+from soclab.experiment.cli import main
+from soclab.levels.engine import Engine
+from soclab.levels.errors import BadInput
+from soclab.levels.format import load_level_file
+from soclab.levels.registry import load_level
+from soclab.model.agent import simulate
+from soclab.model.params import ModelParams
+from soclab.model.recording import record_simulation
 
-from analysis import replay
-from data import read
-from data.recorder import Recorder
-from experiment.bot import LookAheadBot
-from experiment.cli import main
-from levels.engine import Engine
-from levels.errors import BadInput
-from levels.format import load_level_file
-from levels.registry import load_level
-from model.agent import simulate
-from model.params import ModelParams
-from model.recording import record_simulation
 from tests.test_app import env, play_cmd, write_levels
 
 REPO = Path(__file__).resolve().parents[1]
@@ -219,7 +219,7 @@ def test_bot_session_played_through_the_app_replays_bit_exactly(tmp_path):
     # after the file is gone.
     Path(levels[0]).unlink()
     proc = subprocess.run(
-        [sys.executable, "-m", "experiment.cli", "--db", db, "replay", str(rid), "--json"],
+        [sys.executable, "-m", "soclab.experiment.cli", "--db", db, "replay", str(rid), "--json"],
         capture_output=True,
         text=True,
         cwd=REPO,

@@ -6,11 +6,10 @@ import json
 
 import numpy as np
 import pandas as pd
-
-from analysis.report import build_report, crash_models, rating_models
-from data import read
-from data.recorder import Recorder
-from experiment.cli import main
+from soclab.analysis.report import build_report, crash_models, rating_models
+from soclab.data import read
+from soclab.data.recorder import Recorder
+from soclab.experiment.cli import main
 
 
 def test_empty_database_reports_what_was_not_estimated(tmp_path, capsys):

@@ -19,11 +19,10 @@ from __future__ import annotations
 from logging.config import fileConfig
 
 from alembic import context
+from soclab.data import migrate
+from soclab.data.db import make_engine, parse_url, resolve_url
+from soclab.data.schema import Base
 from sqlalchemy.engine import Connection
-
-from data import migrate
-from data.db import make_engine, parse_url, resolve_url
-from data.schema import Base
 
 config = context.config
 target_metadata = Base.metadata
