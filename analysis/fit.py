@@ -133,7 +133,7 @@ from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 #: Statistics per run, in the order of the last axis of every stats array.
 STATS: tuple[str, ...] = ("crashes", "strategy_changes")

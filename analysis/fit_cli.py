@@ -24,8 +24,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from soclab.experiment.cliutil import add_db_argument, positive_int, print_json
-from soclab.levels.errors import BadInput
+from soclab.common.cliutil import add_db_argument, positive_int, print_json
+from soclab.common.errors import BadInput
 
 
 def _reps_list(text: str) -> list[int]:

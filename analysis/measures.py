@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 #: The engine's tick (s); duplicated from ``levels.engine.DT`` as a default only.
 DT = 1.0 / 60.0

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from soclab.analysis.measures import DT, mean_soc_around_changes, strategy_changes_batch
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 from soclab.model.params import ModelParams
 
 #: Master seed of the study unless ``--seed`` says otherwise.

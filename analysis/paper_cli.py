@@ -29,7 +29,7 @@ def _seed(text: str) -> int:
 
 def add_parser(subparsers: Any) -> None:
     """Register ``paper`` on the soclab command line."""
-    from soclab.experiment.cliutil import add_db_argument, positive_int
+    from soclab.common.cliutil import add_db_argument, positive_int
 
     p = subparsers.add_parser(
         "paper",
@@ -89,7 +89,7 @@ def handler(args: argparse.Namespace) -> int:
         noise=not args.no_noise,
     )
     if args.json:
-        from soclab.experiment.cliutil import print_json
+        from soclab.common.cliutil import print_json
 
         print_json(doc)
         return 0

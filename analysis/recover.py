@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 from soclab.analysis.fit import BASELINE, FitSettings, SimBank, fit_observed, synthetic_batch
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 
 def design(n: int, seed: int) -> np.ndarray:

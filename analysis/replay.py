@@ -48,8 +48,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from soclab.common.errors import BadInput
 from soclab.levels.engine import DT, Engine
-from soclab.levels.errors import BadInput
 from soclab.levels.format import Level, load_level_file
 from soclab.model.agent import TRACE_KEYS, SoCAgent
 from soclab.model.params import ModelParams

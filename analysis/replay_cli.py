@@ -26,8 +26,8 @@ import sys
 from typing import Any
 
 import numpy as np
-from soclab.experiment.cliutil import add_db_argument, positive_int, print_json
-from soclab.levels.errors import BadInput
+from soclab.common.cliutil import add_db_argument, positive_int, print_json
+from soclab.common.errors import BadInput
 
 
 def parse_kt(text: str) -> tuple[float, float]:

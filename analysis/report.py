@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 
 def crash_table(db: Any = None, participant: str | None = None) -> pd.DataFrame:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from soclab.experiment.cliutil import add_db_argument, print_json
+from soclab.common.cliutil import add_db_argument, print_json
 
 
 def add_parser(subparsers: Any) -> None:

@@ -26,7 +26,7 @@ import os
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 LOCAL_CLUSTER = ("local", "dask", "localcluster")
 

@@ -7,6 +7,7 @@ a fresh server at soclab and go. Both map every problem to ``BadInput``.
 
 from __future__ import annotations
 
+from soclab.common.errors import BadInput
 from soclab.data.db import (
     describe_error,
     display_url,
@@ -16,7 +17,6 @@ from soclab.data.db import (
     resolve_url,
 )
 from soclab.data.migrate import prepare_target, upgrade
-from soclab.levels.errors import BadInput
 from sqlalchemy import text
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError

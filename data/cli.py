@@ -14,7 +14,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 
 def _add_db_option(parser: argparse.ArgumentParser) -> None:

@@ -27,8 +27,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from soclab.common.errors import BadInput
 from soclab.data.jsonutil import dumps_json
-from soclab.levels.errors import BadInput
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError

@@ -21,12 +21,12 @@ from typing import Any
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.jsonutil import dumps_json
 from soclab.data.migrate import current_revision
 from soclab.data.provenance import software_version
 from soclab.data.schema import TABLES, Base
-from soclab.levels.errors import BadInput
 from sqlalchemy import Engine, select
 
 FORMATS = ("csv", "parquet")

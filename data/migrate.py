@@ -20,9 +20,9 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
+from soclab.common.errors import BadInput
 from soclab.data.db import describe_error, display_url, is_sqlite, sqlite_path
 from soclab.data.schema import TABLES
-from soclab.levels.errors import BadInput
 from sqlalchemy import Connection, Engine, inspect, text
 from sqlalchemy.engine import URL
 

@@ -14,6 +14,7 @@ import shutil
 import tempfile
 import uuid
 
+from soclab.common.errors import BadInput
 from soclab.data.db import (
     describe_error,
     display_url,
@@ -25,7 +26,6 @@ from soclab.data.db import (
 )
 from soclab.data.migrate import check_state, ensure_schema, prepare_target, schema_state
 from soclab.data.schema import Participant
-from soclab.levels.errors import BadInput
 from sqlalchemy import Engine, insert
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError

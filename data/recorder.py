@@ -67,6 +67,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from soclab.common.errors import BadInput
 from soclab.data import lifecycle
 from soclab.data.db import describe_error, display_url
 from soclab.data.lifecycle import ResumeInfo
@@ -89,7 +90,6 @@ from soclab.data.schema import (
     utcnow,
 )
 from soclab.data.writer import Writer
-from soclab.levels.errors import BadInput
 from sqlalchemy import Connection, func, insert, select, update
 from sqlalchemy.exc import DBAPIError, IntegrityError
 

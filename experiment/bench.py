@@ -12,8 +12,8 @@ import importlib
 import time
 
 import numpy as np
-from soclab.experiment.cliutil import print_json
-from soclab.levels.errors import BadInput
+from soclab.common.cliutil import print_json
+from soclab.common.errors import BadInput
 
 #: (module, function) of each layer's benchmark, in data-flow order.
 BENCHES = (

@@ -14,7 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 #: Modules that add subcommands, in the order of the data flow.
 COMMAND_MODULES = (

@@ -17,7 +17,7 @@ import hashlib
 import re
 
 import numpy as np
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 CODE_PATTERN = re.compile(r"^[A-Za-z0-9_-]{2,32}$")
 

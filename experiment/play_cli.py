@@ -6,7 +6,7 @@ import argparse
 import os
 import sys
 
-from soclab.experiment.cliutil import add_db_argument
+from soclab.common.cliutil import add_db_argument
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -74,13 +74,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_play(args: argparse.Namespace) -> int:
+    from soclab.common.errors import BadInput
     from soclab.experiment.session import (
         DEFAULT_MASTER_SEED,
         PlayOptions,
         run_session,
         summary_line,
     )
-    from soclab.levels.errors import BadInput
 
     try:
         k, t = (float(v) for v in args.model.split(","))

@@ -15,11 +15,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import pygame
+from soclab.common.errors import BadInput
 from soclab.experiment.agents import BotAgent, KeyboardAgent, ModelAgent
 from soclab.experiment.app import App, AppConfig, QuitSession
 from soclab.experiment.plan import level_order, participant_number, run_seed, validate_code
 from soclab.experiment.texts import ParticipantTexts
-from soclab.levels.errors import BadInput
 from soclab.levels.format import Level
 from soclab.levels.registry import PAPER_LEVELS, PRACTICE_LEVEL, load_level
 

@@ -10,7 +10,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 DEFAULT_PROTOCOL = Path(__file__).with_name("protocol.md")
 REQUIRED = ("consent", "instructions", "break", "end")

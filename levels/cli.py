@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from soclab.experiment.cliutil import print_json
-from soclab.levels.errors import BadInput
+from soclab.common.cliutil import print_json
+from soclab.common.errors import BadInput
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import tomli_w
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 from soclab.levels.format import Level, parse_level
 
 #: The original's marker colours and what they mean (SPEC §1, compas-levels/README).

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 #: Marker colours a drift zone may carry, with their meaning (SPEC §1) and RGB.
 MARKERS: dict[str, tuple[int, int, int]] = {

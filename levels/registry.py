@@ -9,7 +9,7 @@ from __future__ import annotations
 from functools import cache
 from pathlib import Path
 
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 from soclab.levels.format import Level, load_level_file
 
 BUNDLED_DIR = Path(__file__).resolve().parent / "bundled"

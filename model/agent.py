@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from soclab.common.errors import BadInput
 from soclab.levels.engine import DT, Engine, Observation
-from soclab.levels.errors import BadInput
 from soclab.levels.format import Level
 from soclab.model import perception
 from soclab.model.ccl import CCL, STRATEGY_NAMES

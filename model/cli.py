@@ -16,7 +16,7 @@ import os
 from typing import Any
 
 import numpy as np
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 
 def run_seeds(master: int, n: int) -> list[int]:
@@ -127,7 +127,7 @@ def handler(args: argparse.Namespace) -> int:
         "recorded_run_ids": run_ids,
     }
     if args.json:
-        from soclab.experiment.cliutil import print_json
+        from soclab.common.cliutil import print_json
 
         print_json(doc)
         return 0

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 from soclab.model.perception import FORMATION_NAMES
 
 STRATEGY_NAMES = ("aO", "Oa", "aOO", "OOa", "OaO", "a", "stay")

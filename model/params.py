@@ -17,7 +17,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 #: Parameters that may differ between the agents of one batch (per-agent arrays).
 PER_AGENT = ("variant", "k", "threshold")

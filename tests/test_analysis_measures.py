@@ -27,7 +27,7 @@ from soclab.analysis.measures import (
     strategy_changes,
     strategy_changes_batch,
 )
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 REPO = Path(__file__).resolve().parents[1]
 STEP = 3  # ticks per 50 ms step at 60 Hz

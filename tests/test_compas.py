@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from soclab.common.errors import BadInput
 from soclab.levels.compas import import_compas
 from soclab.levels.engine import Engine
-from soclab.levels.errors import BadInput
 from soclab.levels.format import load_level_file
 
 REPO = Path(__file__).resolve().parents[1]

@@ -10,12 +10,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.admin import init_database, upgrade_database
 from soclab.data.db import make_engine, parse_url
 from soclab.data.pgtest import free_port
 from soclab.data.recorder import Recorder, check
-from soclab.levels.errors import BadInput
 from sqlalchemy import text
 
 

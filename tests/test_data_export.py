@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.export import export, load_export
 from soclab.data.recorder import Recorder
 from soclab.data.schema import TABLES
-from soclab.levels.errors import BadInput
 
 LEVELS = ["a_cone_marked_light", "b_obstacles_left_center"]
 

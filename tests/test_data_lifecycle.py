@@ -158,7 +158,7 @@ def test_live_sessions_keep_their_heartbeat(db_url):
 
 
 def test_resume_refuses_what_cannot_be_resumed(db_url):
-    from soclab.levels.errors import BadInput
+    from soclab.common.errors import BadInput
 
     with Recorder(db_url) as rec:
         sid = rec.start_session("P010", "human", "run", 1, level_order=LEVELS)

@@ -7,10 +7,10 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.provenance import config_hash
 from soclab.data.recorder import Recorder, validate_participant_code
-from soclab.levels.errors import BadInput
 
 LEVELS = ["a_cone_marked_light", "b_obstacles_left_center", "c_cone_stochastic"]
 

@@ -21,10 +21,10 @@ from soclab.analysis.fit import (
     synthetic_loglik,
     synthetic_observed,
 )
+from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.recorder import Recorder
 from soclab.experiment.cli import main
-from soclab.levels.errors import BadInput
 from soclab.levels.registry import load_level
 from soclab.model.agent import simulate
 from soclab.model.params import ModelParams

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 from soclab.levels.format import load_level_file, parse_level
 from soclab.levels.registry import PAPER_LEVELS, bundled_levels, load_level
 

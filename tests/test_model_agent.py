@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from soclab.common.errors import BadInput
 from soclab.levels.engine import Engine
-from soclab.levels.errors import BadInput
 from soclab.levels.registry import load_level, paper_levels
 from soclab.model.agent import SoCAgent, agent_seed, simulate
 from soclab.model.params import ModelParams

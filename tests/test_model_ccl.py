@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from soclab.common.errors import BadInput
 from soclab.levels.engine import DT, Engine
-from soclab.levels.errors import BadInput
 from soclab.levels.format import parse_level
 from soclab.levels.registry import load_level
 from soclab.model.agent import SoCAgent, simulate

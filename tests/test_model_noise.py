@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 from soclab.analysis.measures import strategy_changes_batch
+from soclab.common.errors import BadInput
 from soclab.levels.engine import DT
-from soclab.levels.errors import BadInput
 from soclab.levels.registry import load_level, paper_levels
 from soclab.model.agent import simulate
 from soclab.model.params import NOISE_OFF, ModelParams

@@ -13,7 +13,7 @@ from soclab.analysis.recover import (
     recovery_stats,
     run_recovery,
 )
-from soclab.levels.errors import BadInput
+from soclab.common.errors import BadInput
 
 
 def test_recovery_statistics_by_hand():

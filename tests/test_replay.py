@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from soclab.analysis import replay
+from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.recorder import Recorder
 from soclab.experiment.bot import LookAheadBot
 from soclab.experiment.cli import main
 from soclab.levels.engine import Engine
-from soclab.levels.errors import BadInput
 from soclab.levels.format import load_level_file
 from soclab.levels.registry import load_level
 from soclab.model.agent import simulate
