@@ -123,8 +123,10 @@ class SoCAgent:
 
         goal = self.goal
         bias = self.bias
+        strategy_x = None
         if self.ccl is not None:
             self.ccl.tick(obs, self.scl.ll_soc, crashed)
+            strategy_x = self.ccl.seen_x
             if self.all_ccl:
                 goal, bias = self.ccl.goal_x, self.ccl.bias
             else:
@@ -135,7 +137,7 @@ class SoCAgent:
             goal = np.where(self.ccl_on, goal, base)
         goal = self.vision.clip_goal(obs, goal)
         self.goal, self.bias = goal, bias
-        u = self.scl.step(obs.x, crashed, goal, bias)
+        u = self.scl.step(obs.x, crashed, goal, bias, strategy_x)
         self.tick += 1
         self._obs = obs
         return u
@@ -156,6 +158,10 @@ class SoCAgent:
             "goal_x": s.goal_c,
             "movement_goal_x": self.goal,
             "bias": self.bias,
+            "v_strategy": s.v_strategy,
+            "v_reaction": s.v_reaction,
+            "v_command": s.v_command,
+            "p_move": s.p_move,
         }
         if self.ccl is not None:
             out["hl_soc"] = np.where(self.ccl_on, self.ccl.hl_soc, np.nan)
@@ -258,6 +264,10 @@ TRACE_KEYS = (
     "goal_x",
     "movement_goal_x",
     "bias",
+    "v_strategy",
+    "v_reaction",
+    "v_command",
+    "p_move",
     "strategy",
     "field_size",
 )

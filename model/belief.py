@@ -54,14 +54,21 @@ def kl_divergence(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64] | float:
     return (p * (logp - logq)).sum(axis=-1)
 
 
-def free_energy(p_top: ArrayLike, p_bottom: ArrayLike) -> NDArray[np.float64] | float:
+def free_energy(
+    p_top: ArrayLike, p_bottom: ArrayLike, log_p_bottom: ArrayLike | None = None
+) -> NDArray[np.float64] | float:
     """Free energy of a layer, eq. 4: F = H(P⁺) + D_KL(P⁺ ‖ P⁻).
 
     H(P⁺) is how uncertain the prediction is, the KL term how far the evidence
-    departs from it; their sum is the cross-entropy −Σ P⁺ ln P⁻. Natural logs.
+    departs from it. Their sum is the cross-entropy −Σ P⁺ ln P⁻, which is how it is
+    computed (one logarithm instead of two; a test checks it against H + KL).
+    ``log_p_bottom`` may pass ln P⁻ if the caller already has it. Natural logs.
     Returns a float for single distributions and an array for batches.
     """
-    f = entropy(p_top) + kl_divergence(p_top, p_bottom)
+    p_top = _as_float(p_top)
+    if log_p_bottom is None:
+        log_p_bottom = np.log(np.maximum(_as_float(p_bottom), _TINY))
+    f = -(p_top * log_p_bottom).sum(axis=-1)
     return float(f) if np.ndim(f) == 0 else f
 
 
@@ -114,14 +121,18 @@ def update(p_top: ArrayLike, p_bottom: ArrayLike, K: ArrayLike) -> NDArray[np.fl
 
     ``K`` is a scalar or one gain per distribution (shape of the leading axes).
     After the linear update, ``SMOOTHING`` is added to every entry and each
-    distribution is renormalised (SPEC §4.1).
+    distribution is renormalised (design §4.1).
     """
     p_top, p_bottom = _as_float(p_top), _as_float(p_bottom)
-    k = np.clip(_as_float(K), 0.0, 1.0)
+    k = np.minimum(np.maximum(_as_float(K), 0.0), 1.0)
     if k.ndim:
         k = k[..., None]
-    post = p_top + k * (p_bottom - p_top)
-    return normalise(post, SMOOTHING)
+    post = p_bottom - p_top
+    post *= k
+    post += p_top
+    post += SMOOTHING
+    post /= post.sum(axis=-1, keepdims=True)
+    return post
 
 
 def map_index(p: ArrayLike) -> NDArray[np.int64] | int:

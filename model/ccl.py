@@ -156,6 +156,8 @@ class CCL:
         self.strategy = np.full(n, -1, dtype=np.int64)
         self.goal_x = obs.x.copy()
         self.bias = np.zeros(n, dtype=np.int64)
+        #: the ship x the CCL perceived at its last cycle: its strategy's view of the ship
+        self.seen_x = obs.x.copy()
         self.last_selection = np.full(n, -np.inf)
         self.n_selections = np.zeros(n, dtype=np.int64)
         self._ev_selected = np.zeros(n, dtype=bool)
@@ -182,6 +184,7 @@ class CCL:
 
     def _cycle(self, obs, ll_soc: np.ndarray) -> None:
         now = self.time
+        self.seen_x = obs.x.copy()
         self.hl_tenths = hl_soc_update(self.hl_tenths, ll_soc)
         state = self.state
 

@@ -21,8 +21,14 @@ from soclab.common.errors import BadInput
 
 #: Parameters that may differ between the agents of one batch (per-agent arrays).
 PER_AGENT = ("variant", "k", "threshold")
-#: The sensorimotor noise switched off: the noise-free model of earlier versions, exactly.
-NOISE_OFF = {"perception_noise": 0.0, "motor_delay_ticks": 0, "motor_jitter": 0.0}
+#: Every random element of the model switched off: sensorimotor noise and the CCL's
+#: retrieval noise (``ModelParams.without_noise``, ``soclab paper --no-noise``).
+NOISE_OFF = {
+    "perception_noise": 0.0,
+    "motor_delay_ticks": 0,
+    "motor_jitter": 0.0,
+    "retrieval_noise": 0.0,
+}
 
 
 @dataclass(frozen=True)
@@ -38,24 +44,19 @@ class ModelParams:
     k: float | None = 0.5
     threshold: float | None = 0.5
 
-    # --- SCL: evaluation window and hypotheses
-    window_ticks: int = 15  # SCL evaluation window (250 ms): 1 bin = 1 px per window = 4 px/s
-    n_half: int = 30  # hypotheses -n_half..+n_half (61 bins, as COMPAS)
-    evidence_sigma: float = 1.0  # width (bins) of the bottom-up likelihood around the error
-    soc_sigma: float = 1.0  # sigma (bins) of the LL SoC kernel, eq. 6 (COMPAS: 1 bin)
+    # --- SCL: hypotheses (movement strengths), evaluation window (NOTES.md, "SCL")
+    window_ticks: int = 15  # SCL evaluation window (250 ms); 1 bin = 1 px per window = 4 px/s
+    n_half: int = 30  # hypotheses -n_half..+n_half bins (61, as COMPAS): +-120 px/s = steering
+    move_sigma: float = 4.0  # width (bins) of the strategy's and the reaction's movement (P+, P-)
+    soc_sigma: float = 2.0  # sigma (px) of the LL SoC kernel, eq. 6: one key-tick of movement
     history: int = 30  # prediction errors pooled for the precision, eq. 3 (COMPAS: 30)
     initial_soc: float = 1.0  # LL and HL SoC at the start of a run
-    # --- SCL: top-down compensation prior from the CCL bias
-    prior_weight: float = 0.5  # weight of the CCL's drift prediction in P+ (lambda)
-    bias_sigma: float = 3.0  # width (bins) of the Gaussian drift prediction of a colour
-    # --- SCL: scalar Kalman smoothing of the MAP drift (filterpy's 1-D KalmanFilter)
-    drift_q: float = 0.5  # process variance (bins^2 per tick)
-    drift_r: float = 2.0  # measurement variance of the MAP (bins^2)
-    # --- SCL: damped spring motor control
-    omega: float = 4.0  # natural frequency of the spring (1/s)
-    zeta: float = 1.0  # damping ratio (1 = critically damped)
-    dead_band: float = 40.0  # |planned velocity| below this (px/s) presses no key
+    # --- SCL: the movement toward a goal and the inferred deviating force (drift)
+    approach_s: float = 0.25  # intended velocity toward the goal = distance / approach_s, saturated
+    drift_q: float = 50.0  # process variance of the drift state ((px/s)^2 per tick), Kalman filter
     goal_margin: float = 12.0  # keep the goal this far (px) from walls, beyond the half hull
+    # --- CCL: what the marker colours announce (px/s; SPEC section 1 defaults)
+    colour_speeds: tuple[float, float, float] = (30.0, 60.0, 120.0)  # weak, medium, strong
     # --- baseline goal
     lookahead_s: float = 0.5  # the baseline aims at the centre of the free gap this far ahead
     # --- CCL
@@ -91,11 +92,16 @@ class ModelParams:
 
     @property
     def noisy(self) -> bool:
-        """Whether any sensorimotor noise (perception, motor delay or jitter) is on."""
+        """Whether any random element (perception, motor delay/jitter, retrieval) is on."""
         return any(getattr(self, name) != off for name, off in NOISE_OFF.items())
 
     def without_noise(self) -> ModelParams:
-        """The same agent without sensorimotor noise (the noise-free model, bit for bit)."""
+        """The same agent with every random element off: a deterministic model.
+
+        Perceptual noise, motor delay and jitter and the CCL's retrieval noise are all
+        set to 0, so two seeds give the same run on a level without a seeded
+        disturbance (the stochastic drift of a level is the level's, not the model's).
+        """
         return self.replace(**NOISE_OFF)
 
     def to_dict(self) -> dict[str, Any]:
@@ -125,11 +131,17 @@ class ModelParams:
                 raise BadInput(
                     f"model parameter 'threshold': the baseline has no CCL, got {self.threshold!r}"
                 )
-        for name in ("evidence_sigma", "soc_sigma", "bias_sigma", "omega", "zeta", "drift_r"):
+        for name in ("move_sigma", "soc_sigma", "approach_s", "drift_q"):
             _positive(name, getattr(self, name))
-        for name in ("dead_band", "goal_margin", "lookahead_s", "monitor_window_s", "drift_q"):
+        for name in ("goal_margin", "lookahead_s", "monitor_window_s"):
             _nonnegative(name, getattr(self, name))
-        _unit("prior_weight", self.prior_weight, allow_none=False)
+        speeds = self.colour_speeds
+        if not isinstance(speeds, tuple | list) or len(speeds) != 3:
+            raise BadInput(
+                f"model parameter 'colour_speeds': needs 3 speeds (weak, medium, strong), got {speeds!r}"
+            )
+        for v in speeds:
+            _positive("colour_speeds", v)
         _unit("initial_soc", self.initial_soc, allow_none=False)
         _nonnegative("strategy_offset", self.strategy_offset)
         _nonnegative("retrieval_noise", self.retrieval_noise)

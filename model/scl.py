@@ -1,25 +1,36 @@
-"""Sensorimotor control layer (SCL), batched over agents (paper §3.2, §3.4.3; SPEC §4.2).
+"""Sensorimotor control layer (SCL), batched over agents (paper §3.2, §3.1.3, §3.4.3).
 
-Per tick and per agent the SCL
+The SCL's hypotheses are **movements and their strength in two directions**
+(§3.4.3): 61 bins of lateral velocity, −30 … +30 bins of 4 px/s (1 bin = 1 px per
+250 ms evaluation window), so that ±30 bins is the steering speed. Per tick and
+per agent :meth:`SCL.step` runs four named steps:
 
-1. **perceives** its own movement over the evaluation window (W ticks): the
-   perceived displacement m′ = x_t − x_{t−W} and the intended (motor) displacement
-   m_I = Σ u · steer_speed · dt of the keys it pressed in that window;
-2. **infers the drift** with the belief update of eq. 1–4 over 61 hypotheses: the
-   deviation, in px per window, of the ship from where its own keys alone would
-   have put it (reference = the predicted position x_{t−W} + m_I). Bottom-up
-   evidence P⁻ is a Gaussian likelihood around the prediction error e = m′ − m_I;
-   the top-down prediction P⁺ mixes the last posterior (empirical prior) with the
-   CCL's drift prediction for the announced disturbance class;
-3. **evaluates control**: LL SoC, eq. 5–6, compares m′ with the movement it
-   predicted (motor displacement plus the compensation it expected);
-4. **acts**: a damped spring whose equilibrium is the movement goal shifted
-   against the inferred drift gives a planned lateral velocity, which a dead band
-   turns into the key input u ∈ {−1, 0, +1}.
+1. :meth:`SCL.perceive` — the ship's perceived x; the forward model predicts it
+   from the keys the SCL believes it pressed, and the prediction error updates
+   the inferred deviating force (drift) d̂ (§3.2: "a force … inferred from the
+   deviation to the predicted action's consequence").
+2. :meth:`SCL.infer` (eq. 1–4) — two distributions over the movement hypotheses:
+   the CCL's **strategy** top-down (P⁺: the movement toward the CCL's goal, with
+   the compensation bias the CCL chose for the announced disturbance) and the
+   **reaction** bottom-up (P⁻: the movement toward the goal that compensates the
+   inferred drift). Eq. 4, 3, 2 give F, π and (for the baseline) K; eq. 1 mixes
+   them, P = P⁺ + K (P⁻ − P⁺); the command is the MAP movement. A low K follows
+   the strategy, a high K the reaction (§4.1).
+3. :meth:`SCL.evaluate_control` (eq. 5–6) — p(m′) is the Gaussian likelihood of
+   the perceived movement over the window under the movement intended toward the
+   current goal; LL SoC is updated with the same K.
+4. :meth:`SCL.plan_motor` — the commanded movement becomes immediate left / none /
+   right keys (§4: no inertia): each tick's key is the one that keeps the keys'
+   cumulative movement nearest to the commanded one (pulse-density modulation),
+   then the optional motor delay and jitter.
+
+The baseline (SCL only, §4.1) has no strategy: its P⁺ is the SCL's own last
+posterior (the empirical prior), its goal the free gap ahead, and its K the
+dynamic gain of eq. 2.
 
 All state is held in (N,) and (N, 61) arrays; the per-tick path has no per-agent
 Python loop and no reduction across agents, so an agent's numbers are the same in a
-batch of 1 and of 1000.
+batch of 1 and of 1000. Choices and their reasons: ``model/NOTES.md``.
 """
 
 from __future__ import annotations
@@ -28,19 +39,21 @@ import numpy as np
 from soclab.model import belief
 from soclab.model.params import ModelParams
 
-#: Disturbance classes the CCL can announce (SPEC §4.3), by marker code.
+#: Disturbance classes the CCL can announce (design §4.3), by marker code.
 BIAS_NONE, BIAS_WEAK, BIAS_MEDIUM, BIAS_STRONG, BIAS_STOCHASTIC = 0, 1, 2, 3, 4
 BIAS_NAMES = ("none", "weak", "medium", "strong", "stochastic")
-#: Centre of the CCL's drift prediction as a fraction of the hypothesis range (SPEC §4.2).
-BIAS_FRACTION = {BIAS_WEAK: 0.2, BIAS_MEDIUM: 0.5, BIAS_STRONG: 1.0}
+#: The strategy's movement is this much wider under a stochastic marker: the CCL
+#: expects a disturbance of unknown direction, so its prediction is less precise.
+STOCHASTIC_WIDENING = 3.0
 
 
+# --------------------------------------------------------------- equations
 def ll_soc_likelihood(m_perceived: np.ndarray, m_intended: np.ndarray, sigma: float) -> np.ndarray:
-    """Eq. 6 with peak 1: p(m′) = exp(−(m′ − m_I)² / (2σ²)).
+    """Eq. 6 with peak 1: p(m′) = exp(−(m′ − μ)² / (2σ²)), μ = m_I the intended movement.
 
     The paper prints a normaliser 1/√(2πσ); with it p could exceed 1 (σ < 1/2π)
     and LL SoC would leave [0, 1], which eq. 7 compares against HL SoC in [0, 1].
-    COMPAS's ``gaussian()`` drops it too, so p(m′) = 1 for a perfect prediction.
+    COMPAS's ``gaussian()`` drops it too, so p(m′) = 1 when the movement is as intended.
     """
     d = m_perceived - m_intended
     return np.exp(-(d * d) / (2.0 * sigma * sigma))
@@ -51,35 +64,71 @@ def ll_soc_update(s_prev: np.ndarray, K: np.ndarray, p: np.ndarray) -> np.ndarra
     return s_prev + K * (p - s_prev)
 
 
-def spring_step(
-    v: np.ndarray, x: np.ndarray, goal: np.ndarray, omega: float, zeta: float, dt: float
+def intended_velocity(
+    goal: np.ndarray, x: np.ndarray, approach_s: float, vmax: float
 ) -> np.ndarray:
-    """One Euler step of the damped spring: v̇ = ω²(goal − x) − 2ζω v (SPEC §4.2).
+    """The movement toward the goal (px/s): the spring's pull, (goal − x) / T, saturated.
 
-    The spring's equilibrium is the (compensated) movement goal; ``v`` is the
-    planned lateral velocity it produces (px/s).
+    §3.2: the SCL is a damped spring whose equilibrium is the goal. With no inertia
+    (§4) the spring is first order: it covers the remaining distance with time
+    constant T = ``approach_s`` and at most the steering speed ``vmax``.
     """
-    return v * (1.0 - dt * 2.0 * zeta * omega) + (goal - x) * (dt * omega * omega)
+    v = (goal - x) * (1.0 / approach_s)
+    return np.minimum(np.maximum(v, -vmax), vmax)
 
 
-def key_from_velocity(v: np.ndarray, dead_band: np.ndarray) -> np.ndarray:
-    """Discrete key input from the planned velocity: sign(v) outside the dead band."""
-    return (v > dead_band).astype(np.int64) - (v < -dead_band)
+def movement_distribution(mu_bins: np.ndarray, sigma: float, hyp: np.ndarray) -> np.ndarray:
+    """A Gaussian over the movement hypotheses around ``mu_bins`` (N,), normalised per row."""
+    d = (hyp - np.asarray(mu_bins, dtype=np.float64)[:, None]) / sigma
+    g = np.exp(-0.5 * d * d)
+    return g / g.sum(axis=1, keepdims=True)
 
 
-def compensated_goal(goal: np.ndarray, drift: np.ndarray, omega: float, zeta: float) -> np.ndarray:
-    """Shift the goal against the inferred drift (px/s) by the spring's steady offset.
+class MovementTable:
+    """:func:`movement_distribution` precomputed on a grid of 1/``STEPS`` bin, with its log.
 
-    A constant drift d displaces the spring's equilibrium by 2ζd/ω; moving the goal
-    by the same amount the other way puts the ship back on the goal.
+    The per-tick path looks the two distributions (and ln P⁻ for eq. 4) up instead
+    of evaluating 2 × 61 exponentials per agent; the mean is rounded to 1/16 bin
+    (0.25 px/s), far below anything the command (whole bins) resolves.
     """
-    return goal - drift * (2.0 * zeta / omega)
+
+    STEPS = 16
+
+    def __init__(self, sigma: float, hyp: np.ndarray, reach: float) -> None:
+        self.lo = -float(reach)
+        n = int(round(2 * reach * self.STEPS)) + 1
+        mus = self.lo + np.arange(n) / self.STEPS
+        self.p = movement_distribution(mus, sigma, hyp)
+        self.logp = np.log(np.maximum(self.p, 1e-300))
+        self.last = n - 1
+
+    def index(self, mu_bins: np.ndarray) -> np.ndarray:
+        i = np.rint((mu_bins - self.lo) * self.STEPS).astype(np.int64)
+        np.maximum(i, 0, out=i)
+        return np.minimum(i, self.last, out=i)
+
+
+def compensation_bias(
+    bias: np.ndarray, drift_felt: np.ndarray, colour_speeds: np.ndarray
+) -> np.ndarray:
+    """The CCL strategy's compensation (px/s, signed) for the announced disturbance class.
+
+    A colour announces a strength, not a direction (design §1). The strategy
+    counters the announced strength in the direction of the felt push, once the
+    felt drift is at least half the announced strength; before that it does not
+    compensate (it cannot know which way). Unmarked and stochastic: no bias.
+    """
+    speed = colour_speeds[bias]  # 0 for none / stochastic, and then the bias is 0
+    felt = np.abs(drift_felt) >= 0.5 * speed
+    return np.where(felt, -np.sign(drift_felt) * speed, 0.0)
 
 
 #: Sub-streams of an agent's SeedSequence for the SCL's noise (the CCL uses the stream itself).
 PERCEPTION_STREAM, MOTOR_STREAM = 1, 2
 #: Ticks of noise drawn per agent at a time (one call per agent and block, not per tick).
 NOISE_BLOCK = 256
+#: Measurement variance floor of the drift filter (px²): perception without noise is exact.
+R_FLOOR = 1e-4
 
 
 class NoiseBank:
@@ -127,6 +176,38 @@ class NoiseBank:
         return self.block[i]
 
 
+class DriftFilter:
+    """The forward model's state estimate (x, d) with a Kalman filter (§3.2, "inferred force").
+
+    State: position x (px) and the deviating force d (px/s, a drift). Prediction:
+    x⁻ = x̂ + (u · steer + d̂) dt from the key the SCL believes it pressed; the
+    perceived x corrects both. Measurement variance = the agent's own perceptual
+    noise (floored at ``R_FLOOR``), process variance ``drift_q`` on d. Gains do
+    not depend on the data, so one 2×2 covariance serves the whole batch.
+    """
+
+    def __init__(self, dt: float, r: float, q: float) -> None:
+        self.dt, self.r, self.q = dt, max(r, R_FLOOR), q
+        self.cov = np.diag([self.r, 1e4])
+        self._steady: tuple[float, float] | None = None
+
+    def gains(self) -> tuple[float, float]:
+        """Advance the covariance by one tick; the (position, drift) gains of this tick."""
+        if self._steady is not None:
+            return self._steady
+        dt, c = self.dt, self.cov
+        p00 = c[0, 0] + 2 * dt * c[0, 1] + dt * dt * c[1, 1]
+        p01 = c[0, 1] + dt * c[1, 1]
+        p11 = c[1, 1] + self.q
+        s = p00 + self.r
+        k0, k1 = p00 / s, p01 / s
+        cov = np.array([[(1 - k0) * p00, (1 - k0) * p01], [(1 - k0) * p01, p11 - k1 * p01]])
+        if np.array_equal(cov, self.cov):  # converged: the gains no longer change
+            self._steady = (k0, k1)
+        self.cov = cov
+        return k0, k1
+
+
 class SCL:
     """The sensorimotor layers of N agents; see the module docstring for one tick."""
 
@@ -146,24 +227,25 @@ class SCL:
         self.hyp = np.arange(-p0.n_half, p0.n_half + 1, dtype=np.float64)
         self.n_hyp = self.hyp.size
         self.history = p0.history
-        self.evidence_sigma = p0.evidence_sigma
-        self.soc_sigma = p0.soc_sigma
-        self.prior_weight = p0.prior_weight
-        self.drift_q, self.drift_r = p0.drift_q, p0.drift_r
-        self.initial_soc = p0.initial_soc
-        self.dead_band = p0.dead_band
-        self.omega, self.zeta = p0.omega, p0.zeta
-        #: px/s of drift per bin (1 bin = 1 px of deviation per window)
+        #: px/s per bin (1 bin = 1 px of movement per evaluation window)
         self.bin_speed = 1.0 / (self.W * dt)
+        self.vmax = min(self.steer, self.n_half * self.bin_speed)
+        self._inv_bin_speed = 1.0 / self.bin_speed
+        self._key_step = self.steer * self.dt  # px per tick of a pressed key
+        self._bin_speeds = self.hyp * self.bin_speed
+        self.move_sigma = p0.move_sigma
+        self.soc_sigma = p0.soc_sigma
+        self.approach_s = p0.approach_s
+        self.drift_q = p0.drift_q
+        self.initial_soc = p0.initial_soc
+        self.colour_speeds = np.array([0.0, *p0.colour_speeds, 0.0])
         k = np.array([np.nan if p.k is None else p.k for p in params], dtype=np.float64)
         self.dynamic = np.isnan(k)
         self.k_fixed = np.where(self.dynamic, 0.0, k)
         self.any_dynamic = bool(self.dynamic.any())
-        self.all_dynamic = bool(self.dynamic.all())
-        self._prior_table = self._build_prior_table(p0)
-        self._neg_inv2s2 = -1.0 / (2.0 * self.evidence_sigma**2)
-        self._smooth_norm = 1.0 + self.n_hyp * belief.SMOOTHING
-        self._smooth_floor = belief.SMOOTHING / self._smooth_norm
+        self.has_strategy = np.array([p.uses_ccl for p in params])
+        self.any_strategy = bool(self.has_strategy.any())
+        self.all_strategy = bool(self.has_strategy.all())
         # sensorimotor noise (NOTES.md, "Sensorimotor noise"), shared by the batch
         self.perception_sigma = float(p0.perception_noise)
         self.delay = int(p0.motor_delay_ticks)
@@ -173,51 +255,52 @@ class SCL:
             seeds is None or len(seeds) != self.n
         ):
             raise ValueError("SCL noise needs one agent SeedSequence per agent")
-
-    def _build_prior_table(self, p: ModelParams) -> np.ndarray:
-        """The CCL's drift prediction G[class, side] over the hypotheses.
-
-        side 0: drift to the left (negative bins), 2: to the right, 1: direction not
-        yet known (both peaks). A colour announces strength, not direction, so the
-        side is read from the sign of the current bottom-up error (NOTES.md).
-        Class none has no prediction (weight 0); stochastic predicts a flat drift.
-        """
-        g = np.zeros((5, 3, self.n_hyp))
-        g[BIAS_NONE] = 1.0 / self.n_hyp
-        g[BIAS_STOCHASTIC] = 1.0 / self.n_hyp
-        for cls, frac in BIAS_FRACTION.items():
-            c = frac * self.n_half
-            right = np.exp(-((self.hyp - c) ** 2) / (2 * p.bias_sigma**2))
-            left = right[::-1]
-            g[cls, 0] = left / left.sum()
-            g[cls, 2] = right / right.sum()
-            g[cls, 1] = 0.5 * (g[cls, 0] + g[cls, 2])
-        return g
+        # The eq. 6 kernel: the expected mismatch when all goes as intended, which is the
+        # kernel's own width plus the noise of m' (two perceived positions, NOTES item 32).
+        self._kernel_var = self.soc_sigma**2 + 2.0 * self.perception_sigma**2
+        self._kernel_sigma = float(np.sqrt(self._kernel_var))
+        self._jitter_var = self.jitter * (self.steer * dt) ** 2
+        # movement distributions over a range wide enough for any goal pull and drift
+        reach = 3.0 * self.n_half
+        self._table = MovementTable(self.move_sigma, self.hyp, reach)
+        self._table_wide = MovementTable(self.move_sigma * STOCHASTIC_WIDENING, self.hyp, reach)
 
     # ------------------------------------------------------------------ reset
     def reset(self, x: np.ndarray) -> None:
         n = self.n
+        x = np.asarray(x, dtype=np.float64)
         self.t = 0
-        self.x_ring = np.repeat(np.asarray(x, dtype=np.float64)[:, None], self.W, axis=1)
-        self.u_ring = np.zeros((n, self.W), dtype=np.int64)
-        self.u_sum = np.zeros(n, dtype=np.int64)
-        self.post = np.full((n, self.n_hyp), 1.0 / self.n_hyp)
+        self.perceived_x = x.copy()
+        self.x_hat = x.copy()  # forward model's position estimate
+        self.drift_hat = np.zeros(n)  # inferred deviating force, px/s
+        self._filter = DriftFilter(self.dt, self.perception_sigma**2, self.drift_q)
+        self.x_ring = np.repeat(x[:, None], self.W, axis=1)  # perceived x of the window
+        self.i_ring = np.zeros((n, self.W))  # intended movement per tick (px)
+        self.i_sum = np.zeros(n)
+        self.c_ring = np.zeros((n, self.W), dtype=np.int64)  # key changes per tick (efference)
+        self.n_changes = np.zeros(n, dtype=np.int64)
+        self._eval_goal = x.copy()
+        self.post = self._table.p[self._table.index(np.zeros(n))]
+        self.p_top = self.post
+        self.p_bottom = self.post
         self.err_sq = np.zeros((n, self.history))
+        self._sq_total = np.zeros(n)
         self.n_err = 0
         self.ll_soc = np.full(n, self.initial_soc)
         self.k = np.where(self.dynamic, 0.5, self.k_fixed)
         self.free_energy = np.zeros(n)
         self.precision = np.zeros(n)
-        self.map_bin = np.zeros(n)
-        self.drift_bins = np.zeros(n)  # smoothed drift estimate, px per window
-        self.drift_var = 100.0
-        self.v_plan = np.zeros(n)
-        self.goal_c = np.asarray(x, dtype=np.float64).copy()
+        self.v_intended = np.zeros(n)
+        self.v_strategy = np.where(self.has_strategy, 0.0, np.nan)
+        self.v_reaction = np.zeros(n)
+        self.v_command = np.zeros(n)
+        self.goal = x.copy()
         self.error = np.zeros(n)
         self.p_move = np.ones(n)
+        self._acc = np.zeros(n)  # commanded minus pressed movement (px), the PDM residual
         self.action = np.zeros(n, dtype=np.int64)
         self.command = self.action
-        self.perceived_x = np.asarray(x, dtype=np.float64).copy()
+        self._last_key = np.zeros(n, dtype=np.int64)  # the key the SCL believes ran last tick
         # noise streams restart with every run, so a run is a function of its seed
         self._pnoise = (
             NoiseBank(self.seeds, PERCEPTION_STREAM, "normal", self.perception_sigma)
@@ -227,226 +310,200 @@ class SCL:
         self._mnoise = (
             NoiseBank(self.seeds, MOTOR_STREAM, "jitter", self.jitter) if self.jitter > 0 else None
         )
-        # motor commands in flight: the last delay + 2 ticks of commands and whether each
-        # (a key change) lands a tick early or late
+        # motor commands in flight: the last delay + 2 ticks of commands (with the intended
+        # movement that goes with each) and whether each (a key change) lands early or late
         L = self.delay + 2
         self._cmd_ring = np.zeros((n, L), dtype=np.int64)
+        self._int_ring = np.zeros((n, L))
         self._early = np.zeros((n, L), dtype=bool)
         self._late = np.zeros((n, L), dtype=bool)
         self._prev_cmd = np.zeros(n, dtype=np.int64)
-        self._alloc_buffers()
-
-    def _alloc_buffers(self) -> None:
-        """Per-tick work arrays and 0-d constants, allocated once per run.
-
-        The per-tick path writes its (N, 61) intermediates into these buffers
-        (``out=``) and multiplies by 0-d float64 arrays rather than Python floats,
-        which NumPy 2 handles faster; every operation and its order are those of the
-        plain formulas, so the numbers are bit-identical to them.
-        """
-        n, h = self.n, self.n_hyp
-        self._d = np.empty((n, h))
-        self._lik = np.empty((n, h))
-        self._pb = np.empty((n, h))
-        self._pt = np.empty((n, h))
-        self._diff = np.empty((n, h))
-        self._tmp = np.empty((n, h))
-        self._post_alt = np.empty((n, h))
-        # (N,) results that are broadcast over the hypotheses, with their (N, 1) views
-        self._err = np.empty(n)
-        self._err_col = self._err[:, None]
-        self._scale = np.empty(n)
-        self._scale_col = self._scale[:, None]
-        self._recip = np.empty(n)
-        self._recip_col = self._recip[:, None]
-        self._k_fixed_col = self.k_fixed[:, None]
-        self._c_motor = np.array(self.steer * self.dt)
-        self._c_neg_inv2s2 = np.array(self._neg_inv2s2)
-        self._c_smooth_norm = np.array(self._smooth_norm)
-        self._c_smooth_floor = np.array(self._smooth_floor)
-        self._c_smoothing = np.array(belief.SMOOTHING)
-        self._c_var_floor = np.array(belief.VAR_FLOOR)
-        self._c_lo = np.array(float(-self.n_half))
-        self._c_hi = np.array(float(self.n_half))
-        self._c_one = np.array(1.0)
-        # The eq. 6 kernel is the likelihood of the perceived movement under the
-        # prediction, so it includes the agent's own expected sensory noise: m' is the
-        # difference of two perceived positions, each with sigma_p (NOTES item 32).
-        # With no perceptual noise this is soc_sigma itself.
-        kernel_var = self.soc_sigma**2 + 2.0 * self.perception_sigma**2
-        self._c_neg_2s2 = np.array(-2.0 * kernel_var)
-        self._c_bin_speed = np.array(self.bin_speed)
-        self._c_goal_shift = np.array(2.0 * self.zeta / self.omega)
-        self._c_v_keep = np.array(1.0 - self.dt * 2.0 * self.zeta * self.omega)
-        self._c_v_pull = np.array(self.dt * self.omega * self.omega)
-        self._c_dead = np.array(float(self.dead_band))
-        self._c_ndead = np.array(-float(self.dead_band))
-        self._c_prior_weight = np.array(self.prior_weight)
-        self._c_pool = np.array(1.0 / (self.history * self.n_hyp))
 
     @property
     def drift_estimate(self) -> np.ndarray:
         """The inferred drift in px/s (positive: to the right)."""
-        return self.drift_bins * self.bin_speed
+        return self.drift_hat
 
     # ------------------------------------------------------------------- tick
     def step(
-        self, x: np.ndarray, crashed: np.ndarray, goal: np.ndarray, bias: np.ndarray
+        self,
+        x: np.ndarray,
+        crashed: np.ndarray,
+        goal: np.ndarray,
+        bias: np.ndarray,
+        strategy_x: np.ndarray | None = None,
     ) -> np.ndarray:
-        """One tick for all agents: perceive, infer drift, update LL SoC, choose keys.
+        """One tick for all agents: perceive → infer (eq. 1–4) → evaluate (eq. 5–6) → keys.
 
         ``x`` is each ship's observed position, ``crashed`` marks ships that were
-        just put back after a crash (their window is restarted), ``goal`` is the
-        movement goal (absolute x) and ``bias`` the CCL's disturbance class.
-
-        Each line names the formula it computes; the buffers only save allocations.
+        just put back after a crash, ``goal`` the movement goal (absolute x) and
+        ``bias`` the disturbance class of the CCL's strategy. ``strategy_x`` is the
+        ship position the CCL last perceived (its slower loop, one production per
+        50 ms); it defaults to ``x``.
         """
-        sub, mul, add = np.subtract, np.multiply, np.add
-        slot = self.t % self.W
+        self.perceive(x, crashed)
+        self.infer(goal, bias, x if strategy_x is None else strategy_x)
+        self.evaluate_control(crashed)
+        u = self.plan_motor()
+        self.t += 1
+        return u
+
+    # 1 ----------------------------------------------------------- perceive
+    def perceive(self, x: np.ndarray, crashed: np.ndarray) -> None:
+        """Perceived x (with noise), forward-model prediction error, inferred drift."""
         if self._pnoise is not None:
-            # 0. perception: the SCL sees its ship's x with Gaussian noise
             x = x + self._pnoise.at(self.t)  # (the bank holds sigma * N(0, 1))
-            self.perceived_x = x
-        crashed_any = crashed.any()
-        if crashed_any:
+        self.perceived_x = x
+        # the forward model: where the key the SCL believes it pressed put the ship
+        x_pred = self.x_hat + self._last_key * self._key_step + self.drift_hat * self.dt
+        err = x - x_pred
+        if crashed.any():  # the ship was put back: the jump is not evidence of a force
+            err = np.where(crashed, 0.0, err)
+            x_pred = np.where(crashed, x, x_pred)
             self._restart_window(x, crashed)
-
-        # 1. perceived vs intended movement over the window (px = bins)
-        m_perceived = x - self.x_ring[:, slot]
-        m_motor = self.u_sum * self._c_motor
-        err = sub(m_perceived, m_motor, out=self._err)
-        np.maximum(err, self._c_lo, out=err)
-        np.minimum(err, self._c_hi, out=err)  # clipped to the hypothesis range
+        k0, k1 = self._filter.gains()
         self.error = err
+        self.x_hat = x_pred + k0 * err
+        self.drift_hat = self.drift_hat + k1 * err
 
-        # 2. bottom-up evidence P-: the likelihood of the error, normalised and
-        #    smoothed in one pass, (L/S + s) / (1 + n s) = L / (S (1 + n s)) + s / (1 + n s)
-        d = sub(self.hyp, self._err_col, out=self._d)
-        mul(d, d, out=d)
-        mul(d, self._c_neg_inv2s2, out=d)
-        lik = np.exp(d, out=self._lik)
-        scale = mul(add.reduce(lik, axis=1), self._c_smooth_norm, out=self._scale)
-        np.divide(self._c_one, scale, out=scale)
-        p_bottom = mul(lik, self._scale_col, out=self._pb)
-        add(p_bottom, self._c_smooth_floor, out=p_bottom)
-        post_prev = self.post
-        if self.prior_weight > 0 and bias.any():
-            # side 0 / 1 / 2 for e < -1 / |e| <= 1 / e > 1 bin (direction from the error)
-            side = (err > 1.0).astype(np.int64)
-            side += 1
-            side -= err < -1.0
-            lam = (bias != BIAS_NONE) * self._c_prior_weight
-            # P+ = P_{t-1} + lam (G - P_{t-1})
-            p_top = sub(self._prior_table[bias, side], post_prev, out=self._pt)
-            mul(p_top, lam[:, None], out=p_top)
-            add(post_prev, p_top, out=p_top)
+    # 2 -------------------------------------------------------------- infer
+    def infer(self, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
+        """Strategy P⁺ and reaction P⁻ over the movements, F, π, K (eq. 2–4), posterior (eq. 1)."""
+        n, tab = self.n, self._table
+        self.goal = goal
+        v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
+        self.v_intended = v_int
+        # reaction (bottom-up): toward the goal, compensating the inferred force
+        v_react = v_int - self.drift_hat
+        self.v_reaction = v_react
+        if self.any_strategy:
+            # strategy (top-down): the CCL's goal as the CCL last saw the ship, and its bias
+            v_strat = intended_velocity(goal, strategy_x, self.approach_s, self.vmax)
+            marked = bias.any()
+            if marked:
+                v_strat = v_strat + compensation_bias(bias, self.drift_hat, self.colour_speeds)
+            idx = tab.index(np.concatenate((v_react, v_strat)) * self._inv_bin_speed)
+            i_react, i_strat = idx[:n], idx[n:]
+            p_strategy = tab.p[i_strat]
+            if marked:
+                wide = bias == BIAS_STOCHASTIC
+                if wide.any():  # an unpredictable disturbance: a less precise prediction
+                    p_strategy = np.where(wide[:, None], self._table_wide.p[i_strat], p_strategy)
+            if self.all_strategy:
+                p_top = p_strategy
+                self.v_strategy = v_strat
+            else:
+                p_top = np.where(self.has_strategy[:, None], p_strategy, self.post)
+                self.v_strategy = np.where(self.has_strategy, v_strat, np.nan)
         else:
-            p_top = post_prev  # no top-down drift prediction: the empirical prior alone
+            i_react = tab.index(v_react * self._inv_bin_speed)
+            p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
+        p_bottom = tab.p[i_react]
 
-        # 3. free energy (eq. 4), pooled precision (eq. 3), Kalman gain (eq. 2)
-        # eq. 4 as the cross-entropy: H(P+) + KL(P+||P-) = -sum P+ ln P-
-        tmp = np.log(p_bottom, out=self._tmp)
-        mul(p_top, tmp, out=tmp)
-        F = np.negative(add.reduce(tmp, axis=1))
-        diff = sub(p_bottom, p_top, out=self._diff)
-        # eq. 3 pooled over the last `history` error vectors; their mean is 0 because
-        # P- and P+ both sum to 1, so the pooled variance is the mean squared error.
-        mul(diff, diff, out=tmp)
-        self.err_sq[:, self.t % self.history] = add.reduce(tmp, axis=1)
-        if self.n_err < self.history:
-            self.n_err += 1
-        if self.n_err == self.history:
-            sq = add.reduce(self.err_sq, axis=1)
-            pool = self._c_pool
-        else:
-            sq = add.reduce(self.err_sq[:, : self.n_err], axis=1)
-            pool = 1.0 / (self.n_err * self.n_hyp)
-        mul(sq, pool, out=sq)
-        np.maximum(sq, self._c_var_floor, out=sq)
-        pi = np.log(sq, out=sq)
-        np.negative(pi, out=pi)
-        if self.all_dynamic:
-            # F > 0 (P+ is smoothed) and pi >= 0 (|error| <= 1), so F/(F+pi) lies in [0, 1]
-            K = F / (F + pi)
-        elif self.any_dynamic:
-            K = np.where(self.dynamic, F / (F + pi), self.k_fixed)
+        F = belief.free_energy(p_top, p_bottom, tab.logp[i_react])  # eq. 4
+        pi = belief.precision_from_variance(self._pooled_error_variance(p_top, p_bottom))  # eq. 3
+        if self.any_dynamic:
+            K = belief.kalman_gain(F, pi)  # eq. 2
+            if not self.dynamic.all():
+                K = np.where(self.dynamic, K, self.k_fixed)
         else:
             K = self.k_fixed
+        post = belief.update(p_top, p_bottom, K)  # eq. 1
         self.free_energy, self.precision, self.k = F, pi, K
-        self.p_top, self.p_bottom = p_top, p_bottom
+        self.p_top, self.p_bottom, self.post = p_top, p_bottom, post
+        self.v_command = self._bin_speeds[post.argmax(axis=1)]  # the MAP movement
 
-        # 4. posterior (eq. 1) and its MAP decision, smoothed by a scalar Kalman filter
-        #    (written into the spare buffer: P_{t-1} may be P+ itself)
-        post = mul(
-            diff, K[:, None] if K is not self.k_fixed else self._k_fixed_col, out=self._post_alt
-        )
-        add(p_top, post, out=post)
-        add(post, self._c_smoothing, out=post)
-        np.divide(self._c_one, add.reduce(post, axis=1), out=self._recip)
-        mul(post, self._recip_col, out=post)
-        self._post_alt = post_prev
-        self.post = post
-        self.map_bin = self.hyp[post.argmax(axis=1)]
-        # (the filter's variance and gain do not depend on the data: one scalar for all)
-        drift_prev = self.drift_bins
-        var = self.drift_var + self.drift_q
-        gain = var / (var + self.drift_r)
-        self.drift_bins = drift_prev + np.array(gain) * (self.map_bin - drift_prev)
-        self.drift_var = (1.0 - gain) * var
+    @property
+    def goal_c(self) -> np.ndarray:
+        """Where the command leads: its equilibrium given the inferred force (logged goal_x)."""
+        return self.x_hat + (self.v_command + self.drift_hat) * self.approach_s
 
-        # 5. LL SoC (eq. 5-6): perceived vs predicted movement (motor + expected drift);
-        #    p = exp(-(d^2) / (2 sigma^2)), written as d^2 / (-2 sigma^2) (the same number)
-        dm = sub(m_perceived, add(m_motor, drift_prev))
-        mul(dm, dm, out=dm)
-        np.divide(dm, self._c_neg_2s2, out=dm)
-        p = np.exp(dm, out=dm)
-        if crashed_any:
-            p = np.where(crashed, 0.0, p)
+    def _pooled_error_variance(self, p_top: np.ndarray, p_bottom: np.ndarray) -> np.ndarray:
+        """σ² of the prediction error P⁻ − P⁺ pooled over the last ``history`` ticks (eq. 3).
+
+        Both distributions sum to 1, so an error vector has mean 0 and the pooled
+        variance is the mean of the squared entries (COMPAS pools the last 30). A
+        running sum over the ring of per-tick sums of squares keeps it O(1) per tick.
+        """
+        d = p_bottom - p_top
+        d *= d
+        sq = d.sum(axis=1)
+        slot = self.t % self.history
+        self._sq_total += sq - self.err_sq[:, slot]
+        self.err_sq[:, slot] = sq
+        if self.n_err < self.history:
+            self.n_err += 1
+        return self._sq_total * (1.0 / (self.n_err * self.n_hyp))
+
+    # 3 --------------------------------------------------- evaluate control
+    def evaluate_control(self, crashed: np.ndarray) -> None:
+        """LL SoC (eq. 5–6): the perceived movement over the window vs the intended one.
+
+        The window holds the movement since the current goal was set (at most W
+        ticks): movement toward an earlier goal is no evidence about reaching this
+        one, so a new goal (a jump of more than one key-tick) restarts the window.
+        """
+        new_goal = np.abs(self.goal - self._eval_goal) > self._key_step
+        if new_goal.any():
+            self._restart_window(self.perceived_x, new_goal, keep_motor=True)
+        self._eval_goal = self.goal
+        slot = self.t % self.W
+        m_perceived = self.perceived_x - self.x_ring[:, slot]
+        sigma = self._kernel_sigma
+        if self._mnoise is not None:
+            # the agent's own motor timing noise: each key change in the window lands a
+            # tick early or late with probability `jitter`, one key-tick of movement
+            sigma = np.sqrt(self._kernel_var + self._jitter_var * self.n_changes)
+        p = ll_soc_likelihood(m_perceived, self.i_sum, sigma)  # eq. 6
+        if crashed.any():
+            p = np.where(crashed, 0.0, p)  # a crash is a movement nobody intended
         self.p_move = p
-        ll = self.ll_soc
-        self.ll_soc = add(ll, mul(K, sub(p, ll)))
+        self.ll_soc = ll_soc_update(self.ll_soc, self.k, p)  # eq. 5
+        self.x_ring[:, slot] = self.perceived_x
 
-        # 6. motor control: damped spring towards the compensated goal -> key
-        goal_c = sub(goal, mul(mul(self.drift_bins, self._c_bin_speed), self._c_goal_shift))
-        self.goal_c = goal_c
-        v = mul(self.v_plan, self._c_v_keep)
-        add(v, mul(sub(goal_c, x), self._c_v_pull), out=v)
-        self.v_plan = v
-        u = (v > self._c_dead).astype(np.int64)
-        u -= v < self._c_ndead
+    # 4 -------------------------------------------------------- plan motor
+    def plan_motor(self) -> np.ndarray:
+        """Immediate keys for the MAP movement; then motor delay and jitter (if on)."""
+        step = self.steer * self.dt  # px per tick of a pressed key
+        acc = self._acc + self.v_command * self.dt
+        u = (acc >= 0.5 * step).astype(np.int64) - (acc <= -0.5 * step)
+        acc -= u * step
+        self._acc = np.minimum(np.maximum(acc, -step), step)
         self.command = u
-
-        # 7. motor execution: the key the engine gets, and the one the SCL expects
+        # the movement this command intends toward the goal, as its keys deliver it: the
+        # goal-directed part beyond the command's compensation, plus the pressed key
+        intended = (self.v_intended - self.v_command) * self.dt + u * step
         if self.delay or self._mnoise is not None:
-            executed, expected = self._execute(u)
+            executed, expected, intended = self._execute(u, intended)
         else:
             executed = expected = u
-
-        # 8. remember this tick for the window (the efference copy is the expected key)
-        self.u_sum += expected - self.u_ring[:, slot]
-        self.u_ring[:, slot] = expected
-        self.x_ring[:, slot] = x
+        slot = self.t % self.W
+        self.i_sum += intended - self.i_ring[:, slot]
+        self.i_ring[:, slot] = intended
+        if self._mnoise is not None:
+            changed = np.abs(expected - self._last_key)
+            self.n_changes += changed - self.c_ring[:, slot]
+            self.c_ring[:, slot] = changed
+        self._last_key = expected
         self.action = executed
-        self.t += 1
         return executed
 
     def impose_executed(self, u: np.ndarray, own: np.ndarray) -> None:
         """Replace this tick's executed key by ``u`` (shadow replay of a participant).
 
-        Call right after :meth:`step`. The imposed key becomes the intended movement
-        m_I from the next tick on. Where it equals the key the model executed itself
-        (``own``), the model's own efference copy stays — under motor jitter that is
-        the nominally delayed command, not the executed key — so a shadow of a model
-        run with its own parameters reproduces that run exactly.
+        Call right after :meth:`step`. The imposed key becomes the key the forward
+        model believes it pressed. Where it equals the key the model executed
+        itself (``own``), the model's own efference copy stays — under motor jitter
+        that is the nominally delayed command, not the executed key — so a shadow of
+        a model run with its own parameters reproduces that run exactly.
         """
-        slot = (self.t - 1) % self.W  # the slot step() just wrote
-        new = np.where(u == own, self.u_ring[:, slot], u)
-        self.u_sum += new - self.u_ring[:, slot]
-        self.u_ring[:, slot] = new
+        self._last_key = np.where(u == own, self._last_key, u)
         self.action = u
 
-    def _execute(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Motor delay and jitter: (key executed this tick, key the SCL expects now).
+    def _execute(
+        self, u: np.ndarray, intended: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Motor delay and jitter: (key executed now, key the SCL expects now, its intention).
 
         A command issued at tick s reaches the key at s + D (D = ``delay``); a key
         *change* lands at s + D - 1 or s + D + 1 instead with probability jitter/2
@@ -455,15 +512,17 @@ class SCL:
         t - D - 1 (which has always landed). A change overtaken by a later one that
         lands first never shows. The SCL's efference copy knows the nominal delay
         (a forward model of its own latency) but not the jitter: it expects the
-        command of t - D.
+        command of t - D, with the intended movement that went with it.
         """
         t, L, D = self.t, self.delay + 2, self.delay
         cmd = self._cmd_ring
         cmd[:, t % L] = u
+        self._int_ring[:, t % L] = intended
         s0 = (t - D) % L
         expected = cmd[:, s0].copy()
+        intended_now = self._int_ring[:, s0].copy()
         if self._mnoise is None:
-            return expected, expected
+            return expected, expected, intended_now
         bank = self._mnoise
         bank.at(t)
         i = t % NOISE_BLOCK
@@ -479,12 +538,15 @@ class SCL:
         early = self._early[:, s1]
         if early.any():
             executed = np.where(early, cmd[:, s1], executed)
-        return executed, expected
+        return executed, expected, intended_now
 
-    def _restart_window(self, x: np.ndarray, crashed: np.ndarray) -> None:
-        """After a crash the ship was put back: restart its window at the new x."""
-        c = crashed[:, None]
+    def _restart_window(self, x: np.ndarray, mask: np.ndarray, keep_motor: bool = False) -> None:
+        """Restart the evaluation window at x (after a crash put the ship back, or a new goal)."""
+        c = mask[:, None]
         self.x_ring = np.where(c, x[:, None], self.x_ring)
-        self.u_ring = np.where(c, 0, self.u_ring)
-        self.u_sum = np.where(crashed, 0, self.u_sum)
-        self.v_plan = np.where(crashed, 0.0, self.v_plan)
+        self.i_ring = np.where(c, 0.0, self.i_ring)
+        self.i_sum = np.where(mask, 0.0, self.i_sum)
+        self.c_ring = np.where(c, 0, self.c_ring)
+        self.n_changes = np.where(mask, 0, self.n_changes)
+        if not keep_motor:
+            self._acc = np.where(mask, 0.0, self._acc)

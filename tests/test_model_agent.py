@@ -36,7 +36,7 @@ def test_parameter_variants() -> None:
     with pytest.raises(BadInput, match="window_ticks"):
         ModelParams.full(window_ticks=0)
     with pytest.raises(BadInput, match="may differ only"):
-        SoCAgent(load_level("a"), [f, f.replace(omega=2.0)], [1, 2])
+        SoCAgent(load_level("a"), [f, f.replace(approach_s=0.5)], [1, 2])
 
 
 def test_agent_stream_is_distinct_from_engine_stream() -> None:

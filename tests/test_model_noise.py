@@ -1,10 +1,7 @@
-"""Sensorimotor noise: validation, noise 0 == the noise-free model, seeds, motor timing,
-and what K and the CCL threshold now change in observable behaviour."""
+"""Model noise: validation, the switch that turns every random element off, seeds, motor
+timing, and what the CCL threshold changes in observable behaviour under noise."""
 
 from __future__ import annotations
-
-import hashlib
-import json
 
 import numpy as np
 import pytest
@@ -14,40 +11,6 @@ from soclab.levels.engine import DT
 from soclab.levels.registry import load_level, paper_levels
 from soclab.model.agent import simulate
 from soclab.model.params import NOISE_OFF, ModelParams
-
-#: sha256 (16 hex) of the int8 input trace + the (tick, strategy) selections of seed 7 on
-#: each paper level, recorded with the noise-free model before noise existed (commit 58b31e4).
-NOISE_FREE_REFERENCE = {
-    ("a_cone_marked_light", "full_k50_t50"): "6766eae2330bb471",
-    ("a_cone_marked_light", "full_k30_t70"): "055d517c0a97b32f",
-    ("a_cone_marked_light", "baseline"): "aefe54876309fd47",
-    ("b_obstacles_left_center", "full_k50_t50"): "b6dcbd9c3fe0aac4",
-    ("b_obstacles_left_center", "full_k30_t70"): "b6dcbd9c3fe0aac4",
-    ("b_obstacles_left_center", "baseline"): "163c6b3658012038",
-    ("c_cone_stochastic", "full_k50_t50"): "a13162ff345d9d8e",
-    ("c_cone_stochastic", "full_k30_t70"): "573219c9b686cd9f",
-    ("c_cone_stochastic", "baseline"): "490ffc4ef1554407",
-    ("d_unmarked_medium_long", "full_k50_t50"): "0a912d6b893beb5f",
-    ("d_unmarked_medium_long", "full_k30_t70"): "1526e677a36ece66",
-    ("d_unmarked_medium_long", "baseline"): "ac38ae4708b8b4aa",
-    ("e_unmarked_medium_short", "full_k50_t50"): "b7a065742f16a2e8",
-    ("e_unmarked_medium_short", "full_k30_t70"): "ed78fb7cd57dd9dc",
-    ("e_unmarked_medium_short", "baseline"): "66e12a95ce8c6447",
-    ("f_unmarked_light_long", "full_k50_t50"): "9a86efde84dbebee",
-    ("f_unmarked_light_long", "full_k30_t70"): "b5d2954dd7944446",
-    ("f_unmarked_light_long", "baseline"): "caa223b499126d72",
-}
-PARAMS = {
-    "full_k50_t50": ModelParams.full(k=0.5, threshold=0.5),
-    "full_k30_t70": ModelParams.full(k=0.3, threshold=0.7),
-    "baseline": ModelParams.baseline(),
-}
-
-
-def run_hash(result, i: int = 0) -> str:
-    u = result.frames["action"][:, i].astype(np.int8)
-    sel = [(e["tick"], e["strategy"]) for e in result.selections[i]]
-    return hashlib.sha256(u.tobytes() + json.dumps(sel).encode()).hexdigest()[:16]
 
 
 @pytest.mark.parametrize(
@@ -75,12 +38,34 @@ def test_noise_parameters_are_shared_by_a_batch() -> None:
         simulate(load_level("a"), [p, p.without_noise()], [1, 2], max_ticks=5)
 
 
-def test_noise_off_reproduces_the_noise_free_model() -> None:
-    """All noise 0 gives the runs of the model before noise existed, on every paper level."""
+def test_without_noise_switches_every_random_element_off() -> None:
+    """Noise off = a deterministic model: perception, motor delay and jitter and the CCL's
+    retrieval noise are 0, and two seeds give the same run on every paper level whose
+    disturbance is not drawn from the seed (all but c)."""
+    p = ModelParams.full(k=0.5, threshold=0.5).without_noise()
+    assert p.retrieval_noise == 0.0 and not p.noisy
+    assert ModelParams.full().replace(retrieval_noise=0.0).noisy  # the others are noise too
+    assert not ModelParams.full().replace(**NOISE_OFF).noisy
     for lv in paper_levels():
-        for name, p in PARAMS.items():
-            r = simulate(lv, p.without_noise(), [7], record_frames=True)
-            assert run_hash(r) == NOISE_FREE_REFERENCE[(lv.id, name)], (lv.id, name)
+        if lv.id == "c_cone_stochastic":
+            continue
+        for params in (p, ModelParams.baseline().without_noise()):
+            r = simulate(lv, params, [3, 4, 5], record_frames=True)
+            for i in (1, 2):
+                np.testing.assert_array_equal(r.frames["x"][:, 0], r.frames["x"][:, i], lv.id)
+                assert [(e["tick"], e["strategy"]) for e in r.selections[0]] == [
+                    (e["tick"], e["strategy"]) for e in r.selections[i]
+                ]
+
+
+def test_retrieval_noise_alone_makes_runs_differ() -> None:
+    """The CCL's retrieval noise is a random element of its own: with only it on, the
+    order of near-equal strategies (Oa 0.9 / aO 0.85 in level d) varies with the seed."""
+    lv = load_level("d")
+    p = ModelParams.full(k=0.7).without_noise().replace(retrieval_noise=0.05)
+    r = simulate(lv, p, list(range(12)))
+    first = {tuple(s["strategy"] for s in sel[:3]) for sel in r.selections}
+    assert len(first) > 1
 
 
 def test_noise_makes_seeds_differ_on_a_deterministic_level() -> None:
@@ -125,24 +110,33 @@ def test_motor_delay_and_jitter_shift_key_changes() -> None:
     cmd, key = fixed.traces["motor_command"], fixed.traces["input"]
     np.testing.assert_array_equal(key[3:], cmd[:-3])  # 50 ms later, exactly
     assert not key[:3].any()
-    r = simulate(lv, ModelParams.full(), seeds, record_internals=True)
-    cmd, key = r.traces["motor_command"], r.traces["input"]
+    # jitter, on isolated key changes: drive the motor stage with a command that changes
+    # every 10 ticks (the model's own commands change too often to isolate them)
+    from soclab.model.agent import agent_seed
+    from soclab.model.scl import SCL
+
+    n, T = 8, 3000
+    scl = SCL([ModelParams.full()] * n, DT, lv.steer_speed, [agent_seed(s) for s in range(n)])
+    scl.reset(np.full(n, 400.0))
+    pattern = np.array([1, 0, -1, 0])
+    cmd = np.stack([np.full(n, pattern[(t // 10) % 4]) for t in range(T)])
+    key = np.empty_like(cmd)
+    for t in range(T):
+        key[t] = scl._execute(cmd[t], np.zeros(n))[0]
+        scl.t += 1
     shifts = {-1: 0, 0: 0, 1: 0}
-    for i in seeds:
+    for i in range(n):
         c, k = cmd[:, i], key[:, i]
-        changes = np.flatnonzero(np.diff(c) != 0) + 1  # ticks where the command changed
-        # a change with no other change within 3 ticks lands once, 2-4 ticks later
-        for t in changes:
-            near = changes[(np.abs(changes - t) <= 3) & (changes != t)]
-            if near.size or t + 5 >= k.size:
+        for t in np.flatnonzero(np.diff(c) != 0) + 1:  # ticks where the command changed
+            if t + 5 >= T:
                 continue
             lands = [d for d in (2, 3, 4) if k[t + d] == c[t] and k[t + d - 1] != c[t]]
             assert len(lands) == 1, "an isolated key change lands 2, 3 or 4 ticks later"
             shifts[lands[0] - 3] += 1
-    n = sum(shifts.values())
-    assert n > 100
+    total = sum(shifts.values())
+    assert total > 1000
     # ACT-R's :randomize-time 3 on 50 ms: a quarter early, a quarter late
-    assert abs(shifts[-1] / n - 0.25) < 0.07 and abs(shifts[1] / n - 0.25) < 0.07
+    assert abs(shifts[-1] / total - 0.25) < 0.05 and abs(shifts[1] / total - 0.25) < 0.05
 
 
 def _paper_grid(params: list[ModelParams], n_seeds: int = 20) -> dict[str, np.ndarray]:
