@@ -71,6 +71,11 @@ class ModelParams:
     motor_delay_ticks: int = 3  # key commands reach the key 3 ticks = 50 ms later (ACT-R)
     motor_jitter: float = 0.5  # P(a key change lands 1 tick early or late), half each (ACT-R)
 
+    def __post_init__(self) -> None:
+        # a JSON round trip (the session's parameter record) turns the tuple into a list
+        if isinstance(self.colour_speeds, list):
+            object.__setattr__(self, "colour_speeds", tuple(self.colour_speeds))
+
     # ------------------------------------------------------------------ build
     @classmethod
     def full(cls, k: float = 0.5, threshold: float = 0.5, **kw: Any) -> ModelParams:

@@ -300,7 +300,8 @@ class SCL:
         self._acc = np.zeros(n)  # commanded minus pressed movement (px), the PDM residual
         self.action = np.zeros(n, dtype=np.int64)
         self.command = self.action
-        self._last_key = np.zeros(n, dtype=np.int64)  # the key the SCL believes ran last tick
+        #: the key the SCL believes ran last tick (its efference copy; the forward model's input)
+        self.efference_key = np.zeros(n, dtype=np.int64)
         # noise streams restart with every run, so a run is a function of its seed
         self._pnoise = (
             NoiseBank(self.seeds, PERCEPTION_STREAM, "normal", self.perception_sigma)
@@ -355,7 +356,7 @@ class SCL:
             x = x + self._pnoise.at(self.t)  # (the bank holds sigma * N(0, 1))
         self.perceived_x = x
         # the forward model: where the key the SCL believes it pressed put the ship
-        x_pred = self.x_hat + self._last_key * self._key_step + self.drift_hat * self.dt
+        x_pred = self.x_hat + self.efference_key * self._key_step + self.drift_hat * self.dt
         err = x - x_pred
         if crashed.any():  # the ship was put back: the jump is not evidence of a force
             err = np.where(crashed, 0.0, err)
@@ -481,10 +482,10 @@ class SCL:
         self.i_sum += intended - self.i_ring[:, slot]
         self.i_ring[:, slot] = intended
         if self._mnoise is not None:
-            changed = np.abs(expected - self._last_key)
+            changed = np.abs(expected - self.efference_key)
             self.n_changes += changed - self.c_ring[:, slot]
             self.c_ring[:, slot] = changed
-        self._last_key = expected
+        self.efference_key = expected
         self.action = executed
         return executed
 
@@ -497,7 +498,7 @@ class SCL:
         that is the nominally delayed command, not the executed key — so a shadow of
         a model run with its own parameters reproduces that run exactly.
         """
-        self._last_key = np.where(u == own, self._last_key, u)
+        self.efference_key = np.where(u == own, self.efference_key, u)
         self.action = u
 
     def _execute(

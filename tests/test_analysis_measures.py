@@ -279,7 +279,7 @@ def test_same_function_on_a_recorded_model_run(tmp_path):
     frames, mframes = read.frames(rid, db=db), read.model_frames(rid, db=db)
     m = run_measures(frames, mframes)
     times = strategy_changes(u, t0=DT)
-    assert m["strategy_changes"] == times.size >= 2  # two obstacle formations to pass
+    assert m["strategy_changes"] == times.size >= 1  # one obstacle formation to pass
     assert m["crashes"] == int(res.crashes[0])
     before, after = mean_soc_around_changes(t, ll, times)
     assert m["ll_soc_before"] == pytest.approx(before)

@@ -159,8 +159,10 @@ def test_shadow_intention_is_the_imposed_input():
         agent.act(obs, imposed=np.array([u]))
         eng.step([int(u)])
         obs = eng.observe()
-    # ...but the SCL's intended movement is the sum of the imposed keys in its window
-    assert agent.scl.u_sum[0] == inputs[130 - agent.scl.W : 130].sum()
+    # ...but the SCL's forward model predicts with the imposed key (its efference copy),
+    # so 30 ticks of imposed steering are not mistaken for a 120 px/s drift
+    assert agent.scl.efference_key[0] == inputs[129]
+    assert abs(agent.scl.drift_estimate[0]) < 30
 
 
 def test_model_on_run_and_render(bot_run, tmp_path, capsys):
