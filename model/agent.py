@@ -144,7 +144,7 @@ class SoCAgent:
 
     # -------------------------------------------------------------- internals
     def internals(self) -> dict[str, np.ndarray]:
-        """This tick's model state per agent (SPEC §4.5); arrays of shape (N,)."""
+        """This tick's model state per agent (design §4.5); arrays of shape (N,)."""
         s = self.scl
         out = {
             "input": s.action,
@@ -187,7 +187,7 @@ class SoCAgent:
 
     # ------------------------------------------------------------------ probes
     def answer_probe(self, scale: str = "1-7") -> dict[str, np.ndarray]:
-        """The model's probe answer (SPEC §4.6) with its raw LL and HL SoC.
+        """The model's probe answer (design §4.6) with its raw LL and HL SoC.
 
         On the 1–7 scale the rating is round(1 + 6·HL); on 0–100 it is 100·HL. The
         baseline has no HL SoC; it answers from its LL SoC.
@@ -288,7 +288,7 @@ def simulate(
     The engine gets each run seed as given (so the model meets the disturbance a
     participant with that seed met); the agent spawns its own stream from it.
     With ``record_internals`` the result holds (T, N) traces of the model state
-    (SPEC §4.5); with ``record_frames`` the engine frames (x, y, input, drift,
+    (design §4.5); with ``record_frames`` the engine frames (x, y, input, drift,
     crash, suspended) for the recorder.
     """
     if isinstance(seeds, int | np.integer | np.random.SeedSequence):

@@ -9,7 +9,7 @@ Every function accepts batches: the **last axis holds the hypotheses**, any lead
 axes are independent layers (e.g. one per agent). Reductions run only along the last
 axis, so one agent's numbers never depend on the other rows of a batch.
 
-Numerical guards (SPEC §4.1): the prediction-error variance is floored at
+Numerical guards (design §4.1): the prediction-error variance is floored at
 ``VAR_FLOOR``, K is clipped to [0, 1], and a posterior gets ``SMOOTHING`` added to
 every entry and is renormalised, so that no hypothesis ever reaches probability 0
 (which would make the next KL divergence infinite and freeze the belief).
@@ -30,28 +30,6 @@ _TINY = 1e-300
 
 def _as_float(a: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(a, dtype=np.float64)
-
-
-def normalise(p: ArrayLike, smoothing: float = 0.0) -> NDArray[np.float64]:
-    """Add ``smoothing`` to every entry and rescale each distribution to sum to 1."""
-    p = _as_float(p)
-    if smoothing:
-        p = p + smoothing
-    return p / p.sum(axis=-1, keepdims=True)
-
-
-def entropy(p: ArrayLike) -> NDArray[np.float64] | float:
-    """Shannon entropy H(P) = −Σ P ln P in nats, per distribution (last axis)."""
-    p = _as_float(p)
-    return -(p * np.log(np.maximum(p, _TINY))).sum(axis=-1)
-
-
-def kl_divergence(p: ArrayLike, q: ArrayLike) -> NDArray[np.float64] | float:
-    """D_KL(P‖Q) = Σ P ln(P/Q) in nats, per distribution; terms with P = 0 count 0."""
-    p, q = _as_float(p), _as_float(q)
-    logp = np.log(np.maximum(p, _TINY))
-    logq = np.log(np.maximum(q, _TINY))
-    return (p * (logp - logq)).sum(axis=-1)
 
 
 def free_energy(
@@ -82,23 +60,12 @@ def precision(p_top: ArrayLike, p_bottom: ArrayLike) -> NDArray[np.float64] | fl
     """Precision of a layer, eq. 3: π = ln(1 / σ²(P⁻ − P⁺)).
 
     The variance is taken across the hypotheses (last axis) of the prediction-error
-    vector P⁻ − P⁺ and floored at ``VAR_FLOOR``. Pass a stack of error vectors
-    (history on the second-to-last axis) to :func:`pooled_precision` to pool a short
-    history as the COMPAS code does.
+    vector P⁻ − P⁺ and floored at ``VAR_FLOOR``. A layer that pools the variance over
+    a short history of error vectors (as the SCL and COMPAS do) passes that variance
+    to :func:`precision_from_variance`.
     """
     d = _as_float(p_bottom) - _as_float(p_top)
     return precision_from_variance(d.var(axis=-1))
-
-
-def pooled_precision(errors: ArrayLike) -> NDArray[np.float64] | float:
-    """Eq. 3 with the variance pooled over a history of prediction-error vectors.
-
-    ``errors`` has shape (..., history, hypotheses); the variance is taken over the
-    last two axes together (COMPAS pools the last 30 error vectors this way).
-    """
-    e = _as_float(errors)
-    flat = e.reshape(*e.shape[:-2], -1)
-    return precision_from_variance(flat.var(axis=-1))
 
 
 def kalman_gain(F: ArrayLike, pi: ArrayLike) -> NDArray[np.float64] | float:
@@ -133,9 +100,3 @@ def update(p_top: ArrayLike, p_bottom: ArrayLike, K: ArrayLike) -> NDArray[np.fl
     post += SMOOTHING
     post /= post.sum(axis=-1, keepdims=True)
     return post
-
-
-def map_index(p: ArrayLike) -> NDArray[np.int64] | int:
-    """The decision: index of the maximum a posteriori hypothesis (first on ties)."""
-    i = np.argmax(_as_float(p), axis=-1)
-    return int(i) if np.ndim(i) == 0 else i

@@ -1,4 +1,4 @@
-"""Model speed (SPEC §9): one agent vs real time, and 1000 agents in level-runs/s.
+"""Model speed (design §9): one agent vs real time, and 1000 agents in level-runs/s.
 
 Both figures run the engine and the full model together through
 :func:`model.agent.simulate` on a paper level of about 25 s, exactly as a study

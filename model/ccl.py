@@ -1,4 +1,4 @@
-"""Cognitive control layer (CCL), ACT-R style and batched (paper §3.1, §3.4; SPEC §4.3).
+"""Cognitive control layer (CCL), ACT-R style and batched (paper §3.1, §3.4; design §4.3).
 
 A serial production system with a 50 ms cycle (every ``cycle_ticks`` ticks): in each
 cycle exactly one production fires per agent, chosen by the agent's decision state
@@ -77,7 +77,7 @@ def strategy_goal(
     ship_x: np.ndarray,
     offset: float,
 ) -> np.ndarray:
-    """Lateral goal (absolute x) of a strategy (SPEC §4.3 table).
+    """Lateral goal (absolute x) of a strategy (design §4.3 table).
 
     aO / aOO: left of the (leftmost) obstacle; Oa / OOa: right of the (rightmost);
     OaO: between the two; a: the free lane (the cone's gap in a cone); stay: here.

@@ -1,4 +1,4 @@
-"""``soclab simulate``: run the model on a level and report per-run outcomes (SPEC §8).
+"""``soclab simulate``: run the model on a level and report per-run outcomes (design §8).
 
     soclab simulate --level ID [--baseline | --k K --threshold T] [--seeds N] [--json] [--db URL]
 

@@ -55,7 +55,7 @@ class ModelParams:
     approach_s: float = 0.25  # intended velocity toward the goal = distance / approach_s, saturated
     drift_q: float = 50.0  # process variance of the drift state ((px/s)^2 per tick), Kalman filter
     goal_margin: float = 12.0  # keep the goal this far (px) from walls, beyond the half hull
-    # --- CCL: what the marker colours announce (px/s; SPEC section 1 defaults)
+    # --- CCL: what the marker colours announce (px/s; design §1 defaults)
     colour_speeds: tuple[float, float, float] = (30.0, 60.0, 120.0)  # weak, medium, strong
     # --- baseline goal
     lookahead_s: float = 0.5  # the baseline aims at the centre of the free gap this far ahead

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from soclab.levels.engine import Observation
 
-#: Lanes of the situated state (SPEC §4.3): left / centre / right thirds of the corridor.
+#: Lanes of the situated state (design §4.3): left / centre / right thirds of the corridor.
 LANE_LEFT, LANE_CENTRE, LANE_RIGHT = 0, 1, 2
 #: Formation codes: bit 4 = left lane blocked, 2 = centre, 1 = right; CONE = funnel ahead.
 FORMATION_CONE = 8
@@ -85,7 +85,7 @@ class Vision:
         block [dx − r − half_w − margin, dx + r + half_w + margin]; the walls bound
         the corridor (its narrowest part up to the look-ahead). Of the gaps left,
         the one nearest to the ship that the hull fits through is chosen (the widest
-        if none fits). This is the baseline's goal (SPEC §4.2).
+        if none fits). This is the baseline's goal (design §4.2).
         """
         lo_wall, hi_wall = self.corridor_near(obs)
         pad0 = self.half_w + self.margin

@@ -35,6 +35,22 @@ def test_hl_soc_update_steps_by_tenths() -> None:
     np.testing.assert_array_equal(hl_soc_update(hl, ll), [6, 5, 4, 0, 10])
 
 
+def test_eq7_against_the_paper() -> None:
+    """HL_t = HL_{t-1} + 1/10 if LL_t > HL_{t-1}; - 1/10 if LL_t < HL_{t-1} - 1/10; else
+    unchanged, step by step for a long random LL sequence (clipped to [0, 1])."""
+    rng = np.random.default_rng(7)
+    ll = np.clip(np.cumsum(rng.normal(0, 0.15, 400)) * 0.2 + 0.5, 0, 1)
+    hl_ref, tenths = 0.5, np.array([5])
+    for v in ll:
+        if v > hl_ref:
+            hl_ref = min(hl_ref + 0.1, 1.0)
+        elif v < hl_ref - 0.1:
+            hl_ref = max(hl_ref - 0.1, 0.0)
+        hl_ref = round(hl_ref, 12)  # HL SoC takes the values k/10 exactly
+        tenths = hl_soc_update(tenths, np.array([v]))
+        assert tenths[0] / 10 == pytest.approx(hl_ref, abs=1e-9)
+
+
 def test_monitoring_needs_low_soc_and_the_300ms_window() -> None:
     fire = monitor_triggers(
         np.array([0.2, 0.2, 0.6]), np.array([0.5, 0.5, 0.5]), np.array([0.25, 0.3, 1.0]), 0.3

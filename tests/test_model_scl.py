@@ -80,8 +80,13 @@ def test_the_hot_path_is_eq1_to_eq4_of_model_belief() -> None:
             agent.act(obs)
             s = agent.scl
             if t in (60, 400, 480, 699):
-                F = belief.entropy(s.p_top) + belief.kl_divergence(s.p_top, s.p_bottom)
+                pt, pb = s.p_top, s.p_bottom
+                H = -(pt * np.log(pt)).sum(1)
+                F = H + (pt * np.log(pt / pb)).sum(1)  # eq. 4 written out
                 np.testing.assert_allclose(s.free_energy, F, rtol=1e-9)
+                np.testing.assert_allclose(
+                    s.precision, np.log(1 / s._sq_total * s.n_err * s.n_hyp), rtol=1e-12
+                )
                 if params.dynamic_k:
                     np.testing.assert_allclose(
                         s.k, belief.kalman_gain(s.free_energy, s.precision), rtol=1e-12
