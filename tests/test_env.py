@@ -45,4 +45,4 @@ def test_episode_ends_with_terminated_and_crash_reward():
         _, reward, term, trunc, _ = env.step(0)
         total += reward
         done = term or trunc
-    assert term and total == -2.0  # the passive ship hits both formations
+    assert term and total == -1.0  # the passive ship hits the one formation (centre obstacle)
