@@ -100,6 +100,9 @@ class MovementTable:
         mus = self.lo + np.arange(n) / self.STEPS
         self.p = movement_distribution(mus, sigma, hyp)
         self.logp = np.log(np.maximum(self.p, 1e-300))
+        #: -TIE_EPS * |h - mu|: added to a posterior before its argmax, it decides exact
+        #: ties (and only those) for the hypothesis nearest this mean
+        self.tie = -TIE_EPS * np.abs(hyp[None, :] - mus[:, None])
         self.last = n - 1
 
     def index(self, mu_bins: np.ndarray) -> np.ndarray:
@@ -127,6 +130,9 @@ def compensation_bias(
 PERCEPTION_STREAM, MOTOR_STREAM = 1, 2
 #: Ticks of noise drawn per agent at a time (one call per agent and block, not per tick).
 NOISE_BLOCK = 256
+#: Far below any real difference between posterior entries (~1e-4 and up), far above
+#: rounding error (~1e-17): decides only exact ties of the MAP (see SCL.infer).
+TIE_EPS = 1e-12
 #: Measurement variance floor of the drift filter (px²): perception without noise is exact.
 R_FLOOR = 1e-4
 
@@ -385,6 +391,7 @@ class SCL:
                 v_strat = v_strat + compensation_bias(bias, self.drift_hat, self.colour_speeds)
             idx = tab.index(np.concatenate((v_react, v_strat)) * self._inv_bin_speed)
             i_react, i_strat = idx[:n], idx[n:]
+            i_top = i_strat if self.all_strategy else np.where(self.has_strategy, i_strat, i_react)
             p_strategy = tab.p[i_strat]
             if marked:
                 wide = bias == BIAS_STOCHASTIC
@@ -398,6 +405,7 @@ class SCL:
                 self.v_strategy = np.where(self.has_strategy, v_strat, np.nan)
         else:
             i_react = tab.index(v_react * self._inv_bin_speed)
+            i_top = i_react  # (no top-down movement: ties go to the reaction's)
             p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
         p_bottom = tab.p[i_react]
 
@@ -412,7 +420,9 @@ class SCL:
         post = belief.update(p_top, p_bottom, K)  # eq. 1
         self.free_energy, self.precision, self.k = F, pi, K
         self.p_top, self.p_bottom, self.post = p_top, p_bottom, post
-        self.v_command = self._bin_speeds[post.argmax(axis=1)]  # the MAP movement
+        # the MAP movement; an exact tie (K = 0.5 with two equal peaks, noise-free) goes to
+        # the hypothesis nearest the top-down movement, whatever the direction (NOTES 9)
+        self.v_command = self._bin_speeds[(post + tab.tie[i_top]).argmax(axis=1)]
 
     @property
     def goal_c(self) -> np.ndarray:

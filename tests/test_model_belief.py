@@ -24,7 +24,8 @@ def test_eq4_free_energy_is_entropy_plus_kl() -> None:
         KL = sum(p * math.log(p / q) for p, q in zip(top[i], bottom[i], strict=True))
         assert belief.free_energy(top[i], bottom[i]) == pytest.approx(H + KL, rel=1e-12)
     np.testing.assert_allclose(
-        belief.free_energy(top, bottom), [belief.free_energy(t, b) for t, b in zip(top, bottom)]
+        belief.free_energy(top, bottom),
+        [belief.free_energy(t, b) for t, b in zip(top, bottom, strict=True)],
     )
 
 
