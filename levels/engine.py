@@ -8,8 +8,13 @@ whether it runs alone or among 999 others (SPEC §3).
 
 Units are pixels and seconds, with a fixed tick of 1/60 s (SPEC §1). Per tick::
 
-    dx = (u * steer_speed * input_noise(y) + drift(y)) * dt
+    dx = (u * steer_speed * input_noise(y) * m(t) + drift(y)) * dt
     dy = descent_speed * dt
+
+where ``input_noise(y)`` is the level's deterministic modifier segments and ``m(t)``
+its stochastic modifier (:func:`noise_modifiers`), both only while input noise is
+enabled. ``m`` is drawn per ship at ``reset`` from the ship's own seed, so a replay
+from level + seed + inputs meets the same noise.
 
 then the hull is tested against walls and obstacles. A crash is counted, the ship
 is put back to the corridor middle at its current y, and collisions are suspended
@@ -26,6 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 from soclab.levels.format import MARKER_CODES, Level
 from soclab.levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
 
@@ -36,6 +42,46 @@ OBS_ROW_STEP = 20.0
 
 #: Integer codes of the steering input.
 LEFT, NONE, RIGHT = -1, 0, 1
+
+#: Spawn-key suffixes of a run seed's engine streams: drift segments (the first
+#: spawned child, as before) and stochastic input noise. The agent uses 0x50C.
+DRIFT_STREAM = 0
+NOISE_STREAM = 0x1A0
+
+
+def stream_seed(seed: np.random.SeedSequence, stream: int) -> np.random.SeedSequence:
+    """A fixed child of ``seed`` for one engine stream.
+
+    Built from entropy and spawn key rather than ``seed.spawn()``, whose result
+    depends on how often the sequence was spawned before: resetting twice with the
+    same SeedSequence object must meet the same disturbance.
+    """
+    return np.random.SeedSequence(
+        seed.entropy, spawn_key=(*seed.spawn_key, stream), pool_size=seed.pool_size
+    )
+
+
+def noise_modifiers(
+    rng: np.random.Generator, n_ticks: int, sd: float, tau: float, dt: float = DT
+) -> np.ndarray:
+    """One ship's stochastic steering modifiers m(t) = max(0, 1 + e(t)) for n_ticks.
+
+    e is a stationary AR(1) (a sampled Ornstein-Uhlenbeck process) with SD ``sd``
+    and correlation time ``tau`` s: e(0) ~ N(0, sd²) and
+    e(t) = a·e(t-1) + sqrt(1 - a²)·sd·z(t), a = exp(-dt/tau) (a = 0 for tau = 0,
+    independent noise every tick). Correlated noise is what a player can feel: at
+    60 Hz independent draws average out within a few ticks. All draws come from
+    ``rng`` in one call, so a ship's modifiers do not depend on its batch.
+    """
+    z = rng.standard_normal(n_ticks)
+    a = float(np.exp(-dt / tau)) if tau > 0 else 0.0
+    b = float(np.sqrt(1.0 - a * a))
+    e = np.empty(n_ticks)
+    e[0] = sd * z[0]
+    if n_ticks > 1:
+        # the recursion as a first-order IIR filter, started from e(0)
+        e[1:], _ = lfilter([b * sd], [1.0, -a], z[1:], zi=[a * e[0]])
+    return np.maximum(0.0, 1.0 + e)
 
 
 @dataclass
@@ -131,6 +177,10 @@ class Engine:
         self._noise_m = (
             np.ascontiguousarray(level.input_noise[:, 1]) if level.input_noise.size else np.zeros(0)
         )
+        self.noise_sd = level.input_noise_sd if self.use_input_noise else 0.0
+        # Ticks a ship can play (the time limit ends every run before this).
+        self._noise_ticks = int(np.ceil(level.time_limit / DT)) + 2
+        self._noise_tn = np.ones((0, n_ships))
         # Marker of each zone, for observations: zone boundaries are shared by all ships.
         zones = level.drift
         self._zone_y0 = np.array([z.y0 for z in zones], dtype=float)
@@ -168,6 +218,18 @@ class Engine:
         self.suspended_until = np.full(self.n, -np.inf)
         self.done = np.zeros(self.n, dtype=bool)
         self._build_drift_tables()
+        if self.noise_sd > 0:
+            # (ticks, ships): one row per tick, contiguous for the step's lookup.
+            cols = [
+                noise_modifiers(
+                    np.random.Generator(np.random.PCG64(stream_seed(seed, NOISE_STREAM))),
+                    self._noise_ticks,
+                    self.noise_sd,
+                    lv.input_noise_tau,
+                )
+                for seed in self.seeds
+            ]
+            self._noise_tn = np.ascontiguousarray(np.stack(cols, axis=1))
         self._piece = np.zeros(self.n, dtype=np.int64)
         self._advance_pieces()
         self._next_probe = np.searchsorted(self._probe_y, lv.start_y, side="left")
@@ -192,7 +254,7 @@ class Engine:
         lv = self.level
         per_ship: list[tuple[list[float], list[float], list[int]]] = []
         for seed in self.seeds:
-            rng = np.random.Generator(np.random.PCG64(seed.spawn(1)[0]))
+            rng = np.random.Generator(np.random.PCG64(stream_seed(seed, DRIFT_STREAM)))
             bounds, values, zone_ids = [-np.inf], [0.0], [-1]
             for zi, z in enumerate(lv.drift):
                 if z.kind == "uniform":
@@ -264,6 +326,8 @@ class Engine:
         if self.use_input_noise and self._noise_y.size:
             k = np.searchsorted(self._noise_y, self.y, side="right") - 1
             steer = steer * np.where(k >= 0, self._noise_m[np.maximum(k, 0)], 1.0)
+        if self.noise_sd > 0:
+            steer = steer * self._noise_tn[min(self.tick, self._noise_ticks - 1)]
         self.x = self.x + (steer + drift) * self.dt
         if all_active:
             self.y = self.y + lv.descent_speed * self.dt

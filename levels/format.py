@@ -50,6 +50,23 @@ DEFAULTS: dict[str, float] = {
     "suspend_after_crash": 100.0,
 }
 
+#: Stochastic input-noise presets: the SD of the multiplicative steering modifier
+#: (docs/design.md §1, input noise). "weak" matches the spread of the COMPAS levels'
+#: modifiers (uniform 0.85..1.15, SD 0.087); "strong" is three times that.
+NOISE_PRESETS: dict[str, float] = {"none": 0.0, "weak": 0.1, "strong": 0.3}
+#: Default correlation time (s) of the stochastic modifier; about one COMPAS segment
+#: (10..100 px, ~55 px at 180 px/s).
+NOISE_TAU_DEFAULT = 0.25
+
+
+def noise_label(sd: float) -> str:
+    """The preset name of a noise SD ("none", "weak", "strong") or "SD <sd>"."""
+    for name, value in NOISE_PRESETS.items():
+        if sd == value:
+            return name
+    return f"SD {sd:g}"
+
+
 _ID_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]{0,63}$")
 
 
@@ -115,6 +132,10 @@ class Level:
     probes: tuple[Probe, ...]
     aliases: tuple[str, ...] = ()
     source: str = ""
+    #: Stochastic input noise: SD and correlation time (s) of a per-tick AR(1)
+    #: modifier drawn from the run seed (0 = none); applies when input noise is enabled.
+    input_noise_sd: float = 0.0
+    input_noise_tau: float = NOISE_TAU_DEFAULT
     _hash: str = field(default="", compare=False, repr=False)
 
     @property
@@ -124,6 +145,15 @@ class Level:
 
     def canonical(self) -> dict[str, Any]:
         """The level as plain data, in a fixed order; the hash is taken over this."""
+        noise: dict[str, Any] = {
+            "enabled": self.input_noise_enabled,
+            "segments": self.input_noise.tolist(),
+        }
+        if self.input_noise_sd > 0:
+            # Only levels with stochastic noise carry these keys, so the hash of every
+            # level without it is what it was before stochastic noise existed.
+            noise["sd"] = self.input_noise_sd
+            noise["tau"] = self.input_noise_tau
         return {
             "id": self.id,
             "version": self.version,
@@ -155,10 +185,7 @@ class Level:
                 ]
                 for z in self.drift
             ],
-            "input_noise": {
-                "enabled": self.input_noise_enabled,
-                "segments": self.input_noise.tolist(),
-            },
+            "input_noise": noise,
             "probes": [[p.y, p.name] for p in self.probes],
         }
 
@@ -326,7 +353,7 @@ def parse_level(data: Mapping[str, Any], source: str = "<level>") -> Level:
                 f"{source}: field 'drift[{i}].y0': zone starting at {b.y0:g} overlaps "
                 f"the zone [{a.y0:g}, {a.y1:g})"
             )
-    noise_enabled, noise = _input_noise(source, data.get("input_noise", {}))
+    noise_enabled, noise, noise_sd, noise_tau = _input_noise(source, data.get("input_noise", {}))
     probes = tuple(_probe(source, i, t, length) for i, t in enumerate(top.table_list("probes")))
 
     level = Level(
@@ -337,6 +364,8 @@ def parse_level(data: Mapping[str, Any], source: str = "<level>") -> Level:
         drift=tuple(zones),
         input_noise_enabled=noise_enabled,
         input_noise=noise,
+        input_noise_sd=noise_sd,
+        input_noise_tau=noise_tau,
         probes=tuple(sorted(probes, key=lambda p: p.y)),
         aliases=tuple(aliases),
         source=source,
@@ -468,11 +497,31 @@ def _drift_zone(source: str, i: int, table: Mapping[str, Any], length: float) ->
     return DriftZone(y0, y1, kind, 0, lo, hi, marker, seg_min, seg_max)
 
 
-def _input_noise(source: str, table: Any) -> tuple[bool, np.ndarray]:
+def _input_noise(source: str, table: Any) -> tuple[bool, np.ndarray, float, float]:
+    """Deterministic segments and/or stochastic noise; see example_annotated.toml.
+
+    ``level`` ("none"|"weak"|"strong") or ``sd`` (not both) gives the SD of a
+    per-tick multiplicative modifier with correlation time ``tau`` seconds;
+    ``enabled`` defaults to true when that SD is > 0 and switches all input noise.
+    """
     if not isinstance(table, dict):
         raise BadInput(f"{source}: field 'input_noise': expected a table")
     f = _Fields(source, table, "input_noise.")
-    enabled = f.boolean("enabled", False)
+    known = {"enabled", "segments", "level", "sd", "tau"}
+    for key in table:
+        if key not in known:
+            raise f.fail(key, f"unknown key; known keys are {', '.join(sorted(known))}")
+    if "level" in table and "sd" in table:
+        raise f.fail("sd", "give either level (a preset) or sd, not both")
+    if "level" in table:
+        preset = table["level"]
+        if not isinstance(preset, str) or preset not in NOISE_PRESETS:
+            raise f.fail("level", f"must be one of {', '.join(NOISE_PRESETS)}, got {preset!r}")
+        sd = NOISE_PRESETS[preset]
+    else:
+        sd = f.number("sd", 0.0, minimum=0)
+    tau = f.number("tau", NOISE_TAU_DEFAULT, minimum=0)
+    enabled = f.boolean("enabled", sd > 0)
     segs = table.get("segments", [])
     ok = isinstance(segs, list) and all(
         isinstance(s, list)
@@ -488,10 +537,10 @@ def _input_noise(source: str, table: Any) -> tuple[bool, np.ndarray]:
     if arr.size and np.any(arr[:, 1] < 0):
         i = int(np.argmax(arr[:, 1] < 0))
         raise f.fail(f"segments[{i}]", f"modifier must be >= 0, got {arr[i, 1]:g}")
-    if enabled and not arr.size:
-        raise f.fail("segments", "input noise is enabled but has no segments")
+    if enabled and not arr.size and sd == 0:
+        raise f.fail("segments", "input noise is enabled but has no segments and no sd/level")
     arr.setflags(write=False)
-    return enabled, arr
+    return enabled, arr, sd, tau
 
 
 def _probe(source: str, i: int, table: Mapping[str, Any], length: float) -> Probe:

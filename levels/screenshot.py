@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pygame
 from soclab.levels.engine import Engine
-from soclab.levels.format import Level
+from soclab.levels.format import Level, noise_label
 from soclab.levels.render import Renderer
 
 
@@ -33,6 +33,18 @@ def interesting_y(level: Level) -> float:
         if score > best + 1e-9:
             best_y, best = float(y), score
     return best_y
+
+
+def noise_indicator(level: Level) -> str:
+    """The caption's input-noise part: "" for none, else e.g. "  input noise: weak"."""
+    if not level.input_noise_enabled:
+        return ""
+    parts = []
+    if level.input_noise_sd > 0:
+        parts.append(noise_label(level.input_noise_sd))
+    if level.input_noise.size:
+        parts.append("segments")
+    return "  input noise: " + " + ".join(parts)
 
 
 def screenshot(
@@ -58,7 +70,7 @@ def screenshot(
         crash_flash=engine.tick - crashed_at < 12,
         suspended=bool(obs.suspended[0]),
         tick=engine.tick,
-        text=f"{level.id}  y={engine.y[0]:.0f}",
+        text=f"{level.id}  y={engine.y[0]:.0f}{noise_indicator(level)}",
     )
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)

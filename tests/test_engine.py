@@ -214,3 +214,148 @@ def test_bad_actions_are_refused():
         e.step([2, 0])
     with pytest.raises(ValueError):
         e.step([0])
+
+
+# ----------------------------------------------------------- stochastic input noise
+WIDE = {"left": [[5, 0], [5, 2000]], "right": [[795, 0], [795, 2000]]}
+
+
+def noisy_level(level: str | None = "strong", **noise):
+    """A wide, empty level (no crash within 60 ticks of steering) with input noise."""
+    table = {"level": level} if level else {}
+    table.update(noise)
+    return make_level(input_noise=table, walls=WIDE)
+
+
+def steer_displacements(engine: Engine, ticks: int, action: int = 1) -> np.ndarray:
+    """Per-tick lateral moves (ticks x ships) while holding ``action`` (no walls hit)."""
+    out, x = [], engine.x.copy()
+    for _ in range(ticks):
+        engine.step(np.full(engine.n, action))
+        out.append(engine.x - x)
+        x = engine.x.copy()
+    return np.array(out)
+
+
+def test_noise_presets_parse_and_only_noisy_levels_change_their_hash():
+    from soclab.levels.format import NOISE_PRESETS
+
+    plain = make_level(walls=WIDE)
+    weak, strong = noisy_level("weak"), noisy_level("strong")
+    assert (weak.input_noise_sd, strong.input_noise_sd) == (NOISE_PRESETS["weak"], 0.3)
+    assert weak.input_noise_enabled and strong.input_noise_enabled  # a preset switches it on
+    assert "sd" not in plain.canonical()["input_noise"]
+    assert len({plain.content_hash, weak.content_hash, strong.content_hash}) == 3
+    assert noisy_level("none").content_hash == plain.content_hash
+    assert noisy_level(None, sd=0.3).content_hash == strong.content_hash
+    assert noisy_level(None, sd=0.3, tau=0.5).content_hash != strong.content_hash
+
+
+@pytest.mark.parametrize(
+    "noise, field",
+    [
+        ({"level": "loud"}, "input_noise.level"),
+        ({"level": "weak", "sd": 0.1}, "input_noise.sd"),
+        ({"sd": -0.1}, "input_noise.sd"),
+        ({"sd": 0.1, "tau": -1}, "input_noise.tau"),
+        ({"levle": "weak"}, "input_noise.levle"),
+    ],
+)
+def test_bad_noise_fields_name_the_field(noise, field):
+    from soclab.common.errors import BadInput
+
+    with pytest.raises(BadInput, match=f"<test>: field '{field}'"):
+        make_level(input_noise=noise)
+
+
+def test_stochastic_noise_is_seeded_per_ship_and_the_same_in_any_batch():
+    level = noisy_level("strong")
+    seeds = list(range(40, 1040))
+    big = Engine(level, 1000)
+    big.reset(seeds)
+    acts = random_actions(600, 1000, 11)
+    rb = run(big, acts)
+    for i in (0, 421, 999):
+        one = Engine(level, 1)
+        one.reset([seeds[i]])
+        assert np.array_equal(run(one, acts[:, i : i + 1])["x"][:, 0], rb["x"][:, i])
+    # Same seed, same run; another seed, another run.
+    assert np.array_equal(rb["x"][:, 0], run(_reset(level, seeds[0]), acts[:, :1])["x"][:, 0])
+    two = Engine(level, 2)
+    two.reset([5, 6])
+    moves = steer_displacements(two, 200)
+    assert not np.array_equal(moves[:, 0], moves[:, 1])
+
+
+def _reset(level, seed) -> Engine:
+    e = Engine(level, 1)
+    e.reset([seed])
+    return e
+
+
+def test_noise_strength_matches_its_preset_and_acts_only_on_steering():
+    base = DT * 120.0  # px per tick of a full steering input
+    for preset, sd in (("weak", 0.1), ("strong", 0.3)):
+        e = Engine(noisy_level(preset), 200)
+        e.reset(list(range(200)))
+        m = steer_displacements(e, 60) / base  # the realised modifiers
+        assert m.mean() == pytest.approx(1.0, abs=0.02)
+        assert m.std() == pytest.approx(sd, rel=0.15)
+        # correlated over ticks (tau = 0.25 s), so a player can feel it
+        lag = np.corrcoef(m[:-1].ravel(), m[1:].ravel())[0, 1]
+        assert lag > 0.8
+    # No input, no noise: a passive ship moves exactly as on the plain level.
+    e, plain = Engine(noisy_level("strong"), 3), Engine(make_level(walls=WIDE), 3)
+    e.reset([1, 2, 3])
+    plain.reset([1, 2, 3])
+    assert np.array_equal(steer_displacements(e, 100, 0), steer_displacements(plain, 100, 0))
+    # Switched off by the engine flag, steering is exact again.
+    off = Engine(noisy_level("strong"), 1, input_noise=False)
+    off.reset([0])
+    assert np.allclose(steer_displacements(off, 30), base)
+
+
+def test_white_noise_with_tau_zero_is_independent_per_tick():
+    e = Engine(noisy_level(None, sd=0.3, tau=0.0), 100)
+    e.reset(list(range(100)))
+    m = steer_displacements(e, 60) / (DT * 120.0)
+    assert abs(np.corrcoef(m[:-1].ravel(), m[1:].ravel())[0, 1]) < 0.05
+
+
+def test_reset_twice_with_one_seedsequence_meets_the_same_disturbance():
+    level = load_level("c")
+    ss = np.random.SeedSequence(99)
+    e = Engine(level, 1)
+    e.reset([ss])
+    first = run(e, np.zeros((1600, 1), dtype=int))["drift"]
+    e.reset([ss])
+    assert np.array_equal(run(e, np.zeros((1600, 1), dtype=int))["drift"], first)
+
+
+def test_a_noisy_run_replays_bit_exactly_from_level_seed_and_inputs():
+    from soclab.analysis.replay import frames_checksum, resimulate
+
+    level = make_level(
+        input_noise={"level": "strong"},
+        drift=[{"y0": 300, "y1": 1500, "direction": "left", "strength": 60}],
+    )
+    e = Engine(level, 1)
+    obs = e.reset([2024])
+    bot = LookAheadBot(1, reaction_ticks=6, noise=0.0, seed=1)
+    inputs, xs = [], []
+    while not e.done[0]:
+        u = bot.act(obs)
+        e.step(u)
+        obs = e.observe()
+        inputs.append(int(u[0]))
+        xs.append(float(e.x[0]))
+    again = resimulate(level, 2024, inputs)
+    assert np.array_equal(again["x"], np.array(xs))
+    assert frames_checksum(again) == frames_checksum(resimulate(level, 2024, inputs))
+    # the noise mattered: without it the same inputs end elsewhere
+    calm = resimulate(
+        make_level(drift=[{"y0": 300, "y1": 1500, "direction": "left", "strength": 60}]),
+        2024,
+        inputs,
+    )
+    assert not np.array_equal(calm["x"], again["x"])

@@ -1,0 +1,434 @@
+"""Study files: blocks of trials, level x condition, expanded per participant.
+
+A study file is TOML, like PsychoPy's conditions files (schema and bundled
+examples: :mod:`levels.study_schema`, ``levels/studies/``)::
+
+    [study]
+    id = "factorial"
+    [[blocks]]
+    name = "main"
+    levels = ["a", "b", "c", "d", "e", "f"]
+    factors = { drift = ["on", "off"], input_noise = ["none", "weak", "strong"] }
+    order = "random"                       # fixed | random | counterbalanced
+    probes = { level = false, after_trial = true }
+
+A block's *cells* are its levels crossed with every combination of its factors'
+values; each cell is played ``repetitions`` times. :func:`expand` turns a study into
+the list of trials one participant plays, deterministically: each trial holds the
+concrete :class:`~levels.format.Level` (overrides and probes applied, so its content
+hash says exactly what was played), the condition labels and its run seed.
+
+Seeds follow experiment/plan.py (docs/design.md §3): the run seed of the trial at
+position ``i`` is ``SeedSequence([master, participant, session, i])``; a random order
+draws from ``SeedSequence([master, participant, session, ORDER_STREAM, block, rep])``.
+No global RNG is touched, so the model (``soclab simulate --study``) meets exactly the
+disturbances and noise a participant with that code meets.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+from pydantic import ValidationError
+from soclab.common.errors import BadInput
+from soclab.levels.format import NOISE_PRESETS, Level, parse_level
+from soclab.levels.registry import BUNDLED_DIR, resolve_id
+from soclab.levels.study_schema import BUILTIN_FACTORS, Block, StudyFile, one_line, suggest
+
+STUDIES_DIR = Path(__file__).resolve().parent / "studies"
+#: Extra SeedSequence word of the order streams, so they never equal a run seed.
+ORDER_STREAM = 0x0DE5
+#: Name of the probe that ``after_trial`` places at the level end.
+END_OF_TRIAL = "end_of_trial"
+
+#: Level fields a study may override (dotted paths), by section; ``drift[i]`` etc.
+#: address one zone. Whole sections/arrays (``drift``, ``input_noise``) may be replaced.
+LEVEL_KEYS: dict[str, tuple[str, ...]] = {
+    "level": ("version", "title", "description", "length", "time_limit", "width"),
+    "ship": (
+        "descent_speed",
+        "steer_speed",
+        "fov",
+        "view_above",
+        "start_x",
+        "start_y",
+        "hull_width",
+        "hull_height",
+        "suspend_after_crash",
+    ),
+    "walls": ("left", "right"),
+    "input_noise": ("enabled", "segments", "level", "sd", "tau"),
+    "drift[]": (
+        "y0",
+        "y1",
+        "height",
+        "kind",
+        "direction",
+        "strength",
+        "marker",
+        "segment_min",
+        "segment_max",
+    ),
+    "obstacles[]": ("x", "y", "r"),
+    "probes[]": ("y", "name"),
+}
+_PART = re.compile(r"^([a-z_]+)(?:\[(\d+)\])?$")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study file and where its level paths are resolved from."""
+
+    spec: StudyFile
+    source: str
+    base_dir: Path
+
+    @property
+    def id(self) -> str:
+        return self.spec.study.id
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One trial of one participant: what is played, under which condition, with which seed."""
+
+    index: int  # position in the participant's sequence: the run seed's ``order``
+    block: str
+    block_index: int
+    cell: int  # (level, condition) cell within the block, in file order
+    repetition: int
+    base_level: str  # id of the level file the trial was built from
+    conditions: Mapping[str, str]  # factor -> value
+    level: Level
+    seed: int
+    after_trial: bool  # ask about the whole trial at its end (also when truncated)
+    table: Mapping[str, Any]  # the level as a TOML table, to store with the run
+
+    @property
+    def level_hash(self) -> str:
+        return self.level.content_hash
+
+    def level_toml(self) -> str:
+        """The trial's level as TOML text; parsing it gives the same content hash."""
+        return tomli_w.dumps(copy.deepcopy(dict(self.table)))
+
+    def label(self) -> str:
+        cond = ", ".join(f"{k}={v}" for k, v in self.conditions.items())
+        return f"{self.base_level} ({cond})" if cond else self.base_level
+
+
+# ----------------------------------------------------------------- seeds & order
+def participant_number(code: str) -> int:
+    """The number in a code like 'P017' (17); codes without digits hash to a number.
+
+    The same rule as experiment/plan.py, which the layers keep above this one.
+    """
+    digits = re.findall(r"\d+", code)
+    if digits:
+        return int(digits[-1])
+    return int.from_bytes(hashlib.sha256(code.encode()).digest()[:4], "big")
+
+
+def run_seed(master: int, participant: int, session: int, order: int) -> int:
+    """The seed of one run, from SeedSequence(master, participant, session, run) (plan.py)."""
+    state = np.random.SeedSequence([master, participant, session, order]).generate_state(
+        1, np.uint64
+    )
+    return int(state[0] >> np.uint64(1))  # fits a signed 64-bit database column
+
+
+def balanced_latin_square(n: int) -> list[list[int]]:
+    """Rows of a balanced (Williams) Latin square over n cells (2n rows when n is odd)."""
+    first = [0]
+    lo, hi = 1, n - 1
+    for k in range(1, n):
+        if k % 2 == 1:
+            first.append(lo)
+            lo += 1
+        else:
+            first.append(hi)
+            hi -= 1
+    rows = [[(c + r) % n for c in first] for r in range(n)]
+    return rows + [row[::-1] for row in rows] if n % 2 == 1 else rows
+
+
+def cell_order(
+    block: Block, n_cells: int, block_index: int, rep: int, pnum: int, session: int, master: int
+) -> list[int]:
+    """The order of a block's cells in one repetition, for one participant."""
+    if block.order == "fixed":
+        return list(range(n_cells))
+    if block.order == "counterbalanced":
+        rows = balanced_latin_square(n_cells)
+        return rows[(pnum + rep) % len(rows)]
+    ss = np.random.SeedSequence([master, pnum, session, ORDER_STREAM, block_index, rep])
+    return [int(i) for i in np.random.Generator(np.random.PCG64(ss)).permutation(n_cells)]
+
+
+# ----------------------------------------------------------------------- loading
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file by path or bundled name ('paper', 'factorial')."""
+    p = Path(path)
+    if not p.exists() and (STUDIES_DIR / f"{p.name}.toml").exists():
+        p = STUDIES_DIR / f"{p.name}.toml"
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        known = ", ".join(s.stem for s in sorted(STUDIES_DIR.glob("*.toml")))
+        raise BadInput(f"{p}: study file not found (bundled studies: {known})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BadInput(f"{p}: cannot read study file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise BadInput(f"{p}: TOML syntax error: {exc}") from None
+    return parse_study(data, str(p), p.parent)
+
+
+def parse_study(data: Mapping[str, Any], source: str, base_dir: Path | None = None) -> Study:
+    """Validate a parsed study table; BadInput names file, field and value."""
+    try:
+        spec = StudyFile.model_validate(data)
+    except ValidationError as exc:
+        raise BadInput(one_line(source, exc)) from None
+    study = Study(spec, source, base_dir or Path.cwd())
+    for name in spec.factors:
+        if name in BUILTIN_FACTORS:
+            raise BadInput(f"{source}: field 'factors.{name}': '{name}' is a built-in factor")
+        for value, sets in spec.factors[name].items():
+            _check_paths(source, f"factors.{name}.{value}", sets)
+    names = [b.name for b in spec.blocks]
+    for bi, block in enumerate(spec.blocks):
+        where = f"blocks[{bi}]"
+        if names.count(block.name) > 1:
+            raise BadInput(f"{source}: field '{where}.name': block {block.name!r} appears twice")
+        _check_paths(source, f"{where}.set", block.overrides)
+        for factor, values in block.factors.items():
+            known = BUILTIN_FACTORS.get(factor) or tuple(spec.factors.get(factor, {}))
+            if not known:
+                allowed = [*BUILTIN_FACTORS, *spec.factors]
+                raise BadInput(
+                    f"{source}: field '{where}.factors.{factor}': unknown factor"
+                    f"{suggest(factor, allowed)} (built-in: drift, input_noise; "
+                    "define others under [factors])"
+                )
+            for v in values:
+                if v not in known:
+                    raise BadInput(
+                        f"{source}: field '{where}.factors.{factor}': unknown value {v!r}"
+                        f"{suggest(v, known)} (values: {', '.join(known)})"
+                    )
+        for li, name in enumerate(block.levels):
+            _base_table(study, name, f"{where}.levels[{li}]")  # fails early on a bad level
+    return study
+
+
+def _check_paths(source: str, where: str, sets: Mapping[str, Any]) -> None:
+    for path in sets:
+        _split(source, f'{where}."{path}"', path)
+
+
+_ARRAYS = ("drift", "obstacles", "probes")
+
+
+def _split(source: str, where: str, path: str) -> list[tuple[str, int | None]]:
+    """A dotted override path as (key, index) parts, checked against LEVEL_KEYS.
+
+    Allowed: ``section.key`` (``ship.steer_speed``), ``array[i].key``
+    (``drift[0].strength``), a whole array or one entry (``drift``, ``drift[1]``) and
+    the whole ``input_noise`` table.
+    """
+    parts: list[tuple[str, int | None]] = []
+    for text in path.split("."):
+        m = _PART.match(text)
+        parts.append(("", None) if m is None else (m.group(1), _int(m.group(2))))
+    head, index = parts[0]
+    if len(parts) == 1:
+        ok = head in _ARRAYS or (head == "input_noise" and index is None)
+    elif len(parts) == 2 and parts[1][1] is None:
+        is_array = head in _ARRAYS
+        section = f"{head}[]" if is_array else head
+        ok = section in LEVEL_KEYS and (index is not None) == is_array
+        ok = ok and parts[1][0] in LEVEL_KEYS[section]
+    else:
+        ok = False
+    if not ok:
+        every = [f"{s}.{k}" for s, ks in LEVEL_KEYS.items() for k in ks] + list(_ARRAYS)
+        bare = re.sub(r"\[\d+\]", "[]", path)
+        raise BadInput(
+            f"{source}: field '{where}': {path!r} is not an overridable level field"
+            f"{suggest(bare, every)}"
+        )
+    return parts
+
+
+def _int(text: str | None) -> int | None:
+    return None if text is None else int(text)
+
+
+def _apply(table: dict[str, Any], source: str, where: str, path: str, value: Any) -> None:
+    """Set one dotted path in a level table (in place)."""
+    parts = _split(source, where, path)
+    head, index = parts[0]
+    if len(parts) == 1 and index is None:
+        table[head] = copy.deepcopy(value)
+        return
+    if index is None:
+        node = table.setdefault(head, {})
+    else:
+        items = table.get(head, [])
+        if index >= len(items):
+            raise BadInput(
+                f"{source}: field '{where}': {head}[{index}] does not exist; "
+                f"the level has {len(items)} {head} entries"
+            )
+        if len(parts) == 1:
+            items[index] = copy.deepcopy(value)
+            return
+        node = items[index]
+    node[parts[1][0]] = copy.deepcopy(value)
+
+
+@dataclass(frozen=True)
+class _Base:
+    id: str
+    table: dict[str, Any]
+
+
+def _base_table(study: Study, name: str, where: str) -> _Base:
+    """The raw TOML table of a level named by bundled id, alias or path."""
+    level_id = resolve_id(name)
+    path = BUNDLED_DIR / f"{level_id}.toml" if level_id else study.base_dir / name
+    if level_id is None and not path.exists():
+        raise BadInput(
+            f"{study.source}: field '{where}': level {name!r} is neither a bundled level "
+            f"nor a file (looked for {path})"
+        )
+    try:
+        table = tomllib.loads(path.read_text(encoding="utf-8"))
+        level = parse_level(table, str(path))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise BadInput(f"{study.source}: field '{where}': cannot read {path}: {exc}") from None
+    return _Base(level.id, table)
+
+
+# ----------------------------------------------------------------------- trials
+def _condition_sets(study: Study, factor: str, value: str) -> dict[str, Any]:
+    """The level-field overrides of one factor value."""
+    if factor == "drift":
+        return {"drift": []} if value == "off" else {}
+    if factor == "input_noise":
+        return {"input_noise": {} if value == "none" else {"level": value}}
+    return dict(study.spec.factors[factor][value])
+
+
+def _probes(level: Level, block: Block, source: str, where: str) -> list[dict[str, Any]]:
+    """The trial's probes: the level's own (if kept), at positions, periodic, at the end."""
+    spec = block.probes
+    out = [{"y": p.y, "name": p.name} for p in level.probes] if spec.level else []
+    out += [{"y": float(y), "name": f"at_{y:g}"} for y in spec.at_y]
+    if spec.every_s is not None:
+        step = spec.every_s * level.descent_speed
+        ys = level.start_y + step * np.arange(1, int((level.length - level.start_y) / step) + 1)
+        out += [
+            {"y": float(y), "name": f"every_{spec.every_s:g}s_{k + 1}"}
+            for k, y in enumerate(ys)
+            if y < level.length
+        ]
+    if spec.after_trial:
+        out.append({"y": level.length, "name": END_OF_TRIAL})
+    for p in out:
+        if p["y"] > level.length:
+            raise BadInput(
+                f"{source}: field '{where}.probes.at_y': probe at y={p['y']:g} lies past "
+                f"the end of level {level.id} ({level.length:g})"
+            )
+    return sorted(out, key=lambda p: p["y"])
+
+
+def build_level(
+    study: Study, block_index: int, base: _Base, conditions: Mapping[str, str]
+) -> tuple[Level, dict[str, Any]]:
+    """The concrete level of one cell: block overrides, then conditions, then probes."""
+    block = study.spec.blocks[block_index]
+    where = f"blocks[{block_index}]"
+    table = copy.deepcopy(base.table)
+    for path, value in block.overrides.items():
+        _apply(table, study.source, f'{where}.set."{path}"', path, value)
+    for factor, value in conditions.items():
+        for path, v in _condition_sets(study, factor, value).items():
+            _apply(table, study.source, f"{where}.factors.{factor}", path, v)
+    label = ", ".join(f"{k}={v}" for k, v in conditions.items())
+    source = f"{study.source} (block {block.name}, level {base.id}{', ' + label if label else ''})"
+    level = parse_level(table, source)
+    table["probes"] = _probes(level, block, study.source, where)
+    level = parse_level(table, source)
+    base_hash = parse_level(base.table, source).content_hash
+    if level.content_hash != base_hash:
+        # A changed level gets its own id, so a session can store each one's text by id.
+        table["level"] = {**table["level"], "id": f"{base.id[:55]}-{level.content_hash[:8]}"}
+        if label:
+            table["level"]["title"] = f"{level.title} ({label})"
+        table["level"].pop("aliases", None)
+        level = parse_level(table, source)
+    return level, table
+
+
+def cells(study: Study, block_index: int) -> list[tuple[_Base, dict[str, str]]]:
+    """A block's (level, condition) cells in file order: levels outer, factors inner."""
+    block = study.spec.blocks[block_index]
+    bases = [
+        _base_table(study, n, f"blocks[{block_index}].levels[{i}]")
+        for i, n in enumerate(block.levels)
+    ]
+    names = list(block.factors)
+    combos = list(itertools.product(*(block.factors[n] for n in names)))
+    return [(b, dict(zip(names, c, strict=True))) for b in bases for c in combos]
+
+
+def expand(
+    study: Study, participant: str, session: int = 0, master: int | None = None
+) -> list[Trial]:
+    """The trials participant ``participant`` plays in session ``session``, in order.
+
+    ``master`` defaults to the study's ``master_seed``; ``session`` counts from 0
+    as experiment/session.py does. Deterministic: same arguments, same trials.
+    """
+    master = study.spec.study.master_seed if master is None else master
+    pnum = participant_number(participant)
+    trials: list[Trial] = []
+    for bi, block in enumerate(study.spec.blocks):
+        block_cells = cells(study, bi)
+        built = [build_level(study, bi, base, cond) for base, cond in block_cells]
+        for rep in range(block.repetitions):
+            for ci in cell_order(block, len(block_cells), bi, rep, pnum, session, master):
+                base, cond = block_cells[ci]
+                level, table = built[ci]
+                index = len(trials)
+                trials.append(
+                    Trial(
+                        index=index,
+                        block=block.name,
+                        block_index=bi,
+                        cell=ci,
+                        repetition=rep,
+                        base_level=base.id,
+                        conditions=dict(cond),
+                        level=level,
+                        seed=run_seed(master, pnum, session, index),
+                        after_trial=block.probes.after_trial,
+                        table=table,
+                    )
+                )
+    return trials
+
+
+__all__ = ["NOISE_PRESETS", "Study", "Trial", "expand", "load_study", "parse_study"]
