@@ -82,6 +82,7 @@ LEVEL_KEYS: dict[str, tuple[str, ...]] = {
     "obstacles[]": ("x", "y", "r"),
     "probes[]": ("y", "name"),
 }
+_CODE = re.compile(r"^[A-Za-z0-9_-]{2,32}$")  # experiment/plan.py's CODE_PATTERN
 _PART = re.compile(r"^([a-z_]+)(?:\[(\d+)\])?$")
 
 
@@ -403,6 +404,11 @@ def expand(
     as experiment/session.py does. Deterministic: same arguments, same trials.
     """
     master = study.spec.study.master_seed if master is None else master
+    if not isinstance(participant, str) or not _CODE.match(participant):
+        raise BadInput(
+            f"--participant {participant!r}: a participant code is 2-32 letters, digits, "
+            "'_' or '-' (pseudonymous; never a name)"
+        )
     pnum = participant_number(participant)
     trials: list[Trial] = []
     for bi, block in enumerate(study.spec.blocks):

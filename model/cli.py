@@ -1,6 +1,7 @@
 """``soclab simulate``: run the model on a level and report per-run outcomes (SPEC §8).
 
     soclab simulate --level ID [--baseline | --k K --threshold T] [--seeds N] [--json] [--db URL]
+    soclab simulate --study FILE --params K,T [--participant CODE] [--session N] [--json]
 
 Prints per run: crashes, strategy selections and mean LL / HL SoC (one JSON
 document with ``--json``). When a database is named (``--db URL`` before or after
@@ -60,7 +61,33 @@ def add_parser(subparsers: Any) -> None:
         help="run the SoC model on a level",
         description="Run the SoC model (Kahl et al. 2021) on one level, one run per seed.",
     )
-    p.add_argument("--level", required=True, help="level id, alias (a..f) or TOML path")
+    p.add_argument("--level", default=None, help="level id, alias (a..f) or TOML path")
+    p.add_argument(
+        "--study",
+        default=None,
+        metavar="FILE",
+        help="play a study file (or a bundled one: paper, factorial) with a participant's seeds",
+    )
+    p.add_argument(
+        "--params",
+        type=_k_threshold,
+        default=None,
+        metavar="K,T",
+        help="full model with Kalman gain K and CCL threshold T, e.g. 0.5,0.5",
+    )
+    p.add_argument(
+        "--participant",
+        default="P001",
+        metavar="CODE",
+        help="with --study: the participant whose trials and seeds to meet (P001)",
+    )
+    p.add_argument(
+        "--session",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --study: the participant's session number, from 0 (default 0)",
+    )
     p.add_argument("--baseline", action="store_true", help="SCL only with dynamic K (no CCL)")
     p.add_argument(
         "--k",
@@ -76,7 +103,10 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--seeds", type=_positive_int, default=20, help="number of runs (default 20)")
     p.add_argument(
-        "--master-seed", type=int, default=0, help="master seed the run seeds derive from"
+        "--master-seed",
+        type=int,
+        default=None,
+        help="master seed the run seeds derive from (default 0; a study's own master_seed)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument(
@@ -85,8 +115,23 @@ def add_parser(subparsers: Any) -> None:
     p.set_defaults(func=handler)
 
 
+def _k_threshold(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected K,T (two numbers in [0, 1]), got {text!r}")
+    return _unit_float("K")(parts[0]), _unit_float("T")(parts[1])
+
+
 def handler(args: argparse.Namespace) -> int:
     """Run the simulation, print the outcome, record it when a database is named."""
+    if (args.study is None) == (args.level is None):
+        raise BadInput("simulate: give exactly one of --level ID or --study FILE")
+    if args.params is not None:
+        if args.baseline or args.k is not None or args.threshold is not None:
+            raise BadInput("simulate: --params K,T replaces --k/--threshold/--baseline; give one")
+        args.k, args.threshold = args.params
+    if args.study is not None:
+        return study_handler(args)
     from soclab.levels.registry import load_level
     from soclab.model.agent import simulate
     from soclab.model.params import ModelParams
@@ -104,6 +149,8 @@ def handler(args: argparse.Namespace) -> int:
         )
     level = load_level(args.level)
     db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
+    if args.master_seed is None:
+        args.master_seed = 0
     seeds = run_seeds(args.master_seed, args.seeds)
     result = simulate(
         level, params, seeds, record_internals=db is not None, record_frames=db is not None
@@ -155,6 +202,65 @@ def handler(args: argparse.Namespace) -> int:
     )
     if run_ids:
         print(f"recorded runs {run_ids[0]}..{run_ids[-1]}")
+    return 0
+
+
+def study_handler(args: argparse.Namespace) -> int:
+    """``--study``: the model plays every trial of a participant, with that participant's seeds."""
+    from soclab.levels.study import expand, load_study
+    from soclab.model.params import ModelParams
+    from soclab.model.study_run import simulate_trials
+
+    if getattr(args, "db", None) or os.environ.get("SOCLAB_DB"):
+        raise BadInput(
+            "simulate --study: recording a study in a database is not supported yet; "
+            "run without --db (and unset SOCLAB_DB)"
+        )
+    if args.session < 0:
+        raise BadInput(f"simulate: --session must be >= 0, got {args.session}")
+    if args.baseline:
+        params = ModelParams.baseline()
+    else:
+        params = ModelParams.full(
+            k=0.5 if args.k is None else args.k,
+            threshold=0.5 if args.threshold is None else args.threshold,
+        )
+    study = load_study(args.study)
+    master = args.master_seed if args.master_seed is not None else study.spec.study.master_seed
+    trials = expand(study, args.participant, session=args.session, master=master)
+    runs = simulate_trials(trials, params, probe_scale=study.spec.study.scale)
+    rows = [r.row() for r in runs]
+    doc = {
+        "study": study.id,
+        "study_file": study.source,
+        "participant": args.participant,
+        "session": args.session,
+        "master_seed": master,
+        "params": params.to_dict(),
+        "trials": rows,
+    }
+    if args.json:
+        from soclab.common.cliutil import print_json
+
+        print_json(doc)
+        return 0
+    print(
+        f"{study.id}: {len(rows)} trials as participant {args.participant}, session "
+        f"{args.session}, master seed {master}; {params.variant} K={params.k} "
+        f"threshold={params.threshold}"
+    )
+    print(
+        f"{'#':>3} {'level':<24} {'conditions':<30} {'seed':>20} {'crashes':>7} "
+        f"{'LL SoC':>6} {'HL SoC':>6}  ratings"
+    )
+    for r in rows:
+        cond = " ".join(f"{k}={v}" for k, v in r["conditions"].items()) or "-"
+        hl = "-" if r["mean_hl_soc"] is None else f"{r['mean_hl_soc']:.3f}"
+        ratings = " ".join(f"{p['rating']:g}" for p in r["probes"]) or "-"
+        print(
+            f"{r['trial']:>3} {r['level']:<24} {cond:<30} {r['seed']:>20} {r['crashes']:>7} "
+            f"{r['mean_ll_soc']:>6.3f} {hl:>6}  {ratings}"
+        )
     return 0
 
 

@@ -276,3 +276,25 @@ def test_study_file_errors_and_the_cli_exit_status(tmp_path):
     ok = tmp_path / "ok.toml"
     ok.write_text('[study]\nid = "x"\n[[blocks]]\nname = "b"\nlevels = ["mine.toml"]\n')
     assert expand(load_study(ok), "P1")[0].base_level == "mine"
+
+
+def test_screenshot_caption_shows_the_input_noise_condition(tmp_path):
+    import pygame
+    from soclab.levels.screenshot import noise_indicator, screenshot
+
+    by = {
+        t.conditions["input_noise"]: t
+        for t in expand(load_study("factorial"), "P1")
+        if t.base_level == PAPER_LEVELS[0] and t.conditions["drift"] == "on"
+    }
+    assert noise_indicator(by["none"].level) == ""
+    assert noise_indicator(by["weak"].level) == "  input noise: weak"
+    assert noise_indicator(by["strong"].level) == "  input noise: strong"
+    shots = [
+        pygame.image.load(str(screenshot(by[n].level, tmp_path / f"{n}.png", at_y=0, seed=1)))
+        for n in ("none", "weak")
+    ]
+    a, b = (pygame.surfarray.array3d(s) for s in shots)
+    assert a.shape == b.shape and not np.array_equal(
+        a, b
+    )  # ship at the start in both: only the caption differs
