@@ -1,10 +1,19 @@
-"""The paper's simulation study (Kahl et al. 2021, §4): 10 conditions × 6 levels × N seeds.
+"""The paper's simulation study (Kahl et al. 2021, §4): 10 conditions × 6 levels × N seeds,
+once noise-free and once with the model's default noise.
 
-Conditions (SPEC §4.4): the baseline (SCL only, dynamic K) and the full model with
-fixed K ∈ {0.3, 0.5, 0.7} × CCL threshold ∈ {0.3, 0.5, 0.7}. Each of the six paper
+Conditions (docs/design.md §4.4): the baseline (SCL only, dynamic K) and the full model
+with fixed K ∈ {0.3, 0.5, 0.7} × CCL threshold ∈ {0.3, 0.5, 0.7}. Each of the six paper
 levels runs as one batch of ``10 × N`` agents through :func:`model.agent.simulate`
 (agents of a batch may differ in variant, K and threshold; a trajectory does not
 depend on its batch), and the batches run in parallel processes.
+
+**Noise settings.** ``"off"`` runs every setup as ``ModelParams.without_noise()``
+(whatever random elements of the model that switch turns off; the report lists
+them), ``"on"`` with the default noise (model/NOTES.md, "Sensorimotor noise"). The
+study runs both by default (:data:`NOISE_CHOICES`), and every claim is ruled on
+under each; every row of the grid carries its setting in the ``noise`` column. Both
+settings meet the same run seeds, so the disturbances of level c are the same draws
+in both.
 
 **Seeds.** Run seed = ``SeedSequence(master, spawn_key=(level index, seed index))``
 as a 63-bit integer. Every condition meets the *same* seeds on a level (common
@@ -18,10 +27,10 @@ the input), mean LL and HL SoC, LL/HL SoC over 150 ms before and 600 ms after ea
 change. The CCL's own strategy *selections* are kept as well (model-internal; a
 person has none).
 
-Pipeline (:func:`run_paper`): grid → database (a summaries-only model session per
-condition, plus full frames/model frames of the example runs) → figures
-(:mod:`analysis.paper_figures`) → claim tests (:mod:`analysis.paper_stats`) →
-``report.md`` and ``cells.csv`` (:mod:`analysis.paper_report`).
+Pipeline (:func:`run_paper`): grid → database (:mod:`analysis.paper_record`) →
+figures (:mod:`analysis.paper_figures`) → tables (:mod:`analysis.paper_tables`) and
+claim tests (:mod:`analysis.paper_stats`) per noise setting → ``report.md``,
+``cells.csv``, ``k_effect.csv`` and ``runs.csv`` (:mod:`analysis.paper_report`).
 """
 
 from __future__ import annotations
@@ -46,6 +55,12 @@ DEFAULT_MASTER_SEED = 2021
 DEFAULT_SEEDS = 20
 KS = (0.3, 0.5, 0.7)
 THRESHOLDS = (0.3, 0.5, 0.7)
+#: Noise settings of the study: "off" = ``ModelParams.without_noise()``, "on" = defaults.
+NOISE_SETTINGS = ("off", "on")
+#: What ``--noise`` accepts: one setting, or both (the default) in the order of the report.
+NOISE_CHOICES = {"both": NOISE_SETTINGS, "off": ("off",), "on": ("on",)}
+#: How a noise setting is named in tables and the report.
+NOISE_LABELS = {"off": "noise-free", "on": "default noise"}
 #: The examples of the dynamics figure: (panel, level id, K, threshold, seed index).
 EXAMPLES = (
     ("a", "a_cone_marked_light", 0.5, 0.7, 0),
@@ -72,6 +87,7 @@ class Condition:
 
     name: str
     params: ModelParams
+    noise: str = "on"  # the study's noise setting this setup belongs to ("off" or "on")
 
     @property
     def is_baseline(self) -> bool:
@@ -83,18 +99,32 @@ def paper_conditions(
 ) -> list[Condition]:
     """Baseline first, then K × threshold with K varying slowest (the paper's 10 setups).
 
-    ``noise=False`` runs every setup without the model's sensorimotor noise
-    (model/NOTES.md, "Sensorimotor noise"), for a sensitivity comparison.
+    ``noise=False`` runs every setup as ``ModelParams.without_noise()`` (the noise
+    setting "off"); ``True`` with the default noise ("on").
     """
+    label = "on" if noise else "off"
 
     def setup(params: ModelParams) -> ModelParams:
         return params if noise else params.without_noise()
 
-    out = [Condition("baseline", setup(ModelParams.baseline()))]
+    out = [Condition("baseline", setup(ModelParams.baseline()), label)]
     for k in ks:
         for t in thresholds:
-            out.append(Condition(f"K={k:g} T={t:g}", setup(ModelParams.full(k=k, threshold=t))))
+            params = setup(ModelParams.full(k=k, threshold=t))
+            out.append(Condition(f"K={k:g} T={t:g}", params, label))
     return out
+
+
+def noise_settings(choice: str) -> tuple[str, ...]:
+    """The settings ``--noise CHOICE`` runs ("both" → ("off", "on")); BadInput otherwise."""
+    if choice not in NOISE_CHOICES:
+        raise BadInput(f"paper: --noise must be one of {', '.join(NOISE_CHOICES)}, got {choice!r}")
+    return NOISE_CHOICES[choice]
+
+
+def study_conditions(settings: Sequence[str] = NOISE_SETTINGS) -> list[Condition]:
+    """The 10 setups once per noise setting, in the order of ``settings``."""
+    return [c for noise in settings for c in paper_conditions(noise=noise == "on")]
 
 
 def run_seed(master: int, level_index: int, seed_index: int) -> int:
@@ -156,6 +186,7 @@ def run_task(task: Task) -> pd.DataFrame:
             p = cond.params
             rows.append(
                 {
+                    "noise": cond.noise,
                     "condition": cond.name,
                     "condition_index": ci,
                     "variant": p.variant,
@@ -179,13 +210,21 @@ def run_task(task: Task) -> pd.DataFrame:
 def make_tasks(
     n_seeds: int, master_seed: int, workers: int, conditions: list[Condition], levels: list[str]
 ) -> list[Task]:
-    """Split the grid into level × seed-chunk batches: enough to keep every worker busy."""
-    chunks = max(1, min(n_seeds, math.ceil(2 * workers / len(levels)))) if workers > 1 else 1
+    """Split the grid into noise × level × seed-chunk batches, enough to keep every worker
+    busy. A batch holds one noise setting: the noise parameters are structural (shared by
+    all agents of a ``simulate`` call). ``condition_index`` counts within a setting.
+    """
+    groups: dict[str, list[Condition]] = {}
+    for cond in conditions:
+        groups.setdefault(cond.noise, []).append(cond)
+    n_batches = len(levels) * len(groups)
+    chunks = max(1, min(n_seeds, math.ceil(2 * workers / n_batches))) if workers > 1 else 1
     tasks = []
-    for li, lid in enumerate(levels):
-        for part in np.array_split(np.arange(n_seeds), chunks):
-            if part.size:
-                tasks.append(Task(li, lid, [int(s) for s in part], master_seed, conditions))
+    for group in groups.values():
+        for li, lid in enumerate(levels):
+            for part in np.array_split(np.arange(n_seeds), chunks):
+                if part.size:
+                    tasks.append(Task(li, lid, [int(s) for s in part], master_seed, group))
     return tasks
 
 
@@ -198,7 +237,8 @@ def run_grid(
     levels: list[str] | None = None,
     progress: bool = True,
 ) -> pd.DataFrame:
-    """Every run of the grid with its measures, sorted by condition, level and seed.
+    """Every run of the grid with its measures, sorted by noise setting (in the order the
+    conditions give), condition, level and seed.
 
     ``workers`` processes (default: the machine's cores); 1 runs in this process.
     A tqdm bar on stderr counts finished runs when ``progress``.
@@ -212,7 +252,7 @@ def run_grid(
         workers = os.cpu_count() or 1
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise BadInput(f"paper: --workers must be a whole number >= 1, got {workers!r}")
-    conditions = conditions or paper_conditions()
+    conditions = conditions or study_conditions()
     levels = list(levels or PAPER_LEVELS)
     tasks = make_tasks(n_seeds, master_seed, workers, conditions, levels)
     total = len(levels) * len(conditions) * n_seeds
@@ -222,7 +262,7 @@ def run_grid(
         if workers == 1 or len(tasks) == 1:
             for task in tasks:
                 parts.append(run_task(task))
-                bar.update(len(task.seed_indices) * len(conditions))
+                bar.update(len(task.seed_indices) * len(task.conditions))
         else:
             # longest levels first, so the last batch does not run alone
             order = sorted(tasks, key=lambda t: -len(t.seed_indices))
@@ -230,11 +270,15 @@ def run_grid(
                 futures = {pool.submit(run_task, t): t for t in order}
                 for fut in as_completed(futures):
                     parts.append(fut.result())
-                    bar.update(len(futures[fut].seed_indices) * len(conditions))
+                    t = futures[fut]
+                    bar.update(len(t.seed_indices) * len(t.conditions))
     finally:
         bar.close()
     runs = pd.concat(parts, ignore_index=True)
-    return runs.sort_values(["condition_index", "level_index", "seed_index"]).reset_index(drop=True)
+    order = {n: i for i, n in enumerate(dict.fromkeys(c.noise for c in conditions))}
+    runs["_noise_order"] = runs["noise"].map(order)
+    keys = ["_noise_order", "condition_index", "level_index", "seed_index"]
+    return runs.sort_values(keys).drop(columns="_noise_order").reset_index(drop=True)
 
 
 # ------------------------------------------------------------------ examples
@@ -251,6 +295,7 @@ class Example:
     level: Any
     run_id: int | None = None
     change_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    noise: str = "on"
 
 
 def simulate_examples(
@@ -273,87 +318,12 @@ def simulate_examples(
         n = int(res.ticks[0])
         times = strategy_changes_batch(res.traces["input"][:n, 0][None, :], t0=DT)[0]
         out.append(
-            Example(panel, level.id, f"K={k:g} T={thr:g}", params, seed, res, level, None, times)
-        )
-    return out
-
-
-# ------------------------------------------------------------------ database
-def _summary(row: pd.Series) -> dict[str, Any]:
-    out: dict[str, Any] = {"study": "paper", "condition": row["condition"]}
-    out["seed_index"] = int(row["seed_index"])
-    for name in (*MEASURES, "ticks"):
-        v = float(row[name])
-        out[name] = None if math.isnan(v) else (int(v) if name in _COUNTS else v)
-    out["strategies"] = row["strategies"].split() if row["strategies"] else []
-    return out
-
-
-_COUNTS = {"crashes", "strategy_changes", "strategy_selections", "ticks"}
-
-
-def record_grid(
-    db: str | None,
-    runs: pd.DataFrame,
-    conditions: list[Condition],
-    *,
-    master_seed: int,
-    examples: Sequence[Example] = (),
-) -> dict[str, Any]:
-    """Store the grid: a summaries-only model session per condition (``add_runs``), and
-    the example runs in full (frames, model frames, events) via ``model.recording``.
-
-    Returns the database (display form), session ids per condition and example run ids.
-    """
-    from soclab.data.recorder import Recorder
-    from soclab.model.recording import participant_code, record_simulation
-
-    config = {
-        "study": "paper",
-        "seeds": int(runs["seed_index"].nunique()),
-        "levels": sorted(runs["level_id"].unique().tolist()),
-    }
-    sessions: dict[str, int] = {}
-    with Recorder(db) as rec:
-        where = rec.where
-        for cond in conditions:
-            sub = runs[runs["condition"] == cond.name]
-            sid = rec.start_session(
-                participant_code=participant_code(cond.params),
-                kind="model",
-                mode="sim",
-                master_seed=int(master_seed),
-                config=dict(config, condition=cond.name),
-                model_params=cond.params.to_dict(),
-                summaries_only=True,
+            Example(
+                panel, level.id, f"K={k:g} T={thr:g}", params, seed, res, level, None, times,
+                "on" if noise else "off",
             )
-            specs = [
-                {
-                    "level_id": r["level_id"],
-                    "level_hash": r["level_hash"],
-                    "seed": int(r["seed"]),
-                    "order": i,
-                    "summary": _summary(r),
-                }
-                for i, (_, r) in enumerate(sub.iterrows())
-            ]
-            rec.add_runs(sid, specs)
-            rec.end_session(sid, status="completed")
-            sessions[cond.name] = sid
-        for ex in examples:
-            (rid,) = record_simulation(
-                rec,
-                ex.level,
-                ex.result,
-                master_seed=master_seed,
-                config={"study": "paper-example", "panel": ex.panel},
-            )
-            ex.run_id = rid
-    return {
-        "db": where,
-        "sessions": sessions,
-        "example_run_ids": {ex.panel: ex.run_id for ex in examples},
-    }
+        )  # fmt: skip
+    return out
 
 
 # ----------------------------------------------------------------- orchestrate
@@ -367,14 +337,17 @@ def run_paper(
     progress: bool = True,
     record: bool = True,
     log: Callable[[str], None] | None = None,
-    noise: bool = True,
+    noise: str = "both",
 ) -> dict[str, Any]:
-    """The whole study: grid, database, figures, claim tests, ``report.md`` and ``cells.csv``.
+    """The whole study: grid, database, figures, tables, claim tests and ``report.md``.
 
-    Returns a JSON-ready summary (timings, paths, verdicts).
+    ``noise`` is a key of :data:`NOISE_CHOICES`: ``"both"`` (default) runs the grid
+    noise-free and with the default noise and rules on every claim under each.
+    Returns a JSON-ready summary (timings, paths, verdicts per noise setting).
     """
-    from soclab.analysis import paper_figures, paper_report, paper_stats
+    from soclab.analysis import paper_figures, paper_record, paper_report, paper_stats, paper_tables
 
+    settings = noise_settings(noise)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise BadInput(f"paper: --out {str(out)!r} exists and is not a directory")
@@ -385,27 +358,40 @@ def run_paper(
     say = log or (lambda _msg: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    conditions = paper_conditions(noise=noise)
+    conditions = study_conditions(settings)
     runs = run_grid(
         n_seeds, master_seed=master_seed, workers=workers, conditions=conditions, progress=progress
     )
     timings["grid_s"] = time.perf_counter() - t0
     say(f"grid: {len(runs)} runs in {timings['grid_s']:.1f} s")
     t1 = time.perf_counter()
-    examples = simulate_examples(master_seed, noise=noise)
+    examples = {s: simulate_examples(master_seed, noise=s == "on") for s in settings}
     timings["examples_s"] = time.perf_counter() - t1
     stored: dict[str, Any] = {}
     if record:
         t1 = time.perf_counter()
-        stored = record_grid(db, runs, conditions, master_seed=master_seed, examples=examples)
+        all_examples = [e for s in settings for e in examples[s]]
+        stored = paper_record.record_grid(
+            db, runs, conditions, master_seed=master_seed, examples=all_examples
+        )
         timings["record_s"] = time.perf_counter() - t1
         say(f"recorded in {stored['db']} in {timings['record_s']:.1f} s")
     t1 = time.perf_counter()
-    cells = paper_stats.cell_table(runs)
-    claims = paper_stats.evaluate_claims(runs)
+    results: dict[str, dict[str, Any]] = {}
+    for s in settings:
+        sub = runs[runs["noise"] == s].reset_index(drop=True)
+        results[s] = {
+            "runs": sub,
+            "cells": paper_tables.cell_table(sub),
+            "k_effect": paper_tables.k_effect_table(sub),
+            "claims": paper_stats.evaluate_claims(sub),
+            "examples": examples[s],
+        }
     timings["stats_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
-    figures = paper_figures.write_figures(runs, examples, out)
+    for s in settings:
+        r = results[s]
+        r["figures"] = paper_figures.write_figures(r["runs"], r["examples"], out, noise=s)
     timings["figures_s"] = time.perf_counter() - t1
     timings["total_s"] = time.perf_counter() - t0
     meta = {
@@ -413,16 +399,17 @@ def run_paper(
         "master_seed": master_seed,
         "workers": workers or os.cpu_count() or 1,
         "n_runs": len(runs),
-        "noise": noise,
+        "noise": list(settings),
         "timings": {k: round(v, 2) for k, v in timings.items()},
         "database": stored,
     }
-    paths = paper_report.write_report(out, runs, cells, claims, figures, examples, meta)
+    paths = paper_report.write_report(out, runs, results, meta)
     timings["total_s"] = time.perf_counter() - t0
     meta["timings"]["total_s"] = round(timings["total_s"], 2)
+    keep = ("id", "claim", "verdict", "summary")
     return {
         **meta,
         "out": str(out),
         "files": {k: str(v) for k, v in paths.items()},
-        "claims": [{k: c[k] for k in ("id", "claim", "verdict", "summary")} for c in claims],
+        "claims": {s: [{k: c[k] for k in keep} for c in results[s]["claims"]] for s in settings},
     }

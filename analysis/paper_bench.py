@@ -1,10 +1,14 @@
-"""Paper-grid speed (SPEC §9: 60 cells × 20 seeds in under 2 minutes on 2 cores).
+"""Paper-study speed (docs/design.md §9: 60 cells × 20 seeds in under 2 minutes on 2 cores).
 
 :func:`bench_paper` runs the **full** study — ``soclab paper --seeds 20`` with every
 step: grid on all cores, example runs, recording into a throw-away SQLite file,
 statistics, figures and report into a temporary directory — and times it. No
 extrapolation: the full grid takes seconds, so it is measured as a user runs it
 (minus interpreter start-up). A benchmark, never a timed test.
+
+The default study runs both noise settings (noise-free and default noise), so it
+simulates twice the 60 × 20 runs of the target; the target is kept for the whole
+default command, the stricter reading.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ def bench_paper(n_seeds: int = 20, workers: int | None = None) -> dict:
     return {
         "paper_seeds": n_seeds,
         "paper_runs": doc["n_runs"],
+        "paper_noise_settings": doc["noise"],
         "paper_workers": workers,
         "paper_method": "full run (no extrapolation)",
         "paper_grid_seconds": t["grid_s"],

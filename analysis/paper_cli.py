@@ -1,11 +1,17 @@
-"""``soclab paper``: the paper's simulation grid, figures and report (SPEC §8).
+"""``soclab paper``: the paper's simulation grid, figures and report (docs/design.md §8).
 
-    soclab paper [--seeds N] [--out DIR] [--workers N] [--seed MASTER] [--db URL] [--json]
+    soclab paper [--seeds N] [--out DIR] [--workers N] [--seed MASTER]
+                 [--noise both|off|on | --no-noise] [--db URL] [--json]
 
 Runs the baseline and the nine K × CCL-threshold setups on the six paper levels,
-N seeds each, records every run's summary (and the example runs in full) in the
-database, and writes ``results.png/svg``, ``dynamics.png/svg``, ``report.md``,
-``cells.csv`` and ``runs.csv`` into DIR (default ``paper-out``).
+N seeds each, noise-free and with the model's default noise (``--noise both``, the
+default: a researcher sees at once which verdicts depend on the noise; ``--noise off``
+or ``--no-noise`` runs only the noise-free model, ``--noise on`` only the noisy one).
+Records every run's summary (and the example runs in full) in the database, and
+writes into DIR (default ``paper-out``): ``report.md`` (each claim ruled on per noise
+setting, side by side), ``cells.csv``, ``k_effect.csv``, ``runs.csv`` (all with a
+``noise`` column), and per setting ``results.png/svg`` and ``dynamics.png/svg``
+(``-noise-free`` appended to the noise-free figures' names).
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import argparse
 import sys
 from typing import Any
 
-from soclab.analysis.paper import DEFAULT_MASTER_SEED, DEFAULT_SEEDS
+from soclab.analysis.paper import DEFAULT_MASTER_SEED, DEFAULT_SEEDS, NOISE_CHOICES, NOISE_LABELS
 
 
 def _seed(text: str) -> int:
@@ -59,10 +65,23 @@ def add_parser(subparsers: Any) -> None:
         default=DEFAULT_MASTER_SEED,
         help=f"master seed of the run seeds (default {DEFAULT_MASTER_SEED})",
     )
-    p.add_argument(
+    noise = p.add_mutually_exclusive_group()
+    noise.add_argument(
+        "--noise",
+        choices=list(NOISE_CHOICES),
+        default="both",
+        help=(
+            "which noise settings to run: both (default; every claim is ruled on noise-free "
+            "and with the default noise, side by side), off (noise-free only) or on (default "
+            "noise only); model/NOTES.md"
+        ),
+    )
+    noise.add_argument(
         "--no-noise",
-        action="store_true",
-        help="run the model without its sensorimotor noise (a sensitivity check; model/NOTES.md)",
+        dest="noise",
+        action="store_const",
+        const="off",
+        help="the same as --noise off: only the noise-free model (ModelParams.without_noise())",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -86,7 +105,7 @@ def handler(args: argparse.Namespace) -> int:
         master_seed=args.seed,
         progress=not args.no_progress,
         log=log,
-        noise=not args.no_noise,
+        noise=args.noise,
     )
     if args.json:
         from soclab.common.cliutil import print_json
@@ -97,10 +116,16 @@ def handler(args: argparse.Namespace) -> int:
         f"paper grid: {doc['n_runs']} runs ({doc['n_seeds']} seeds per cell) in "
         f"{doc['timings']['total_s']:.1f} s on {doc['workers']} worker(s)"
     )
-    for c in doc["claims"]:
-        print(f"  claim {c['id']}: {c['verdict']}")
-    print(f"report: {doc['files']['report']}")
-    print(f"figures: {doc['files']['results']}, {doc['files']['dynamics']}")
+    settings = doc["noise"]
+    print("  claim: " + " | ".join(NOISE_LABELS[s] for s in settings))
+    for i, c in enumerate(doc["claims"][settings[0]]):
+        verdicts = " | ".join(doc["claims"][s][i]["verdict"] for s in settings)
+        print(f"  {c['id']}: {verdicts}")
+    files = doc["files"]
+    print(f"report: {files['report']}")
+    print(f"tables: {files['cells']}, {files['k_effect']}, {files['runs']}")
+    figures = [v for k, v in files.items() if k.startswith(("results", "dynamics"))]
+    print(f"figures: {', '.join(figures)}")
     if doc["database"]:
         print(f"recorded in {doc['database']['db']}")
     return 0

@@ -9,6 +9,10 @@
 * :func:`dynamics_figure` — LL and HL SoC over time with the CCL threshold, strategy
   changes (the shared input measure), the CCL's strategy selections, crashes and
   the drift zone, above the ship's lateral path with walls and obstacles.
+
+Each noise setting gets its own pair (:func:`figure_names`): ``results.png`` and
+``dynamics.png`` for the default noise, ``results-noise-free.png`` and
+``dynamics-noise-free.png`` noise-free, so a file name always means one setting.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from soclab.analysis.measures import DT  # noqa: E402
-from soclab.analysis.paper import KS, THRESHOLDS  # noqa: E402
+from soclab.analysis.paper import KS, NOISE_LABELS, THRESHOLDS  # noqa: E402
 
 K_COLOURS = {0.3: "#1b9e77", 0.5: "#d95f02", 0.7: "#7570b3"}
 LL_COLOUR = "#1f77b4"
@@ -34,19 +38,19 @@ BASELINE_COLOUR = "#7f7f7f"
 
 
 def _per_seed(runs: pd.DataFrame) -> pd.DataFrame:
-    from soclab.analysis.paper_stats import seed_level_average
+    from soclab.analysis.paper_tables import seed_level_average
 
     return seed_level_average(runs)
 
 
 def _mean_ci(values: np.ndarray) -> tuple[float, float]:
-    from soclab.analysis.paper_stats import _ci95
+    from soclab.analysis.paper_tables import ci95
 
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return float("nan"), float("nan")
-    ci = _ci95(v)
+    ci = ci95(v)
     return float(v.mean()), 0.0 if not np.isfinite(ci) else ci
 
 
@@ -162,7 +166,7 @@ def _mean_soc(ax: Any, per_seed: pd.DataFrame) -> None:
     ax.grid(axis="y", alpha=0.3)
 
 
-def results_figure(runs: pd.DataFrame) -> plt.Figure:
+def results_figure(runs: pd.DataFrame, noise: str = "on") -> plt.Figure:
     """The paper's results figure, with 95 % CIs over seeds (see module docstring)."""
     per_seed = _per_seed(runs)
     n_seeds = int(runs["seed_index"].nunique())
@@ -203,7 +207,8 @@ def results_figure(runs: pd.DataFrame) -> plt.Figure:
     _mean_soc(fig.add_subplot(gs[1, 3]), per_seed)
     fig.suptitle(
         "Simulation results, averaged over the six paper levels "
-        f"({n_seeds} seeds per cell; full model: CCL + SCL with fixed K)",
+        f"({n_seeds} seeds per cell; full model: CCL + SCL with fixed K; "
+        f"{NOISE_LABELS[noise]})",
         fontsize=12,
     )
     handles = [
@@ -341,7 +346,7 @@ def _dynamics_panel(ax: Any, ax_x: Any, ex: Any) -> None:
     ax.set_xlim(0, t[-1])
 
 
-def dynamics_figure(examples: Sequence[Any]) -> plt.Figure:
+def dynamics_figure(examples: Sequence[Any], noise: str = "on") -> plt.Figure:
     """LL/HL SoC dynamics of the example runs (paper's example figure), one block each."""
     fig = plt.figure(figsize=(15, 5.2 * len(examples)))
     outer = fig.add_gridspec(len(examples), 1, hspace=0.28)
@@ -351,19 +356,35 @@ def dynamics_figure(examples: Sequence[Any]) -> plt.Figure:
         ax_x = fig.add_subplot(gs[1], sharex=ax)
         plt.setp(ax.get_xticklabels(), visible=False)
         _dynamics_panel(ax, ax_x, ex)
-    fig.suptitle("Example SoC dynamics", fontsize=12)
+    fig.suptitle(f"Example SoC dynamics ({NOISE_LABELS[noise]})", fontsize=12)
     return fig
 
 
-def write_figures(runs: pd.DataFrame, examples: Sequence[Any], out: Path) -> dict[str, Path]:
-    """Write both figures as PNG and SVG into ``out``; returns name → PNG path."""
+def figure_names(noise: str) -> dict[str, str]:
+    """File stems of a noise setting's figures: ``results``/``dynamics`` for the default
+    noise, with ``-noise-free`` appended for the noise-free model."""
+    suffix = "" if noise == "on" else "-noise-free"
+    return {"results": f"results{suffix}", "dynamics": f"dynamics{suffix}"}
+
+
+def write_figures(
+    runs: pd.DataFrame, examples: Sequence[Any], out: Path, *, noise: str = "on"
+) -> dict[str, Path]:
+    """Write both figures of one noise setting as PNG and SVG into ``out``.
+
+    Returns ``{"results": png, "dynamics": png}`` (the SVG sits beside each PNG).
+    """
     out = Path(out)
     paths: dict[str, Path] = {}
-    for name, fig in (("results", results_figure(runs)), ("dynamics", dynamics_figure(examples))):
+    names = figure_names(noise)
+    for key, fig in (
+        ("results", results_figure(runs, noise)),
+        ("dynamics", dynamics_figure(examples, noise)),
+    ):
         for ext in ("png", "svg"):
             fig.savefig(
-                out / f"{name}.{ext}", dpi=130 if ext == "png" else None, bbox_inches="tight"
+                out / f"{names[key]}.{ext}", dpi=130 if ext == "png" else None, bbox_inches="tight"
             )
         plt.close(fig)
-        paths[name] = out / f"{name}.png"
+        paths[key] = out / f"{names[key]}.png"
     return paths

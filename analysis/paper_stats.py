@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from scipy import stats
-from soclab.analysis.paper import KS, MEASURES, THRESHOLDS
+from soclab.analysis.paper import KS, THRESHOLDS
 
 ALPHA = 0.05
 #: Below this fraction of runs with any crash, crash claims are not testable.
@@ -49,70 +49,6 @@ CLAIMS = {
     7: "(additional) A higher K increases the positive impact of strategy changes on "
     "posterior LL and HL SoC.",
 }
-
-
-# ------------------------------------------------------------------ cell tables
-def _ci95(values: np.ndarray) -> float:
-    """Half-width of the t-based 95 % CI of the mean (NaN for fewer than 2 values)."""
-    v = values[np.isfinite(values)]
-    if v.size < 2:
-        return float("nan")
-    return float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
-
-
-def _describe(values: np.ndarray) -> dict[str, float]:
-    v = np.asarray(values, dtype=float)
-    ok = v[np.isfinite(v)]
-    return {
-        "mean": float(ok.mean()) if ok.size else float("nan"),
-        "sd": float(ok.std(ddof=1)) if ok.size > 1 else float("nan"),
-        "ci95": _ci95(ok),
-        "n": int(ok.size),
-    }
-
-
-def cell_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """One row per (condition, level): mean, SD, 95 % CI half-width and n over seeds."""
-    rows = []
-    keys = ["condition_index", "condition", "variant", "k", "threshold", "level_id"]
-    for key, g in runs.groupby(keys, sort=True, dropna=False):
-        row = dict(zip(keys, key, strict=True))
-        row["n_seeds"] = int(g["seed_index"].nunique())
-        row["n_distinct_runs"] = int(
-            g[["crashes", "strategy_changes", "mean_ll_soc", "strategies"]]
-            .drop_duplicates()
-            .shape[0]
-        )
-        for m in MEASURES:
-            d = _describe(g[m].to_numpy())
-            for stat, v in d.items():
-                row[f"{m}_{stat}"] = v
-        rows.append(row)
-    return pd.DataFrame(rows).sort_values(["condition_index", "level_id"]).reset_index(drop=True)
-
-
-def seed_level_average(runs: pd.DataFrame) -> pd.DataFrame:
-    """Per condition and seed: each measure averaged over the levels (NaN-skipping).
-
-    This is the paper's "averaged over all six level situations", kept per seed so
-    that the spread across seeds can be shown.
-    """
-    keys = ["condition_index", "condition", "variant", "k", "threshold", "seed_index"]
-    return runs.groupby(keys, dropna=False)[list(MEASURES)].mean().reset_index()
-
-
-def condition_table(runs: pd.DataFrame) -> pd.DataFrame:
-    """One row per condition: the level-averaged measures, mean/SD/95 % CI over seeds."""
-    per_seed = seed_level_average(runs)
-    rows = []
-    keys = ["condition_index", "condition", "variant", "k", "threshold"]
-    for key, g in per_seed.groupby(keys, sort=True, dropna=False):
-        row = dict(zip(keys, key, strict=True))
-        for m in MEASURES:
-            for stat, v in _describe(g[m].to_numpy()).items():
-                row[f"{m}_{stat}"] = v
-        rows.append(row)
-    return pd.DataFrame(rows).sort_values("condition_index").reset_index(drop=True)
 
 
 # ------------------------------------------------------------------------ tests

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,8 +11,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from soclab.analysis import paper, paper_stats
+from scipy import stats
+from soclab.analysis import paper, paper_report_sections, paper_stats, paper_tables
 from soclab.analysis.measures import strategy_changes
+from soclab.common.errors import BadInput
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -26,58 +29,131 @@ def soclab(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     )
 
 
+#: A machine path in text: a POSIX path of 2+ components or a Windows drive path.
+MACHINE_PATH = re.compile(r"(?<![\w.:/])/(?:[\w.-]+/)+[\w.-]*|\b[A-Za-z]:\\")
+
+
 def test_paper_seeds_2_smoke(tmp_path):
-    """The CI smoke test: the whole pipeline on 2 seeds per cell."""
+    """The CI smoke test: the whole pipeline on 2 seeds per cell, both noise settings."""
     db = f"sqlite:///{tmp_path / 'paper.sqlite'}"
     out = tmp_path / "out"
     proc = soclab("--db", db, "paper", "--seeds", "2", "--out", str(out), "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
-    assert doc["n_runs"] == 10 * 6 * 2
-    for name in ("report.md", "cells.csv", "runs.csv", "results.png", "results.svg",
-                 "dynamics.png", "dynamics.svg"):  # fmt: skip
+    assert doc["noise"] == ["off", "on"]
+    assert doc["n_runs"] == 2 * 10 * 6 * 2
+    for name in ("report.md", "cells.csv", "k_effect.csv", "runs.csv", "results.png",
+                 "results.svg", "dynamics.png", "dynamics.svg", "results-noise-free.png",
+                 "results-noise-free.svg", "dynamics-noise-free.png",
+                 "dynamics-noise-free.svg"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
     cells = pd.read_csv(out / "cells.csv")
-    assert len(cells) == 60 and set(cells["n_seeds"]) == {2}
-    assert cells.groupby("condition").size().eq(6).all()
+    assert cells.columns[0] == "noise" and cells.groupby("noise").size().to_dict() == {
+        "off": 60,
+        "on": 60,
+    }
+    assert set(cells["n_seeds"]) == {2}
+    assert cells.groupby(["noise", "condition"]).size().eq(6).all()
+    runs = pd.read_csv(out / "runs.csv")
+    assert runs.groupby("noise").size().to_dict() == {"off": 120, "on": 120}
+    # both settings meet the same seeds; the noise changes the runs
+    off, on = (runs[runs["noise"] == s].reset_index(drop=True) for s in ("off", "on"))
+    assert off["seed"].tolist() == on["seed"].tolist()
+    assert not np.allclose(off["mean_ll_soc"], on["mean_ll_soc"])
     report = (out / "report.md").read_text()
-    assert "![" in report and "results.png" in report and "dynamics.png" in report
+    assert "results.png" in report and "results-noise-free.png" in report
+    assert "dynamics.png" in report and "dynamics-noise-free.png" in report
+    # the claims table rules on every claim under both settings, side by side
+    assert "| # | claim (paper §4.2) | Noise-free | Default noise |" in report
+    assert [c["id"] for c in doc["claims"]["off"]] == [1, 2, 3, 4, 5, 6, 7]
+    for c_off, c_on in zip(doc["claims"]["off"], doc["claims"]["on"], strict=True):
+        for c in (c_off, c_on):
+            assert c["verdict"].split()[0] in {"holds", "does", "partly", "not"}, c
+        row = (
+            f"| {c_off['id']} | {c_off['claim']} | **{c_off['verdict']}** — {c_off['summary']} "
+            f"| **{c_on['verdict']}** — {c_on['summary']} |"
+        )
+        assert row in report
     # each per-level table has one row per condition, in the grid's order, filled
     per_level = report.split("## Per level")[1].split("## Limits")[0]
-    crashes = per_level.split("**crashes**")[1].split("\n\n")[1].splitlines()[2:]
     conditions = list(dict.fromkeys(cells.sort_values("condition_index")["condition"]))
-    assert [row.split(" | ")[0].strip("| ") for row in crashes] == conditions
-    assert all("–" not in row for row in crashes)
-    assert [c["id"] for c in doc["claims"]] == [1, 2, 3, 4, 5, 6, 7]
-    for c in doc["claims"]:
-        assert c["verdict"].split()[0] in {"holds", "does", "partly", "not"}, c
-        assert f"| {c['id']} | {c['claim']} | **{c['verdict']}** |" in report
+    for title in ("### Noise-free", "### Default noise"):
+        block = per_level.split(title)[1]
+        crashes = block.split("**crashes**")[1].split("\n\n")[1].splitlines()[2:]
+        assert [row.split(" | ")[0].strip("| ") for row in crashes] == conditions
+        assert all("–" not in row for row in crashes)
+    # the K-effect table: one row per level x K, per setting, in the report and the CSV
+    keff = pd.read_csv(out / "k_effect.csv")
+    assert len(keff) == 2 * 6 * 3 and not keff.duplicated(["noise", "level_id", "k"]).any()
+    assert set(keff["k"]) == set(paper.KS) and set(keff["n_thresholds"]) == {3}
+    k_section = report.split("## Effect of K per level")[1].split("## Figures")[0]
+    for title in ("### Noise-free", "### Default noise"):
+        table = k_section.split(title)[1].split("\n\n")[1].splitlines()
+        assert table[0].startswith("| level | K | crashes | strategy changes | mean LL SoC")
+        body = [r.split(" | ")[:2] for r in table[2:]]
+        levels = sorted(cells["level_id"].unique())
+        assert body == [[f"| {lv}", f"{k:g}"] for lv in levels for k in paper.KS]
+    # no machine path, no citation of the design reference outside the repository
+    assert str(tmp_path) not in report and "sqlite://" not in report
+    assert MACHINE_PATH.findall(report) == []
+    assert "SPEC" not in report
     from soclab.data import read
 
     sessions = read.sessions(db)
     summ = sessions[sessions["summaries_only"]]
-    assert len(summ) == 10
-    runs = read.runs(db)
-    bulk = runs[runs["session_id"].isin(summ["id"])]
-    assert len(bulk) == 120
+    assert len(summ) == 20
+    stored = read.runs(db)
+    bulk = stored[stored["session_id"].isin(summ["id"])]
+    assert len(bulk) == 240
+    assert {s["noise"] for s in bulk["summary"]} == {"off", "on"}
     assert {"crashes", "strategy_changes", "ll_soc_before"} <= set(bulk.iloc[0]["summary"])
-    # the example runs are stored in full, and their measures agree with the grid's run
-    ex_ids = list(doc["database"]["example_run_ids"].values())
-    frames = read.frames(ex_ids[0], db=db)
-    assert len(frames) > 1000 and len(read.model_frames(ex_ids[0], db=db)) == len(frames)
+    # the example runs are stored in full, per setting
+    ex_ids = doc["database"]["example_run_ids"]
+    assert set(ex_ids) == {"off", "on"}
+    frames = read.frames(ex_ids["off"]["a"], db=db)
+    assert len(frames) > 1000 and len(read.model_frames(ex_ids["off"]["a"], db=db)) == len(frames)
+
+
+def test_machine_path_pattern_catches_paths_and_spares_relative_names():
+    assert MACHINE_PATH.findall("db at /tmp/x/paper.sqlite here")
+    assert MACHINE_PATH.findall("(/home/me/out)")
+    assert MACHINE_PATH.findall(r"C:\\data")
+    assert not MACHINE_PATH.findall("see docs/design.md §5, results.png and model/NOTES.md")
+    assert not MACHINE_PATH.findall("ratio 1/2 and 0.3/0.7, K ∈ {0.3, 0.5}")
 
 
 def test_same_seeds_same_results_whatever_the_workers():
-    conds = paper.paper_conditions(ks=(0.5,), thresholds=(0.3, 0.7))
+    conds = [
+        c
+        for noise in (False, True)
+        for c in paper.paper_conditions(ks=(0.5,), thresholds=(0.3, 0.7), noise=noise)
+    ]
     kw = {"conditions": conds, "levels": ["c_cone_stochastic"], "progress": False}
     one = paper.run_grid(3, master_seed=5, workers=1, **kw)
     two = paper.run_grid(3, master_seed=5, workers=2, **kw)
     pd.testing.assert_frame_equal(one, two)
     other = paper.run_grid(3, master_seed=6, workers=1, **kw)
     assert not set(other["seed"]) & set(one["seed"])
-    # common random numbers: every condition meets the same seeds
-    assert one.groupby("condition")["seed"].apply(tuple).nunique() == 1
+    # common random numbers: every condition of both noise settings meets the same seeds
+    assert one.groupby(["noise", "condition"])["seed"].apply(tuple).nunique() == 1
     assert one["mean_ll_soc"].to_numpy().tolist() != other["mean_ll_soc"].to_numpy().tolist()
+    # noise-free rows first (the order of the conditions), each setting with its own runs
+    assert one["noise"].tolist() == ["off"] * 9 + ["on"] * 9
+    off, on = (one[one["noise"] == s].reset_index(drop=True) for s in ("off", "on"))
+    assert off["condition"].tolist() == on["condition"].tolist()
+    assert not np.allclose(off["mean_ll_soc"], on["mean_ll_soc"])
+
+
+def test_noise_settings_build_noise_free_and_default_setups():
+    both = paper.study_conditions(paper.noise_settings("both"))
+    assert [c.noise for c in both] == ["off"] * 10 + ["on"] * 10
+    for off, on in zip(both[:10], both[10:], strict=True):
+        assert off.name == on.name
+        assert off.params == on.params.without_noise()
+        assert on.params.noisy and not off.params.noisy
+    assert [c.noise for c in paper.study_conditions(paper.noise_settings("on"))] == ["on"] * 10
+    with pytest.raises(BadInput, match="--noise"):
+        paper.noise_settings("loud")
 
 
 def test_example_run_is_the_grid_run_and_scored_by_the_shared_measure():
@@ -167,6 +243,36 @@ def test_claim_rules_see_a_real_effect_and_refuse_a_missing_one():
     assert worse[5]["verdict"] == "does not hold"
 
 
+def test_k_effect_table_pools_thresholds_per_seed_one_row_per_level_and_k():
+    runs = synthetic_runs({0.3: 1.0, 0.5: 3.0, 0.7: 6.0}, {0.3: 0.8, 0.5: 0.1, 0.7: 0.8})
+    table = paper_tables.k_effect_table(runs)
+    assert len(table) == 6 * 3
+    assert table[["level_id", "k"]].values.tolist() == [
+        [lv, k] for lv in "abcdef" for k in paper.KS
+    ]
+    assert set(table["n_seeds"]) == {10} and set(table["n_thresholds"]) == {3}
+    # by hand: per seed the mean over the three thresholds, then mean and CI over seeds
+    sel = runs[(runs["variant"] == "full") & (runs["level_id"] == "c") & (runs["k"] == 0.7)]
+    per_seed = sel.groupby("seed_index")["strategy_changes"].mean().to_numpy()
+    row = table[(table["level_id"] == "c") & (table["k"] == 0.7)].iloc[0]
+    assert row["strategy_changes_mean"] == pytest.approx(per_seed.mean())
+    half = stats.t.ppf(0.975, 9) * per_seed.std(ddof=1) / np.sqrt(10)
+    assert row["strategy_changes_ci95"] == pytest.approx(half)
+    # the crash effect built into the runs shows: K = 0.5 crashes least on every level
+    crashes = table.pivot(index="level_id", columns="k", values="crashes_mean")
+    assert (crashes[0.5] < crashes[0.3]).all() and (crashes[0.5] < crashes[0.7]).all()
+    md = paper_report_sections.k_effect_markdown(table).splitlines()
+    assert len(md) == 2 + 18 and md[2].startswith("| a | 0.3 | ")
+
+
+def test_database_is_named_without_its_path():
+    text = paper_report_sections.database_text
+    assert text("sqlite:////srv/lab/data/soclab.sqlite") == "SQLite file `soclab.sqlite`"
+    assert text("sqlite://") == "an in-memory SQLite database"
+    pg = text("postgresql+psycopg://ann:***@db.lab.example:5432/soclab")
+    assert pg == "postgresql database `soclab`"
+
+
 def test_wilcoxon_handles_ties_and_no_difference():
     same = paper_stats.wilcoxon([1, 2, 3], [1, 2, 3])
     assert same["p"] == 1.0 and same["n_nonzero"] == 0
@@ -183,6 +289,8 @@ def test_wilcoxon_handles_ties_and_no_difference():
         (["--seeds", "0"], "--seeds"),
         (["--workers", "x"], "--workers"),
         (["--seed", "-1"], "--seed"),
+        (["--noise", "loud"], "--noise"),
+        (["--no-noise", "--noise", "on"], "--noise"),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(tmp_path, args, expect):
@@ -197,3 +305,29 @@ def test_out_that_is_a_file_is_bad_input(tmp_path):
     proc = soclab("--db", db, "paper", "--seeds", "1", "--out", str(f), cwd=tmp_path)
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "--out" in lines[0]
+
+
+def test_no_noise_is_noise_off_and_both_is_the_default():
+    import argparse
+
+    from soclab.analysis import paper_cli
+
+    parser = argparse.ArgumentParser()
+    paper_cli.add_parser(parser.add_subparsers())
+    assert parser.parse_args(["paper"]).noise == "both"
+    assert parser.parse_args(["paper", "--no-noise"]).noise == "off"
+    assert parser.parse_args(["paper", "--noise", "off"]).noise == "off"
+    assert parser.parse_args(["paper", "--noise", "on"]).noise == "on"
+
+
+@pytest.mark.slow
+def test_one_noise_setting_gives_a_one_setting_report(tmp_path):
+    doc = paper.run_paper(1, tmp_path, workers=1, record=False, progress=False, noise="off")
+    assert doc["noise"] == ["off"] and doc["n_runs"] == 60 and set(doc["claims"]) == {"off"}
+    report = (tmp_path / "report.md").read_text()
+    assert "--noise off" in report and "| # | claim (paper §4.2) | Noise-free |" in report
+    assert "Default noise" not in report and "results.png" not in report
+    assert (tmp_path / "results-noise-free.png").exists()
+    assert not (tmp_path / "results.png").exists()
+    assert set(pd.read_csv(tmp_path / "cells.csv")["noise"]) == {"off"}
+    assert len(pd.read_csv(tmp_path / "k_effect.csv")) == 6 * 3
