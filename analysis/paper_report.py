@@ -109,12 +109,13 @@ def write_report(
     n_per = meta["n_runs"] // len(settings)
     w(
         "**Grid:** 10 conditions (baseline: SCL only, dynamic K; full model: fixed K ∈ "
-        "{0.3, 0.5, 0.7} × CCL threshold ∈ {0.3, 0.5, 0.7}; docs/design.md §4.4) × 6 paper "
-        f"levels × {n_seeds} seeds = {n_per} runs per noise setting, "
+        "{0.3, 0.5, 0.7} × CCL threshold ∈ {0.3, 0.5, 0.7}; docs/design.md §4.4) × "
+        f"{runs['level_id'].nunique()} paper levels × {n_seeds} seeds = {n_per} runs per noise "
+        "setting, "
         f"{len(settings)} setting{'s' if len(settings) > 1 else ''} ({', '.join(labels)}), "
         f"{meta['n_runs']} runs in all. "
         f"Run seeds: `SeedSequence({meta['master_seed']}, spawn_key=(level, seed))`; all "
-        "conditions, and both noise settings, meet the same seeds on a level (common random "
+        "conditions (and every noise setting) meet the same seeds on a level (common random "
         "numbers)."
     )
     w("")
