@@ -24,22 +24,31 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from soclab.common.cliutil import add_db_argument, positive_int, print_json
-from soclab.common.errors import BadInput
+from soclab.common.cliutil import (
+    add_db_argument,
+    output_dir,
+    positive_int,
+    print_json,
+    seed_int,
+    whole_number,
+)
+
+#: Upper bounds of the counts: far beyond any useful setting (the defaults are
+#: single digits), low enough that a typo cannot start a computation of years.
+MAX_REPS = 1000  # runs per level and candidate, runs per level of a synthetic participant
+MAX_PARTICIPANTS = 10_000  # synthetic participants of recover
+MAX_OPTIMISER = 1000  # starts, population multiplier, generations
+MAX_WORKERS = 512
 
 
 def _reps_list(text: str) -> list[int]:
+    one = positive_int("--reps", MAX_REPS)
     out = []
     for part in text.split(","):
         try:
-            v = int(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"--reps: {part!r} in {text!r} is not a whole number"
-            ) from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"--reps: {v} in {text!r} must be >= 1")
-        out.append(v)
+            out.append(one(part))
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"{exc} (in {text!r})"[:200]) from None
     return out
 
 
@@ -68,9 +77,9 @@ def _levels_list(text: str) -> list[str]:
 def _backend_args(p: argparse.ArgumentParser, default_workers: int | None) -> None:
     p.add_argument(
         "--workers",
-        type=positive_int("--workers"),
+        type=positive_int("--workers", MAX_WORKERS),
         default=default_workers,
-        help="worker processes",
+        help=f"worker processes (1..{MAX_WORKERS})",
     )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--dask", action="store_true", help="run on a new distributed.LocalCluster")
@@ -107,7 +116,10 @@ def add_parser(subparsers: Any) -> None:
         description="Fit synthetic participants with known parameters through the fit pipeline.",
     )
     r.add_argument(
-        "--n", type=positive_int("--n"), default=50, help="synthetic full-model participants (50)"
+        "--n",
+        type=positive_int("--n", MAX_PARTICIPANTS),
+        default=50,
+        help="synthetic full-model participants (50)",
     )
     r.add_argument(
         "--reps", type=_reps_list, default=[1, 3], help="runs per level, e.g. 1,3,10 (1,3)"
@@ -121,15 +133,29 @@ def add_parser(subparsers: Any) -> None:
     )
     r.add_argument(
         "--replications",
-        type=positive_int("--replications"),
+        type=positive_int("--replications", 100),
         default=1,
         help="repeat with new participants and new CRN seeds; the recommendation takes "
         "the lowest r (1)",
     )
-    r.add_argument("--n-baseline", type=int, default=None, help="baseline participants (n/5)")
-    r.add_argument("--design-seed", type=int, default=7, help="seed of the parameter design")
     r.add_argument(
-        "--out", metavar="DIR", default=None, help="write scatter plots and recovery.json"
+        "--n-baseline",
+        type=whole_number("--n-baseline", 0, MAX_PARTICIPANTS),
+        default=None,
+        help="baseline participants (n/5)",
+    )
+    r.add_argument(
+        "--design-seed",
+        type=seed_int("--design-seed"),
+        default=7,
+        help="seed of the parameter design",
+    )
+    r.add_argument(
+        "--out",
+        metavar="DIR",
+        type=output_dir("--out"),
+        default=None,
+        help="write scatter plots and recovery.json (checked before the work starts)",
     )
     _fit_args(r)
     r.add_argument("--json", action="store_true", help="print one JSON document")
@@ -141,21 +167,33 @@ def add_parser(subparsers: Any) -> None:
 def _fit_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--sim-reps",
-        type=positive_int("--sim-reps"),
+        type=positive_int("--sim-reps", MAX_REPS),
         default=10,
         help="simulated runs per level and candidate (10)",
     )
     p.add_argument(
-        "--starts", type=positive_int("--starts"), default=2, help="optimiser starts (2)"
+        "--starts",
+        type=positive_int("--starts", MAX_OPTIMISER),
+        default=2,
+        help="optimiser starts (2)",
     )
     p.add_argument(
-        "--popsize", type=positive_int("--popsize"), default=6, help="DE population multiplier (6)"
+        "--popsize",
+        type=positive_int("--popsize", MAX_OPTIMISER),
+        default=6,
+        help="DE population multiplier (6)",
     )
     p.add_argument(
-        "--maxiter", type=positive_int("--maxiter"), default=8, help="DE generations per start (8)"
+        "--maxiter",
+        type=positive_int("--maxiter", MAX_OPTIMISER),
+        default=8,
+        help="DE generations per start (8)",
     )
     p.add_argument(
-        "--seed", type=int, default=20210, help="master seed of the CRN simulation seeds"
+        "--seed",
+        type=seed_int("--seed"),
+        default=20210,
+        help="master seed of the CRN simulation seeds",
     )
     p.add_argument(
         "--stats",
@@ -236,8 +274,6 @@ def recover_handler(args: argparse.Namespace) -> int:
 
     from soclab.analysis.recover import run_recovery
 
-    if args.n_baseline is not None and args.n_baseline < 0:
-        raise BadInput(f"--n-baseline {args.n_baseline}: must be >= 0")
     doc = run_recovery(
         args.n,
         args.reps,

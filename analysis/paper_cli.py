@@ -16,20 +16,13 @@ from typing import Any
 
 from soclab.analysis.paper import DEFAULT_MASTER_SEED, DEFAULT_SEEDS
 
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be a whole number, got {text!r}") from None
-    if not 0 <= v < 2**63:
-        raise argparse.ArgumentTypeError(f"--seed must be in [0, 2**63), got {v}")
-    return v
+#: Most seeds per cell: the paper used 20; 10 cells x 6 levels x 10 000 is 600 000 runs.
+MAX_SEEDS = 10_000
 
 
 def add_parser(subparsers: Any) -> None:
     """Register ``paper`` on the soclab command line."""
-    from soclab.common.cliutil import add_db_argument, positive_int
+    from soclab.common.cliutil import add_db_argument, output_dir, positive_int, seed_int
 
     p = subparsers.add_parser(
         "paper",
@@ -42,20 +35,25 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument(
         "--seeds",
-        type=positive_int("--seeds"),
+        type=positive_int("--seeds", MAX_SEEDS),
         default=DEFAULT_SEEDS,
-        help="seeds per cell (default 20)",
+        help=f"seeds per cell, 1..{MAX_SEEDS} (default 20)",
     )
-    p.add_argument("--out", default="paper-out", help="output directory (default paper-out)")
+    p.add_argument(
+        "--out",
+        type=output_dir("--out"),
+        default="paper-out",
+        help="output directory (default paper-out)",
+    )
     p.add_argument(
         "--workers",
-        type=positive_int("--workers"),
+        type=positive_int("--workers", 512),
         default=None,
         help="worker processes (default: the machine's cores)",
     )
     p.add_argument(
         "--seed",
-        type=_seed,
+        type=seed_int("--seed"),
         default=DEFAULT_MASTER_SEED,
         help=f"master seed of the run seeds (default {DEFAULT_MASTER_SEED})",
     )

@@ -26,25 +26,18 @@ import sys
 from typing import Any
 
 import numpy as np
-from soclab.common.cliutil import add_db_argument, positive_int, print_json
+from soclab.common.cliutil import (
+    MAX_ROW_ID,
+    add_db_argument,
+    kt_pair,
+    output_dir,
+    positive_int,
+    print_json,
+)
 from soclab.common.errors import BadInput
 
-
-def parse_kt(text: str) -> tuple[float, float]:
-    """``K,T`` as two numbers in [0, 1]."""
-    parts = text.split(",")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected K,T (two numbers in [0, 1]), got {text!r}")
-    out = []
-    for name, part in zip(("K", "T"), parts, strict=True):
-        try:
-            v = float(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} in {text!r} is not a number") from None
-        if not 0.0 <= v <= 1.0:
-            raise argparse.ArgumentTypeError(f"{name} = {v:g} in {text!r} is outside [0, 1]")
-        out.append(v)
-    return out[0], out[1]
+#: ``K,T`` as two numbers in [0, 1] (kept under this name for callers of replay_cli).
+parse_kt = kt_pair("K,T")
 
 
 def add_parser(subparsers: Any) -> None:
@@ -55,29 +48,38 @@ def add_parser(subparsers: Any) -> None:
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
     p.add_argument(
-        "run_id", metavar="RUN_ID", type=positive_int("RUN_ID"), help="id of the recorded run"
+        "run_id",
+        metavar="RUN_ID",
+        type=positive_int("RUN_ID", MAX_ROW_ID),
+        help="id of the recorded run",
     )
     p.add_argument(
         "--level", metavar="FILE", default=None, help="level file (for non-bundled levels)"
     )
     p.add_argument(
-        "--render", metavar="DIR", default=None, help="write PNG frames (and a video) here"
+        "--render",
+        metavar="DIR",
+        type=output_dir("--render"),
+        default=None,
+        help="write PNG frames (and a video) here",
     )
     p.add_argument(
         "--every",
-        type=positive_int("--every"),
+        type=positive_int("--every", 10**6),
         default=6,
         help="render every K-th tick (default 6)",
     )
     p.add_argument("--no-video", action="store_true", help="PNG frames only")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
-        "--model", metavar="K,T", type=parse_kt, default=None, help="model plays the run"
+        "--model", metavar="K,T", type=kt_pair("--model"), default=None, help="model plays the run"
     )
     mode.add_argument(
         "--shadow", action="store_true", help="feed the run's inputs through the model"
     )
-    p.add_argument("--params", metavar="K,T", type=parse_kt, default=None, help="shadow parameters")
+    p.add_argument(
+        "--params", metavar="K,T", type=kt_pair("--params"), default=None, help="shadow parameters"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
     p.set_defaults(func=handler)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from soclab.common.cliutil import add_db_argument, print_json
+from soclab.common.cliutil import add_db_argument, output_dir, print_json
 
 
 def add_parser(subparsers: Any) -> None:
@@ -18,7 +18,13 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument(
         "--participant", metavar="CODE", default=None, help="only this participant's runs"
     )
-    p.add_argument("--out", metavar="DIR", default="report", help="report directory (report)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        type=output_dir("--out"),
+        default="report",
+        help="report directory (report)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
     p.set_defaults(func=handler)

@@ -1,11 +1,44 @@
-"""Small helpers every subcommand shares, so options behave the same everywhere."""
+"""Small helpers every subcommand shares, so options behave the same everywhere.
+
+The argparse *types* below are the one place where a command-line value is
+checked: a whole number, a finite real number in a range, a seed, a ``K,T`` pair,
+or an output location that can be written. argparse applies them while it parses,
+so a bad value stops the command with one line and exit status 2 before any work
+starts (see ``experiment/cli.py``). Each type rejects NaN, infinities, numbers
+too large to mean anything, and text that is not a number; each message names the
+value it got (argparse prefixes the option).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
+
+#: The largest seed: seeds are stored in signed 64-bit database columns.
+MAX_SEED = 2**63 - 1
+#: Largest id of a database row (signed 64-bit).
+MAX_ROW_ID = 2**63 - 1
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        # A type's message names its option ("--seeds must be ..."), so anywhere the
+        # value is checked it reads the same; argparse names it too: say it once.
+        head, sep, rest = message.partition(": ")
+        if sep and head.startswith("argument ") and rest.startswith(head[9:] + " "):
+            message = rest
+        message = " ".join(message.split())  # one line, whatever the value held
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
 
 
 def add_db_argument(parser: argparse.ArgumentParser) -> None:
@@ -30,18 +63,103 @@ def _plain(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def positive_int(what: str):
-    """An argparse type: a whole number >= 1, with an error naming ``what``."""
+def _shown(text: str) -> str:
+    """A value as it may appear in a one-line message: quoted, escaped, at most 60 chars."""
+    r = repr(text)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
+# ------------------------------------------------------------------ whole numbers
+def whole_number(what: str, minimum: int | None = None, maximum: int | None = None):
+    """An argparse type: a whole number in [minimum, maximum], with errors naming ``what``.
+
+    Accepts decimal digits with an optional sign only (no ``1e3``, no ``0x10``), so
+    nothing a user typed is silently reinterpreted.
+    """
 
     def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
+        stripped = text.strip()
+        body = stripped[1:] if stripped[:1] in "+-" else stripped
+        if not (body.isascii() and body.isdigit()) or len(body) > 30:
             raise argparse.ArgumentTypeError(
-                f"{what} must be a whole number, got {text!r}"
+                f"{what} must be a whole number{_range(minimum, maximum)}, got {_shown(text)}"
+            )
+        value = int(stripped)
+        if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
+            raise argparse.ArgumentTypeError(
+                f"{what} must be a whole number{_range(minimum, maximum)}, got {value}"
+            )
+        return value
+
+    return parse
+
+
+def _range(lo: float | None, hi: float | None, lo_open: bool = False) -> str:
+    """`` in [lo, hi]``, `` >= lo`` or `` <= hi``, for a message."""
+
+    def num(v: float) -> str:
+        return str(v) if isinstance(v, int) else f"{v:g}"
+
+    if lo is None and hi is None:
+        return ""
+    if hi is None:
+        return f" {'>' if lo_open else '>='} {num(lo)}"
+    if lo is None:
+        return f" <= {num(hi)}"
+    return f" in {'(' if lo_open else '['}{num(lo)}, {num(hi)}]"
+
+
+def positive_int(what: str, maximum: int | None = None):
+    """An argparse type: a whole number >= 1 (and <= ``maximum``), with an error naming ``what``."""
+    return whole_number(what, 1, maximum)
+
+
+def seed_int(what: str):
+    """An argparse type: a seed, a whole number in [0, 2**63 - 1] (numpy SeedSequence, the database)."""
+    parse = whole_number(what, 0, MAX_SEED)
+
+    def seed(text: str) -> int:
+        try:
+            return parse(text)
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(
+                f"{what} must be a whole number in [0, 2**63 - 1], got {_shown(text)}"
             ) from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{what} must be >= 1, got {value}")
+
+    return seed
+
+
+# ------------------------------------------------------------------ real numbers
+def _finite(what: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{what} must be a finite number, got {_shown(text)}"
+        ) from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{what} must be a finite number, got {_shown(text)}")
+    return value
+
+
+def real_number(
+    what: str,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    *,
+    above_minimum: bool = False,
+):
+    """An argparse type: a finite number in [minimum, maximum] ((minimum, maximum] with
+    ``above_minimum``); NaN and infinities are refused."""
+
+    def parse(text: str) -> float:
+        value = _finite(what, text)
+        low = minimum is not None and (value <= minimum if above_minimum else value < minimum)
+        if low or (maximum is not None and value > maximum):
+            raise argparse.ArgumentTypeError(
+                f"{what} must be a number{_range(minimum, maximum, above_minimum)}, "
+                f"got {_shown(text)}"
+            )
         return value
 
     return parse
@@ -49,14 +167,97 @@ def positive_int(what: str):
 
 def unit_interval(what: str):
     """An argparse type: a number in [0, 1] (K, CCL threshold), with an error naming ``what``."""
+    return real_number(what, 0.0, 1.0)
 
-    def parse(text: str) -> float:
+
+def kt_pair(what: str):
+    """An argparse type: ``K,T``, the Kalman gain and the CCL threshold, each in [0, 1]."""
+
+    def parse(text: str) -> tuple[float, float]:
+        parts = text.split(",")
+        if len(parts) != 2:
+            raise argparse.ArgumentTypeError(
+                f"{what} expects K,T (two numbers in [0, 1]) such as 0.5,0.3, got {_shown(text)}"
+            )
+        out = []
+        for name, part in zip(("K", "T"), parts, strict=True):
+            try:
+                out.append(unit_interval(name)(part))
+            except argparse.ArgumentTypeError as exc:
+                raise argparse.ArgumentTypeError(f"{what} {_shown(text)}: {exc}") from None
+        return out[0], out[1]
+
+    return parse
+
+
+# ------------------------------------------------------------------ output locations
+def unwritable_reason(path: Path, *, directory: bool) -> str | None:
+    """Why ``path`` cannot be written (as a directory, or as a file), or None if it can.
+
+    Nothing is created: the nearest existing ancestor must be a directory in which a
+    temporary file can be made (a real probe, since ``os.access`` says yes to root
+    even on a read-only file system).
+    """
+    p = path  # as the commands use it: the shell, not soclab, expands '~'
+    if p.exists():
+        if directory and not p.is_dir():
+            return "exists and is not a directory"
+        if not directory and p.is_dir():
+            return "is a directory"
+    probe_in = p if (directory and p.is_dir()) else p.parent
+    while not probe_in.exists():
+        if probe_in == probe_in.parent:
+            break
+        probe_in = probe_in.parent
+    if not probe_in.is_dir():
+        return f"{probe_in} is not a directory"
+    try:
+        fd, name = tempfile.mkstemp(prefix=".soclab-write-check-", dir=probe_in)
+    except OSError as exc:
+        return f"cannot create a file in {probe_in} ({exc.strerror or exc})"
+    os.close(fd)
+    os.unlink(name)
+    return None
+
+
+def _output(what: str, directory: bool) -> Callable[[str], str]:
+    def parse(text: str) -> str:
+        if not text or "\0" in text:
+            raise argparse.ArgumentTypeError(f"{what} needs a path, got {_shown(text)}")
         try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{what} must be a number, got {text!r}") from None
-        if not 0.0 <= value <= 1.0:
-            raise argparse.ArgumentTypeError(f"{what} must lie in [0, 1], got {text}")
-        return value
+            reason = unwritable_reason(Path(text), directory=directory)
+        except (OSError, ValueError, RuntimeError) as exc:  # e.g. a name too long
+            reason = str(exc)
+        if reason:
+            raise argparse.ArgumentTypeError(f"{what} {_shown(text)}: {reason}")
+        return text
+
+    return parse
+
+
+def output_dir(what: str) -> Callable[[str], str]:
+    """An argparse type: a directory that exists or can be created, and can be written.
+
+    Checked before any work starts, so a long computation never fails at its end
+    for want of a place to put its results. Nothing is created here.
+    """
+    return _output(what, directory=True)
+
+
+def output_file(what: str) -> Callable[[str], str]:
+    """An argparse type: a file that can be written (its folder exists or can be created)."""
+    return _output(what, directory=False)
+
+
+def output_file_or_dir(what: str) -> Callable[[str], str]:
+    """An argparse type: an existing directory, or else a file that can be written."""
+    as_dir, as_file = output_dir(what), output_file(what)
+
+    def parse(text: str) -> str:
+        try:
+            is_dir = bool(text) and Path(text).is_dir()
+        except (OSError, ValueError):  # a name too long: as_file says so
+            is_dir = False
+        return as_dir(text) if is_dir else as_file(text)
 
     return parse

@@ -14,6 +14,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from soclab.common.cliutil import OneLineParser, output_dir
 from soclab.common.errors import BadInput
 
 
@@ -45,7 +46,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write tidy tables (one file per table) for analysis")
     _add_db_option(p)
     p.add_argument("--format", choices=("csv", "parquet"), default="csv")
-    p.add_argument("--out", metavar="DIR", default="out/export", help="default: out/export")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        type=output_dir("--out"),
+        default="out/export",
+        help="default: out/export",
+    )
     p.set_defaults(func=cmd_export)
 
 
@@ -83,7 +90,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Stand-alone entry (``python -m data.cli db init``), mapping ``BadInput`` to exit 2."""
-    parser = argparse.ArgumentParser(prog="soclab")
+    parser = OneLineParser(prog="soclab")
     parser.add_argument("--db", metavar="URL", default=None)
     add_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)

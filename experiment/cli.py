@@ -14,6 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from soclab.common.cliutil import OneLineParser
 from soclab.common.errors import BadInput
 
 #: Modules that add subcommands, in the order of the data flow.
@@ -25,14 +26,6 @@ COMMAND_MODULES = (
     "soclab.data.cli",
     "soclab.experiment.bench",
 )
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit status 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,6 +57,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        # A subcommand's checks of several options together (set_defaults(checks=...))
+        # run here, after parsing and before any work, like the argument types.
+        for check in getattr(args, "checks", ()):
+            check(args)
         return int(args.func(args) or 0)
     except BadInput as exc:
         sys.stderr.write(f"soclab: error: {exc}\n")

@@ -6,7 +6,24 @@ import argparse
 import os
 import sys
 
-from soclab.common.cliutil import add_db_argument
+from soclab.common.cliutil import add_db_argument, kt_pair, output_dir, real_number, seed_int
+
+#: Shortest interval of ``--probe-every``: each probe waits for an answer, so a
+#: shorter one would leave no play between probes.
+MIN_PROBE_EVERY_S = 1.0
+#: Longest ``--probe-every`` and ``--break-seconds``: an hour; beyond that a value is a typo.
+MAX_SECONDS = 3600.0
+
+
+def participant_code(text: str) -> str:
+    """argparse type: a pseudonymous participant code (see experiment.plan.validate_code)."""
+    from soclab.common.errors import BadInput
+    from soclab.experiment.plan import validate_code
+
+    try:
+        return validate_code(text)
+    except BadInput as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -15,7 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--participant",
         required=True,
         metavar="CODE",
-        help="pseudonymous code, e.g. P001 (its number picks the level order)",
+        type=participant_code,
+        help="pseudonymous code, e.g. P001 (its number picks the level order; the whole "
+        "code seeds the disturbances)",
     )
     p.add_argument(
         "--pilot",
@@ -41,20 +60,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--probe-every",
-        type=float,
+        type=real_number("--probe-every", MIN_PROBE_EVERY_S, MAX_SECONDS),
         default=None,
         metavar="T",
-        help="also probe every T seconds of play",
+        help=f"also probe every T seconds of play ({MIN_PROBE_EVERY_S:g}..{MAX_SECONDS:g})",
     )
     p.add_argument(
         "--break-seconds",
-        type=float,
+        type=real_number("--break-seconds", 0.0, MAX_SECONDS),
         default=10.0,
-        help="minimum break between levels (default 10)",
+        help=f"minimum break between levels, 0..{MAX_SECONDS:g} (default 10)",
     )
-    p.add_argument("--seed", type=int, default=None, help="master seed of the study (default 2021)")
     p.add_argument(
-        "--model", default="0.5,0.5", metavar="K,T", help="K and CCL threshold for --agent model"
+        "--seed",
+        type=seed_int("--seed"),
+        default=None,
+        help="master seed of the study, 0..2**63-1 (default 2021)",
+    )
+    p.add_argument(
+        "--model",
+        type=kt_pair("--model"),
+        default=(0.5, 0.5),
+        metavar="K,T",
+        help="K and CCL threshold for --agent model, each in [0, 1] (default 0.5,0.5)",
     )
     p.add_argument(
         "--protocol",
@@ -62,7 +90,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="protocol file with the participant texts (default: protocol.md)",
     )
     p.add_argument(
-        "--screenshot-dir", default=None, help="where F12 (and --auto-screenshots) save PNGs"
+        "--screenshot-dir",
+        type=output_dir("--screenshot-dir"),
+        default=None,
+        help="where F12 (and --auto-screenshots) save PNGs",
     )
     p.add_argument(
         "--auto-screenshots",
@@ -74,7 +105,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_play(args: argparse.Namespace) -> int:
-    from soclab.common.errors import BadInput
     from soclab.experiment.session import (
         DEFAULT_MASTER_SEED,
         PlayOptions,
@@ -82,13 +112,7 @@ def cmd_play(args: argparse.Namespace) -> int:
         summary_line,
     )
 
-    try:
-        k, t = (float(v) for v in args.model.split(","))
-    except ValueError:
-        raise BadInput(f"--model {args.model!r}: expected K,T such as 0.5,0.3") from None
-    for name, v in (("K", k), ("T", t)):
-        if not 0 <= v <= 1:
-            raise BadInput(f"--model {args.model}: {name} must lie in [0, 1], got {v:g}")
+    k, t = args.model  # checked by kt_pair while parsing
     opts = PlayOptions(
         participant=args.participant,
         db=getattr(args, "db", None),

@@ -5,8 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from soclab.common.cliutil import print_json
+from soclab.common.cliutil import output_dir, output_file_or_dir, print_json, real_number
 from soclab.common.errors import BadInput
+
+#: Smallest and largest ``screenshot --scale``: a view must have pixels, and fit in memory.
+SCREENSHOT_SCALE = (0.1, 8.0)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -26,7 +29,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "import-compas", help="convert an original COMPAS level (JSON) to our format"
     )
     imp.add_argument("file", metavar="FILE.json")
-    imp.add_argument("-o", "--out", required=True, help="output .toml file or directory")
+    imp.add_argument(
+        "-o",
+        "--out",
+        required=True,
+        type=output_file_or_dir("-o/--out"),
+        help="output .toml file or directory",
+    )
     imp.add_argument(
         "--units",
         default="per-frame",
@@ -45,11 +54,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="LEVEL",
         help="ids, aliases or files (default: the six paper levels)",
     )
-    shot.add_argument("--out", default="docs/levels", help="output directory (default docs/levels)")
     shot.add_argument(
-        "--at", type=float, default=None, help="ship y of the view (default: the most telling view)"
+        "--out",
+        default="docs/levels",
+        type=output_dir("--out"),
+        help="output directory (default docs/levels)",
     )
-    shot.add_argument("--scale", type=float, default=1.0)
+    shot.add_argument(
+        "--at",
+        type=real_number("--at", 0.0),
+        default=None,
+        help="ship y of the view, 0 .. the level's length (default: the most telling view)",
+    )
+    shot.add_argument(
+        "--scale",
+        type=real_number("--scale", *SCREENSHOT_SCALE),
+        default=1.0,
+        help=f"pixels per level unit, {SCREENSHOT_SCALE[0]:g}..{SCREENSHOT_SCALE[1]:g} (default 1)",
+    )
     shot.set_defaults(func=cmd_screenshot)
 
 
@@ -80,9 +102,10 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from soclab.levels.format import load_level_file
+    from soclab.levels.registry import check_not_bundled_id
 
     for f in args.files:
-        level = load_level_file(f)
+        level = check_not_bundled_id(load_level_file(f))
         print(
             f"{f}: ok ({level.id} v{level.version}, {level.duration:.1f} s, hash {level.content_hash[:12]})"
         )
@@ -110,10 +133,13 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
     from soclab.levels.registry import PAPER_LEVELS, load_level
     from soclab.levels.screenshot import screenshot
 
-    if args.scale <= 0:
-        raise BadInput(f"--scale: must be > 0, got {args.scale:g}")
-    for name in args.levels or PAPER_LEVELS:
-        level = load_level(name)
+    levels = [load_level(name) for name in args.levels or PAPER_LEVELS]
+    for level in levels:  # every level checked before the first picture is taken
+        if args.at is not None and args.at > level.length:
+            raise BadInput(
+                f"--at {args.at:g}: beyond the end of level {level.id} (length {level.length:g})"
+            )
+    for level in levels:
         path = screenshot(level, Path(args.out) / f"{level.id}.png", at_y=args.at, scale=args.scale)
         print(path)
     return 0

@@ -16,7 +16,14 @@ import os
 from typing import Any
 
 import numpy as np
+from soclab.common.cliutil import positive_int, seed_int, unit_interval
 from soclab.common.errors import BadInput
+
+#: Most runs one ``simulate`` makes: they are simulated as one batch in memory.
+MAX_SEEDS = 10_000
+#: Most runs when recording: then every run's frames and model traces are held in
+#: memory until they are written (measured: about 0.33 GB per 1000 runs of level a).
+MAX_RECORDED_SEEDS = 1000
 
 
 def run_seeds(master: int, n: int) -> list[int]:
@@ -26,31 +33,6 @@ def run_seeds(master: int, n: int) -> list[int]:
         state = np.random.SeedSequence([master, i]).generate_state(1, np.uint64)[0]
         out.append(int(state >> np.uint64(1)))
     return out
-
-
-def _unit_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{name} must be a number in [0, 1], got {text!r}"
-            ) from None
-        if not 0.0 <= v <= 1.0:
-            raise argparse.ArgumentTypeError(f"{name} must lie in [0, 1], got {text}")
-        return v
-
-    return parse
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
 
 
 def add_parser(subparsers: Any) -> None:
@@ -64,25 +46,47 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--baseline", action="store_true", help="SCL only with dynamic K (no CCL)")
     p.add_argument(
         "--k",
-        type=_unit_float("--k"),
+        type=unit_interval("--k"),
         default=None,
         help="fixed Kalman gain K in [0, 1] (default 0.5)",
     )
     p.add_argument(
         "--threshold",
-        type=_unit_float("--threshold"),
+        type=unit_interval("--threshold"),
         default=None,
         help="CCL threshold in [0, 1] (default 0.5)",
     )
-    p.add_argument("--seeds", type=_positive_int, default=20, help="number of runs (default 20)")
     p.add_argument(
-        "--master-seed", type=int, default=0, help="master seed the run seeds derive from"
+        "--seeds",
+        type=positive_int("--seeds", MAX_SEEDS),
+        default=20,
+        help=f"number of runs, 1..{MAX_SEEDS} (default 20)",
+    )
+    p.add_argument(
+        "--master-seed",
+        type=seed_int("--master-seed"),
+        default=0,
+        help="master seed the run seeds derive from, 0..2**63-1 (default 0)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument(
         "--db", metavar="URL", default=argparse.SUPPRESS, help="record the runs in this database"
     )
-    p.set_defaults(func=handler)
+    p.set_defaults(func=handler, checks=(check_options,))
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """Checks of options together, run before any work (experiment/cli.py calls them)."""
+    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
+    if db is not None and args.seeds > MAX_RECORDED_SEEDS:
+        raise BadInput(
+            f"--seeds {args.seeds}: at most {MAX_RECORDED_SEEDS} runs are recorded at once "
+            "(run several commands with different --master-seed)"
+        )
+    if args.baseline and (args.k is not None or args.threshold is not None):
+        raise BadInput(
+            "simulate: --baseline has no K or threshold; give either --baseline or --k/--threshold"
+        )
 
 
 def handler(args: argparse.Namespace) -> int:
@@ -91,10 +95,7 @@ def handler(args: argparse.Namespace) -> int:
     from soclab.model.agent import simulate
     from soclab.model.params import ModelParams
 
-    if args.baseline and (args.k is not None or args.threshold is not None):
-        raise BadInput(
-            "simulate: --baseline has no K or threshold; give either --baseline or --k/--threshold"
-        )
+    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
     if args.baseline:
         params = ModelParams.baseline()
     else:
@@ -103,7 +104,6 @@ def handler(args: argparse.Namespace) -> int:
             threshold=0.5 if args.threshold is None else args.threshold,
         )
     level = load_level(args.level)
-    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
     seeds = run_seeds(args.master_seed, args.seeds)
     result = simulate(
         level, params, seeds, record_internals=db is not None, record_frames=db is not None
