@@ -239,6 +239,25 @@ def rating_models(tab: pd.DataFrame) -> dict[str, Any]:
     return res
 
 
+def _check_participant_known(db: Any, participant: str) -> None:
+    """BadInput unless ``participant`` is a valid code with at least one session in ``db``.
+
+    A report of a code nobody has (a typo) would otherwise be an empty report and
+    exit status 0, which reads as "this person had no crashes".
+    """
+    from soclab.data import read
+    from soclab.data.recorder import validate_participant_code
+
+    validate_participant_code(participant)
+    sess = read.sessions(db)
+    codes = set(sess["participant_code"]) if len(sess) else set()
+    if participant not in codes:
+        raise BadInput(
+            f"--participant {participant!r}: no session with this code in the database "
+            f"({len(codes)} participant code(s) recorded)"
+        )
+
+
 def build_report(
     db: Any = None, out_dir: str | Path = "report", participant: str | None = None
 ) -> dict[str, Any]:
@@ -248,15 +267,13 @@ def build_report(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if participant is not None:  # before anything is written
+        _check_participant_known(db, participant)
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise BadInput(f"--out {out}: cannot create the directory: {exc}") from None
-    if participant is not None:
-        from soclab.data.recorder import validate_participant_code
-
-        validate_participant_code(participant)
     files: list[str] = []
     crashes = crash_table(db, participant)
     doc: dict[str, Any] = {"participant": participant, "out": str(out)}

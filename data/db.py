@@ -24,6 +24,7 @@ holds the write lock from its first statement (the writer and migrations use it)
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -59,14 +60,16 @@ def parse_url(url: str) -> URL:
         if text.lower().endswith(SQLITE_SUFFIXES):
             return make_url(f"sqlite:///{Path(text).expanduser().resolve()}")
         raise BadInput(
-            f"database URL {text!r} is malformed: expected sqlite:///FILE.sqlite, "
+            f"database URL {display_url(text)!r} is malformed: expected sqlite:///FILE.sqlite, "
             "FILE.sqlite or postgresql://user@host:port/db"
         )
     try:
         parsed = make_url(text)
         parsed.port  # noqa: B018 - make_url parses lazily; a bad port fails here
     except (ArgumentError, ValueError) as exc:
-        raise BadInput(f"database URL {text!r} is malformed: {_one_line(exc)}") from None
+        raise BadInput(
+            f"database URL {display_url(text)!r} is malformed: {_one_line(exc)}"
+        ) from None
     backend, _, driver = parsed.drivername.partition("+")
     if backend in ("postgresql", "postgres"):
         if driver not in ("", "psycopg"):
@@ -82,7 +85,7 @@ def parse_url(url: str) -> URL:
             )
         if not parsed.database or parsed.database == ":memory:":
             raise BadInput(
-                f"database URL {text!r} is an in-memory SQLite database; "
+                f"database URL {display_url(text)!r} is an in-memory SQLite database; "
                 "soclab records from a writer thread and needs a file (sqlite:///FILE.sqlite)"
             )
         path = Path(parsed.database).expanduser()
@@ -94,13 +97,23 @@ def parse_url(url: str) -> URL:
 
 
 def display_url(url: URL | str) -> str:
-    """The URL as it may be printed: the password is masked."""
+    """The URL as it may be printed: the password is masked.
+
+    Also for text that does not parse as a URL (error messages about a malformed
+    address print it too): anything between ``user:`` and the last ``@`` of the
+    authority is masked as ``***``.
+    """
     if isinstance(url, str):
         try:
-            url = make_url(url)
-        except (ArgumentError, ValueError):
-            return url
+            parsed = make_url(url)
+            return parsed.render_as_string(hide_password=True)
+        except (ArgumentError, ValueError, TypeError):
+            return _PASSWORD_IN_TEXT.sub(r"\1***@", url)
     return url.render_as_string(hide_password=True)
+
+
+#: ``scheme://user:password@`` in free text; the password part may hold anything but '/'.
+_PASSWORD_IN_TEXT = re.compile(r"(://[^:/@\s]*:)[^/\s]*@")
 
 
 def is_sqlite(url: URL) -> bool:

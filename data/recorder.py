@@ -106,7 +106,7 @@ class RecordingError(RuntimeError):
 
 def validate_participant_code(code: str) -> str:
     """Return ``code`` if it is a valid pseudonym (2–32 of A–Z a–z 0–9 _ -), else ``BadInput``."""
-    if not isinstance(code, str) or not _CODE_RE.match(code):
+    if not isinstance(code, str) or not _CODE_RE.fullmatch(code):  # '$' allows a final \n
         raise BadInput(
             f"participant code {code!r} is invalid: use 2-32 letters, digits, '_' or '-' "
             "(a pseudonym, never a name)"

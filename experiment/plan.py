@@ -6,9 +6,18 @@ follows every other level equally often (Williams design). The row (the
 *counterbalancing cell*) and every run seed are stored with the session, so a
 resumed session keeps both.
 
-Run seeds come from ``SeedSequence([master, participant, session, order])``
-(SPEC §3): the same participant, session and level position always meet the same
-disturbance, and no two positions share one.
+Run seeds come from ``SeedSequence([master, session, order, *code])`` (docs/design.md
+§3), where ``code`` is the *whole* participant code, one number per character: the
+same code, session and level position always meet the same disturbance, no two
+positions share one, and no two codes share one. Codes are case-sensitive and used
+exactly as typed (``P001`` and ``p001`` are two participants).
+
+Only the level *order* comes from the code's number, so that the Latin square stays
+balanced over consecutive numbers whatever letters a lab uses: ``P001``, ``Q001``,
+``p001`` and ``P1`` are in the same counterbalancing cell (same order) but meet
+different disturbances. (Before this, the seed came from the number too, so such
+codes shared their disturbances as well; the seeds of every session are stored with
+it, so sessions recorded then keep theirs when resumed or replayed.)
 """
 
 from __future__ import annotations
@@ -23,8 +32,12 @@ CODE_PATTERN = re.compile(r"^[A-Za-z0-9_-]{2,32}$")
 
 
 def validate_code(code: str) -> str:
-    """A pseudonymous participant code: 2-32 letters, digits, '_' or '-'."""
-    if not isinstance(code, str) or not CODE_PATTERN.match(code):
+    """A pseudonymous participant code: 2-32 letters, digits, '_' or '-', matched in full.
+
+    ``fullmatch``: with ``match``, ``$`` also matches before a trailing newline, so
+    ``"P001\n"`` would pass and be stored as a different participant.
+    """
+    if not isinstance(code, str) or not CODE_PATTERN.fullmatch(code):
         raise BadInput(
             f"--participant {code!r}: a participant code is 2-32 letters, digits, '_' or '-' "
             "(pseudonymous; never a name)"
@@ -66,9 +79,21 @@ def level_order(levels: list[str], participant: int) -> tuple[int, list[str]]:
     return cell, [levels[i] for i in rows[cell]]
 
 
-def run_seed(master: int, participant: int, session: int, order: int) -> int:
-    """The seed of one run, from SeedSequence(master, participant, session, run)."""
-    state = np.random.SeedSequence([master, participant, session, order]).generate_state(
-        1, np.uint64
-    )
+def code_entropy(code: str) -> list[int]:
+    """The whole participant code as numbers, one per character (its code point).
+
+    Injective: two different codes never give the same list, so they never share a
+    disturbance schedule (a hash of the code would only make that unlikely).
+    """
+    return [ord(ch) for ch in validate_code(code)]
+
+
+def run_seed(master: int, code: str, session: int, order: int) -> int:
+    """The seed of one run, from SeedSequence([master, session, order, *code]).
+
+    The code's characters come last, after the fixed fields, so for one master seed
+    different (session, order, code) never give the same entropy.
+    """
+    entropy = [master, session, order, *code_entropy(code)]
+    state = np.random.SeedSequence(entropy).generate_state(1, np.uint64)
     return int(state[0] >> np.uint64(1))  # fits a signed 64-bit database column

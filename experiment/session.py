@@ -52,10 +52,12 @@ def _check_options(opts: PlayOptions) -> tuple[str, list[Level], Level | None, P
         raise BadInput(f"--agent {opts.agent!r}: expected keyboard, bot or model")
     if opts.scale not in ("1-7", "0-100"):
         raise BadInput(f"--scale {opts.scale!r}: expected 1-7 or 0-100")
-    if opts.probe_every is not None and opts.probe_every <= 0:
-        raise BadInput(f"--probe-every {opts.probe_every:g}: must be > 0 seconds")
-    if opts.break_seconds < 0:
-        raise BadInput(f"--break-seconds {opts.break_seconds:g}: must be >= 0")
+    # Written so that NaN fails too (every comparison with NaN is false); the command
+    # line already refuses it, this guards options built in code.
+    if opts.probe_every is not None and not 0 < opts.probe_every < float("inf"):
+        raise BadInput(f"--probe-every {opts.probe_every:g}: must be a finite number > 0 seconds")
+    if not 0 <= opts.break_seconds < float("inf"):
+        raise BadInput(f"--break-seconds {opts.break_seconds:g}: must be a finite number >= 0")
     names = opts.levels or list(PAPER_LEVELS)
     study = [load_level(n) for n in names]
     ids = [lv.id for lv in study]
@@ -127,10 +129,7 @@ def run_session(opts: PlayOptions) -> int:
         session_no = len(past)
         cell, study_order = level_order([lv.id for lv in study], participant_number(code))
         order = ([practice.id] if practice is not None else []) + study_order
-        seeds = [
-            run_seed(opts.master_seed, participant_number(code), session_no, i)
-            for i in range(len(order))
-        ]
+        seeds = [run_seed(opts.master_seed, code, session_no, i) for i in range(len(order))]
         config = {
             "seeds": seeds,
             "session_no": session_no,
@@ -251,7 +250,10 @@ def _play_levels(
 
 
 def summary_line(result: int, opts: PlayOptions) -> str:
-    where = opts.db or os.environ.get("SOCLAB_DB") or "data/soclab.sqlite"
+    from soclab.data.db import display_url
+
+    # Masked: the line is printed, and logs keep what a terminal shows.
+    where = display_url(opts.db or os.environ.get("SOCLAB_DB") or "data/soclab.sqlite")
     return {
         0: f"session of {opts.participant} completed; recorded in {where}",
         3: f"session of {opts.participant} stopped early; data kept in {where}",

@@ -272,7 +272,7 @@ def parse_level(data: Mapping[str, Any], source: str = "<level>") -> Level:
     walls = _Fields(source, data["walls"], "walls.")
 
     level_id = meta.string("id")
-    if not _ID_RE.match(level_id):
+    if not _ID_RE.fullmatch(level_id):
         raise meta.fail("id", f"must be lower-case letters, digits, '_' or '-', got {level_id!r}")
     aliases = data["level"].get("aliases", [])
     if not isinstance(aliases, list) or not all(isinstance(a, str) for a in aliases):
