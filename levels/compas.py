@@ -13,6 +13,7 @@ purple (stochastic) marker, so the disturbance is exactly the original one.
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 from typing import Any
@@ -41,17 +42,44 @@ def _field(src: str, data: dict, key: str, kind: type | tuple[type, ...]) -> Any
     return value
 
 
+def _num(src: str, where: str, obj: Any, key: str, default: float | None = None) -> float:
+    """``obj[key]`` as a finite float, or a one-line BadInput naming file, field and value."""
+    name = f"{where}.{key}" if where else key
+    if not isinstance(obj, dict):
+        raise BadInput(f"{src}: field '{where}': expected an object, got {obj!r:.60}")
+    if key not in obj:
+        if default is not None:
+            return default
+        raise BadInput(f"{src}: field '{name}': missing")
+    value = obj[key]
+    try:
+        number = float(value) if isinstance(value, int | float) else math.nan
+    except OverflowError:  # an integer too large for a float
+        number = math.inf
+    if isinstance(value, bool) or not math.isfinite(number):
+        raise BadInput(f"{src}: field '{name}': expected a finite number, got {value!r:.60}")
+    return number
+
+
+def _items(src: str, data: dict, key: str) -> list:
+    """An optional list field (obstacles, questionnaires, input_noise)."""
+    value = data.get(key, [])
+    if not isinstance(value, list):
+        raise BadInput(f"{src}: field '{key}': expected a list, got {value!r:.60}")
+    return value
+
+
 def _walls(src: str, segments: dict, width: float) -> tuple[list[list[float]], list[list[float]]]:
     """Split the numbered polylines into one left and one right wall, top to bottom."""
     left: list[list[list[float]]] = []
     right: list[list[list[float]]] = []
     for key, points in segments.items():
-        try:
-            pts = [[float(p["x"]), float(p["y"])] for p in points]
-        except (TypeError, KeyError, ValueError):
-            raise BadInput(
-                f"{src}: field 'segments.{key}': expected a list of {{x, y}} points"
-            ) from None
+        if not isinstance(points, list):
+            raise BadInput(f"{src}: field 'segments.{key}': expected a list of {{x, y}} points")
+        pts = [
+            [_num(src, f"segments.{key}[{i}]", p, "x"), _num(src, f"segments.{key}[{i}]", p, "y")]
+            for i, p in enumerate(points)
+        ]
         if len(pts) < 2:
             raise BadInput(f"{src}: field 'segments.{key}': a wall segment needs two points")
         (left if pts[0][0] < width / 2 else right).append(pts)
@@ -80,12 +108,14 @@ def compas_to_dict(
     if not left or not right:
         raise BadInput(f"{source}: field 'segments': could not find both a left and a right wall")
     length = min(left[-1][1], right[-1][1])
-    speed = float(_field(source, data, "speed", int | float)) * scale
-    steer = float(_field(source, data, "input_strength", int | float)) * scale
+    speed = _num(source, "", data, "speed") * scale
+    steer = _num(source, "", data, "input_strength") * scale
 
     drift = []
     for i, z in enumerate(_field(source, data, "distortion", list)):
         where = f"{source}: field 'distortion[{i}]"
+        if not isinstance(z, dict):
+            raise BadInput(f"{where}': expected an object, got {z!r:.60}")
         if z.get("type", "uniform") != "uniform":
             raise BadInput(f"{where}.type': unsupported drift type {z.get('type')!r}")
         colour = z.get("color")
@@ -96,25 +126,38 @@ def compas_to_dict(
             raise BadInput(f"{where}.dir': expected 'toLeft' or 'toRight', got {z.get('dir')!r}")
         drift.append(
             {
-                "y0": float(z["start_y"]),
-                "height": float(z["height"]),
+                "y0": _num(source, f"distortion[{i}]", z, "start_y"),
+                "height": _num(source, f"distortion[{i}]", z, "height"),
                 "kind": "uniform",
                 "direction": direction,
-                "strength": float(z["strength"]) * scale,
+                "strength": _num(source, f"distortion[{i}]", z, "strength") * scale,
                 "marker": "none"
                 if colour is None
                 else COMPAS_COLOURS[re.sub(r"\s", "", str(colour))],
             }
         )
     obstacles = [
-        {"x": float(o["x"]), "y": float(o["y"]), "r": float(o["radius"])}
-        for o in data.get("obstacles", [])
+        {
+            "x": _num(source, f"obstacles[{i}]", o, "x"),
+            "y": _num(source, f"obstacles[{i}]", o, "y"),
+            "r": _num(source, f"obstacles[{i}]", o, "radius"),
+        }
+        for i, o in enumerate(_items(source, data, "obstacles"))
     ]
     probes = [
-        {"y": float(q["y"]), "name": str(q.get("questionnaireName", "probe")).removesuffix(".json")}
-        for q in data.get("questionnaires", [])
+        {
+            "y": _num(source, f"questionnaires[{i}]", q, "y"),
+            "name": str(q.get("questionnaireName", "probe")).removesuffix(".json"),
+        }
+        for i, q in enumerate(_items(source, data, "questionnaires"))
     ]
-    noise = [[float(n["y"]), float(n["modifier"])] for n in data.get("input_noise", [])]
+    noise = [
+        [
+            _num(source, f"input_noise[{i}]", n, "y"),
+            _num(source, f"input_noise[{i}]", n, "modifier"),
+        ]
+        for i, n in enumerate(_items(source, data, "input_noise"))
+    ]
     return {
         "level": {
             "id": level_id,
@@ -125,11 +168,11 @@ def compas_to_dict(
             "width": width,
         },
         "ship": {
-            "start_x": float(data.get("start_x", 400)),
-            "start_y": float(data.get("start_y", 250)),
+            "start_x": _num(source, "", data, "start_x", 400.0),
+            "start_y": _num(source, "", data, "start_y", 250.0),
             "descent_speed": speed,
             "steer_speed": steer,
-            "fov": float(data.get("fov_height", 320)),
+            "fov": _num(source, "", data, "fov_height", 320.0),
         },
         "walls": {"left": left, "right": right},
         "obstacles": obstacles,
@@ -137,6 +180,15 @@ def compas_to_dict(
         "input_noise": {"enabled": with_input_noise, "segments": noise},
         "probes": probes,
     }
+
+
+def _no_constant(src: Path):
+    """json's ``parse_constant``: NaN and Infinity are not numbers a level can hold."""
+
+    def refuse(name: str) -> float:
+        raise BadInput(f"{src}: JSON value {name} is not a finite number")
+
+    return refuse
 
 
 def import_compas(
@@ -149,11 +201,24 @@ def import_compas(
     """
     src = Path(path)
     try:
-        data = json.loads(src.read_text(encoding="utf-8"))
+        data = json.loads(src.read_text(encoding="utf-8"), parse_constant=_no_constant(src))
     except FileNotFoundError:
         raise BadInput(f"{src}: file not found") from None
+    except UnicodeDecodeError as exc:
+        raise BadInput(
+            f"{src}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start}); "
+            "expected a COMPAS level in JSON"
+        ) from None
+    except OSError as exc:
+        raise BadInput(f"{src}: cannot read: {exc.strerror or exc}") from None
+    except RecursionError:
+        raise BadInput(f"{src}: JSON nested too deeply") from None
     except json.JSONDecodeError as exc:
         raise BadInput(f"{src}: JSON syntax error at line {exc.lineno}: {exc.msg}") from None
+    except BadInput:
+        raise
+    except ValueError as exc:  # e.g. an integer literal with thousands of digits
+        raise BadInput(f"{src}: unreadable JSON: {exc}") from None
     if not isinstance(data, dict):
         raise BadInput(f"{src}: expected a JSON object at the top level")
     level_id = "compas_" + re.sub(r"[^a-z0-9_\-]", "_", src.stem.lower())

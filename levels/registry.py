@@ -2,6 +2,10 @@
 
 ``load_level`` accepts a bundled id (``a_cone_marked_light``), its alias (``a``)
 or a path to a TOML file, so every command takes levels the same way.
+
+A level file may not take a bundled level's id unless it *is* that level (same
+content hash): runs are grouped by level id in every analysis, so a changed copy
+under a bundled id would be pooled with the real one.
 """
 
 from __future__ import annotations
@@ -58,12 +62,27 @@ def load_level(name: str | Path) -> Level:
     if level_id is not None:
         return bundled_levels()[level_id]
     if text.endswith(".toml") or Path(text).exists():
-        return load_level_file(text)
+        return check_not_bundled_id(load_level_file(text))
     known = ", ".join(
         f"{lv.id} ({'/'.join(lv.aliases)})" if lv.aliases else lv.id
         for lv in bundled_levels().values()
     )
     raise BadInput(f"level {text!r}: unknown level id or file; bundled levels: {known}")
+
+
+def check_not_bundled_id(level: Level) -> Level:
+    """``level`` (read from a file), unless it takes a bundled level's id with other content.
+
+    Raises :class:`BadInput` naming the file, the id and both content hashes.
+    """
+    bundled = bundled_levels().get(level.id)
+    if bundled is None or bundled.content_hash == level.content_hash:
+        return level
+    raise BadInput(
+        f"{level.source}: field 'level.id': {level.id!r} is the id of a bundled level "
+        f"with other content (hash {level.content_hash[:12]}, bundled {bundled.content_hash[:12]}); "
+        "give the file its own id"
+    )
 
 
 def paper_levels() -> list[Level]:
