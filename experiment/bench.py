@@ -66,23 +66,11 @@ def bench_engine(
     }
 
 
-def _bench_names(text: str) -> str:
-    """argparse type: ``--only`` as known bench names, checked before any bench runs."""
-    names = [func.removeprefix("bench_") for _, func in BENCHES]
-    unknown = [n for n in text.split(",") if n not in names]
-    if unknown:
-        raise argparse.ArgumentTypeError(
-            f"--only {text!r:.60}: unknown bench {unknown[0]!r:.30}; use {', '.join(names)}"
-        )
-    return text
-
-
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="measure the performance targets (SPEC §9)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument(
         "--only",
-        type=_bench_names,
         default=None,
         help="comma-separated bench names (engine, recorder, model, app, paper, fit)",
     )

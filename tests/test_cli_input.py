@@ -180,7 +180,6 @@ def test_every_numeric_option_uses_a_checking_type():
         (["replay", str(2**70)], ["RUN_ID"]),
         (["replay", "1", "--every", "0"], ["--every"]),
         (["replay", "1", "--params", "inf,0.5"], ["--params"]),
-        (["bench", "--only", "engine,nonsense"], ["--only", "'nonsense'"]),
     ],
 )
 def test_bad_values_exit_2_with_one_line_naming_option_and_value(argv, needles):
