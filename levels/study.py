@@ -28,7 +28,6 @@ disturbances and noise a participant with that code meets.
 from __future__ import annotations
 
 import copy
-import hashlib
 import itertools
 import re
 import tomllib
@@ -41,6 +40,12 @@ import numpy as np
 import tomli_w
 from pydantic import ValidationError
 from soclab.common.errors import BadInput
+from soclab.common.seeding import (
+    CODE_PATTERN,
+    balanced_latin_square,
+    participant_number,
+    run_seed,
+)
 from soclab.levels.format import NOISE_PRESETS, Level, parse_level
 from soclab.levels.registry import BUNDLED_DIR, resolve_id
 from soclab.levels.study_schema import BUILTIN_FACTORS, Block, StudyFile, one_line, suggest
@@ -82,7 +87,6 @@ LEVEL_KEYS: dict[str, tuple[str, ...]] = {
     "obstacles[]": ("x", "y", "r"),
     "probes[]": ("y", "name"),
 }
-_CODE = re.compile(r"^[A-Za-z0-9_-]{2,32}$")  # experiment/plan.py's CODE_PATTERN
 _PART = re.compile(r"^([a-z_]+)(?:\[(\d+)\])?$")
 
 
@@ -129,40 +133,6 @@ class Trial:
 
 
 # ----------------------------------------------------------------- seeds & order
-def participant_number(code: str) -> int:
-    """The number in a code like 'P017' (17); codes without digits hash to a number.
-
-    The same rule as experiment/plan.py, which the layers keep above this one.
-    """
-    digits = re.findall(r"\d+", code)
-    if digits:
-        return int(digits[-1])
-    return int.from_bytes(hashlib.sha256(code.encode()).digest()[:4], "big")
-
-
-def run_seed(master: int, participant: int, session: int, order: int) -> int:
-    """The seed of one run, from SeedSequence(master, participant, session, run) (plan.py)."""
-    state = np.random.SeedSequence([master, participant, session, order]).generate_state(
-        1, np.uint64
-    )
-    return int(state[0] >> np.uint64(1))  # fits a signed 64-bit database column
-
-
-def balanced_latin_square(n: int) -> list[list[int]]:
-    """Rows of a balanced (Williams) Latin square over n cells (2n rows when n is odd)."""
-    first = [0]
-    lo, hi = 1, n - 1
-    for k in range(1, n):
-        if k % 2 == 1:
-            first.append(lo)
-            lo += 1
-        else:
-            first.append(hi)
-            hi -= 1
-    rows = [[(c + r) % n for c in first] for r in range(n)]
-    return rows + [row[::-1] for row in rows] if n % 2 == 1 else rows
-
-
 def cell_order(
     block: Block, n_cells: int, block_index: int, rep: int, pnum: int, session: int, master: int
 ) -> list[int]:
@@ -404,7 +374,7 @@ def expand(
     as experiment/session.py does. Deterministic: same arguments, same trials.
     """
     master = study.spec.study.master_seed if master is None else master
-    if not isinstance(participant, str) or not _CODE.match(participant):
+    if not isinstance(participant, str) or not CODE_PATTERN.fullmatch(participant):
         raise BadInput(
             f"--participant {participant!r}: a participant code is 2-32 letters, digits, "
             "'_' or '-' (pseudonymous; never a name)"
@@ -429,7 +399,7 @@ def expand(
                         base_level=base.id,
                         conditions=dict(cond),
                         level=level,
-                        seed=run_seed(master, pnum, session, index),
+                        seed=run_seed(master, participant, session, index),
                         after_trial=block.probes.after_trial,
                         table=table,
                     )

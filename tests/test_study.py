@@ -53,7 +53,7 @@ def test_bundled_paper_study_matches_the_play_command_order_seeds_and_levels():
         lv = load_level(t.base_level)
         # nothing overridden: the very level the paper's situations use, probes included
         assert t.level.content_hash == lv.content_hash and t.level.id == lv.id
-        assert t.seed == plan.run_seed(5, 7, 0, t.index)
+        assert t.seed == plan.run_seed(5, "P007", 0, t.index)
 
 
 def test_seeds_follow_the_plan_for_participant_session_and_position():
@@ -61,12 +61,14 @@ def test_seeds_follow_the_plan_for_participant_session_and_position():
     a, b = expand(s, "P010", session=0), expand(s, "P010", session=1)
     assert len({t.seed for t in a}) == len(a)
     assert [t.seed for t in a] != [t.seed for t in b]
-    assert [t.seed for t in a] == [plan.run_seed(0, 10, 0, i) for i in range(len(a))]
+    assert [t.seed for t in a] == [plan.run_seed(0, "P010", 0, i) for i in range(len(a))]
     assert [t.seed for t in expand(s, "P010", master=3)] == [
-        plan.run_seed(3, 10, 0, i) for i in range(len(a))
+        plan.run_seed(3, "P010", 0, i) for i in range(len(a))
     ]
-    # codes without digits hash as the plan hashes them
-    assert expand(s, "anon-x")[0].seed == plan.run_seed(0, plan.participant_number("anon-x"), 0, 0)
+    # the whole code seeds the trials, as it seeds a play session: codes sharing a
+    # number share an order's cell but never a disturbance
+    assert expand(s, "anon-x")[0].seed == plan.run_seed(0, "anon-x", 0, 0)
+    assert {t.seed for t in expand(s, "Q010")}.isdisjoint({t.seed for t in a})
 
 
 def test_a_trial_level_round_trips_through_its_toml_and_plays_its_conditions():

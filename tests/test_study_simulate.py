@@ -68,7 +68,13 @@ def test_batched_trials_equal_single_runs() -> None:
     ],
 )
 def test_bad_study_options_exit_2(argv, message, capsys) -> None:
-    assert main(["simulate", *argv]) == 2
+    # option values are refused while parsing (SystemExit), option combinations by the
+    # handler (return value): both are exit status 2 with one line
+    try:
+        status = main(["simulate", *argv])
+    except SystemExit as exc:
+        status = exc.code
+    assert status == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
 
