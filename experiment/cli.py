@@ -14,6 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from soclab.common import signals
 from soclab.common.errors import BadInput
 
 #: Modules that add subcommands, in the order of the data flow.
@@ -64,13 +65,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        # SIGINT, SIGTERM and SIGHUP all unwind the command like Ctrl-C (common/signals.py).
+        with signals.handling_signals():
+            return int(args.func(args) or 0)
     except BadInput as exc:
         sys.stderr.write(f"soclab: error: {exc}\n")
         return 2
+    except signals.Terminated as exc:
+        sys.stderr.write(f"soclab: {exc.message}\n")
+        return exc.exit_status
     except KeyboardInterrupt:
         sys.stderr.write("soclab: interrupted\n")
         return 130
+    except Exception:
+        # A worker killed by the same signal can surface first (a broken pool); the
+        # signal is still the reason the command stopped.
+        if (signum := signals.received()) is None:
+            raise
+        stopped = signals.Terminated(signum)
+        sys.stderr.write(f"soclab: {stopped.message}\n")
+        return stopped.exit_status
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pygame
 from soclab.common.errors import BadInput
+from soclab.common.signals import Terminated
 from soclab.experiment.agents import BotAgent, KeyboardAgent, ModelAgent
 from soclab.experiment.app import App, AppConfig, QuitSession
 from soclab.experiment.plan import level_order, participant_number, run_seed, validate_code
@@ -93,7 +94,12 @@ def _agent(opts: PlayOptions, seed: int):
 
 
 def run_session(opts: PlayOptions) -> int:
-    """Run (or resume) a session; returns 0 when completed, 3 when quit early."""
+    """Run (or resume) a session; returns 0 when completed, 3 when quit early.
+
+    Quitting on any screen ends cleanly (3). A signal (``Terminated``) marks the open
+    run and the session aborted and propagates, so the command exits 128 + signal
+    with one line; the same command then resumes the session at that level.
+    """
     from soclab.data.read import sessions
     from soclab.data.recorder import Recorder
 
@@ -152,11 +158,16 @@ def run_session(opts: PlayOptions) -> int:
     title = "soclab" + (" - PILOT" if opts.pilot else "")
     display = app.open(title)
     kind = "model" if opts.agent == "model" else "human"
+    state = _State()
     try:
         if resume is not None:
             rec.resume_session(resume.session_id)
-            sid = resume.session_id
+            state.sid = sid = resume.session_id
             start_at = resume.next_order
+            say(
+                f"resuming session {sid} of {code} at {_where_in(order, start_at)} "
+                f"({order[start_at]})"
+            )
         else:
             consent = app.wait_keys(
                 texts.lines("consent"),
@@ -166,7 +177,6 @@ def run_session(opts: PlayOptions) -> int:
                 shot="consent",
             )
             if consent != "yes":
-                rec.close()
                 return 3
             config.update(
                 {
@@ -177,7 +187,7 @@ def run_session(opts: PlayOptions) -> int:
                     "protocol": texts.source,
                 }
             )
-            sid = rec.start_session(
+            state.sid = sid = rec.start_session(
                 participant_code=code,
                 kind=kind,
                 mode="pilot" if opts.pilot else "run",
@@ -195,16 +205,60 @@ def run_session(opts: PlayOptions) -> int:
                 auto="go",
                 shot="instructions",
             )
-        return _play_levels(app, rec, sid, order, seeds, by_id, start_at, texts, cfg)
+        return _play_levels(app, rec, state, order, seeds, by_id, start_at, texts, cfg)
+    except QuitSession as exc:
+        # Any screen: consent (nothing recorded yet), instructions, a level, a break.
+        _stop(app, rec, state, str(exc))
+        return 0 if state.completed else 3
+    except Terminated as exc:
+        _stop(app, rec, state, f"signal {exc.name}")
+        if not state.completed:
+            exc.message = f"{summary_line(3, opts)} (stopped by {exc.name}; " + (
+                "run and session marked aborted)" if state.sid is not None else "nothing recorded)"
+            )
+        raise
     finally:
         rec.close()
         pygame.display.quit()
 
 
+@dataclass
+class _State:
+    """Where a session is, so whatever stops it marks exactly what was open."""
+
+    sid: int | None = None
+    run_id: int | None = None
+    completed: bool = False
+
+
+def say(line: str) -> None:
+    """A line for the experimenter's terminal (the participant sees the window)."""
+    print(line, flush=True)
+
+
+def _where_in(order: list[str], i: int) -> str:
+    """ "practice" or "level N of M", numbering the study levels without the practice."""
+    practice = 1 if order and order[0] == PRACTICE_LEVEL else 0
+    if order[i] == PRACTICE_LEVEL:
+        return "practice"
+    return f"level {i + 1 - practice} of {len(order) - practice}"
+
+
+def _stop(app: App, rec, state: _State, reason: str) -> None:
+    """Mark the open run and the session aborted (buffers are flushed first by the recorder)."""
+    if state.completed or state.sid is None:
+        return
+    app.log("session_quit", {"reason": reason}, time.perf_counter_ns())
+    if state.run_id is not None:
+        rec.end_run(state.run_id, status="aborted", summary=app.run_summary())
+        state.run_id = None
+    rec.end_session(state.sid, status="aborted")
+
+
 def _play_levels(
     app: App,
     rec,
-    sid: int,
+    state: _State,
     order: list[str],
     seeds: list[int],
     by_id: dict[str, Level],
@@ -212,6 +266,7 @@ def _play_levels(
     texts: ParticipantTexts,
     cfg: AppConfig,
 ) -> int:
+    sid = state.sid
     for i in range(start_at, len(order)):
         level = by_id[order[i]]
         if i > start_at:
@@ -222,23 +277,21 @@ def _play_levels(
                 min_seconds=cfg.break_seconds,
                 auto="go",
             )
-        run_id = rec.start_run(
+        state.run_id = run_id = rec.start_run(
             sid, level_id=level.id, level_hash=level.content_hash, seed=seeds[i], order=i
         )
-        label = (
-            "practice"
-            if level.id == PRACTICE_LEVEL
-            else f"level {i + (0 if order[0] == PRACTICE_LEVEL else 1)} of {len(order) - (1 if order[0] == PRACTICE_LEVEL else 0)}"
+        where = _where_in(order, i)
+        say(f"{where} ({level.id}) started: run {run_id}")
+        stats = app.play_level(level, run_id, seeds[i], where)
+        summary = stats.summary(app.refresh_hz)
+        rec.end_run(run_id, status="completed", summary=summary)
+        state.run_id = None
+        say(
+            f"{where} ({level.id}) completed: {stats.crashes} crashes, "
+            f"{stats.ticks / 60:.1f} s, {100 * summary['dropped_fraction']:.2f} % frames dropped"
         )
-        try:
-            stats = app.play_level(level, run_id, seeds[i], label)
-        except QuitSession as exc:
-            app.log("session_quit", {"reason": str(exc)}, time.perf_counter_ns())
-            rec.end_run(run_id, status="aborted", summary=app._stats.summary(app.refresh_hz))
-            rec.end_session(sid, status="aborted")
-            return 3
-        rec.end_run(run_id, status="completed", summary=stats.summary(app.refresh_hz))
     rec.end_session(sid, status="completed")
+    state.completed = True
     app.wait_keys(
         texts.lines("end"),
         {pygame.K_SPACE: "done", pygame.K_RETURN: "done", pygame.K_ESCAPE: "done"},
