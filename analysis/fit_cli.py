@@ -189,15 +189,18 @@ def _settings(args: argparse.Namespace):
 
 def fit_handler(args: argparse.Namespace) -> int:
     from soclab.analysis.fit import fit_participant
+    from soclab.analysis.scaleout import show_progress
+    from soclab.common import progress
 
-    doc = fit_participant(
-        args.participant,
-        getattr(args, "db", None),
-        _settings(args),
-        scheduler=_scheduler(args),
-        workers=args.workers,
-        record=not args.no_record,
-    )
+    with show_progress("fit: simulations" if progress.wanted(args.json) else None):
+        doc = fit_participant(
+            args.participant,
+            getattr(args, "db", None),
+            _settings(args),
+            scheduler=_scheduler(args),
+            workers=args.workers,
+            record=not args.no_record,
+        )
     if args.json:
         print_json(doc)
         return 0
@@ -235,6 +238,7 @@ def recover_handler(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from soclab.analysis.recover import run_recovery
+    from soclab.common import progress
 
     if args.n_baseline is not None and args.n_baseline < 0:
         raise BadInput(f"--n-baseline {args.n_baseline}: must be >= 0")
@@ -249,6 +253,7 @@ def recover_handler(args: argparse.Namespace) -> int:
         scheduler=_scheduler(args),
         workers=args.workers,
         out_dir=args.out,
+        progress=progress.wanted(args.json),
     )
     if args.out:
         out = Path(args.out)

@@ -113,6 +113,7 @@ def run_recovery(
     workers: int | None = None,
     out_dir: str | Path | None = None,
     precompute: bool = True,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Simulate, fit and summarise; see the module docstring. Returns a JSON-ready dict.
 
@@ -120,8 +121,10 @@ def run_recovery(
     (design seed ``seed + i``) and new CRN seeds (fit seed ``settings.seed + i``);
     ``by_reps`` holds the first replication in full, ``across_replications`` the
     spread of r over all of them, and the recommendation is sized by the lowest r.
+    ``progress``: tqdm bars on stderr for the simulation tasks and the fits.
     """
     from soclab.analysis.scaleout import TaskRunner
+    from soclab.common.progress import bar
     from soclab.levels.registry import PAPER_LEVELS
 
     s = (settings or FitSettings()).validated()
@@ -146,7 +149,13 @@ def run_recovery(
         "replication_runs": [],
     }
     n_simulated = n_points = 0
-    with TaskRunner(scheduler, workers) as runner:
+    fitted = bar(
+        progress, total=replications * len(reps) * (n + n_base), desc="recover: fits", unit="fit"
+    )
+    with (
+        fitted,
+        TaskRunner(scheduler, workers, "recover: simulations" if progress else None) as runner,
+    ):
         for i in range(replications):
             s_i = replace(s, seed=s.seed + i)
             truth = design(n, seed + i)
@@ -164,6 +173,7 @@ def run_recovery(
                     bank,
                     runner,
                     out_dir if i == 0 else None,
+                    fitted,
                 )  # fmt: skip
                 for r in reps
             ]
@@ -207,6 +217,7 @@ def _recover_at(
     bank: SimBank,
     runner: Any,
     out_dir: str | Path | None,
+    fitted: Any = None,
 ) -> dict[str, Any]:
     """One protocol size: simulate the synthetic participants with r runs per level and fit them."""
     from soclab.model.params import ModelParams
@@ -223,6 +234,8 @@ def _recover_at(
     observed = synthetic_batch(names, params, level_ids, r, seed, runner)
     for i, obs in enumerate(observed):
         res = fit_observed(obs, bank, s)
+        if fitted is not None:
+            fitted.update()
         if i >= n:
             confusion[BASELINE][res.preferred] += 1
             continue

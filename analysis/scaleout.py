@@ -14,7 +14,7 @@ one pool or cluster alive. Results come back in task order whatever the backend.
 Why results are identical across backends: a task is a pure function of its
 arguments (every random draw comes from seeds inside the task, never from a global
 RNG or from which worker runs it), and model agents are bit-identical whatever
-batch they run in (SPEC §3), so how tasks are split over workers cannot change a
+batch they run in (docs/design.md §3), so how tasks are split over workers cannot change a
 number. ``fn`` must be a module-level function (it is pickled).
 
 **Stopping.** A signal (SIGINT, SIGTERM, SIGHUP; see ``common/signals.py``) ends the

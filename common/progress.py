@@ -8,6 +8,7 @@ is written at all.
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any
 
@@ -27,5 +28,18 @@ def bar(enabled: bool, **kwargs: Any) -> Any:
     from tqdm import tqdm
 
     kwargs.setdefault("leave", False)
-    kwargs.setdefault("dynamic_ncols", True)
+    if enabled and not _columns():
+        # A terminal that reports no width (serial console, bare pty): tqdm would draw
+        # a bar of width 0, i.e. nothing.
+        kwargs.setdefault("ncols", 80)
+        kwargs.setdefault("nrows", 24)
+    else:
+        kwargs.setdefault("dynamic_ncols", True)
     return tqdm(disable=not enabled, file=sys.stderr, **kwargs)
+
+
+def _columns() -> int:
+    try:
+        return os.get_terminal_size(sys.stderr.fileno()).columns
+    except (AttributeError, OSError, ValueError):
+        return 0

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import signal
 import threading
 from collections.abc import Callable, Iterator
@@ -39,6 +40,7 @@ _cleanups: list[Callable[[], None]] = []
 _received: list[int] = []
 _installed = False
 _managed = [0]  # > 0 while some owner ends its own children (see children_managed)
+_owner = [0]  # the process that installed the handler (a forked worker inherits it)
 
 
 class Terminated(KeyboardInterrupt):
@@ -67,6 +69,12 @@ def received() -> int | None:
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
+    if os.getpid() != _owner[0]:
+        # A forked pool worker inherited the handler: it must simply die by the signal
+        # (its parent stops the command), not unwind into its pool's result queue.
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+        return
     if _received:
         # Already stopping: a second signal must not interrupt the cleanup it started.
         return
@@ -84,6 +92,7 @@ def install() -> None:
     global _installed
     if threading.current_thread() is not threading.main_thread():
         return
+    _owner[0] = os.getpid()
     for sig in SIGNALS:
         signal.signal(sig, _handler)
     _installed = True

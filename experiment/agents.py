@@ -127,7 +127,7 @@ class ModelAgent(_InjectingAgent):
         return int(self._agent.act(obs)[0])
 
     def probe_answer(self, scale: str) -> float:
-        """round(1 + 6 HL) or 100 HL (SPEC §4.6); the raw LL/HL go with the answer."""
+        """round(1 + 6 HL) or 100 HL (docs/design.md §4.6); the raw LL/HL go with the answer."""
         answer = self._agent.answer_probe(scale=scale)
         first = {k: np.asarray(v).ravel()[0] for k, v in answer.items()}
         self.last_probe = {
@@ -143,7 +143,7 @@ class ModelAgent(_InjectingAgent):
         ]
 
     def internals(self) -> dict:
-        """The model's state this tick (SPEC §4.5), for the model_frame rows."""
+        """The model's state this tick (docs/design.md §4.5), for the model_frame rows."""
         from soclab.model.agent import SoCAgent
 
         raw = self._agent.internals()

@@ -1,8 +1,9 @@
-"""``soclab bench``: the performance targets of SPEC §9, measured.
+"""``soclab bench``: the performance targets of docs/design.md §9, measured.
 
 Each layer contributes a ``bench_*`` function returning a flat dict of figures;
 this command runs those that exist and prints them (one JSON document with
-``--json``). Benchmarks, not timed tests: nothing here fails a build.
+``--json``; a progress bar over the benches on a terminal). Benchmarks, not timed
+tests: nothing here fails a build. SIGTERM stops it like Ctrl-C (common/signals.py).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import importlib
 import time
 
 import numpy as np
+from soclab.common import progress
 from soclab.common.cliutil import print_json
 from soclab.common.errors import BadInput
 
@@ -67,7 +69,7 @@ def bench_engine(
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="measure the performance targets (SPEC §9)")
+    p = sub.add_parser("bench", help="measure the performance targets (docs/design.md §9)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument(
         "--only",
@@ -87,18 +89,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
         )
     results: dict = {}
     skipped: list[str] = []
-    for module_name, func_name in BENCHES:
-        short = func_name.removeprefix("bench_")
-        if wanted is not None and short not in wanted:
-            continue
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name and module_name.startswith(exc.name):
-                skipped.append(short)
-                continue
-            raise
-        results.update(getattr(module, func_name)())
+    chosen = [(m, f) for m, f in BENCHES if wanted is None or f.removeprefix("bench_") in wanted]
+    with progress.bar(progress.wanted(args.json), total=len(chosen), unit="bench") as bar:
+        for module_name, func_name in chosen:
+            short = func_name.removeprefix("bench_")
+            bar.set_description(f"bench: {short}")
+            try:
+                module = importlib.import_module(module_name)
+            except ModuleNotFoundError as exc:
+                if exc.name and module_name.startswith(exc.name):
+                    skipped.append(short)
+                    bar.update()
+                    continue
+                raise
+            results.update(getattr(module, func_name)())
+            bar.update()
     results["not_available"] = skipped
     if args.json:
         print_json(results)
