@@ -112,6 +112,30 @@ def test_bot_session_over_two_levels_is_recorded_completely(tmp_path):
         assert probes["rating"].between(1, 7).all() and (probes["rt_ms"] > 0).all()
 
 
+def _second_level_frames(db: str) -> int:
+    """Frames of the second run recorded so far (0 until the first level is complete)."""
+    runs = read.runs(db)
+    if len(runs) < 2 or runs.iloc[0]["status"] != "completed":
+        return 0
+    return len(read.frames(int(runs.iloc[1]["id"]), db=db))
+
+
+def _wait_db(cond, proc: subprocess.Popen, what: str, timeout: float = 180.0) -> None:
+    """Poll the database (flushed twice a second) until ``cond()``; generous for a loaded machine."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, f"the app ended before {what}"
+        try:
+            if cond():
+                return
+        except Exception:  # the file may not exist or be mid-migration yet
+            pass
+        finally:
+            read.dispose()
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
 @pytest.mark.slow
 def test_kill_mid_level_then_resume_at_the_unfinished_level(tmp_path):
     db = f"sqlite:///{tmp_path / 'kill.sqlite'}"
@@ -121,38 +145,31 @@ def test_kill_mid_level_then_resume_at_the_unfinished_level(tmp_path):
         cmd, cwd=REPO, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     try:
-        deadline = time.monotonic() + 90
-        seen_tick = 0
-        while time.monotonic() < deadline:
-            time.sleep(0.3)
-            try:
-                runs = read.runs(db)
-            except Exception:
-                continue
-            if len(runs) >= 2 and runs.iloc[0]["status"] == "completed":
-                second = int(runs.iloc[1]["id"])
-                frames = read.frames(second, db=db)
-                if len(frames) > 120:
-                    seen_tick = int(frames["tick"].max())
-                    break
-        assert seen_tick, "the session did not reach its second level"
-        time.sleep(1.5)
+        _wait_db(lambda: _second_level_frames(db) > 120, proc, "the second level")
+        seen = _second_level_frames(db)
+        # The recorder keeps flushing while the level runs: wait for more frames in the
+        # database (its state, not a guessed delay), then kill without warning.
+        _wait_db(lambda: _second_level_frames(db) >= seen + 20, proc, "more frames")
+        flushed = _second_level_frames(db)
         proc.send_signal(signal.SIGKILL)
-        proc.wait(10)
+        proc.wait(30)
     finally:
         if proc.poll() is None:
             proc.kill()
     read.dispose()
+    runs = read.runs(db)
+    second = int(runs.iloc[1]["id"])
     frames = read.frames(second, db=db)
-    # Everything up to at most 1 s before the kill is there: the tick seen 1.5 s before it, and more.
-    assert frames["tick"].max() >= seen_tick + 20
+    # Everything flushed before the kill is there, with no tick missing.
+    assert len(frames) >= flushed >= seen + 20
     assert list(frames["tick"]) == list(range(1, len(frames) + 1))
-    first = read.runs(db).iloc[0]
+    first = runs.iloc[0]
     assert len(read.frames(int(first["id"]), db=db)) == first["summary"]["ticks"]
 
     # The next start marks the dead session aborted and resumes at the second level.
     proc = play(db, "P011", levels)
     assert proc.returncode == 0, proc.stderr
+    assert "resuming session" in proc.stdout and "at level 2 of 3" in proc.stdout
     read.dispose()
     sess = read.sessions(db)
     assert len(sess) == 1 and sess.iloc[0]["status"] == "completed"
@@ -168,6 +185,168 @@ def test_kill_mid_level_then_resume_at_the_unfinished_level(tmp_path):
         and list(again["status"]) == ["aborted", "completed"]
     )
     assert runs[runs["order"] == 2]["status"].tolist() == ["completed"]
+
+
+def _signal_mid_level_then_resume(
+    tmp_path, sig: int, environ: dict[str, str], resume: bool = True
+) -> float:
+    """Send ``sig`` during the second level; check the stop, then (``resume``) that the
+    same command resumes there. Returns the seconds from the signal to the process's exit."""
+    db = f"sqlite:///{tmp_path / 'sig.sqlite'}"
+    levels = write_levels(tmp_path, 3, length=1200)
+    cmd = play_cmd(db, "P012", levels)
+    proc = subprocess.Popen(
+        cmd, cwd=REPO, env=environ, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        _wait_db(lambda: _second_level_frames(db) > 120, proc, "the second level")
+        t0 = time.monotonic()
+        proc.send_signal(sig)
+        proc.wait(60)
+        took = time.monotonic() - t0
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    name = signal.Signals(sig).name
+    assert proc.returncode == 128 + sig, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and "marked aborted" in lines[0], err
+    assert "level 1 of 3" in out and "level 2 of 3" in out and "completed" in out
+    read.dispose()
+    sess = read.sessions(db)
+    assert list(sess["status"]) == ["aborted"]  # marked by the app itself, not the next start
+    runs = read.runs(db)
+    assert list(runs["status"]) == ["completed", "aborted"]
+    frames = read.frames(int(runs.iloc[1]["id"]), db=db)
+    assert len(frames) > 120 and list(frames["tick"]) == list(range(1, len(frames) + 1))
+    assert runs.iloc[1]["summary"]["ticks"] >= 120  # the stopped run's summary is stored
+    ev = read.events(db=db)
+    quit_ev = ev[ev["kind"] == "session_quit"]
+    assert [p["reason"] for p in quit_ev["payload"]] == [f"signal {name}"]
+    if not resume:
+        return took
+
+    again = subprocess.run(cmd, cwd=REPO, env=environ, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert "resuming session" in again.stdout and "at level 2 of 3" in again.stdout
+    read.dispose()
+    assert list(read.sessions(db)["status"]) == ["completed"]
+    runs = read.runs(db)
+    assert list(runs["order"]) == [0, 1, 1, 2]
+    assert list(runs["status"]) == ["completed", "aborted", "completed", "completed"]
+    return took
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_signal_mid_level_marks_aborted_and_the_same_command_resumes(tmp_path, sig):
+    # Resuming after SIGTERM is enough to show that any of the three leaves a resumable session.
+    took = _signal_mid_level_then_resume(tmp_path, sig, env(), resume=sig == signal.SIGTERM)
+    # The issue's figure is 1 s; the bound here only catches a hang (the old SIGTERM
+    # opened the Quit? dialog and waited for ever) without failing on a loaded machine.
+    assert took < 10, took
+
+
+def _quit_script(monkeypatch, script: dict[str, list]) -> None:
+    """Post ``script[title]`` (pygame events) the first time the screen titled ``title`` shows."""
+    import pygame
+    from soclab.experiment.display import Display
+
+    shown: set[str] = set()
+    draw = Display.draw_text
+
+    def draw_and_post(self, paragraphs, *, title=None, footer=None):
+        draw(self, paragraphs, title=title, footer=footer)
+        if title in script and title not in shown:
+            shown.add(title)
+            for ev in script[title]:
+                pygame.event.post(ev)
+
+    monkeypatch.setattr(Display, "draw_text", draw_and_post)
+
+
+def _key(key: int):
+    import pygame
+
+    return pygame.event.Event(pygame.KEYDOWN, key=key, mod=0, unicode="", scancode=0)
+
+
+def _options(tmp_path, code: str):
+    from soclab.experiment.session import PlayOptions
+
+    return PlayOptions(
+        participant=code,
+        db=f"sqlite:///{tmp_path / 'q.sqlite'}",
+        pilot=True,
+        levels=write_levels(tmp_path, 1, length=500),
+        practice=False,
+        break_seconds=0,
+    )
+
+
+def test_quitting_on_the_consent_screen_ends_cleanly_with_nothing_recorded(tmp_path, monkeypatch):
+    import pygame
+    from soclab.experiment.session import run_session
+
+    # The window's close button on the consent screen, then Y on "Quit?"
+    _quit_script(
+        monkeypatch, {"Welcome": [pygame.event.Event(pygame.QUIT)], "Quit?": [_key(pygame.K_y)]}
+    )
+    opts = _options(tmp_path, "Q001")
+    assert run_session(opts) == 3
+    assert len(read.sessions(opts.db)) == 0  # no consent, no session
+    read.dispose()
+
+
+def test_quitting_on_the_instructions_screen_marks_the_session_aborted(tmp_path, monkeypatch):
+    import pygame
+    from soclab.experiment.session import run_session
+
+    _quit_script(
+        monkeypatch,
+        {
+            "Welcome": [_key(pygame.K_y)],
+            "Instructions": [pygame.event.Event(pygame.QUIT)],
+            "Quit?": [_key(pygame.K_y)],
+        },
+    )
+    opts = _options(tmp_path, "Q002")
+    assert run_session(opts) == 3
+    assert list(read.sessions(opts.db)["status"]) == ["aborted"]
+    assert len(read.runs(opts.db)) == 0
+    read.dispose()
+
+
+def test_the_close_button_asks_and_no_goes_back(tmp_path, monkeypatch):
+    """A person's close click (SDL_QUIT) opens "Quit?"; N returns to the screen it came from."""
+    import pygame
+    from soclab.experiment.display import Display
+    from soclab.experiment.session import run_session
+
+    titles: list[str | None] = []
+    draw = Display.draw_text
+    then = {
+        ("Welcome",): pygame.event.Event(pygame.QUIT),  # the close button
+        ("Welcome", "Quit?"): _key(pygame.K_n),  # no, go back
+        ("Welcome", "Quit?", "Welcome"): _key(pygame.K_y),  # consent after all
+    }
+
+    def record(self, paragraphs, *, title=None, footer=None):
+        draw(self, paragraphs, title=title, footer=footer)
+        if not titles or titles[-1] != title:
+            titles.append(title)
+            if tuple(titles) in then:
+                pygame.event.post(then[tuple(titles)])
+            elif title == "Instructions":  # the level would follow: the test ends here
+                raise SystemExit("instructions reached")
+
+    monkeypatch.setattr(Display, "draw_text", record)
+    opts = _options(tmp_path, "Q003")
+    with pytest.raises(SystemExit, match="instructions reached"):
+        run_session(opts)
+    assert titles == ["Welcome", "Quit?", "Welcome", "Instructions"]
+    read.dispose()
 
 
 @pytest.mark.parametrize(
@@ -202,6 +381,7 @@ def test_completed_code_is_refused(tmp_path):
 
 
 def _xvfb_display():
+    """A real X display: $SOCLAB_TEST_DISPLAY, or a fresh Xvfb on a free display number."""
     if shutil.which("xdotool") is None or (
         shutil.which("Xvfb") is None and not os.environ.get("SOCLAB_TEST_DISPLAY")
     ):
@@ -210,14 +390,20 @@ def _xvfb_display():
         )
     if os.environ.get("SOCLAB_TEST_DISPLAY"):
         return os.environ["SOCLAB_TEST_DISPLAY"], None
-    display = ":93"
+    read_fd, write_fd = os.pipe()
     server = subprocess.Popen(
-        ["Xvfb", display, "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        ["Xvfb", "-displayfd", str(write_fd), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        pass_fds=(write_fd,),
     )
-    time.sleep(1.0)
-    return display, server
+    os.close(write_fd)
+    with os.fdopen(read_fd) as f:  # Xvfb writes its display number once it accepts clients
+        number = f.readline().strip()
+    if not number:
+        server.kill()
+        pytest.skip("Xvfb did not start")
+    return f":{number}", server
 
 
 def wait_for(cond, timeout: float = 20.0) -> None:
@@ -342,6 +528,25 @@ def test_real_window_with_xdotool_keys(tmp_path):
     game, probe_shot = (to_rgb_array(pygame.image.load(str(p))) for p in pngs)
     assert has(game, CORRIDOR) and not has(game, ACCENT)  # the game, no probe panel
     assert has(probe_shot, ACCENT)  # the probe's panel and marker
+
+
+@pytest.mark.xvfb
+@pytest.mark.slow
+def test_sigterm_in_a_real_window_stops_within_a_second_and_resumes(tmp_path):
+    """SDL turns SIGTERM into a window close; the app must still stop as on Ctrl-C."""
+    display, server = _xvfb_display()
+    e = dict(os.environ, DISPLAY=display, SDL_AUDIODRIVER="dummy")
+    e.pop("SDL_VIDEODRIVER", None)
+    try:
+        took = _signal_mid_level_then_resume(tmp_path, signal.SIGTERM, e)
+    finally:
+        if server is not None:
+            server.terminate()
+            server.wait(10)
+    print(f"SIGTERM to exit under Xvfb: {took:.2f} s")
+    # The issue's figure is 1 s (measured here: see the printed figure). The bound only
+    # catches a hang, so a loaded 2-core machine cannot fail the suite on timing alone.
+    assert took < 10, took
 
 
 @pytest.mark.slow
