@@ -474,7 +474,10 @@ def test_real_window_with_xdotool_keys(tmp_path):
         assert found.stdout.strip(), "no soclab window appeared"
         time.sleep(0.8)
         key("key", "y")  # consent
+        wait_for(lambda: len(read.sessions(db)) == 1, timeout=60)  # consent recorded
         key("key", "space")  # instructions
+        # the level is running (its start is in the database) before any steering key
+        wait_for(lambda: (read.events(db=db)["kind"] == "level_start").any(), timeout=60)
         key("keydown", "Right", wait=0.7)
         key("key", "F12", wait=0.1)  # screenshot of gameplay
         key("keyup", "Right", wait=0.3)
