@@ -107,6 +107,9 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
     import os
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    # The command line is the layer that may wire an agent into a levels tool: the
+    # screenshot's ship is steered by the look-ahead bot, injected here.
+    from soclab.experiment.bot import LookAheadBot
     from soclab.levels.registry import PAPER_LEVELS, load_level
     from soclab.levels.screenshot import screenshot
 
@@ -114,6 +117,12 @@ def cmd_screenshot(args: argparse.Namespace) -> int:
         raise BadInput(f"--scale: must be > 0, got {args.scale:g}")
     for name in args.levels or PAPER_LEVELS:
         level = load_level(name)
-        path = screenshot(level, Path(args.out) / f"{level.id}.png", at_y=args.at, scale=args.scale)
+        path = screenshot(
+            level,
+            Path(args.out) / f"{level.id}.png",
+            LookAheadBot(1).act,
+            at_y=args.at,
+            scale=args.scale,
+        )
         print(path)
     return 0

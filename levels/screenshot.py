@@ -2,17 +2,20 @@
 
 A screenshot shows the view a player has at a chosen y; by default the y whose
 view holds the most of what makes the level a situation (obstacles, marked
-walls, a narrowing cone). The ship is flown there by the look-ahead bot, so it
-sits where a competent player would be.
+walls, a narrowing cone). The ship is flown there by a steering policy that the
+caller passes in (the command line gives it the look-ahead bot, so the ship sits
+where a competent player would be): ``levels`` is the bottom layer and knows no
+agent of its own (docs/design.md §3).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pygame
-from soclab.levels.engine import Engine
+from soclab.levels.engine import Engine, Observation
 from soclab.levels.format import Level
 from soclab.levels.render import Renderer
 
@@ -35,19 +38,29 @@ def interesting_y(level: Level) -> float:
     return best_y
 
 
-def screenshot(
-    level: Level, out: str | Path, at_y: float | None = None, seed: int = 0, scale: float = 1.0
-) -> Path:
-    """Fly the bot to ``at_y`` on ``level`` and save the view there as a PNG."""
-    from soclab.experiment.bot import LookAheadBot
+#: A steering policy for one ship: the observation in, inputs in {-1, 0, +1} (shape (1,)) out.
+Policy = Callable[[Observation], np.ndarray]
 
+
+def screenshot(
+    level: Level,
+    out: str | Path,
+    policy: Policy,
+    at_y: float | None = None,
+    seed: int = 0,
+    scale: float = 1.0,
+) -> Path:
+    """Fly a ship steered by ``policy`` to ``at_y`` on ``level``; save the view there as a PNG.
+
+    ``policy`` is called once per tick with the engine's observation of the one ship, as
+    any agent is (the same ``step`` the app and the model drive).
+    """
     target = interesting_y(level) if at_y is None else at_y
     engine = Engine(level, 1)
     obs = engine.reset(seed)
-    bot = LookAheadBot(1)
     crashed_at = -999
     while engine.y[0] < target and not engine.done[0]:
-        res = engine.step(bot.act(obs))
+        res = engine.step(policy(obs))
         obs = engine.observe()
         if res.crashed[0]:
             crashed_at = engine.tick

@@ -48,7 +48,9 @@ def test_crash_flash_and_hud():
 
 @pytest.mark.parametrize("level_id", PAPER_LEVELS)
 def test_screenshot_png_of_each_paper_level(tmp_path, level_id):
-    path = screenshot(load_level(level_id), tmp_path / f"{level_id}.png")
+    from soclab.experiment.bot import LookAheadBot
+
+    path = screenshot(load_level(level_id), tmp_path / f"{level_id}.png", LookAheadBot(1).act)
     img = pygame.image.load(str(path))
     assert img.get_size() == (800, 380)
 
