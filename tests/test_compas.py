@@ -46,9 +46,12 @@ def test_compas_file_imports_validates_and_plays_to_the_end(compas_dir, tmp_path
 
 def test_units_per_frame_vs_per_second(compas_dir, tmp_path):
     a = import_compas(compas_dir / "level_2.json", tmp_path / "a.toml", units="per-frame")
-    b = import_compas(compas_dir / "level_2.json", tmp_path / "b.toml", units="per-second")
-    assert a.descent_speed == 360 and b.descent_speed == 6
+    b = import_compas(compas_dir / "level_1.json", tmp_path / "b.toml", units="per-second")
+    assert a.descent_speed == 360 and b.descent_speed == 50
     assert a.steer_speed == 120
+    # level_2 read per second would take an hour: a unit mistake, rejected as such
+    with pytest.raises(BadInput, match=r"descent_speed.*3732 s.*wrong units"):
+        import_compas(compas_dir / "level_2.json", tmp_path / "c.toml", units="per-second")
     assert {z.marker for z in a.drift} >= {None, "yellow", "orange", "red", "purple"}
 
 

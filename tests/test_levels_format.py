@@ -111,6 +111,46 @@ BAD_CASES = [
 ]
 
 
+BAD_CASES += [
+    # unknown keys name the nearest known one
+    (
+        {"drift": [{"y0": 500, "y1": 900, "direction": "left", "strength": 30, "markr": "red"}]},
+        "drift[0].markr",
+        "did you mean 'marker'?",
+    ),
+    ({"shipp": {"fov": 300}}, "shipp", "did you mean 'ship'?"),
+    ({"level": {"lenght": 2000}}, "level.lenght", "did you mean 'length'?"),
+    # NaN and inf anywhere, wall points included, with the path of the number
+    (
+        {"walls": {"left": [[250, 0], [float("nan"), 2000]], "right": [[550, 0], [550, 2000]]}},
+        "walls.left[1][0]",
+        "nan",
+    ),
+    ({"obstacles": [{"x": 400, "y": float("inf"), "r": 20}]}, "obstacles[0].y", "inf"),
+    (
+        {"drift": [{"y0": 0, "y1": 90, "kind": "stochastic", "strength": [5, float("nan")]}]},
+        "drift[0].strength",
+        "nan",
+    ),
+    ({"input_noise": {"segments": [[0, float("-inf")]]}}, "input_noise.segments[0][1]", "-inf"),
+    # a level that could never end (in any session) and a hull that cannot pass
+    ({"ship": {"descent_speed": 0.5}}, "ship.descent_speed", "3880 s"),
+    ({"level": {"time_limit": 1e7}}, "level.time_limit", "1e+07"),
+    ({"ship": {"hull_width": 300}}, "ship.hull_width", "300 px"),
+    (
+        {
+            "walls": {
+                "left": [[250, 0], [250, 900], [395, 1000], [250, 1100], [250, 2000]],
+                "right": [[550, 0], [550, 900], [405, 1000], [550, 1100], [550, 2000]],
+            }
+        },
+        "ship.hull_width",
+        "gap is 10 px at y=1000",
+    ),
+    ({"ship": {"start_x": True}}, "ship.start_x", "True"),
+]
+
+
 @pytest.mark.parametrize(("sections", "field", "value"), BAD_CASES)
 def test_bad_levels_name_field_and_value(sections, field, value):
     with pytest.raises(BadInput) as info:
@@ -137,7 +177,10 @@ def test_toml_syntax_error_names_the_line(tmp_path):
 
 def _soclab(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "soclab.experiment.cli", *args], capture_output=True, text=True, cwd=REPO
+        [sys.executable, "-m", "soclab.experiment.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
     )
 
 
@@ -155,6 +198,21 @@ def test_levels_check_cli_exit_2_one_line_no_traceback(tmp_path):
     assert len(err.splitlines()) == 1 and "Traceback" not in proc.stderr
     assert str(bad) in err and "drift[0].height" in err and "-5" in err
     assert "a_cone_marked_light.toml: ok" in proc.stdout
+
+
+def test_levels_check_cli_names_a_misspelled_key(tmp_path):
+    bad = tmp_path / "typo.toml"
+    bad.write_text(
+        '[level]\nid = "typo"\nlength = 2000\n'
+        "[walls]\nleft = [[250, 0], [250, 2000]]\nright = [[550, 0], [550, 2000]]\n"
+        '[[drift]]\ny0 = 100\ny1 = 600\ndirection = "left"\nstrength = 30\nmarkr = "red"\n'
+    )
+    proc = _soclab("levels", "check", str(bad))
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip().splitlines() == [
+        f"soclab: error: {bad}: field 'drift[0].markr': unknown field 'markr' "
+        "(did you mean 'marker'?)"
+    ]
 
 
 def test_levels_list_cli_shows_paper_levels():
