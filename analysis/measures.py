@@ -1,4 +1,4 @@
-"""The behavioural measures of SPEC §5, one function each, for humans and models alike.
+"""The behavioural measures of docs/design.md §5, one function each, for humans and models alike.
 
 Every measure works on plain numpy arrays, so that the same code scores a
 participant's recorded frames, a model run and 10⁵ simulated runs of a fit:
@@ -15,7 +15,8 @@ participant's recorded frames, a model run and 10⁵ simulated runs of a fit:
 * :func:`drift_response` — the peak lateral excursion of the ship in the first
   :data:`DRIFT_WINDOW_S` after it enters each drift zone, from x and y per tick
   (vectorised over ``(N, ticks)``); :func:`drift_response_frames` for one recorded run.
-  It is not part of :func:`run_measures` (whose results stay as they were).
+  It is not part of :func:`run_measures` (whose results stay as they were); it lives in
+  :mod:`analysis.drift_response` and is re-exported here.
 
 Array convention: batched arrays are ``(N, ticks)`` — one row per run, one column per
 60 Hz tick, in the order the ticks were played. (``model.agent.simulate`` traces are
@@ -50,7 +51,7 @@ run's first tick (the DataFrame helpers do this).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -70,8 +71,6 @@ BEFORE_S = 0.15
 AFTER_S = 0.6
 #: Rows per chunk in the batched detector (bounds memory for 10⁵-run batches).
 CHUNK_ROWS = 8192
-#: Window after a drift zone's onset over which :func:`drift_response` takes the peak (s).
-DRIFT_WINDOW_S = 0.75
 
 
 # ----------------------------------------------------------------------- crashes
@@ -396,154 +395,33 @@ def _nanmean(x: np.ndarray) -> float:
     return float(np.mean(x[np.isfinite(x)])) if np.isfinite(x).any() else float("nan")
 
 
-# ------------------------------------------------------ runs from the database
-def run_measures(
-    frames: pd.DataFrame,
-    model_frames: pd.DataFrame | None = None,
-    *,
-    dt: float = DT,
-    change_kw: Mapping[str, Any] | None = None,
-) -> dict[str, float | int]:
-    """Every measure of one recorded run (human or model).
+# The measures of recorded runs and the drift response have their own modules (they read
+# DataFrames and positions, not input arrays); one import path for all.
+from soclab.analysis.drift_response import (  # noqa: E402
+    DRIFT_WINDOW_S,
+    drift_response,
+    drift_response_frames,
+)
+from soclab.analysis.measures_runs import measures_by_run, run_measures  # noqa: E402
 
-    ``frames`` is the run's ``data.read.frames`` table; ``model_frames`` (models only)
-    its ``data.read.model_frames`` table, whose ``ll_soc`` / ``hl_soc`` are then
-    averaged around the changes. Returns crashes, strategy changes, and (with model
-    frames) mean LL/HL SoC and LL/HL SoC before/after changes.
-    """
-    kw = dict(change_kw or {})
-    out: dict[str, float | int] = {"crashes": int(crashes(frames))}
-    times = strategy_changes(frames, dt, **kw)
-    out["strategy_changes"] = int(times.size)
-    if model_frames is not None and len(model_frames):
-        mf = model_frames.sort_values("tick")
-        if "t" in mf.columns:
-            t = mf["t"].to_numpy(dtype=float)
-        else:  # model frames carry ticks; put them on the frames' clock
-            t0 = float(frames["t"].iloc[0]) - float(frames["tick"].iloc[0]) * dt
-            t = t0 + mf["tick"].to_numpy(dtype=float) * dt
-        for name in ("ll", "hl"):
-            soc = pd.to_numeric(mf[f"{name}_soc"], errors="coerce").to_numpy(dtype=float)
-            out[f"mean_{name}_soc"] = _nanmean(soc)
-            before, after = mean_soc_around_changes(t, soc, times)
-            out[f"{name}_soc_before"] = before
-            out[f"{name}_soc_after"] = after
-    return out
-
-
-def measures_by_run(
-    frames: pd.DataFrame,
-    model_frames: pd.DataFrame | None = None,
-    *,
-    dt: float = DT,
-    change_kw: Mapping[str, Any] | None = None,
-) -> pd.DataFrame:
-    """:func:`run_measures` for every run of a frames table: one row per ``run_id``."""
-    if "run_id" not in frames.columns:
-        raise BadInput("measures_by_run: the frames table has no 'run_id' column")
-    mf_by = (
-        {rid: g for rid, g in model_frames.groupby("run_id")}
-        if model_frames is not None and len(model_frames)
-        else {}
-    )
-    rows = []
-    for rid, g in frames.groupby("run_id", sort=True):
-        row = {"run_id": int(rid)}
-        row.update(run_measures(g, mf_by.get(rid), dt=dt, change_kw=change_kw))
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-# ------------------------------------------------------------- drift response
-def drift_response(
-    x: Any,
-    y: Any,
-    level: Any,
-    window_s: float = DRIFT_WINDOW_S,
-    *,
-    crashed: Any = None,
-    lengths: Sequence[int] | np.ndarray | None = None,
-    dt: float = DT,
-) -> np.ndarray:
-    """Peak lateral excursion after the onset of each drift zone: ``(N, Z)`` float, px.
-
-    ``x``, ``y``: the ship's position per tick, ``(N, ticks)`` (or ``(ticks,)``), as
-    recorded for humans and models alike; ``level``: the :class:`levels.format.Level`
-    played (its ``drift`` zones, in y order, give the Z columns).
-
-    For zone z and run n, the entry tick e is the first tick with ``y >= z.y0``; the
-    reference is x at the tick before (the position when the drift set in; x at tick
-    0 if e = 0). The value is ``max |x[t] − x_ref|`` over the ``round(window_s/dt)``
-    ticks from e on: how far the drift carries the ship before compensation takes
-    hold (the drift pushes ``strength·dt`` px per tick until the steering answers it).
-    Ticks at or after ``lengths[n]`` (not played) and from the first crash in the
-    window on (``crashed`` flags, the ship is put back to the corridor middle) are
-    left out. NaN where the zone is never entered or no tick of the window is usable.
-
-    Why this window: on the paper levels the ship enters every zone at the same x in
-    every seed, so the peak in the first 0.75 s is the reaction to the drift itself;
-    later the obstacle and the CCL's strategies move the ship, and those movements
-    do not depend on K (measured, see :mod:`analysis.fit`).
-    """
-    xx = np.asarray(x, dtype=float)
-    yy = np.asarray(y, dtype=float)
-    if xx.ndim == 1:
-        xx, yy = xx[None, :], yy[None, :]
-    if xx.ndim != 2 or xx.shape != yy.shape:
-        raise BadInput(
-            f"drift_response: x and y must have one shape (N, ticks), got {xx.shape}, {yy.shape}"
-        )
-    if not (window_s > 0 and dt > 0 and np.isfinite(window_s) and np.isfinite(dt)):
-        raise BadInput(
-            f"drift_response: window_s and dt must be positive, got {window_s!r}, {dt!r}"
-        )
-    n, t = xx.shape
-    zones = list(level.drift)
-    out = np.full((n, len(zones)), np.nan)
-    if t == 0 or not zones:
-        return out
-    ln = np.full(n, t, dtype=np.int64) if lengths is None else np.asarray(lengths, dtype=np.int64)
-    if ln.shape != (n,):
-        raise BadInput(f"drift_response: {ln.size} lengths for {n} runs")
-    played = np.arange(t)[None, :] < np.minimum(ln, t)[:, None]
-    cr = None
-    if crashed is not None:
-        cr = np.asarray(crashed).astype(bool).reshape(n, t)
-    w = max(1, int(round(window_s / dt)))
-    rows = np.arange(n)[:, None]
-    offs = np.arange(w)[None, :]
-    for j, z in enumerate(zones):
-        inside = (yy >= z.y0) & played
-        entered = inside.any(axis=1)
-        e = np.argmax(inside, axis=1)
-        ref = xx[np.arange(n), np.maximum(e - 1, 0)]
-        idx = e[:, None] + offs
-        ok = (idx < t) & entered[:, None]
-        idx = np.minimum(idx, t - 1)
-        ok &= played[rows, idx]
-        if cr is not None:  # drop the crash tick and everything after it in the window
-            ok &= np.cumsum(cr[rows, idx] & ok, axis=1) == 0
-        dev = np.where(ok, np.abs(xx[rows, idx] - ref[:, None]), -np.inf)
-        peak = dev.max(axis=1)
-        out[:, j] = np.where(ok.any(axis=1), peak, np.nan)
-    return out
-
-
-def drift_response_frames(
-    frames: pd.DataFrame, level: Any, window_s: float = DRIFT_WINDOW_S
-) -> np.ndarray:
-    """:func:`drift_response` of one run's frames table (``x``, ``y``, optional ``crash``): ``(Z,)``."""
-    for col in ("x", "y"):
-        if col not in frames.columns:
-            raise BadInput(f"drift_response: the frames table has no {col!r} column")
-    if "run_id" in frames.columns and frames["run_id"].nunique() > 1:
-        raise BadInput("drift_response: the frames hold several runs; pass one run")
-    fr = frames.sort_values("tick") if "tick" in frames.columns else frames
-    crashed = fr["crash"].to_numpy(dtype=bool) if "crash" in fr.columns else None
-    return drift_response(
-        fr["x"].to_numpy(dtype=float),
-        fr["y"].to_numpy(dtype=float),
-        level,
-        window_s,
-        crashed=None if crashed is None else crashed[None, :],
-    )[0]
+__all__ = [
+    "AFTER_S",
+    "BEFORE_S",
+    "DRIFT_WINDOW_S",
+    "DT",
+    "MIN_HOLD",
+    "SIGNIFICANCE",
+    "STEP_S",
+    "count_strategy_changes",
+    "crashes",
+    "drift_response",
+    "drift_response_frames",
+    "mean_soc_around_changes",
+    "measures_by_run",
+    "run_measures",
+    "soc_around_changes",
+    "step_directions",
+    "strategy_change_mask",
+    "strategy_changes",
+    "strategy_changes_batch",
+]
