@@ -163,17 +163,36 @@ def _problem(model: type[BaseModel], err: Mapping[str, Any]) -> str:
 
 
 def one_line(
-    model: type[BaseModel], exc: ValidationError, source: str, prefix: str = ""
+    model: type[BaseModel],
+    exc: ValidationError,
+    source: str,
+    prefix: str = "",
+    names: Mapping[str, str] | None = None,
 ) -> BadInput:
-    """The first validation problem as one line: ``source: field 'path': problem``."""
-    err = exc.errors(include_url=False)[0]
-    path = field_path(tuple(err["loc"]))
+    """The first validation problem as one line: ``source: field 'path': problem``.
+
+    ``names`` renames the top-level field as the user wrote it (``probe_every`` ->
+    ``--probe-every``).
+    """
+    errors = exc.errors(include_url=False)
+    # a misspelled key usually explains a "missing" one beside it: name it first
+    err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
+    loc = tuple(err["loc"])
+    if names and loc and loc[0] in names:
+        loc = (names[str(loc[0])], *loc[1:])
+    path = field_path(loc)
     where = f"{prefix}{path}" if path else prefix.rstrip(".")
     problem = _problem(model, err).replace("\n", " ")
     return BadInput(f"{source}: field '{where}': {problem}" if where else f"{source}: {problem}")
 
 
-def validate(model: type[M], data: Any, source: str, prefix: str = "") -> M:
+def validate(
+    model: type[M],
+    data: Any,
+    source: str,
+    prefix: str = "",
+    names: Mapping[str, str] | None = None,
+) -> M:
     """Validate ``data`` with ``model``; raise a one-line BadInput on the first problem.
 
     ``prefix`` is put before each field path (e.g. ``"--"`` or ``"params."``) so the
@@ -182,4 +201,4 @@ def validate(model: type[M], data: Any, source: str, prefix: str = "") -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise one_line(model, exc, source, prefix) from None
+        raise one_line(model, exc, source, prefix, names) from None

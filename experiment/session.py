@@ -47,6 +47,9 @@ class PlayOptions:
 
 
 def _check_options(opts: PlayOptions) -> tuple[str, list[Level], Level | None, ParticipantTexts]:
+    from soclab.experiment.session_options import check_play_options
+
+    check_play_options(opts)  # declared types and ranges (one line, exit 2)
     code = validate_code(opts.participant)
     if opts.agent not in ("keyboard", "bot", "model"):
         raise BadInput(f"--agent {opts.agent!r}: expected keyboard, bot or model")

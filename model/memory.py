@@ -3,6 +3,8 @@
 The chunks live in an editable TOML file (default ``model/strategies.toml``). Loading
 resolves them into a dense table ``reliability[formation, disturbance, position,
 strategy]`` so that a retrieval for a whole batch is one fancy-indexing operation.
+The file's shape is declared by :class:`MemoryInput` (unknown keys are errors naming the
+nearest known key; docs/design.md §4.3).
 """
 
 from __future__ import annotations
@@ -10,9 +12,12 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field, ValidationInfo, field_validator
 from soclab.common.errors import BadInput
+from soclab.common.validation import InputModel, Number, Text, validate
 from soclab.model.perception import FORMATION_NAMES
 
 STRATEGY_NAMES = ("aO", "Oa", "aOO", "OOa", "OaO", "a", "stay")
@@ -31,15 +36,43 @@ class Memory:
     source: str
 
 
-def _axis(source: str, i: int, chunk: dict, key: str, names: tuple[str, ...]) -> list[int]:
-    value = chunk.get(key, "*")
-    if value == "*":
-        return list(range(len(names)))
-    if value not in names:
-        raise BadInput(
-            f"{source}: field 'chunk[{i}].{key}': unknown value {value!r}; use one of {', '.join(names)} or '*'"
-        )
-    return [names.index(value)]
+class ChunkInput(InputModel):
+    """One ``[[chunk]]``: a situation (each axis a name or '*') and a strategy's reliability."""
+
+    formation: Text = "*"
+    disturbance: Text = "*"
+    position: Text = "*"
+    strategy: Text
+    reliability: Annotated[Number, Field(ge=0, le=1)]
+
+    @field_validator("formation", "disturbance", "position")
+    @classmethod
+    def _axis(cls, v: str, info: ValidationInfo) -> str:
+        names = _AXES[info.field_name]
+        if v != "*" and v not in names:
+            raise ValueError(f"unknown value {v!r}; use one of {', '.join(names)} or '*'")
+        return v
+
+    @field_validator("strategy")
+    @classmethod
+    def _strategy(cls, v: str) -> str:
+        if v not in STRATEGY_CODES:
+            raise ValueError(f"unknown strategy {v!r}; use one of {', '.join(STRATEGY_NAMES)}")
+        return v
+
+
+class MemoryInput(InputModel):
+    """A declarative-memory file."""
+
+    reliability_threshold: Annotated[Number, Field(ge=0, le=1)] = 0.5
+    chunk: list[ChunkInput] = []
+
+
+_AXES: dict[str, tuple[str, ...]] = {
+    "formation": FORMATION_NAMES,
+    "disturbance": DISTURBANCE_NAMES,
+    "position": POSITION_NAMES,
+}
 
 
 def load_memory(path: str | Path | None = None) -> Memory:
@@ -49,35 +82,22 @@ def load_memory(path: str | Path | None = None) -> Memory:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise BadInput(f"{p}: declarative-memory file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BadInput(f"{p}: cannot read the declarative-memory file: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise BadInput(f"{p}: TOML syntax error: {exc}") from None
-    thr = data.get("reliability_threshold", 0.5)
-    if isinstance(thr, bool) or not isinstance(thr, int | float) or not 0 <= thr <= 1:
-        raise BadInput(f"{p}: field 'reliability_threshold': must lie in [0, 1], got {thr!r}")
-    chunks = data.get("chunk", [])
-    if not isinstance(chunks, list) or not all(isinstance(c, dict) for c in chunks):
-        raise BadInput(f"{p}: field 'chunk': expected an array of tables ([[chunk]] entries)")
+    doc = validate(MemoryInput, data, str(p))
     shape = (len(FORMATION_NAMES), len(DISTURBANCE_NAMES), len(POSITION_NAMES), len(STRATEGY_NAMES))
     rel = np.zeros(shape)
     spec = np.full(shape, -1)
-    for i, c in enumerate(chunks):
-        unknown = set(c) - {"formation", "disturbance", "position", "strategy", "reliability"}
-        if unknown:
-            raise BadInput(f"{p}: field 'chunk[{i}].{sorted(unknown)[0]}': unknown field")
-        s = c.get("strategy")
-        if s not in STRATEGY_CODES:
-            raise BadInput(
-                f"{p}: field 'chunk[{i}].strategy': unknown strategy {s!r}; use one of {', '.join(STRATEGY_NAMES)}"
-            )
-        r = c.get("reliability")
-        if isinstance(r, bool) or not isinstance(r, int | float) or not 0 <= r <= 1:
-            raise BadInput(f"{p}: field 'chunk[{i}].reliability': must lie in [0, 1], got {r!r}")
-        fs = _axis(str(p), i, c, "formation", FORMATION_NAMES)
-        ds = _axis(str(p), i, c, "disturbance", DISTURBANCE_NAMES)
-        ps = _axis(str(p), i, c, "position", POSITION_NAMES)
-        specificity = sum(c.get(k, "*") != "*" for k in ("formation", "disturbance", "position"))
-        sel = np.ix_(fs, ds, ps, [STRATEGY_CODES[s]])
+    for c in doc.chunk:
+        axes = [
+            list(range(len(names))) if getattr(c, key) == "*" else [names.index(getattr(c, key))]
+            for key, names in _AXES.items()
+        ]
+        specificity = sum(getattr(c, key) != "*" for key in _AXES)
+        sel = np.ix_(*axes, [STRATEGY_CODES[c.strategy]])
         take = spec[sel] <= specificity
-        rel[sel] = np.where(take, float(r), rel[sel])
+        rel[sel] = np.where(take, c.reliability, rel[sel])
         spec[sel] = np.where(take, specificity, spec[sel])
-    return Memory(rel, float(thr), str(p))
+    return Memory(rel, float(doc.reliability_threshold), str(p))

@@ -1,0 +1,54 @@
+"""What the options of ``soclab play`` may be, declared once (docs/design.md §8).
+
+:func:`check_play_options` validates a :class:`~soclab.experiment.session.PlayOptions`
+with the pydantic model below before a session starts, so a wrong value (from the
+command line or from a script building the options) is one line naming the option and
+the value, exit status 2, and nothing is recorded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Annotated, Any, Literal
+
+from pydantic import Field
+from soclab.common.validation import Flag, InputModel, Number, Text, Whole, validate
+
+Unit = Annotated[Number, Field(ge=0, le=1)]
+
+
+class PlayOptionsInput(InputModel):
+    """The options of one session (field names as in PlayOptions)."""
+
+    participant: Text
+    db: Text | None = None
+    pilot: Flag = False
+    levels: list[Text] | None = None
+    agent: Literal["keyboard", "bot", "model"] = "keyboard"
+    practice: Flag = True
+    scale: Literal["1-7", "0-100"] = "1-7"
+    probe_every: Annotated[Number, Field(gt=0)] | None = None
+    break_seconds: Annotated[Number, Field(ge=0)] = 10.0
+    master_seed: Annotated[Whole, Field(ge=0)] = 2021
+    model_k: Unit = 0.5
+    model_threshold: Unit = 0.5
+    protocol: Text | None = None
+    screenshot_dir: Text | None = None
+    auto_screenshots: Flag = False
+    window_scale: Annotated[Number, Field(gt=0, le=10)] = 1.5
+
+
+#: The command-line spelling of each option, for messages.
+OPTION_NAMES = {name: "--" + name.replace("_", "-") for name in PlayOptionsInput.model_fields} | {
+    "master_seed": "--seed",
+    "model_k": "--model K",
+    "model_threshold": "--model T",
+    "practice": "--no-practice",
+    "window_scale": "window_scale",
+}
+
+
+def check_play_options(options: Any) -> PlayOptionsInput:
+    """Validate session options; a problem is a one-line BadInput naming the option."""
+    data = asdict(options) if not isinstance(options, dict) else options
+    return validate(PlayOptionsInput, data, "soclab play", names=OPTION_NAMES)
