@@ -1,4 +1,4 @@
-"""``bench_fit`` for ``soclab bench``: wall time of one per-participant fit (SPEC §9: < 3 min on 2 cores).
+"""``bench_fit`` for ``soclab bench``: wall time of one per-participant fit (docs/design.md §9: < 3 min on 2 cores).
 
 A synthetic participant (K = 0.3, threshold = 0.8, one run per paper level, not the
 defaults) is fitted with the default settings of ``soclab fit`` on 2 local worker

@@ -1,4 +1,4 @@
-"""``soclab fit`` and ``soclab recover`` (SPEC §7, §8).
+"""``soclab fit`` and ``soclab recover`` (docs/design.md §7, §8).
 
     soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift] [--no-smooth]
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
@@ -162,7 +162,7 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
         choices=("counts", "counts+drift"),
         default="counts",
         help="fitted statistics: crash and strategy-change counts (default), or also the "
-        "peak drift excursion per level (see analysis.fit)",
+        "peak drift excursion per level (see docs/recovery/fit-statistics.md)",
     )
     p.add_argument(
         "--smooth",
