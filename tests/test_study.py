@@ -282,6 +282,7 @@ def test_study_file_errors_and_the_cli_exit_status(tmp_path):
 
 def test_screenshot_caption_shows_the_input_noise_condition(tmp_path):
     import pygame
+    from soclab.experiment.bot import LookAheadBot
     from soclab.levels.screenshot import noise_indicator, screenshot
 
     by = {
@@ -293,7 +294,9 @@ def test_screenshot_caption_shows_the_input_noise_condition(tmp_path):
     assert noise_indicator(by["weak"].level) == "  input noise: weak"
     assert noise_indicator(by["strong"].level) == "  input noise: strong"
     shots = [
-        pygame.image.load(str(screenshot(by[n].level, tmp_path / f"{n}.png", at_y=0, seed=1)))
+        pygame.image.load(
+            str(screenshot(by[n].level, tmp_path / f"{n}.png", LookAheadBot(1).act, at_y=0, seed=1))
+        )
         for n in ("none", "weak")
     ]
     a, b = (pygame.surfarray.array3d(s) for s in shots)
