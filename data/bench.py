@@ -21,8 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from soclab.data.columns import FRAME_COLUMNS
 from soclab.data.recorder import Recorder
-from soclab.data.writer import FRAME_COLUMNS, bulk_insert
+from soclab.data.writer import bulk_insert
 
 
 def bench_recorder(

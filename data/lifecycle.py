@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
+from soclab.data.integrity import store_digest
 from soclab.data.schema import Event, Participant, Run, Session, utcnow
 from sqlalchemy import Connection, insert, select, update
 
@@ -106,6 +107,7 @@ def mark_dead_sessions(conn: Connection, *, station: str, stale_after: float) ->
                 payload={"reason": reason, "detected_by": station},
             )
         )
+        store_digest(conn, sid)  # what the dead session left is covered from now on
     return [sid for sid, _, _ in dead]
 
 

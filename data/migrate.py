@@ -9,10 +9,18 @@ Upgrades take a lock first, so that two stations starting at once on an empty
 database do not both create the schema: a transaction-scoped advisory lock on
 PostgreSQL, ``BEGIN IMMEDIATE`` (the write lock) on SQLite. All steps of one
 upgrade share that transaction.
+
+On SQLite, foreign keys are switched off for the migration's connection before its
+transaction begins (:func:`foreign_keys_off`): some revisions must rebuild a table
+to change a CHECK constraint, and dropping the old parent table with foreign keys
+on would cascade-delete its children. This is SQLite's documented procedure for
+schema changes; a revision that rebuilds runs ``PRAGMA foreign_key_check``.
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,6 +66,21 @@ def known_revisions() -> set[str]:
 def current_revision(conn: Connection) -> str | None:
     """The database's schema revision, or None when it has none (an empty database)."""
     return MigrationContext.configure(conn).get_current_revision()
+
+
+@contextlib.contextmanager
+def foreign_keys_off(conn: Connection) -> Iterator[None]:
+    """SQLite: foreign keys off on ``conn`` (outside any transaction), back on after."""
+    if conn.dialect.name != "sqlite":
+        yield
+        return
+    raw = conn.connection.dbapi_connection
+    assert raw is not None
+    raw.execute("PRAGMA foreign_keys = OFF")  # a no-op inside a transaction: none is open
+    try:
+        yield
+    finally:
+        raw.execute("PRAGMA foreign_keys = ON")
 
 
 def take_lock(conn: Connection) -> None:
@@ -142,7 +165,7 @@ def _migrate(
     """
     where = display_url(engine.url)
     try:
-        with engine.connect() as conn:
+        with engine.connect() as conn, foreign_keys_off(conn):
             conn.execution_options(sqlite_immediate=True)
             with conn.begin():
                 take_lock(conn)

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from soclab.data.db import parse_url, resolve_url
+from soclab.common.errors import BadInput
+from soclab.data.db import describe_error, display_url, parse_url, resolve_url
 from soclab.data.preflight import open_for_reading
 from soclab.data.schema import (
     Base,
@@ -48,6 +49,7 @@ from sqlalchemy import (
     func,
     select,
 )
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.sql.type_api import TypeEngine
 
 _engines: dict[str, Engine] = {}
@@ -107,12 +109,14 @@ def coerce(df: pd.DataFrame, kinds: dict[str, str]) -> pd.DataFrame:
         if name not in out.columns:
             continue
         s = out[name]
+        if kind in ("int", "Int", "float"):
+            s = _numeric(name, s, kind)
         if kind == "int":
             out[name] = s.astype("int64")
         elif kind == "Int":
             out[name] = pd.array(s.tolist(), dtype="Int64") if len(s) else s.astype("Int64")
         elif kind == "float":
-            out[name] = pd.to_numeric(s, errors="raise").astype("float64")
+            out[name] = s.astype("float64")
         elif kind == "bool":
             out[name] = s.map(_as_bool).astype("bool") if s.dtype == object else s.astype("bool")
         elif kind == "datetime":
@@ -122,6 +126,23 @@ def coerce(df: pd.DataFrame, kinds: dict[str, str]) -> pd.DataFrame:
         else:
             out[name] = s.astype("str")
     return out
+
+
+def _numeric(name: str, s: pd.Series, kind: str) -> pd.Series:
+    """``s`` as numbers; a stored value that is not one (a tampered row) is ``BadInput``."""
+    if s.dtype.kind in "iufb":
+        return s
+    num = pd.to_numeric(s, errors="coerce")
+    bad = num.isna() & s.notna()
+    if kind != "float":
+        bad |= num.notna() & (num != num.round())
+    if bad.any():
+        i = int(np.flatnonzero(bad.to_numpy())[0])
+        raise BadInput(
+            f"column {name} holds {s.iloc[i]!r} (row {i + 1}), which is not "
+            f"{'a number' if kind == 'float' else 'a whole number'}: the database was altered"
+        )
+    return num
 
 
 def _as_bool(v: Any) -> bool:
@@ -143,13 +164,36 @@ def table_kinds(name: str) -> dict[str, str]:
     return column_kinds(Base.metadata.tables[name])
 
 
-def query(stmt: Select[Any], db: str | Engine | None, kinds: dict[str, str]) -> pd.DataFrame:
-    """Run ``stmt`` and return a DataFrame with canonical dtypes."""
+def fetch(stmt: Select[Any], db: str | Engine | None, what: str = "query") -> pd.DataFrame:
+    """Run ``stmt`` as it comes from the driver; every database fault is one ``BadInput`` line.
+
+    A corrupt SQLite file, a vanished table or a JSON column whose text no longer
+    parses (the database was edited by hand) would otherwise end every read
+    command in a traceback.
+    """
     engine = engine_for(db)
-    with engine.connect() as conn:
-        result = conn.execute(stmt)
-        df = pd.DataFrame(result.all(), columns=list(result.keys()))
-    return coerce(df, kinds)
+    try:
+        with engine.connect() as conn:
+            result = conn.execute(stmt)
+            return pd.DataFrame(result.all(), columns=list(result.keys()))
+    except DBAPIError as exc:
+        raise BadInput(f"database {display_url(engine.url)}: {describe_error(exc)}") from None
+    except ValueError as exc:  # json.JSONDecodeError from a JSON column's result processor
+        raise BadInput(
+            f"database {display_url(engine.url)}: {what}: a stored JSON value is invalid ({exc})"
+        ) from None
+
+
+def query(
+    stmt: Select[Any], db: str | Engine | None, kinds: dict[str, str], what: str = "query"
+) -> pd.DataFrame:
+    """Run ``stmt`` and return a DataFrame with canonical dtypes (``BadInput`` on bad data)."""
+    df = fetch(stmt, db, what)
+    try:
+        return coerce(df, kinds)
+    except BadInput as exc:
+        where = display_url(engine_for(db).url)
+        raise BadInput(f"database {where}: {what}: {exc}") from None
 
 
 def _ids(value: int | Iterable[int] | None) -> list[int] | None:
@@ -171,7 +215,8 @@ def _table_query(model: Any, order: list[Any], **filters: list[int] | None) -> S
 # -- public readers ------------------------------------------------------------------
 def participants(db: str | Engine | None = None) -> pd.DataFrame:
     """All participants (codes and kinds; no names exist anywhere)."""
-    return query(_table_query(Participant, [Participant.id]), db, table_kinds("participant"))
+    stmt = _table_query(Participant, [Participant.id])
+    return query(stmt, db, table_kinds("participant"), "table participant")
 
 
 def sessions(db: str | Engine | None = None) -> pd.DataFrame:
@@ -186,7 +231,7 @@ def sessions(db: str | Engine | None = None) -> pd.DataFrame:
         .order_by(Session.id)
     )
     kinds = table_kinds("session") | {"participant_code": "str", "participant_kind": "str"}
-    return query(stmt, db, kinds)
+    return query(stmt, db, kinds, "table session")
 
 
 def runs(
@@ -196,7 +241,7 @@ def runs(
     stmt = _table_query(
         Run, [Run.session_id, Run.order, Run.attempt, Run.id], session_id=_ids(session_id)
     )
-    return query(stmt, db, table_kinds("run"))
+    return query(stmt, db, table_kinds("run"), "table run")
 
 
 def frames(
@@ -204,7 +249,7 @@ def frames(
 ) -> pd.DataFrame:
     """Engine frames of one run, several runs, or all runs, ordered by run and tick."""
     stmt = _table_query(Frame, [Frame.run_id, Frame.tick], run_id=_ids(run_id))
-    return query(stmt, db, table_kinds("frame"))
+    return query(stmt, db, table_kinds("frame"), "table frame")
 
 
 def model_frames(
@@ -212,7 +257,7 @@ def model_frames(
 ) -> pd.DataFrame:
     """Model internals per tick, ordered by run and tick."""
     stmt = _table_query(ModelFrame, [ModelFrame.run_id, ModelFrame.tick], run_id=_ids(run_id))
-    return query(stmt, db, table_kinds("model_frame"))
+    return query(stmt, db, table_kinds("model_frame"), "table model_frame")
 
 
 def events(
@@ -222,7 +267,7 @@ def events(
 ) -> pd.DataFrame:
     """Events, optionally of some runs and/or sessions, in recording order."""
     stmt = _table_query(Event, [Event.id], run_id=_ids(run_id), session_id=_ids(session_id))
-    return query(stmt, db, table_kinds("event"))
+    return query(stmt, db, table_kinds("event"), "table event")
 
 
 def probes(
@@ -230,7 +275,7 @@ def probes(
 ) -> pd.DataFrame:
     """Probe responses (participants' and models'), in recording order."""
     stmt = _table_query(ProbeResponse, [ProbeResponse.id], run_id=_ids(run_id))
-    return query(stmt, db, table_kinds("probe_response"))
+    return query(stmt, db, table_kinds("probe_response"), "table probe_response")
 
 
 def fits(db: str | Engine | None = None) -> pd.DataFrame:
@@ -240,14 +285,14 @@ def fits(db: str | Engine | None = None) -> pd.DataFrame:
         .join(Participant, Participant.id == Fit.participant_id)
         .order_by(Fit.id)
     )
-    return query(stmt, db, table_kinds("fit") | {"participant_code": "str"})
+    return query(stmt, db, table_kinds("fit") | {"participant_code": "str"}, "table fit")
 
 
 def table(name: str, db: str | Engine | None = None) -> pd.DataFrame:
     """A whole schema table by name, ordered by its primary key."""
     tbl = Base.metadata.tables[name]
     stmt = select(*tbl.columns).order_by(*tbl.primary_key.columns)
-    return query(stmt, db, column_kinds(tbl))
+    return query(stmt, db, column_kinds(tbl), f"table {name}")
 
 
 RUN_SUMMARY_KINDS = {
@@ -330,12 +375,12 @@ def run_summary(db: str | Engine | None = None) -> pd.DataFrame:
         .outerjoin(rating, rating.c.run_id == Run.id)
         .order_by(Run.session_id, Run.order, Run.attempt, Run.id)
     )
-    engine = engine_for(db)
-    with engine.connect() as conn:
-        result = conn.execute(stmt)
-        df = pd.DataFrame(result.all(), columns=list(result.keys()))
+    df = fetch(stmt, db, "run summary")
     summary = df.pop("summary") if "summary" in df else pd.Series(dtype=object)
-    df = coerce(df, RUN_SUMMARY_KINDS)
+    try:
+        df = coerce(df, RUN_SUMMARY_KINDS)
+    except BadInput as exc:
+        raise BadInput(f"database {display_url(engine_for(db).url)}: run summary: {exc}") from None
     df.insert(
         df.columns.get_loc("ended_at") + 1,
         "duration_s",
@@ -345,3 +390,33 @@ def run_summary(db: str | Engine | None = None) -> pd.DataFrame:
     flat.columns = [f"summary.{c}" for c in flat.columns]
     flat.index = df.index
     return pd.concat([df, flat], axis=1)
+
+
+# -- small queries -------------------------------------------------------------------
+def session_status(session_id: int, db: str | Engine | None = None) -> str | None:
+    """The stored status of a session (``None`` if it does not exist)."""
+    df = fetch(select(Session.status).where(Session.id == int(session_id)), db, "session status")
+    return None if df.empty else str(df.iloc[0, 0])
+
+
+def count_sessions(db: str | Engine | None = None) -> int:
+    """How many sessions the database holds."""
+    return int(fetch(select(func.count()).select_from(Session), db, "session count").iloc[0, 0])
+
+
+#: What analyses use unless asked otherwise: people only (docs/design.md §6).
+DEFAULT_KINDS = ("human",)
+
+
+def analysed_kinds(include: Iterable[str] | None = None) -> tuple[str, ...]:
+    """``human`` plus the kinds named in ``include`` (``--include bot,model``); BadInput if unknown."""
+    from soclab.data.schema import PARTICIPANT_KINDS
+
+    extra = [str(k).strip() for k in (include or ()) if str(k).strip()]
+    unknown = [k for k in extra if k not in PARTICIPANT_KINDS]
+    if unknown:
+        raise BadInput(
+            f"--include {','.join(extra)}: unknown participant kind {unknown[0]!r} "
+            f"(kinds: {', '.join(PARTICIPANT_KINDS)})"
+        )
+    return tuple(dict.fromkeys([*DEFAULT_KINDS, *extra]))

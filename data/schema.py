@@ -58,7 +58,9 @@ JSONType = JSON(none_as_null=True).with_variant(JSONB(none_as_null=True), "postg
 #: A 64-bit surrogate key that is still SQLite's auto-incrementing ROWID.
 BigId = BigInteger().with_variant(Integer(), "sqlite")
 
-PARTICIPANT_KINDS = ("human", "model")
+#: ``bot`` is the app's scripted player (``play --agent bot``): rehearsal data, kept
+#: apart from people; ``model`` is the cognitive model (docs/design.md §6).
+PARTICIPANT_KINDS = ("human", "bot", "model")
 SESSION_MODES = ("pilot", "run", "sim")
 SESSION_STATUSES = ("running", "completed", "aborted")
 RUN_STATUSES = ("running", "completed", "aborted")
@@ -130,6 +132,9 @@ class Session(Base):
     display: Mapped[dict[str, Any] | None]
     model_params: Mapped[dict[str, Any] | None]
     summaries_only: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: SHA-256 over the session's runs (with their frame checksums), events and probe
+    #: answers, stored when the session ends (:mod:`data.integrity`).
+    digest: Mapped[str | None] = mapped_column(String(64))
 
 
 class Run(Base):
@@ -154,6 +159,10 @@ class Run(Base):
     started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     summary: Mapped[dict[str, Any] | None]
+    #: Frames the recorder was given, and their checksum (:mod:`data.columns`), stored
+    #: by ``end_run``: replay and ``db verify`` detect missing or altered frames by them.
+    n_frames: Mapped[int | None] = mapped_column(Integer)
+    frames_checksum: Mapped[str | None] = mapped_column(String(64))
 
 
 class Frame(Base):

@@ -30,29 +30,12 @@ import time
 from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from itertools import repeat
 from typing import Any
 
-import numpy as np
+from soclab.data.columns import FRAME_COLUMNS, MODEL_FRAME_COLUMNS, rows
 from soclab.data.schema import Event, ProbeResponse, Session, utcnow
 from sqlalchemy import Connection, Engine, update
 from sqlalchemy.exc import DBAPIError, OperationalError
-
-FRAME_COLUMNS = ("run_id", "tick", "t", "x", "y", "input", "drift", "crash", "suspended")
-MODEL_FRAME_COLUMNS = (
-    "run_id",
-    "tick",
-    "ll_soc",
-    "hl_soc",
-    "k",
-    "f",
-    "pi",
-    "drift_estimate",
-    "goal_x",
-    "strategy",
-    "field_size",
-)
-
 
 #: Pause between attempts to write after a transient error.
 RETRY_S = 0.25
@@ -66,6 +49,8 @@ class Barrier:
 
     done: threading.Event = field(default_factory=threading.Event)
     error: BaseException | None = None
+    #: For a stop: how long to keep retrying through a transient error before giving up.
+    grace: float = 30.0
 
 
 @dataclass
@@ -121,9 +106,16 @@ class Writer(threading.Thread):
         if item[0] in ("F", "M") and len(item[1][1][0]) >= self.max_rows // 10:
             self._wake.set()  # bulk data: start writing now
 
-    def barrier(self, timeout: float = 30.0, *, stop: bool = False) -> None:
-        """Block until everything queued before this call is committed (or raise)."""
-        b = Barrier()
+    def barrier(
+        self, timeout: float = 30.0, *, stop: bool = False, grace: float | None = None
+    ) -> None:
+        """Block until everything queued before this call is committed (or raise).
+
+        ``stop``: the thread ends afterwards, giving up on a transient error after
+        ``grace`` seconds (default ``STOP_GRACE_S``); the rows it could not write stay
+        in :attr:`buffers` for a rescue file.
+        """
+        b = Barrier(grace=STOP_GRACE_S if grace is None else grace)
         self._items.append(("stop" if stop else "barrier", b))
         self._wake.set()
         if not b.done.wait(timeout):
@@ -218,7 +210,7 @@ class Writer(threading.Thread):
             forced = bool(waiters) or stop is not None
             err = self._flush(force=forced) if (forced or self._buf.count()) else None
             done = err is None or self.error is not None
-            if stop is not None and time.monotonic() - stop_since > STOP_GRACE_S:
+            if stop is not None and time.monotonic() - stop_since > stop.grace:
                 done = True
             if done:
                 for w in [*waiters, *([stop] if stop else [])]:
@@ -236,11 +228,11 @@ class Writer(threading.Thread):
         if kind == "f":
             self._buf.frames.append(payload)
         elif kind == "F":
-            self._buf.frames.extend(_rows(*payload))
+            self._buf.frames.extend(rows(*payload))
         elif kind == "m":
             self._buf.model_frames.append(payload)
         elif kind == "M":
-            self._buf.model_frames.extend(_rows(*payload))
+            self._buf.model_frames.extend(rows(*payload))
         elif kind == "e":
             self._buf.events.append(payload)
         elif kind == "p":
@@ -330,15 +322,34 @@ def bulk_insert(
     conn.exec_driver_sql(f'INSERT INTO "{table}" ({cols}) VALUES ({marks})', list(rows))
 
 
-def _column_values(col: np.ndarray) -> list[Any]:
-    """A numpy column as Python values, NaN as None (SQL NULL) for float columns."""
-    if col.dtype.kind == "f" and np.isnan(col).any():
-        return [None if v != v else v for v in col.tolist()]
-    return col.tolist()
+def insert_missing(
+    conn: Connection, table: str, columns: Sequence[str], rows: Iterable[tuple[Any, ...]]
+) -> int:
+    """Insert tuples, skipping those whose primary key is already stored; returns rows added.
 
-
-def _rows(run_id: int, columns: Sequence[np.ndarray]) -> Iterable[tuple[Any, ...]]:
-    return zip(repeat(run_id), *(_column_values(c) for c in columns), strict=False)
+    Slower than :func:`bulk_insert`; for restoring rescue files, which must be idempotent.
+    """
+    cols = ", ".join(f'"{c}"' for c in columns)
+    marks = ", ".join(("%s" if conn.dialect.name == "postgresql" else "?") for _ in columns)
+    tail = " ON CONFLICT DO NOTHING"
+    verb = "INSERT" if conn.dialect.name == "postgresql" else "INSERT OR IGNORE"
+    if conn.dialect.name != "postgresql":
+        tail = ""
+    data = list(rows)
+    if not data:
+        return 0
+    raw = conn.connection.dbapi_connection
+    assert raw is not None
+    cur = raw.cursor()
+    try:
+        added = 0
+        sql = f'{verb} INTO "{table}" ({cols}) VALUES ({marks}){tail}'
+        for row in data:
+            cur.execute(sql, tuple(row))
+            added += max(cur.rowcount, 0)
+    finally:
+        cur.close()
+    return added
 
 
 #: SQLSTATE classes worth retrying: connection lost (08), out of resources such as a

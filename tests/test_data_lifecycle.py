@@ -151,7 +151,7 @@ def test_live_sessions_keep_their_heartbeat(db_url):
         time.sleep(1.0)
         with Recorder(db_url, station="station-B", stale_after=0.6) as other:
             assert other.aborted_on_start == []
-            assert other.session_status(sid) == "running"
+            assert read.session_status(sid, db_url) == "running"
         assert read.sessions(db_url)["heartbeat_at"].iloc[0] > before
         alive.end_session(sid)
     assert read.sessions(db_url)["status"].tolist() == ["completed"]

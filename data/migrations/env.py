@@ -72,7 +72,7 @@ def run_migrations_online() -> None:
     migrate.prepare_target(url)
     engine = make_engine(url)
     try:
-        with engine.connect() as conn:
+        with engine.connect() as conn, migrate.foreign_keys_off(conn):
             conn.execution_options(sqlite_immediate=True)
             with conn.begin():
                 migrate.take_lock(conn)
