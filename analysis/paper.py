@@ -301,12 +301,12 @@ def record_grid(
     examples: Sequence[Example] = (),
 ) -> dict[str, Any]:
     """Store the grid: a summaries-only model session per condition (``add_runs``), and
-    the example runs in full (frames, model frames, events) via ``model.recording``.
+    the example runs in full (frames, model frames, events) via ``analysis.simstore``.
 
     Returns the database (display form), session ids per condition and example run ids.
     """
+    from soclab.analysis.simstore import participant_code, record_simulation
     from soclab.data.recorder import Recorder
-    from soclab.model.recording import participant_code, record_simulation
 
     config = {
         "study": "paper",

@@ -12,11 +12,14 @@
   SoC along the trajectory are recorded as a shadow model session and set against
   the probe ratings. Parameters: ``--params K,T``, else the run's own model
   parameters (model runs), else the participant's latest fit, else K = T = 0.5;
-* ``--render DIR`` — PNG frames every ``--every`` ticks (and a video when imageio or
-  ffmpeg is available) with the inputs and, where there are any, SoC traces.
+* ``--render DIR`` — PNG frames every ``--every`` ticks with the inputs and, where
+  there are any, SoC traces, and a video when the optional extra ``video`` is
+  installed (``pip install "soclab[video]"``) or ffmpeg is on the PATH; otherwise
+  it says how to get one.
 
-Exit status: 0 verified, 1 the replay differs from the recording (the message names
-the first differing tick and column), 2 bad input.
+Exit status: 0 verified, 1 the run is not whole or the replay differs from the
+recording (the message names the missing frames, or the first differing tick and
+column), 2 bad input (also a database that is corrupt or was altered by hand).
 """
 
 from __future__ import annotations
@@ -137,8 +140,10 @@ def handler(args: argparse.Namespace) -> int:
     if args.shadow:
         doc["shadow"], traces_for_render = _shadow_mode(args, run, level, db)
     if args.render:
+        from soclab.analysis.replay_render import render_run
+
         label = f"run {run.run_id} {run.participant_code}"
-        doc["render"] = replay.render_run(
+        doc["render"] = render_run(
             level,
             run.frames,
             args.render,
@@ -155,15 +160,15 @@ def handler(args: argparse.Namespace) -> int:
 
 
 def _model_mode(args, run, level, db) -> dict[str, Any]:
-    from soclab.analysis import replay
+    from soclab.analysis import replay, replay_render, replay_shadow
     from soclab.data.recorder import Recorder
     from soclab.model.params import ModelParams
 
     k, t = args.model
     params = ModelParams.full(k=k, threshold=t)
-    result = replay.model_on_run(level, run.seed, params)
+    result = replay_shadow.model_on_run(level, run.seed, params)
     with Recorder(db) as rec:
-        model_run_id = replay.record_model_on_run(rec, level, run, result)
+        model_run_id = replay_shadow.record_model_on_run(rec, level, run, result)
     n = int(result.ticks[0])
     model_side = replay.run_measures(
         result.frames["action"][:n, 0], result.frames["crashed"][:n, 0]
@@ -193,7 +198,7 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
             "suspended": fr["suspended"][:n, 0],
         }
         traces = {k2: result.traces[k2][:n, 0] for k2 in ("ll_soc", "hl_soc")}
-        replay.render_run(
+        replay_render.render_run(
             level,
             frames,
             Path(args.render) / "model",
@@ -211,7 +216,7 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
 
 
 def _shadow_mode(args, run, level, db):
-    from soclab.analysis import replay
+    from soclab.analysis import replay, replay_shadow
     from soclab.data.recorder import Recorder
     from soclab.model.params import ModelParams
 
@@ -219,32 +224,37 @@ def _shadow_mode(args, run, level, db):
         params = ModelParams.full(k=args.params[0], threshold=args.params[1])
         source = "--params"
     else:
-        params, source = replay.shadow_params_for(run, db)
+        params, source = replay_shadow.shadow_params_for(run, db)
     scale = str(run.probes["scale"].iloc[0]) if len(run.probes) else "1-7"
     ticks = sorted({int(t) for t in run.probes["tick"]}) if len(run.probes) else []
-    result = replay.shadow_run(
+    result = replay_shadow.shadow_run(
         level, run.seed, run.inputs, params, probe_ticks=ticks, probe_scale=scale
     )
     if replay.frames_checksum(result.frames) != replay.frames_checksum(run.frames):
         raise RuntimeError("shadow replay left the recorded trajectory (engine nondeterminism?)")
     with Recorder(db) as rec:
-        shadow_run_id = replay.record_shadow(rec, level, run, result)
+        shadow_run_id = replay_shadow.record_shadow(rec, level, run, result)
     doc = {
         "params": {"variant": params.variant, "k": params.k, "threshold": params.threshold},
         "params_source": source,
         "shadow_run_id": shadow_run_id,
         "summary": result.summary(),
-        "probes": replay.probe_comparison(run, result),
+        "probes": replay_shadow.probe_comparison(run, result),
     }
     return doc, {"ll_soc": result.traces["ll_soc"], "hl_soc": result.traces["hl_soc"]}
 
 
 def _print_text(doc: dict[str, Any]) -> None:
     r = doc["replay"]
+    whole = (
+        f"all {r['n_frames_recorded']} recorded frames present, checksum as stored"
+        if r.get("checksum_stored")
+        else "no checksum stored with this run"
+    )
     print(
         f"run {doc['run_id']} ({doc['participant']}, {doc['participant_kind']}) on {r['level_id']}: "
-        f"{r['n_ticks']} ticks re-simulated bit-exactly; checksum {r['checksum_replayed'][:16]}… "
-        f"({r['checksum_scheme']})"
+        f"{r['n_ticks']} ticks re-simulated bit-exactly ({whole}); checksum "
+        f"{r['checksum_replayed'][:16]}… ({r['checksum_scheme']})"
     )
     if "model" in doc:
         m = doc["model"]

@@ -159,9 +159,9 @@ def handler(args: argparse.Namespace) -> int:
 
 
 def record(db: str, level, result, master_seed: int) -> list[int]:
-    """Record a simulation's runs in the database at ``db`` (see model.recording)."""
+    """Record a simulation's runs in the database at ``db`` (see analysis.simstore)."""
+    from soclab.analysis.simstore import record_simulation
     from soclab.data.recorder import Recorder
-    from soclab.model.recording import record_simulation
 
     with Recorder(db) as rec:
         return record_simulation(

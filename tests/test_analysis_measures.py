@@ -254,12 +254,12 @@ def test_same_function_on_a_soclab_play_bot_session(tmp_path):
 
 
 def test_same_function_on_a_recorded_model_run(tmp_path):
+    from soclab.analysis.simstore import record_simulation
     from soclab.data import read
     from soclab.data.recorder import Recorder
     from soclab.levels.registry import load_level
     from soclab.model.agent import simulate
     from soclab.model.params import ModelParams
-    from soclab.model.recording import record_simulation
 
     level = load_level("b_obstacles_left_center")
     res = simulate(

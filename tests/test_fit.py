@@ -21,6 +21,7 @@ from soclab.analysis.fit import (
     synthetic_loglik,
     synthetic_observed,
 )
+from soclab.analysis.simstore import record_simulation
 from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.recorder import Recorder
@@ -28,7 +29,6 @@ from soclab.experiment.cli import main
 from soclab.levels.registry import load_level
 from soclab.model.agent import simulate
 from soclab.model.params import ModelParams
-from soclab.model.recording import record_simulation
 
 FAST = FitSettings(sim_reps=4, starts=1, popsize=3, maxiter=3)
 

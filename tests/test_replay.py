@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from soclab.analysis import replay
+from soclab.analysis import replay, replay_shadow
+from soclab.analysis.simstore import record_simulation
 from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.recorder import Recorder
@@ -21,7 +22,6 @@ from soclab.levels.format import load_level_file
 from soclab.levels.registry import load_level
 from soclab.model.agent import simulate
 from soclab.model.params import ModelParams
-from soclab.model.recording import record_simulation
 
 from tests.test_app import env, play_cmd, write_levels
 
@@ -129,9 +129,9 @@ def test_shadow_of_a_model_run_reproduces_its_soc(tmp_path):
         (rid,) = record_simulation(rec, level, res)
     run = replay.load_run(rid, db)
     assert replay.verify_run(run, replay.resolve_level(run)).verified
-    p, source = replay.shadow_params_for(run, db)
+    p, source = replay_shadow.shadow_params_for(run, db)
     assert p == params and "own" in source
-    sh = replay.shadow_run(level, run.seed, run.inputs, p)
+    sh = replay_shadow.shadow_run(level, run.seed, run.inputs, p)
     mf = run.model_frames
     np.testing.assert_array_equal(sh.traces["ll_soc"], mf["ll_soc"].to_numpy())
     np.testing.assert_array_equal(sh.traces["hl_soc"], mf["hl_soc"].to_numpy())
@@ -148,10 +148,10 @@ def test_shadow_intention_is_the_imposed_input():
     level = load_level("a")
     inputs = np.zeros(400, dtype=np.int64)
     inputs[100:130] = -1  # the participant steers left where the model would not
-    sh = replay.shadow_run(level, 5, inputs, ModelParams.full(k=0.5, threshold=0.5))
+    sh = replay_shadow.shadow_run(level, 5, inputs, ModelParams.full(k=0.5, threshold=0.5))
     assert (sh.frames["input"] == inputs[: sh.frames["input"].size]).all()
     assert (sh.model_input[100:130] != -1).any()  # its own choice differs...
-    agent = replay.ShadowAgent(level, ModelParams.full(), [5])
+    agent = replay_shadow.ShadowAgent(level, ModelParams.full(), [5])
     eng = Engine(level, 1)
     obs = eng.reset([5])
     agent.reset(obs)
@@ -195,7 +195,7 @@ def test_model_on_run_and_render(bot_run, tmp_path, capsys):
     assert model_run["seed"] == replay.load_run(rid, db).seed
     pngs = sorted(out.glob("frame_*.png"))
     assert len(pngs) == doc["render"]["png_frames"] >= 4 and list((out / "model").glob("*.png"))
-    assert doc["render"]["video"] or "skipped" in doc["render"]["video_note"]
+    assert doc["render"]["video"] or "soclab[video]" in doc["render"]["video_note"]
 
 
 def test_bad_replay_arguments_exit_2(bot_run, capsys):
@@ -230,3 +230,72 @@ def test_bot_session_played_through_the_app_replays_bit_exactly(tmp_path):
     doc = json.loads(proc.stdout)
     assert doc["replay"]["verified"] and doc["replay"]["n_ticks"] > 200
     read.dispose()
+
+
+def _sql(db: str, *stmts: str) -> None:
+    read.dispose()
+    with sqlite3.connect(db.removeprefix("sqlite:///")) as con:
+        for s in stmts:
+            con.execute(s)
+
+
+def test_last_100_frames_deleted_fails_replay_naming_them(bot_run, capsys):
+    db, level_path, rid = bot_run
+    n = replay.load_run(rid, db).n_ticks
+    _sql(db, f"DELETE FROM frame WHERE run_id = {rid} AND tick > {n - 100}")
+    code = main(["--db", db, "replay", str(rid), "--level", level_path])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1
+    assert f"100 of its {n} recorded frames are missing" in err
+    assert f"ticks {n - 99}..{n} are missing at the end" in err
+
+
+def test_truncation_of_a_run_without_stored_count_is_still_caught(bot_run):
+    """Runs recorded before counts were stored: a completed run must reach the level's end."""
+    db, level_path, rid = bot_run
+    n = replay.load_run(rid, db).n_ticks
+    _sql(
+        db,
+        f"UPDATE run SET n_frames = NULL, frames_checksum = NULL WHERE id = {rid}",
+        f"DELETE FROM frame WHERE run_id = {rid} AND tick > {n - 100}",
+    )
+    run = replay.load_run(rid, db)
+    with pytest.raises(replay.ReplayMismatch, match="before the level ends"):
+        replay.verify_run(run, replay.resolve_level(run, level_path))
+
+
+def test_stored_checksum_disagreeing_fails_replay(bot_run, capsys):
+    db, level_path, rid = bot_run
+    _sql(db, f"UPDATE run SET frames_checksum = '{'0' * 64}' WHERE id = {rid}")
+    assert main(["--db", db, "replay", str(rid), "--level", level_path]) == 1
+    assert "its frames differ from those recorded" in capsys.readouterr().err
+    _sql(db, f"UPDATE run SET n_frames = n_frames + 5 WHERE id = {rid}")
+    assert main(["--db", db, "replay", str(rid), "--level", level_path]) == 1
+    assert "5 of its" in capsys.readouterr().err
+
+
+def test_render_without_a_video_writer_says_how_to_get_one(bot_run, tmp_path, monkeypatch):
+    from soclab.analysis import replay_render
+
+    db, level_path, rid = bot_run
+    monkeypatch.setattr(replay_render, "find_video_writer", lambda: None)
+    run = replay.load_run(rid, db)
+    info = replay_render.render_run(
+        replay.resolve_level(run, level_path), run.frames, tmp_path / "r", every=60
+    )
+    assert info["video"] is None and 'pip install "soclab[video]"' in info["video_note"]
+    assert info["png_frames"] == len(list((tmp_path / "r").glob("*.png"))) > 0
+
+
+def test_render_writes_a_video_with_the_video_extra(bot_run, tmp_path):
+    pytest.importorskip(
+        "imageio_ffmpeg", reason="the optional extra soclab[video] is not installed"
+    )
+    from soclab.analysis import replay_render
+
+    db, level_path, rid = bot_run
+    run = replay.load_run(rid, db)
+    info = replay_render.render_run(
+        replay.resolve_level(run, level_path), run.frames, tmp_path / "v", every=30
+    )
+    assert info["video"] and Path(info["video"]).stat().st_size > 1000
