@@ -5,7 +5,9 @@ directory, with a ``report.json`` that says what was estimated and what was not:
 
 1. **Crashes by level × agent kind.** Unit: one completed run (practice and shadow
    replays excluded — a shadow run repeats a human trajectory). Agent kind is the
-   participant kind (human / model). Model: Poisson GLM, log link,
+   participant kind. Only people (``human``) are analysed unless asked otherwise:
+   ``--include model`` adds the model's runs for the human-vs-model comparison,
+   ``--include bot`` the app's scripted player (rehearsal data). Model: Poisson GLM, log link,
    ``crashes ~ C(level) * C(kind)`` (main effects only when one factor has a single
    level). Crash counts are repeated within participants, so when there are at least
    3 participants a Poisson **GEE** grouped by participant (exchangeable working
@@ -36,8 +38,10 @@ import pandas as pd
 from soclab.common.errors import BadInput
 
 
-def crash_table(db: Any = None, participant: str | None = None) -> pd.DataFrame:
-    """One row per completed non-practice, non-shadow run: participant, kind, level, crashes."""
+def crash_table(
+    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+) -> pd.DataFrame:
+    """One row per completed non-practice, non-shadow run of ``kinds``: participant, kind, level, crashes."""
     from soclab.data import read
     from soclab.levels.registry import PRACTICE_LEVEL
 
@@ -48,6 +52,7 @@ def crash_table(db: Any = None, participant: str | None = None) -> pd.DataFrame:
     runs = runs.merge(sess, on="session_id", how="left")
     shadow = runs["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
     keep = (runs["status"] == "completed") & (runs["level_id"] != PRACTICE_LEVEL) & ~shadow
+    keep &= runs["participant_kind"].isin(kinds)
     runs = runs[keep]
     summ = (
         runs["summary.crashes"]
@@ -70,8 +75,10 @@ def crash_table(db: Any = None, participant: str | None = None) -> pd.DataFrame:
     return out.reset_index(drop=True)
 
 
-def probe_shadow_table(db: Any = None, participant: str | None = None) -> pd.DataFrame:
-    """Participant probe ratings paired with shadow-model SoC at the same run and tick."""
+def probe_shadow_table(
+    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+) -> pd.DataFrame:
+    """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick."""
     from soclab.data import read
 
     sess = read.sessions(db)
@@ -84,9 +91,13 @@ def probe_shadow_table(db: Any = None, participant: str | None = None) -> pd.Dat
         return pd.DataFrame()
     runs = read.runs(db)
     probes = read.probes(db=db)
+    kind_of = dict(zip(sess["id"], sess["participant_kind"], strict=True))
+    session_of = dict(zip(runs["id"], runs["session_id"], strict=True))
     rows = []
     for _, s in shadow_sessions.iterrows():
         src = int(s["config"]["source_run_id"])
+        if kind_of.get(session_of.get(src)) not in kinds:
+            continue
         for _, sr in runs[runs["session_id"] == s["id"]].iterrows():
             mp = probes[probes["run_id"] == sr["id"]][["tick", "ll_soc", "hl_soc", "rating"]]
             hp = probes[(probes["run_id"] == src) & (probes["respondent"] == "human")]
@@ -240,9 +251,18 @@ def rating_models(tab: pd.DataFrame) -> dict[str, Any]:
 
 
 def build_report(
-    db: Any = None, out_dir: str | Path = "report", participant: str | None = None
+    db: Any = None,
+    out_dir: str | Path = "report",
+    participant: str | None = None,
+    include: tuple[str, ...] | list[str] | None = None,
 ) -> dict[str, Any]:
-    """Tables, models and plots into ``out_dir``; returns the ``report.json`` document."""
+    """Tables, models and plots into ``out_dir``; returns the ``report.json`` document.
+
+    ``include``: participant kinds analysed besides ``human`` (``bot``, ``model``).
+    """
+    from soclab.data import read
+
+    kinds = read.analysed_kinds(include)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -257,9 +277,12 @@ def build_report(
         from soclab.data.recorder import validate_participant_code
 
         validate_participant_code(participant)
+        known = read.participants(db)
+        if participant not in set(known["code"]):
+            raise BadInput(f"--participant {participant}: no such participant in the database")
     files: list[str] = []
-    crashes = crash_table(db, participant)
-    doc: dict[str, Any] = {"participant": participant, "out": str(out)}
+    crashes = crash_table(db, participant, kinds)
+    doc: dict[str, Any] = {"participant": participant, "kinds": list(kinds), "out": str(out)}
     if len(crashes):
         desc = (
             crashes.groupby(["level", "kind"])["crashes"]
@@ -276,7 +299,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "crashes_by_level_kind.png"))
     doc["crashes"] = crash_models(crashes)
-    pairs = probe_shadow_table(db, participant)
+    pairs = probe_shadow_table(db, participant, kinds)
     if len(pairs):
         files += _write_table(pairs, out / "ratings_vs_shadow_soc")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)

@@ -1,4 +1,8 @@
-"""``soclab report [--participant CODE] [--out DIR] [--json] [--db URL]`` (SPEC §7, §8).
+"""``soclab report [--participant CODE] [--include bot,model] [--out DIR] [--json] [--db URL]``.
+
+Only people's data (participant kind ``human``) is analysed unless ``--include``
+names more kinds: ``model`` for the human-vs-model comparison, ``bot`` for the
+app's scripted player (docs/design.md §7, §8).
 
 Crashes by level × agent kind (Poisson GLM, GEE by participant) and probe ratings
 against shadow-model SoC (MixedLM by participant), as tables and plots in ``--out``
@@ -18,6 +22,12 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument(
         "--participant", metavar="CODE", default=None, help="only this participant's runs"
     )
+    p.add_argument(
+        "--include",
+        metavar="KINDS",
+        default="",
+        help="participant kinds analysed besides human, comma-separated: bot,model",
+    )
     p.add_argument("--out", metavar="DIR", default="report", help="report directory (report)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
@@ -33,12 +43,14 @@ def _line(name: str, res: dict[str, Any]) -> str:
 def handler(args: argparse.Namespace) -> int:
     from soclab.analysis.report import build_report
 
-    doc = build_report(getattr(args, "db", None), args.out, args.participant)
+    include = [k for k in args.include.split(",") if k.strip()]
+    doc = build_report(getattr(args, "db", None), args.out, args.participant, include)
     if args.json:
         print_json(doc)
         return 0
     print(
-        f"report in {doc['out']}: {doc['crashes']['n_runs']} runs, {doc['ratings']['n_pairs']} rating/model pairs"
+        f"report in {doc['out']}: {doc['crashes']['n_runs']} runs of {'/'.join(doc['kinds'])}, "
+        f"{doc['ratings']['n_pairs']} rating/model pairs"
     )
     for key in ("glm", "glm_main_effects", "gee"):
         if key in doc["crashes"]:

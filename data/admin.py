@@ -15,6 +15,7 @@ from soclab.data.db import (
     make_engine,
     parse_url,
     resolve_url,
+    sqlite_path,
 )
 from soclab.data.migrate import prepare_target, upgrade
 from sqlalchemy import text
@@ -39,6 +40,15 @@ def upgrade_database(url: str | None = None) -> tuple[str, str | None, str | Non
 
 
 def _upgrade(parsed: URL) -> tuple[str, str | None, str | None]:
+    if is_sqlite(parsed) and sqlite_path(parsed).exists():
+        from soclab.data.overview import sqlite_integrity
+
+        found = sqlite_integrity(str(sqlite_path(parsed)), quick=True, limit=1)
+        if found:  # migrating a damaged file would only spread the damage
+            raise BadInput(
+                f"database {display_url(parsed)} is corrupt ({found[0]}); "
+                "see `soclab db check`, restore a backup"
+            )
     engine = make_engine(parsed)
     try:
         before, after = upgrade(engine)

@@ -172,6 +172,8 @@ def describe_error(exc: BaseException) -> str:
         return f"disk full ({msg})"
     if "readonly database" in low or "read-only" in low or "permission denied" in low:
         return f"not writable ({msg})"
+    if "malformed" in low or "not a database" in low or "database corrupt" in low:
+        return f"the file is corrupt ({msg}); see `soclab db check`"
     if "connection refused" in low:
         return f"server unreachable ({msg})"
     return msg

@@ -23,11 +23,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from soclab.common.errors import BadInput
 from soclab.data import read
+from soclab.data.db import describe_error, display_url
 from soclab.data.jsonutil import dumps_json
 from soclab.data.migrate import current_revision
 from soclab.data.provenance import software_version
 from soclab.data.schema import TABLES, Base
 from sqlalchemy import Engine, select
+from sqlalchemy.exc import DBAPIError
 
 FORMATS = ("csv", "parquet")
 CHUNK_ROWS = 200_000
@@ -49,7 +51,16 @@ def export(
     counts: dict[str, int] = {}
     for name in TABLES:
         path = out_dir / f"{name}.{fmt}"
-        counts[name] = _write_table(engine, name, path, fmt)
+        try:
+            counts[name] = _write_table(engine, name, path, fmt)
+        except DBAPIError as exc:  # a corrupt file: one line, not a traceback
+            raise BadInput(
+                f"database {display_url(engine.url)}: table {name}: {describe_error(exc)}"
+            ) from None
+        except ValueError as exc:  # a JSON column whose text no longer parses
+            raise BadInput(
+                f"database {display_url(engine.url)}: table {name}: stored value is invalid ({exc})"
+            ) from None
         written[name] = path
     summary = read.run_summary(engine)
     path = out_dir / f"run_summary.{fmt}"

@@ -109,6 +109,12 @@ def cmd_play(args: argparse.Namespace) -> int:
     if opts.agent != "keyboard" and not os.environ.get("DISPLAY"):
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-    result = run_session(opts)
+    from soclab.data.recorder import StorageFault
+
+    try:
+        result = run_session(opts)
+    except StorageFault as exc:  # one line: what failed, where the rescue file is, what is marked
+        print(f"soclab: error: {exc}", file=sys.stderr)
+        return 1
     print(summary_line(result, opts), file=sys.stderr if result else sys.stdout)
     return result

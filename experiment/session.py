@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pygame
 from soclab.common.errors import BadInput
+from soclab.data.recorder import StorageFault
 from soclab.experiment.agents import BotAgent, KeyboardAgent, ModelAgent
 from soclab.experiment.app import App, AppConfig, QuitSession
 from soclab.experiment.plan import level_order, participant_number, run_seed, validate_code
@@ -151,7 +152,8 @@ def run_session(opts: PlayOptions) -> int:
     app = App(cfg, agent, rec, texts)
     title = "soclab" + (" - PILOT" if opts.pilot else "")
     display = app.open(title)
-    kind = "model" if opts.agent == "model" else "human"
+    # --agent bot is rehearsal data: its own participant kind, never counted as a person
+    kind = {"model": "model", "bot": "bot"}.get(opts.agent, "human")
     try:
         if resume is not None:
             rec.resume_session(resume.session_id)
@@ -196,6 +198,18 @@ def run_session(opts: PlayOptions) -> int:
                 shot="instructions",
             )
         return _play_levels(app, rec, sid, order, seeds, by_id, start_at, texts, cfg)
+    except StorageFault as exc:  # the data is in a rescue file: say so on screen, then stop
+        app.wait_keys(
+            [
+                "The data could not be saved to the database.",
+                str(exc),
+                "Please tell the experimenter.",
+            ],
+            {pygame.K_SPACE: "ok", pygame.K_ESCAPE: "ok"},
+            title="Storage problem",
+            auto="ok",
+        )
+        raise
     finally:
         rec.close()
         pygame.display.quit()

@@ -69,7 +69,17 @@ def test_crash_glm_and_gee_on_level_by_kind(tmp_path):
                         )
                         rec.end_run(rid, status="completed", summary={"crashes": n})
                 rec.end_session(sid, status="completed")
-    doc = build_report(db, tmp_path / "rep")
+        bot = rec.start_session("B001", kind="bot", mode="run", master_seed=1)
+        rid = rec.start_run(bot, level_id="a_x", level_hash="h", seed=0, order=0)
+        rec.record_frames(rid, tick=1, t=1 / 60, x=400.0, y=3.0, input=0, drift=0.0, crash=True)
+        rec.end_run(rid, status="completed")
+        rec.end_session(bot, status="completed")
+    people = build_report(db, tmp_path / "people")
+    assert people["kinds"] == ["human"] and people["crashes"]["n_runs"] == 24
+    assert "C(kind)" not in people["crashes"]["glm"]["formula"]  # people only: one kind
+    everyone = build_report(db, tmp_path / "all", include=["bot", "model"])
+    assert everyone["crashes"]["n_runs"] == 49
+    doc = build_report(db, tmp_path / "rep", include=["model"])
     c = doc["crashes"]
     assert c["n_runs"] == 48 and c["glm"]["estimated"] and "C(level)" in c["glm"]["formula"]
     assert c["gee"]["estimated"] and c["gee"]["groups"] == "participant"
@@ -108,3 +118,16 @@ def test_rating_models_mixedlm_and_single_participant_fallback():
             }
         )
     )["glm"]["estimated"]
+
+
+def test_report_include_and_participant_are_checked(tmp_path, capsys):
+    db = f"sqlite:///{tmp_path / 'k.sqlite'}"
+    with Recorder(db) as rec:
+        rec.end_session(rec.start_session("P001", "human", "run", 1), "completed")
+    out = str(tmp_path / "rep")
+    assert main(["--db", db, "report", "--out", out, "--include", "robots"]) == 2
+    assert "unknown participant kind 'robots'" in capsys.readouterr().err
+    assert main(["--db", db, "report", "--out", out, "--participant", "NOBODY"]) == 2
+    assert "no such participant" in capsys.readouterr().err
+    assert main(["--db", db, "report", "--out", out, "--participant", "P001"]) == 0
+    read.dispose()
