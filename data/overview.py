@@ -44,7 +44,11 @@ def sqlite_integrity(path: str, *, quick: bool = False, limit: int = 20) -> list
             con.close()
     except sqlite3.DatabaseError as exc:
         return [str(exc)]
-    return [] if rows == ["ok"] else rows
+    if rows == ["ok"]:
+        return []
+    # SQLite prefixes the first finding with "*** in database main ***" and a newline
+    lines = [line.strip() for r in rows for line in str(r).splitlines()]
+    return [line for line in lines if line and not line.startswith("***")]
 
 
 def check_database(url: str | None = None) -> dict[str, Any]:

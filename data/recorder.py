@@ -182,13 +182,18 @@ class Recorder(TickRecording):
                 raise
 
     def _raise_writer_error(self) -> None:
+        """Raise if writing has failed for good; the first time, rescue and mark first."""
         if self._fault is not None:
             raise self._fault
         err = self._writer.error
         if err is not None:
-            raise RecordingError(
+            cause = RecordingError(
                 f"database {self.where}: recording failed: {describe_error(err)}"
-            ) from err
+            )
+            cause.__cause__ = err
+            if self._closed:
+                raise cause
+            raise self._storage_fault(cause, "the recorded data", None) from err
 
     @contextlib.contextmanager
     def _tx(self) -> Iterator[Connection]:

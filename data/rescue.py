@@ -85,8 +85,8 @@ def dump(
         },
         "event": to_jsonable(buffers.events),
         "probe_response": to_jsonable(buffers.probes),
-        "runs": to_jsonable([dict(r) for r in runs]),
-        "sessions": to_jsonable([dict(s) for s in sessions]),
+        "runs": to_jsonable([_iso_times(r) for r in runs]),
+        "sessions": to_jsonable([_iso_times(s) for s in sessions]),
     }
     text = json.dumps(doc, default=_iso)
     name = (
@@ -107,6 +107,10 @@ def dump(
         except OSError as exc:
             errors.append(f"{base}: {exc.strerror or exc}")
     raise OSError(f"cannot write a rescue file anywhere ({'; '.join(errors)})")
+
+
+def _iso_times(row: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v.isoformat() if isinstance(v, datetime) else v for k, v in row.items()}
 
 
 def _iso(value: Any) -> Any:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -177,3 +178,69 @@ def test_deleting_a_run_deletes_its_frames(engine):
     with engine.begin() as conn:
         conn.execute(text("DELETE FROM run"))
         assert conn.execute(text("SELECT count(*) FROM frame")).scalar_one() == 0
+
+
+def test_integrity_and_bot_kind_migrations_keep_every_row(engine):
+    """0001 -> head on a database with data: old bot sessions become kind bot, nothing lost."""
+    from datetime import UTC, datetime
+
+    migrate.upgrade(engine, "0001")
+    now = datetime.now(UTC)
+
+    def session(conn, pid: int, agent: str | None) -> int:
+        config = {} if agent is None else {"agent": agent}
+        return conn.execute(
+            text(
+                "INSERT INTO session (uuid, participant_id, mode, status, started_at, "
+                "software_version, config_hash, config, master_seed, level_order, summaries_only) "
+                "VALUES (:u, :p, 'run', 'completed', :t, '0', 'h', :c, 1, '[]', false) RETURNING id"
+            ),
+            {"u": f"u{pid}{agent}", "p": pid, "t": now, "c": json.dumps(config)},
+        ).scalar_one()
+
+    with engine.begin() as conn:
+        ids = {}
+        for code in ("BOT1", "P001", "MIX1"):
+            ids[code] = conn.execute(
+                text(
+                    "INSERT INTO participant (code, kind, created_at) "
+                    "VALUES (:c, 'human', :t) RETURNING id"
+                ),
+                {"c": code, "t": now},
+            ).scalar_one()
+        bot_sid = session(conn, ids["BOT1"], "bot")
+        session(conn, ids["P001"], "keyboard")
+        session(conn, ids["MIX1"], "bot")
+        session(conn, ids["MIX1"], None)
+        rid = conn.execute(
+            text(
+                'INSERT INTO run (session_id, level_id, level_hash, seed, "order", attempt, '
+                "status, started_at, summary) VALUES (:s, 'a', 'h', 1, 0, 0, 'completed', :t, "
+                ":m) RETURNING id"
+            ),
+            {"s": bot_sid, "t": now, "m": json.dumps({"n_frames": 3})},
+        ).scalar_one()
+        for tick in (1, 2, 3):
+            conn.execute(
+                text("INSERT INTO frame VALUES (:r, :k, 0.0, 1.0, 2.0, 0, 0.0, false, false)"),
+                {"r": rid, "k": tick},
+            )
+    migrate.upgrade(engine)
+    with engine.begin() as conn:
+        kinds = dict(conn.execute(text("SELECT code, kind FROM participant")).all())
+        assert kinds == {"BOT1": "bot", "P001": "human", "MIX1": "human"}
+        assert conn.execute(text("SELECT count(*) FROM session")).scalar_one() == 4
+        assert conn.execute(text("SELECT count(*) FROM frame")).scalar_one() == 3
+        assert conn.execute(text("SELECT n_frames FROM run")).scalar_one() == 3
+        conn.execute(
+            insert(Participant).values(code="BOT2", kind="bot", created_at=now)
+        )  # the new CHECK allows it
+    with pytest.raises(IntegrityError), engine.begin() as conn:
+        conn.execute(insert(Participant).values(code="X001", kind="robot", created_at=now))
+    migrate.downgrade(engine, "0001")
+    with engine.begin() as conn:
+        kinds = dict(conn.execute(text("SELECT code, kind FROM participant")).all())
+        assert set(kinds.values()) == {"human"} and len(kinds) == 4
+        assert conn.execute(text("SELECT count(*) FROM frame")).scalar_one() == 3
+        cols = {c["name"] for c in inspect(conn).get_columns("run")}
+        assert "n_frames" not in cols

@@ -229,6 +229,9 @@ def test_bot_session_played_through_the_app_replays_bit_exactly(tmp_path):
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["replay"]["verified"] and doc["replay"]["n_ticks"] > 200
+    assert doc["participant_kind"] == "bot"  # --agent bot is rehearsal data, not a person
+    assert doc["replay"]["n_frames_recorded"] == doc["replay"]["n_ticks"]
+    assert doc["replay"]["checksum_stored"] == doc["replay"]["checksum_replayed"]
     read.dispose()
 
 
