@@ -160,9 +160,7 @@ def load_run(run_id: int, db: Any = None) -> RecordedRun:
         model_frames=read.model_frames(int(run_id), db),
         probes=read.probes(int(run_id), db),
         n_frames_recorded=n_recorded,
-        checksum_recorded=None
-        if row["frames_checksum"] is None
-        else str(row["frames_checksum"]),
+        checksum_recorded=None if row["frames_checksum"] is None else str(row["frames_checksum"]),
     )
 
 

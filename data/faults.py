@@ -17,6 +17,7 @@ order:
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from soclab.data.db import describe_error
@@ -24,7 +25,39 @@ from soclab.data.schema import Event, Run, Session, utcnow
 from sqlalchemy import insert, update
 
 if TYPE_CHECKING:
-    from soclab.data.recorder import Recorder, StorageFault
+    from soclab.data.recorder import Recorder
+
+
+class RecordingError(RuntimeError):
+    """The background writer could not store recorded data."""
+
+
+class StorageFault(RecordingError):
+    """The database could not be written at a run's or session's end; data went to a file.
+
+    ``rescue_file`` is the file holding what was not stored (``None`` if even that
+    failed); ``marked`` lists what could still be recorded in the database.
+    """
+
+    def __init__(self, message: str, rescue_file: Path | None, marked: list[str]) -> None:
+        super().__init__(message)
+        self.rescue_file = rescue_file
+        self.marked = marked
+
+
+def rescue_on_close(rec: Recorder, failure: BaseException) -> RecordingError:
+    """``close()`` could not write everything: rows still held go to a rescue file."""
+    from soclab.data import rescue
+
+    saved = ""
+    if rec._writer.pending_rows():
+        try:
+            saved = f"; unwritten rows saved to {rescue.dump(rec._writer.buffers, rec.url)}"
+        except OSError as exc:
+            saved = f"; unwritten rows LOST: {exc}"
+    return RecordingError(
+        f"database {rec.where}: recording failed: {describe_error(failure)}{saved}"
+    )
 
 
 def rescue_and_mark(
@@ -32,7 +65,7 @@ def rescue_and_mark(
 ) -> StorageFault:
     """Steps 1-4 of the module docstring; ``run_end`` is the run's intended end, if any."""
     from soclab.data import rescue
-    from soclab.data.recorder import FAULT_GRACE_S, StorageFault
+    from soclab.data.recorder import FAULT_GRACE_S
 
     reason = describe_error(cause.__cause__ or cause)
     try:

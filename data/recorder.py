@@ -1,53 +1,35 @@
-"""The one recording API shared by the participant app and the model.
+"""The one recording API shared by the participant app and the model (docs/design.md §6).
 
 Usage::
 
-    from soclab.data.recorder import Recorder
-
-    with Recorder(url=None) as rec:           # --db URL, else $SOCLAB_DB, else ./data/soclab.sqlite
-        sid = rec.start_session(
-            participant_code="P001", kind="human", mode="run", master_seed=1,
-            config={...}, counterbalancing_cell=3, level_order=["a_cone_marked_light", ...],
-            display={"width": 800, "height": 600, "refresh_hz": 59.95},
-        )
+    with Recorder(url=None) as rec:       # --db URL, else $SOCLAB_DB, else ./data/soclab.sqlite
+        sid = rec.start_session(participant_code="P001", kind="human", mode="run",
+                                master_seed=1, config={...}, level_order=[...], display={...})
         rid = rec.start_run(sid, level_id="a_cone_marked_light", level_hash="…", seed=123, order=0)
-        rec.record_frames(rid, tick=1, t=1/60, x=400.0, y=0.0, input=0, drift=0.0,
-                          crash=False, suspended=False)            # one tick, or numpy arrays
-        rec.record_model_frames(rid, tick=..., ll_soc=..., hl_soc=..., ...)
-        rec.record_event(rid, 1, "key_down", payload={"key": "left"}, t_ns=time.perf_counter_ns())
-        rec.record_probe(rid, tick=900, probe="p1", question="How much control…?",
-                         scale="1-7", rating=5, rt_ms=1830.0, respondent="human")
+        rec.record_frames(rid, tick=1, t=1/60, x=400.0, y=0.0, input=0, drift=0.0)  # or arrays
+        rec.record_event(rid, 1, "key_down", payload={"key": "left"})
+        rec.record_probe(rid, tick=900, probe="p1", question="…", scale="1-7", rating=5)
         rec.end_run(rid, status="completed", summary={"crashes": 1})
         rec.end_session(sid, status="completed")
 
-Resuming an interrupted participant session (same cell, level order and seeds)::
+Resuming: ``find_resumable(code)`` → :class:`data.lifecycle.ResumeInfo`, then
+``resume_session(id)``. Bulk simulations: ``summaries_only=True`` and ``add_runs``.
+Participant kinds: ``human``, ``bot`` (the app's scripted player), ``model``.
 
-    info = rec.find_resumable("P001")          # None, or a data.lifecycle.ResumeInfo
-    if info:
-        rec.resume_session(info.session_id)
-        rid = rec.start_run(info.session_id, level_id=info.next_level_id, level_hash=...,
-                            seed=info.seeds.get(info.next_order, new_seed), order=info.next_order)
-
-Bulk model simulations that keep summaries only: ``start_session(..., kind="model",
-mode="sim", summaries_only=True)`` and ``add_runs(sid, [{"level_id", "level_hash",
-"seed", "order", "summary"}, ...])``. Participant kinds: ``human``, ``bot`` (the
-app's scripted player) and ``model`` (docs/design.md §6).
-
-Timing: the ``record_*`` calls (:mod:`data.ticks`) only validate and enqueue; a
-writer thread (:mod:`data.writer`) commits at least every ``flush_interval``
-seconds and at each ``end_run``/``end_session``/``flush``/``close``. Session and
-run starts and ends and ``record_fit`` are synchronous (:mod:`data.store`): they
-happen between levels. ``end_run`` stores the run's frame count and checksum,
+The ``record_*`` calls (:mod:`data.ticks`) only validate and enqueue; a writer
+thread (:mod:`data.writer`) commits at least every ``flush_interval`` seconds and
+at each run's and session's end. Those ends and ``record_fit`` are synchronous
+(:mod:`data.store`); ``end_run`` stores the run's frame count and checksum,
 ``end_session`` the session digest (:mod:`data.integrity`).
 
 Errors: construction (and :meth:`Recorder.check`) raise ``BadInput`` for every
-database problem a user can cause, before anybody plays. A write that fails in
-the background is retried with the rows kept (lost connection, lock, full disk)
-for up to ``fail_after`` seconds. If the database still cannot be written when a
-run or session ends, :class:`StorageFault` is raised: its one-line message says
-what failed, where the rescue file with everything not yet stored is (next to the
-database, :mod:`data.rescue`) and what could still be marked in the database.
-Misuse by calling code (ticks going backwards, unknown run ids) raises ``ValueError``.
+database problem a user can cause, before anybody plays. A background write that
+fails is retried with the rows kept (lost connection, lock, full disk) for up to
+``fail_after`` seconds, and a run's or session's end waits ``end_flush_s`` for it.
+Once writing has failed, the next call raises :class:`StorageFault`: everything not
+stored is in a rescue file next to the database (:mod:`data.faults`), and its
+one-line message says why, where the file is and what could be marked. Misuse by
+calling code (ticks going backwards, unknown run ids) raises ``ValueError``.
 """
 
 from __future__ import annotations
@@ -58,13 +40,13 @@ import socket
 import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from soclab.common.errors import BadInput
 from soclab.data import lifecycle, store
 from soclab.data.columns import text
 from soclab.data.db import describe_error, display_url
+from soclab.data.faults import RecordingError, StorageFault, rescue_on_close
 from soclab.data.lifecycle import ResumeInfo
 from soclab.data.migrate import ensure_schema
 from soclab.data.preflight import MIN_FREE_BYTES, open_for_recording, probe_write
@@ -88,23 +70,6 @@ __all__ = [
 END_FLUSH_S = 15.0
 #: How long the writer keeps retrying once a storage fault is declared.
 FAULT_GRACE_S = 2.0
-
-
-class RecordingError(RuntimeError):
-    """The background writer could not store recorded data."""
-
-
-class StorageFault(RecordingError):
-    """The database could not be written at a run's or session's end; data went to a file.
-
-    ``rescue_file`` is the file holding what was not stored (``None`` if even that
-    failed); ``marked`` lists what could still be recorded in the database.
-    """
-
-    def __init__(self, message: str, rescue_file: Path | None, marked: list[str]) -> None:
-        super().__init__(message)
-        self.rescue_file = rescue_file
-        self.marked = marked
 
 
 def check(url: str | None = None) -> str:
@@ -256,19 +221,7 @@ class Recorder(TickRecording):
                     failure = failure or exc
         self.engine.dispose()
         if failure is not None:
-            saved = ""
-            if self._writer.pending_rows():
-                from soclab.data import rescue
-
-                try:
-                    saved = (
-                        f"; unwritten rows saved to {rescue.dump(self._writer.buffers, self.url)}"
-                    )
-                except OSError as exc:
-                    saved = f"; unwritten rows LOST: {exc}"
-            raise RecordingError(
-                f"database {self.where}: recording failed: {describe_error(failure)}{saved}"
-            ) from failure
+            raise rescue_on_close(self, failure) from failure
 
     def mark_dead_sessions(self) -> list[int]:
         """Mark sessions whose process died as aborted (see :mod:`data.lifecycle`)."""

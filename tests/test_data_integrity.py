@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 from soclab.data import read
 from soclab.data.columns import FRAME_DATA_COLUMNS, FrameDigest, frames_checksum
 from soclab.data.db import make_engine, parse_url

@@ -137,7 +137,10 @@ def test_toml_syntax_error_names_the_line(tmp_path):
 
 def _soclab(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "soclab.experiment.cli", *args], capture_output=True, text=True, cwd=REPO
+        [sys.executable, "-m", "soclab.experiment.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
     )
 
 
