@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from soclab.common.cliutil import add_db_argument, print_json
+from soclab.common.cliutil import add_db_argument, output_dir, print_json
 
 
 def add_parser(subparsers: Any) -> None:
@@ -28,7 +28,13 @@ def add_parser(subparsers: Any) -> None:
         default="",
         help="participant kinds analysed besides human, comma-separated: bot,model",
     )
-    p.add_argument("--out", metavar="DIR", default="report", help="report directory (report)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        type=output_dir("--out"),
+        default="report",
+        help="report directory (report)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
     p.set_defaults(func=handler)

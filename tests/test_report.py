@@ -128,6 +128,6 @@ def test_report_include_and_participant_are_checked(tmp_path, capsys):
     assert main(["--db", db, "report", "--out", out, "--include", "robots"]) == 2
     assert "unknown participant kind 'robots'" in capsys.readouterr().err
     assert main(["--db", db, "report", "--out", out, "--participant", "NOBODY"]) == 2
-    assert "no such participant" in capsys.readouterr().err
+    assert "no session with this code" in capsys.readouterr().err
     assert main(["--db", db, "report", "--out", out, "--participant", "P001"]) == 0
     read.dispose()
