@@ -40,13 +40,13 @@ def record_grid(
     examples: Sequence[Example] = (),
 ) -> dict[str, Any]:
     """Store the grid: a summaries-only model session per condition and noise setting
-    (``add_runs``), and the example runs in full via ``model.recording``.
+    (``add_runs``), and the example runs in full via ``analysis.simstore``.
 
     Returns the database (display form), session ids per noise setting and condition,
     and example run ids per noise setting and panel.
     """
+    from soclab.analysis.simstore import participant_code, record_simulation
     from soclab.data.recorder import Recorder
-    from soclab.model.recording import participant_code, record_simulation
 
     config = {
         "study": "paper",
