@@ -1,4 +1,4 @@
-"""Parameter and model recovery on the real protocol (SPEC §7).
+"""Parameter and model recovery on the real protocol (docs/design.md §7).
 
 Synthetic participants are simulated by the model with known parameters and pushed
 through the same fitting pipeline as real participants (:func:`analysis.fit.fit_observed`

@@ -1,4 +1,4 @@
-"""``soclab replay``: re-simulate a recorded run, let the model play it, or shadow it (SPEC §7, §8).
+"""``soclab replay``: re-simulate a recorded run, let the model play it, or shadow it (docs/design.md §7, §8).
 
     soclab replay RUN_ID [--level FILE] [--render DIR [--every K]]
                   [--model K,T | --shadow [--params K,T]] [--json] [--db URL]

@@ -38,6 +38,7 @@ from soclab.levels.engine import Engine
 from soclab.levels.format import Level
 from soclab.model.agent import TRACE_KEYS, SimulationResult, SoCAgent
 from soclab.model.params import ModelParams
+from soclab.model.params_input import params_from_input
 
 
 class ShadowAgent(SoCAgent):
@@ -101,7 +102,7 @@ def shadow_run(
     The engine is stepped with the logged inputs from ``seed`` (so the trajectory
     is the participant's, bit for bit), the agent sees each tick's observation as
     it would when playing, and at every tick in ``probe_ticks`` the model answers
-    the probe (SPEC §4.6).
+    the probe (docs/design.md §4.6).
     """
     inputs = np.asarray(inputs, dtype=np.int64)
     eng = Engine(level, 1)
@@ -165,7 +166,9 @@ def shadow_params_for(run: RecordedRun, db: Any = None) -> tuple[ModelParams, st
     (K = 0.5, threshold = 0.5).
     """
     if run.model_params:
-        return ModelParams(**run.model_params).validated(), "the run's own model parameters"
+        # stored JSON is input like any other: a tampered or outdated key is one line
+        where = f"run {run.run_id} model_params"
+        return params_from_input(run.model_params, where), "the run's own model parameters"
     from soclab.data import read
 
     fits = read.fits(db)

@@ -1,4 +1,4 @@
-"""Statistics for recorded data (SPEC §7): crashes by level × agent kind, ratings vs model SoC.
+"""Statistics for recorded data (docs/design.md §7): crashes by level × agent kind, ratings vs model SoC.
 
 Two analyses, each written as tables (CSV and markdown) and a plot into the report
 directory, with a ``report.json`` that says what was estimated and what was not:

@@ -2,7 +2,7 @@
 
 Modules, one job each:
 
-* :mod:`data.schema` — SQLAlchemy typed models (SPEC §6);
+* :mod:`data.schema` — SQLAlchemy typed models (docs/design.md §6);
 * :mod:`data.db` — which database (``--db`` / ``$SOCLAB_DB`` / ``data/soclab.sqlite``)
   and connection settings (SQLite WAL, foreign keys, busy timeout; psycopg 3);
 * :mod:`data.migrate` and ``data/migrations`` — Alembic schema versions;

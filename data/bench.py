@@ -1,4 +1,4 @@
-"""Benchmarks of the recorder (SPEC §9), for ``soclab bench``; never timed tests.
+"""Benchmarks of the recorder (docs/design.md §9), for ``soclab bench``; never timed tests.
 
 :func:`bench_recorder` measures
 

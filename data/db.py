@@ -1,6 +1,6 @@
 """Which database, and how to connect to it.
 
-Resolution order for the database address (SPEC §6, §8):
+Resolution order for the database address (docs/design.md §6, §8):
 
 1. an explicit URL (``--db URL`` or ``Recorder(url=...)``);
 2. the environment variable ``SOCLAB_DB``;

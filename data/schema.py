@@ -1,4 +1,4 @@
-"""The one database schema for participants and models (SPEC §6).
+"""The one database schema for participants and models (docs/design.md §6).
 
 A human run and a model run share every table. They differ only in
 ``participant.kind``, ``session.model_params`` and the presence of ``model_frame``
@@ -11,7 +11,7 @@ Conventions:
 * Timestamps are UTC. PostgreSQL stores them with time zone; SQLite stores naive
   UTC text, and :mod:`data.read` hands both back as tz-aware UTC.
 * ``frame`` and ``model_frame`` are keyed by ``(run_id, tick)``; ticks are the
-  60 Hz game clock (SPEC §1). They are written with Core bulk inserts (or COPY on
+  60 Hz game clock (docs/design.md §1). They are written with Core bulk inserts (or COPY on
   PostgreSQL) by :mod:`data.writer`, never row by row through the ORM.
 * Seeds are stored as signed 64-bit integers, so they must lie in [0, 2**63).
 * Changing anything here needs a new Alembic revision in ``data/migrations``; a
@@ -166,7 +166,7 @@ class Run(Base):
 
 
 class Frame(Base):
-    """The engine state of one ship at one tick (SPEC §1, §6)."""
+    """The engine state of one ship at one tick (docs/design.md §1, §6)."""
 
     __tablename__ = "frame"
     __table_args__ = (CheckConstraint('"input" IN (-1, 0, 1)', name="input"),)
@@ -183,7 +183,7 @@ class Frame(Base):
 
 
 class ModelFrame(Base):
-    """A model's internals at one tick (SPEC §4.5); NaN is stored as NULL."""
+    """A model's internals at one tick (docs/design.md §4.5); NaN is stored as NULL."""
 
     __tablename__ = "model_frame"
 
@@ -226,7 +226,7 @@ class Event(Base):
 
 
 class ProbeResponse(Base):
-    """An answer to a SoC probe, by a participant or by the model (SPEC §4.6, §5)."""
+    """An answer to a SoC probe, by a participant or by the model (docs/design.md §4.6, §5)."""
 
     __tablename__ = "probe_response"
     __table_args__ = (
@@ -251,7 +251,7 @@ class ProbeResponse(Base):
 
 
 class Fit(Base):
-    """A per-participant model fit (SPEC §7) with its provenance."""
+    """A per-participant model fit (docs/design.md §7) with its provenance."""
 
     __tablename__ = "fit"
     __table_args__ = (Index(None, "participant_id", "model_variant"),)

@@ -1,4 +1,4 @@
-"""The ``soclab`` command line (SPEC §8).
+"""The ``soclab`` command line (docs/design.md §8).
 
 Each layer contributes its own subcommands through an ``add_parser(subparsers)``
 function, so the CLI only wires them together. Bad input anywhere raises

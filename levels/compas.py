@@ -22,7 +22,7 @@ import tomli_w
 from soclab.common.errors import BadInput
 from soclab.levels.format import Level, parse_level
 
-#: The original's marker colours and what they mean (SPEC §1, compas-levels/README).
+#: The original's marker colours and what they mean (docs/design.md §1, compas-levels/README).
 COMPAS_COLOURS: dict[str, str] = {
     "rgb(248,252,3)": "yellow",
     "rgb(252,177,3)": "orange",

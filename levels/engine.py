@@ -4,9 +4,9 @@ Every agent — a person at the keyboard, the scripted bot, the model — drives
 :meth:`Engine.step`. A participant is a batch of one; a simulation grid is a batch
 of a thousand. The hot path has no per-ship Python loop, and each ship's state
 depends only on its own seed and inputs, so a ship's trajectory is bit-identical
-whether it runs alone or among 999 others (SPEC §3).
+whether it runs alone or among 999 others (docs/design.md §3).
 
-Units are pixels and seconds, with a fixed tick of 1/60 s (SPEC §1). Per tick::
+Units are pixels and seconds, with a fixed tick of 1/60 s (docs/design.md §1). Per tick::
 
     dx = (u * steer_speed * input_noise(y) * m(t) + drift(y)) * dt
     dy = descent_speed * dt

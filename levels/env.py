@@ -11,7 +11,7 @@ vector of what is visible — the same content as :class:`levels.engine.Observat
 * the marker colour code at each sampled row.
 
 The reward is −1 per crash. The drift never appears in the observation; it is in
-``info["drift"]`` for logging only, as SPEC §3 demands.
+``info["drift"]`` for logging only, as docs/design.md §3 requires.
 """
 
 from __future__ import annotations

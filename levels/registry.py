@@ -18,7 +18,7 @@ from soclab.levels.format import Level, load_level_file
 
 BUNDLED_DIR = Path(__file__).resolve().parent / "bundled"
 
-#: The six situations of the paper's evaluation (SPEC §2), in the paper's order.
+#: The six situations of the paper's evaluation (docs/design.md §2), in the paper's order.
 PAPER_LEVELS: tuple[str, ...] = (
     "a_cone_marked_light",
     "b_obstacles_left_center",

@@ -1,4 +1,4 @@
-"""The shared measures (SPEC §5): strategy-change detector, SoC around changes, crashes.
+"""The shared measures (docs/design.md §5): strategy-change detector, SoC around changes, crashes.
 
 Hand-made inputs first (what counts and what does not), then the same functions on
 a human-like recorded run (the scripted bot, through the Recorder and

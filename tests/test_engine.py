@@ -1,4 +1,4 @@
-"""The engine contract (SPEC §1, §3): determinism, batch invariance, crashes, drift, probes."""
+"""The engine contract (docs/design.md §1, §3): determinism, batch invariance, crashes, drift, probes."""
 
 from __future__ import annotations
 

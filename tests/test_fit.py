@@ -125,7 +125,7 @@ def test_smooth_grid_is_a_renormalised_121_kernel_that_skips_empty_cells():
 
 def test_drift_excursion_is_smaller_with_a_higher_k():
     """The statistic carries K: measured on d (20 seeds per K): 19.1 +- 0.9 px at K = 0.1,
-    16.7 +- 1.0 px at K = 0.9 (threshold 0.5); K >= 0.5 are alike (analysis.fit docstring)."""
+    16.7 +- 1.0 px at K = 0.9 (threshold 0.5); K >= 0.5 are alike (docs/recovery/fit-statistics.md)."""
     from soclab.analysis.fit import run_drift
 
     level = load_level("d_unmarked_medium_long")
@@ -150,7 +150,7 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
     crash and strategy-change counts (model/NOTES.md, "Sensorimotor noise"), so for K
     the honest check is that its 95 % interval holds the true value and is wide.
 
-    With ``stats="counts+drift"`` (the drift excursion, analysis.fit docstring) a low
+    With ``stats="counts+drift"`` (the drift excursion, docs/recovery/fit-statistics.md) a low
     K is identified: for true K <= 0.3 the fitted K lies within 0.1 of it (recovery,
     10 reps: MAE 0.01 for K < 0.2, 0.06 for 0.2-0.4). K >= 0.5 leaves the excursion
     as it is at 0.5, so there the check stays that the 95 % interval (grid cell
