@@ -1,4 +1,4 @@
-"""``soclab replay``: re-simulate a recorded run, let the model play it, or shadow it (SPEC §7, §8).
+"""``soclab replay``: re-simulate a recorded run, let the model play it, or shadow it (docs/design.md §7, §8).
 
     soclab replay RUN_ID [--level FILE] [--render DIR [--every K]]
                   [--model K,T | --shadow [--params K,T]] [--json] [--db URL]
@@ -12,11 +12,14 @@
   SoC along the trajectory are recorded as a shadow model session and set against
   the probe ratings. Parameters: ``--params K,T``, else the run's own model
   parameters (model runs), else the participant's latest fit, else K = T = 0.5;
-* ``--render DIR`` — PNG frames every ``--every`` ticks (and a video when imageio or
-  ffmpeg is available) with the inputs and, where there are any, SoC traces.
+* ``--render DIR`` — PNG frames every ``--every`` ticks with the inputs and, where
+  there are any, SoC traces, and a video when the optional extra ``video`` is
+  installed (``pip install "soclab[video]"``) or ffmpeg is on the PATH; otherwise
+  it says how to get one.
 
-Exit status: 0 verified, 1 the replay differs from the recording (the message names
-the first differing tick and column), 2 bad input.
+Exit status: 0 verified, 1 the run is not whole or the replay differs from the
+recording (the message names the missing frames, or the first differing tick and
+column), 2 bad input (also a database that is corrupt or was altered by hand).
 """
 
 from __future__ import annotations
@@ -26,25 +29,18 @@ import sys
 from typing import Any
 
 import numpy as np
-from soclab.common.cliutil import add_db_argument, positive_int, print_json
+from soclab.common.cliutil import (
+    MAX_ROW_ID,
+    add_db_argument,
+    kt_pair,
+    output_dir,
+    positive_int,
+    print_json,
+)
 from soclab.common.errors import BadInput
 
-
-def parse_kt(text: str) -> tuple[float, float]:
-    """``K,T`` as two numbers in [0, 1]."""
-    parts = text.split(",")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected K,T (two numbers in [0, 1]), got {text!r}")
-    out = []
-    for name, part in zip(("K", "T"), parts, strict=True):
-        try:
-            v = float(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} in {text!r} is not a number") from None
-        if not 0.0 <= v <= 1.0:
-            raise argparse.ArgumentTypeError(f"{name} = {v:g} in {text!r} is outside [0, 1]")
-        out.append(v)
-    return out[0], out[1]
+#: ``K,T`` as two numbers in [0, 1] (kept under this name for callers of replay_cli).
+parse_kt = kt_pair("K,T")
 
 
 def add_parser(subparsers: Any) -> None:
@@ -55,29 +51,38 @@ def add_parser(subparsers: Any) -> None:
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
     p.add_argument(
-        "run_id", metavar="RUN_ID", type=positive_int("RUN_ID"), help="id of the recorded run"
+        "run_id",
+        metavar="RUN_ID",
+        type=positive_int("RUN_ID", MAX_ROW_ID),
+        help="id of the recorded run",
     )
     p.add_argument(
         "--level", metavar="FILE", default=None, help="level file (for non-bundled levels)"
     )
     p.add_argument(
-        "--render", metavar="DIR", default=None, help="write PNG frames (and a video) here"
+        "--render",
+        metavar="DIR",
+        type=output_dir("--render"),
+        default=None,
+        help="write PNG frames (and a video) here",
     )
     p.add_argument(
         "--every",
-        type=positive_int("--every"),
+        type=positive_int("--every", 10**6),
         default=6,
         help="render every K-th tick (default 6)",
     )
     p.add_argument("--no-video", action="store_true", help="PNG frames only")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
-        "--model", metavar="K,T", type=parse_kt, default=None, help="model plays the run"
+        "--model", metavar="K,T", type=kt_pair("--model"), default=None, help="model plays the run"
     )
     mode.add_argument(
         "--shadow", action="store_true", help="feed the run's inputs through the model"
     )
-    p.add_argument("--params", metavar="K,T", type=parse_kt, default=None, help="shadow parameters")
+    p.add_argument(
+        "--params", metavar="K,T", type=kt_pair("--params"), default=None, help="shadow parameters"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
     p.set_defaults(func=handler)
@@ -137,8 +142,10 @@ def handler(args: argparse.Namespace) -> int:
     if args.shadow:
         doc["shadow"], traces_for_render = _shadow_mode(args, run, level, db)
     if args.render:
+        from soclab.analysis.replay_render import render_run
+
         label = f"run {run.run_id} {run.participant_code}"
-        doc["render"] = replay.render_run(
+        doc["render"] = render_run(
             level,
             run.frames,
             args.render,
@@ -155,15 +162,15 @@ def handler(args: argparse.Namespace) -> int:
 
 
 def _model_mode(args, run, level, db) -> dict[str, Any]:
-    from soclab.analysis import replay
+    from soclab.analysis import replay, replay_render, replay_shadow
     from soclab.data.recorder import Recorder
     from soclab.model.params import ModelParams
 
     k, t = args.model
     params = ModelParams.full(k=k, threshold=t)
-    result = replay.model_on_run(level, run.seed, params)
+    result = replay_shadow.model_on_run(level, run.seed, params)
     with Recorder(db) as rec:
-        model_run_id = replay.record_model_on_run(rec, level, run, result)
+        model_run_id = replay_shadow.record_model_on_run(rec, level, run, result)
     n = int(result.ticks[0])
     model_side = replay.run_measures(
         result.frames["action"][:n, 0], result.frames["crashed"][:n, 0]
@@ -193,7 +200,7 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
             "suspended": fr["suspended"][:n, 0],
         }
         traces = {k2: result.traces[k2][:n, 0] for k2 in ("ll_soc", "hl_soc")}
-        replay.render_run(
+        replay_render.render_run(
             level,
             frames,
             Path(args.render) / "model",
@@ -211,7 +218,7 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
 
 
 def _shadow_mode(args, run, level, db):
-    from soclab.analysis import replay
+    from soclab.analysis import replay, replay_shadow
     from soclab.data.recorder import Recorder
     from soclab.model.params import ModelParams
 
@@ -219,32 +226,37 @@ def _shadow_mode(args, run, level, db):
         params = ModelParams.full(k=args.params[0], threshold=args.params[1])
         source = "--params"
     else:
-        params, source = replay.shadow_params_for(run, db)
+        params, source = replay_shadow.shadow_params_for(run, db)
     scale = str(run.probes["scale"].iloc[0]) if len(run.probes) else "1-7"
     ticks = sorted({int(t) for t in run.probes["tick"]}) if len(run.probes) else []
-    result = replay.shadow_run(
+    result = replay_shadow.shadow_run(
         level, run.seed, run.inputs, params, probe_ticks=ticks, probe_scale=scale
     )
     if replay.frames_checksum(result.frames) != replay.frames_checksum(run.frames):
         raise RuntimeError("shadow replay left the recorded trajectory (engine nondeterminism?)")
     with Recorder(db) as rec:
-        shadow_run_id = replay.record_shadow(rec, level, run, result)
+        shadow_run_id = replay_shadow.record_shadow(rec, level, run, result)
     doc = {
         "params": {"variant": params.variant, "k": params.k, "threshold": params.threshold},
         "params_source": source,
         "shadow_run_id": shadow_run_id,
         "summary": result.summary(),
-        "probes": replay.probe_comparison(run, result),
+        "probes": replay_shadow.probe_comparison(run, result),
     }
     return doc, {"ll_soc": result.traces["ll_soc"], "hl_soc": result.traces["hl_soc"]}
 
 
 def _print_text(doc: dict[str, Any]) -> None:
     r = doc["replay"]
+    whole = (
+        f"all {r['n_frames_recorded']} recorded frames present, checksum as stored"
+        if r.get("checksum_stored")
+        else "no checksum stored with this run"
+    )
     print(
         f"run {doc['run_id']} ({doc['participant']}, {doc['participant_kind']}) on {r['level_id']}: "
-        f"{r['n_ticks']} ticks re-simulated bit-exactly; checksum {r['checksum_replayed'][:16]}… "
-        f"({r['checksum_scheme']})"
+        f"{r['n_ticks']} ticks re-simulated bit-exactly ({whole}); checksum "
+        f"{r['checksum_replayed'][:16]}… ({r['checksum_scheme']})"
     )
     if "model" in doc:
         m = doc["model"]

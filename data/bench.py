@@ -1,4 +1,4 @@
-"""Benchmarks of the recorder (SPEC §9), for ``soclab bench``; never timed tests.
+"""Benchmarks of the recorder (docs/design.md §9), for ``soclab bench``; never timed tests.
 
 :func:`bench_recorder` measures
 
@@ -21,8 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from soclab.data.columns import FRAME_COLUMNS
 from soclab.data.recorder import Recorder
-from soclab.data.writer import FRAME_COLUMNS, bulk_insert
+from soclab.data.writer import bulk_insert
 
 
 def bench_recorder(

@@ -1,4 +1,4 @@
-"""The ``soclab`` command line (SPEC §8).
+"""The ``soclab`` command line (docs/design.md §8).
 
 Each layer contributes its own subcommands through an ``add_parser(subparsers)``
 function, so the CLI only wires them together. Bad input anywhere raises
@@ -14,6 +14,8 @@ import os
 import sys
 from collections.abc import Sequence
 
+from soclab.common import signals
+from soclab.common.cliutil import OneLineParser
 from soclab.common.errors import BadInput
 
 #: Modules that add subcommands, in the order of the data flow.
@@ -25,14 +27,6 @@ COMMAND_MODULES = (
     "soclab.data.cli",
     "soclab.experiment.bench",
 )
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit status 2."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,13 +58,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        # A subcommand's checks of several options together (set_defaults(checks=...))
+        # run here, after parsing and before any work, like the argument types.
+        for check in getattr(args, "checks", ()):
+            check(args)
+        # SIGINT, SIGTERM and SIGHUP all unwind the command like Ctrl-C (common/signals.py).
+        with signals.handling_signals():
+            return int(args.func(args) or 0)
     except BadInput as exc:
         sys.stderr.write(f"soclab: error: {exc}\n")
         return 2
+    except signals.Terminated as exc:
+        sys.stderr.write(f"soclab: {exc.message}\n")
+        return exc.exit_status
     except KeyboardInterrupt:
         sys.stderr.write("soclab: interrupted\n")
         return 130
+    except Exception:
+        # A worker killed by the same signal can surface first (a broken pool); the
+        # signal is still the reason the command stopped.
+        if (signum := signals.received()) is None:
+            raise
+        stopped = signals.Terminated(signum)
+        sys.stderr.write(f"soclab: {stopped.message}\n")
+        return stopped.exit_status
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """``soclab simulate``: run the model on a level and report per-run outcomes (design §8).
 
     soclab simulate --level ID [--baseline | --k K --threshold T] [--seeds N] [--json] [--db URL]
+    soclab simulate --study FILE --params K,T [--participant CODE] [--session N] [--json]
 
 Prints per run: crashes, strategy selections and mean LL / HL SoC (one JSON
 document with ``--json``). When a database is named (``--db URL`` before or after
@@ -16,7 +17,14 @@ import os
 from typing import Any
 
 import numpy as np
+from soclab.common.cliutil import kt_pair, positive_int, seed_int, unit_interval, whole_number
 from soclab.common.errors import BadInput
+
+#: Most runs one ``simulate`` makes: they are simulated as one batch in memory.
+MAX_SEEDS = 10_000
+#: Most runs when recording: then every run's frames and model traces are held in
+#: memory until they are written (measured: about 0.33 GB per 1000 runs of level a).
+MAX_RECORDED_SEEDS = 1000
 
 
 def run_seeds(master: int, n: int) -> list[int]:
@@ -28,31 +36,6 @@ def run_seeds(master: int, n: int) -> list[int]:
     return out
 
 
-def _unit_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{name} must be a number in [0, 1], got {text!r}"
-            ) from None
-        if not 0.0 <= v <= 1.0:
-            raise argparse.ArgumentTypeError(f"{name} must lie in [0, 1], got {text}")
-        return v
-
-    return parse
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
 def add_parser(subparsers: Any) -> None:
     """Register ``simulate`` on the soclab command line."""
     p = subparsers.add_parser(
@@ -60,41 +43,94 @@ def add_parser(subparsers: Any) -> None:
         help="run the SoC model on a level",
         description="Run the SoC model (Kahl et al. 2021) on one level, one run per seed.",
     )
-    p.add_argument("--level", required=True, help="level id, alias (a..f) or TOML path")
+    p.add_argument("--level", default=None, help="level id, alias (a..f) or TOML path")
+    p.add_argument(
+        "--study",
+        default=None,
+        metavar="FILE",
+        help="play a study file (or a bundled one: paper, factorial) with a participant's seeds",
+    )
+    p.add_argument(
+        "--params",
+        type=kt_pair("--params"),
+        default=None,
+        metavar="K,T",
+        help="full model with Kalman gain K and CCL threshold T, e.g. 0.5,0.5",
+    )
+    p.add_argument(
+        "--participant",
+        default="P001",
+        metavar="CODE",
+        help="with --study: the participant whose trials and seeds to meet (P001)",
+    )
+    p.add_argument(
+        "--session",
+        type=whole_number("--session", 0, 1_000_000),
+        default=0,
+        metavar="N",
+        help="with --study: the participant's session number, from 0 (default 0)",
+    )
     p.add_argument("--baseline", action="store_true", help="SCL only with dynamic K (no CCL)")
     p.add_argument(
         "--k",
-        type=_unit_float("--k"),
+        type=unit_interval("--k"),
         default=None,
         help="fixed Kalman gain K in [0, 1] (default 0.5)",
     )
     p.add_argument(
         "--threshold",
-        type=_unit_float("--threshold"),
+        type=unit_interval("--threshold"),
         default=None,
         help="CCL threshold in [0, 1] (default 0.5)",
     )
-    p.add_argument("--seeds", type=_positive_int, default=20, help="number of runs (default 20)")
     p.add_argument(
-        "--master-seed", type=int, default=0, help="master seed the run seeds derive from"
+        "--seeds",
+        type=positive_int("--seeds", MAX_SEEDS),
+        default=20,
+        help=f"number of runs, 1..{MAX_SEEDS} (default 20)",
+    )
+    p.add_argument(
+        "--master-seed",
+        type=seed_int("--master-seed"),
+        default=None,
+        help="master seed the run seeds derive from, 0..2**63-1 (default 0; a study's own)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument(
         "--db", metavar="URL", default=argparse.SUPPRESS, help="record the runs in this database"
     )
-    p.set_defaults(func=handler)
+    p.set_defaults(func=handler, checks=(check_options,))
 
 
-def handler(args: argparse.Namespace) -> int:
-    """Run the simulation, print the outcome, record it when a database is named."""
-    from soclab.levels.registry import load_level
-    from soclab.model.agent import simulate
-    from soclab.model.params import ModelParams
-
+def check_options(args: argparse.Namespace) -> None:
+    """Checks of options together, run before any work (experiment/cli.py calls them)."""
+    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
+    if db is not None and args.seeds > MAX_RECORDED_SEEDS:
+        raise BadInput(
+            f"--seeds {args.seeds}: at most {MAX_RECORDED_SEEDS} runs are recorded at once "
+            "(run several commands with different --master-seed)"
+        )
     if args.baseline and (args.k is not None or args.threshold is not None):
         raise BadInput(
             "simulate: --baseline has no K or threshold; give either --baseline or --k/--threshold"
         )
+
+
+def handler(args: argparse.Namespace) -> int:
+    """Run the simulation, print the outcome, record it when a database is named."""
+    if (args.study is None) == (args.level is None):
+        raise BadInput("simulate: give exactly one of --level ID or --study FILE")
+    if args.params is not None:
+        if args.baseline or args.k is not None or args.threshold is not None:
+            raise BadInput("simulate: --params K,T replaces --k/--threshold/--baseline; give one")
+        args.k, args.threshold = args.params
+    if args.study is not None:
+        return study_handler(args)
+    from soclab.levels.registry import load_level
+    from soclab.model.agent import simulate
+    from soclab.model.params import ModelParams
+
+    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
     if args.baseline:
         params = ModelParams.baseline()
     else:
@@ -104,6 +140,8 @@ def handler(args: argparse.Namespace) -> int:
         )
     level = load_level(args.level)
     db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
+    if args.master_seed is None:
+        args.master_seed = 0
     seeds = run_seeds(args.master_seed, args.seeds)
     result = simulate(
         level, params, seeds, record_internals=db is not None, record_frames=db is not None
@@ -158,10 +196,67 @@ def handler(args: argparse.Namespace) -> int:
     return 0
 
 
+def study_handler(args: argparse.Namespace) -> int:
+    """``--study``: the model plays every trial of a participant, with that participant's seeds."""
+    from soclab.levels.study import expand, load_study
+    from soclab.model.params import ModelParams
+    from soclab.model.study_run import simulate_trials
+
+    if getattr(args, "db", None) or os.environ.get("SOCLAB_DB"):
+        raise BadInput(
+            "simulate --study: recording a study in a database is not supported yet; "
+            "run without --db (and unset SOCLAB_DB)"
+        )
+    if args.baseline:
+        params = ModelParams.baseline()
+    else:
+        params = ModelParams.full(
+            k=0.5 if args.k is None else args.k,
+            threshold=0.5 if args.threshold is None else args.threshold,
+        )
+    study = load_study(args.study)
+    master = args.master_seed if args.master_seed is not None else study.spec.study.master_seed
+    trials = expand(study, args.participant, session=args.session, master=master)
+    runs = simulate_trials(trials, params, probe_scale=study.spec.study.scale)
+    rows = [r.row() for r in runs]
+    doc = {
+        "study": study.id,
+        "study_file": study.source,
+        "participant": args.participant,
+        "session": args.session,
+        "master_seed": master,
+        "params": params.to_dict(),
+        "trials": rows,
+    }
+    if args.json:
+        from soclab.common.cliutil import print_json
+
+        print_json(doc)
+        return 0
+    print(
+        f"{study.id}: {len(rows)} trials as participant {args.participant}, session "
+        f"{args.session}, master seed {master}; {params.variant} K={params.k} "
+        f"threshold={params.threshold}"
+    )
+    print(
+        f"{'#':>3} {'level':<24} {'conditions':<30} {'seed':>20} {'crashes':>7} "
+        f"{'LL SoC':>6} {'HL SoC':>6}  ratings"
+    )
+    for r in rows:
+        cond = " ".join(f"{k}={v}" for k, v in r["conditions"].items()) or "-"
+        hl = "-" if r["mean_hl_soc"] is None else f"{r['mean_hl_soc']:.3f}"
+        ratings = " ".join(f"{p['rating']:g}" for p in r["probes"]) or "-"
+        print(
+            f"{r['trial']:>3} {r['level']:<24} {cond:<30} {r['seed']:>20} {r['crashes']:>7} "
+            f"{r['mean_ll_soc']:>6.3f} {hl:>6}  {ratings}"
+        )
+    return 0
+
+
 def record(db: str, level, result, master_seed: int) -> list[int]:
-    """Record a simulation's runs in the database at ``db`` (see model.recording)."""
+    """Record a simulation's runs in the database at ``db`` (see analysis.simstore)."""
+    from soclab.analysis.simstore import record_simulation
     from soclab.data.recorder import Recorder
-    from soclab.model.recording import record_simulation
 
     with Recorder(db) as rec:
         return record_simulation(

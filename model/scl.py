@@ -96,6 +96,7 @@ class MovementTable:
 
     def __init__(self, sigma: float, hyp: np.ndarray, reach: float) -> None:
         self.lo = -float(reach)
+        self._offset = self.lo * self.STEPS
         n = int(round(2 * reach * self.STEPS)) + 1
         mus = self.lo + np.arange(n) / self.STEPS
         self.p = movement_distribution(mus, sigma, hyp)
@@ -106,7 +107,7 @@ class MovementTable:
         self.last = n - 1
 
     def index(self, mu_bins: np.ndarray) -> np.ndarray:
-        i = np.rint((mu_bins - self.lo) * self.STEPS).astype(np.int64)
+        i = np.rint(mu_bins * self.STEPS - self._offset).astype(np.int64)
         np.maximum(i, 0, out=i)
         return np.minimum(i, self.last, out=i)
 
@@ -238,6 +239,7 @@ class SCL:
         self.vmax = min(self.steer, self.n_half * self.bin_speed)
         self._inv_bin_speed = 1.0 / self.bin_speed
         self._key_step = self.steer * self.dt  # px per tick of a pressed key
+        self._acc_bounded = self.steer >= self.n_half * self.bin_speed
         self._bin_speeds = self.hyp * self.bin_speed
         self.move_sigma = p0.move_sigma
         self.soc_sigma = p0.soc_sigma
@@ -479,7 +481,9 @@ class SCL:
         acc = self._acc + self.v_command * self.dt
         u = (acc >= 0.5 * step).astype(np.int64) - (acc <= -0.5 * step)
         acc -= u * step
-        self._acc = np.minimum(np.maximum(acc, -step), step)
+        # (with commands up to one key-tick per tick the residual stays within half a
+        # key-tick; only a level whose steering is slower than the hypotheses needs a clip)
+        self._acc = acc if self._acc_bounded else np.minimum(np.maximum(acc, -step), step)
         self.command = u
         # the movement this command intends toward the goal, as its keys deliver it: the
         # goal-directed part beyond the command's compensation, plus the pressed key

@@ -1,4 +1,4 @@
-"""The shared measures (SPEC §5): strategy-change detector, SoC around changes, crashes.
+"""The shared measures (docs/design.md §5): strategy-change detector, SoC around changes, crashes.
 
 Hand-made inputs first (what counts and what does not), then the same functions on
 a human-like recorded run (the scripted bot, through the Recorder and
@@ -254,12 +254,12 @@ def test_same_function_on_a_soclab_play_bot_session(tmp_path):
 
 
 def test_same_function_on_a_recorded_model_run(tmp_path):
+    from soclab.analysis.simstore import record_simulation
     from soclab.data import read
     from soclab.data.recorder import Recorder
     from soclab.levels.registry import load_level
     from soclab.model.agent import simulate
     from soclab.model.params import ModelParams
-    from soclab.model.recording import record_simulation
 
     level = load_level("b_obstacles_left_center")
     res = simulate(
