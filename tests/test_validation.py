@@ -99,7 +99,10 @@ def test_model_params_from_input_round_trip_and_errors():
         ModelParams.baseline()
     )
     cases = [
-        ({"aproach_s": 0.3}, "field 'aproach_s': unknown field 'aproach_s' (did you mean 'approach_s'?)"),
+        (
+            {"aproach_s": 0.3},
+            "field 'aproach_s': unknown field 'aproach_s' (did you mean 'approach_s'?)",
+        ),
         ({"k": float("nan")}, "field 'k': must be finite, got nan"),
         ({"k": "0.5"}, "field 'k': expected a number, got '0.5'"),
         ({"k": 1.5}, "'k': must lie in [0, 1], got 1.5"),
