@@ -133,6 +133,28 @@ def test_command_distance_from_the_strategy_grows_with_k() -> None:
     assert np.all(np.diff(d_react) < 0), d_react
 
 
+def test_path_distance_from_the_strategy_grows_with_k() -> None:
+    """Where strategy and reaction disagree (a hidden weak drift: the strategy does not
+    compensate it), the path's mean distance from the path of the strategy alone
+    (K = 0) grows with K, and its distance from the movement goal shrinks: both serve
+    the same goal (§3.2) and differ in what they compensate (measured 0.0, 0.5, 3.7,
+    6.5, 7.0 px from the strategy's path; 7.2 to 0.5 px from the goal)."""
+    lv = drift_level(strength=30)
+    alone = run(lv, ModelParams.full(k=0.0, threshold=0.0).without_noise())
+    y = alone.frames["y"][:, 0]
+    zone = (y > 1000) & (y < 2600)
+    x_strategy = alone.frames["x"][zone, 0]
+    from_strategy, from_goal = [], []
+    for k in (0.1, 0.3, 0.5, 0.7, 0.9):
+        r = run(lv, ModelParams.full(k=k, threshold=0.0).without_noise())
+        x = r.frames["x"][zone, 0]
+        from_strategy.append(np.mean(np.abs(x - x_strategy)))
+        from_goal.append(np.mean(np.abs(x - r.traces["movement_goal_x"][zone, 0])))
+    assert np.all(np.diff(from_strategy) > 0), from_strategy
+    assert np.all(np.diff(from_goal) < 0), from_goal
+    assert from_strategy[-1] > 5.0 and from_goal[-1] < 1.0
+
+
 def test_strategy_compensation_bias_takes_the_felt_direction() -> None:
     """A colour gives a strength; the direction comes from the felt push, once it is at
     least half the announced strength (NOTES.md)."""
