@@ -358,10 +358,10 @@ def simulate(
                     }
                 )
         ended = res.terminated | res.truncated
-        if ended.any():
+        if np.count_nonzero(ended):
             active = active & ~ended
             all_active = False
-            if not active.any():
+            if not np.count_nonzero(active):
                 break
     n_sel = np.array([len(s) for s in selections], dtype=np.int64)
     denom = np.maximum(ticks, 1)

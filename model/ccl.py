@@ -200,7 +200,7 @@ class CCL:
             | (disturbance != self.sit_disturbance)
             | self.crash_flag
         )
-        if changed.any():
+        if np.count_nonzero(changed):
             self.sit_formation = np.where(changed, code, self.sit_formation)
             self.sit_lead = np.where(changed, form["lead_id"], self.sit_lead)
             self.sit_disturbance = np.where(changed, disturbance, self.sit_disturbance)
@@ -226,10 +226,10 @@ class CCL:
             & monitor_triggers(self.hl_soc, self.threshold, since, self.window)
         )
 
-        if build.any():
+        if np.count_nonzero(build):
             self._build_field(build)
         new_state = state.copy()
-        if select.any():
+        if np.count_nonzero(select):
             empty = select & (self.field_n == 0)
             take = select & ~empty
             first = self.field[:, 0]
@@ -241,7 +241,7 @@ class CCL:
             # regenerate an empty field (paper §3.4.1, solution 1)
             new_state = np.where(empty, RETRIEVING, new_state)
             self.intention_reason = np.where(empty, 2, self.intention_reason)
-        if execute.any():
+        if np.count_nonzero(execute):
             goal = strategy_goal(
                 self.intention, self.sit_xmin, self.sit_xmax, self.sit_free, obs.x, self.offset
             )

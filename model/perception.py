@@ -74,7 +74,7 @@ class Vision:
         hi -= pad
         clipped = np.minimum(np.maximum(goal, lo), hi)
         narrow = lo > hi  # (the rare case is handled apart: np.where costs as much as the rest)
-        if narrow.any():
+        if np.count_nonzero(narrow):
             return np.where(narrow, 0.5 * (lo + hi), clipped)
         return clipped
 
@@ -95,7 +95,7 @@ class Vision:
         dx, dy, r = ob[..., 0], ob[..., 1], ob[..., 2]
         reach_y = r + self.half_h
         relevant = obs.obstacle_mask & (dy >= -reach_y) & (dy <= self.lookahead + reach_y)
-        if not relevant.any():
+        if not np.count_nonzero(relevant):
             return obs.x + 0.5 * (lo_wall + hi_wall)
         pad = r + pad0
         left = np.where(relevant, dx - pad, np.inf)
@@ -161,7 +161,7 @@ class Vision:
         dx, dy, r = ob[..., 0], ob[..., 1], ob[..., 2]
         ahead = obs.obstacle_mask & (dy >= -(r + self.half_h))
         cone, gap_x = self.cone_ahead(obs)
-        if not ahead.any():
+        if not np.count_nonzero(ahead):
             i = self.ship_row
             lo, hi = obs.wall_left[:, i], obs.wall_right[:, i]
             centres = lo[:, None] + (hi - lo)[:, None] * _LANE_CENTRES

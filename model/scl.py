@@ -296,8 +296,8 @@ class SCL:
         self.n_err = 0
         self.ll_soc = np.full(n, self.initial_soc)
         self.k = np.where(self.dynamic, 0.5, self.k_fixed)
-        self.free_energy = np.zeros(n)
-        self.precision = np.zeros(n)
+        self._F = np.zeros(n)
+        self._pi = np.zeros(n)
         self.v_intended = np.zeros(n)
         self.v_strategy = np.where(self.has_strategy, 0.0, np.nan)
         self.v_reaction = np.zeros(n)
@@ -366,7 +366,7 @@ class SCL:
         # the forward model: where the key the SCL believes it pressed put the ship
         x_pred = self.x_hat + self.efference_key * self._key_step + self.drift_hat * self.dt
         err = x - x_pred
-        if crashed.any():  # the ship was put back: the jump is not evidence of a force
+        if np.count_nonzero(crashed):  # the ship was put back: the jump is not evidence of a force
             err = np.where(crashed, 0.0, err)
             x_pred = np.where(crashed, x, x_pred)
             self._restart_window(x, crashed)
@@ -380,24 +380,30 @@ class SCL:
         """Strategy P⁺ and reaction P⁻ over the movements, F, π, K (eq. 2–4), posterior (eq. 1)."""
         n, tab = self.n, self._table
         self.goal = goal
-        v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
-        self.v_intended = v_int
-        # reaction (bottom-up): toward the goal, compensating the inferred force
-        v_react = v_int - self.drift_hat
-        self.v_reaction = v_react
         if self.any_strategy:
-            # strategy (top-down): the CCL's goal as the CCL last saw the ship, and its bias
-            v_strat = intended_velocity(goal, strategy_x, self.approach_s, self.vmax)
-            marked = bias.any()
-            if marked:
-                v_strat = v_strat + compensation_bias(bias, self.drift_hat, self.colour_speeds)
-            idx = tab.index(np.concatenate((v_react, v_strat)) * self._inv_bin_speed)
+            # the movement toward the goal from the SCL's position estimate (reaction) and
+            # from the ship position the CCL last saw (strategy), in one call
+            v = intended_velocity(
+                np.concatenate((goal, goal)),
+                np.concatenate((self.x_hat, strategy_x)),
+                self.approach_s,
+                self.vmax,
+            )
+            v_int, v_strat = v[:n].copy(), v[n:]
+            v[:n] -= self.drift_hat  # reaction: compensating the inferred force
+            v_react = v[:n]
+            marked = np.count_nonzero(bias) > 0
+            if marked:  # strategy: plus the CCL's compensation bias for the marker
+                v_strat += compensation_bias(bias, self.drift_hat, self.colour_speeds)
+            idx = tab.index(v * self._inv_bin_speed)
             i_react, i_strat = idx[:n], idx[n:]
             i_top = i_strat if self.all_strategy else np.where(self.has_strategy, i_strat, i_react)
             p_strategy = tab.p[i_strat]
             if marked:
                 wide = bias == BIAS_STOCHASTIC
-                if wide.any():  # an unpredictable disturbance: a less precise prediction
+                if np.count_nonzero(
+                    wide
+                ):  # an unpredictable disturbance: a less precise prediction
                     p_strategy = np.where(wide[:, None], self._table_wide.p[i_strat], p_strategy)
             if self.all_strategy:
                 p_top = p_strategy
@@ -406,25 +412,41 @@ class SCL:
                 p_top = np.where(self.has_strategy[:, None], p_strategy, self.post)
                 self.v_strategy = np.where(self.has_strategy, v_strat, np.nan)
         else:
+            v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
+            v_react = v_int - self.drift_hat  # reaction: compensating the inferred force
             i_react = tab.index(v_react * self._inv_bin_speed)
             i_top = i_react  # (no top-down movement: ties go to the reaction's)
             p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
+        self.v_intended, self.v_reaction = v_int, v_react
         p_bottom = tab.p[i_react]
-
-        F = belief.free_energy(p_top, p_bottom, tab.logp[i_react])  # eq. 4
-        pi = belief.precision_from_variance(self._pooled_error_variance(p_top, p_bottom))  # eq. 3
+        self.p_top, self.p_bottom, self._i_react = p_top, p_bottom, i_react
+        self._pooled_var = self._pooled_error_variance(p_top, p_bottom)
+        self._F = self._pi = None
         if self.any_dynamic:
-            K = belief.kalman_gain(F, pi)  # eq. 2
+            K = belief.kalman_gain(self.free_energy, self.precision)  # eq. 2 (of eq. 3, 4)
             if not self.dynamic.all():
                 K = np.where(self.dynamic, K, self.k_fixed)
         else:
             K = self.k_fixed
         post = belief.update(p_top, p_bottom, K)  # eq. 1
-        self.free_energy, self.precision, self.k = F, pi, K
-        self.p_top, self.p_bottom, self.post = p_top, p_bottom, post
+        self.k, self.post = K, post
         # the MAP movement; an exact tie (K = 0.5 with two equal peaks, noise-free) goes to
         # the hypothesis nearest the top-down movement, whatever the direction (NOTES 9)
         self.v_command = self._bin_speeds[(post + tab.tie[i_top]).argmax(axis=1)]
+
+    @property
+    def free_energy(self) -> np.ndarray:
+        """F of this tick, eq. 4 (computed when first needed: a fixed K does not use it)."""
+        if self._F is None:
+            self._F = belief.free_energy(self.p_top, self.p_bottom, self._table.logp[self._i_react])
+        return self._F
+
+    @property
+    def precision(self) -> np.ndarray:
+        """π of this tick, eq. 3, from the pooled prediction-error variance."""
+        if self._pi is None:
+            self._pi = belief.precision_from_variance(self._pooled_var)
+        return self._pi
 
     @property
     def goal_c(self) -> np.ndarray:
@@ -457,7 +479,7 @@ class SCL:
         one, so a new goal (a jump of more than one key-tick) restarts the window.
         """
         new_goal = np.abs(self.goal - self._eval_goal) > self._key_step
-        if new_goal.any():
+        if np.count_nonzero(new_goal):
             self._restart_window(self.perceived_x, new_goal, keep_motor=True)
         self._eval_goal = self.goal
         slot = self.t % self.W
@@ -468,7 +490,7 @@ class SCL:
             # tick early or late with probability `jitter`, one key-tick of movement
             sigma = np.sqrt(self._kernel_var + self._jitter_var * self.n_changes)
         p = ll_soc_likelihood(m_perceived, self.i_sum, sigma)  # eq. 6
-        if crashed.any():
+        if np.count_nonzero(crashed):
             p = np.where(crashed, 0.0, p)  # a crash is a movement nobody intended
         self.p_move = p
         self.ll_soc = ll_soc_update(self.ll_soc, self.k, p)  # eq. 5
@@ -548,10 +570,10 @@ class SCL:
         s1, sm = (t - D + 1) % L, (t - D - 1) % L
         executed = expected
         late = self._late[:, s0]
-        if late.any():
+        if np.count_nonzero(late):
             executed = np.where(late, cmd[:, sm], executed)
         early = self._early[:, s1]
-        if early.any():
+        if np.count_nonzero(early):
             executed = np.where(early, cmd[:, s1], executed)
         return executed, expected, intended_now
 
