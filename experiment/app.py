@@ -30,9 +30,11 @@ import numpy as np
 import pygame
 from soclab.experiment.display import ACCENT, BG, TEXT, AppConfig, Display
 from soclab.experiment.screens import QuitSession, Screens
+from soclab.experiment.study_plan import LEVEL_END
 from soclab.levels.engine import DT, Engine
 from soclab.levels.format import Level
 from soclab.levels.render import Renderer
+from soclab.levels.study import END_OF_TRIAL
 
 __all__ = ["ACCENT", "BG", "TEXT", "App", "AppConfig", "Display", "QuitSession", "RunStats"]
 
@@ -52,12 +54,18 @@ class RunStats:
     probes: int = 0
     pauses: int = 0
     ticks: int = 0
+    #: The level ended by its time limit, not at its end (truncated).
+    time_limit: bool = False
+    #: Played at 60 Hz (False: ``--fast``; the frame timing then measures nothing).
+    paced: bool = True
 
     def summary(self, refresh_hz: float) -> dict[str, Any]:
         iv = np.array(self.intervals_ms) if self.intervals_ms else np.zeros(1)
         return {
             "crashes": self.crashes,
             "ticks": self.ticks,
+            "time_limit": self.time_limit,
+            "paced": self.paced,
             "probes": self.probes,
             "pauses": self.pauses,
             "frames": len(self.intervals_ms),
@@ -84,20 +92,30 @@ class App(Screens):
         return self._stats.summary(self.refresh_hz)
 
     # ------------------------------------------------------------ a level
-    def play_level(self, level: Level, run_id: int, seed: int, label: str) -> RunStats:
-        """Play one level to its end; frames and events go to the recorder as they happen."""
+    def play_level(
+        self, level: Level, run_id: int, seed: int, label: str, end_probe: str | None = LEVEL_END
+    ) -> RunStats:
+        """Play one level to its end; frames and events go to the recorder as they happen.
+
+        ``end_probe``: the name of the question about the whole level asked when it
+        ends, by reaching its end or by its time limit (None: no question). A level
+        probe of the same name at the level end (a study's ``after_trial``) is that
+        question, so it is asked there once, not also as a momentary probe.
+        """
         # No garbage-collector pauses inside a level: collect between levels instead.
         gc.collect()
         gc.disable()
         try:
-            return self._play_level(level, run_id, seed, label)
+            return self._play_level(level, run_id, seed, label, end_probe)
         finally:
             gc.enable()
 
-    def _play_level(self, level: Level, run_id: int, seed: int, label: str) -> RunStats:
+    def _play_level(
+        self, level: Level, run_id: int, seed: int, label: str, end_probe: str | None
+    ) -> RunStats:
         self.run_id = run_id
         self.tick = 0
-        self._stats = stats = RunStats()
+        self._stats = stats = RunStats(paced=self.cfg.paced)
         self.run_probes = self.run_pauses = 0
         renderer = Renderer(level, hud=True)
         engine = Engine(level, 1)
@@ -117,7 +135,8 @@ class App(Screens):
         while not done:
             self.handle_events(in_level=True)
             now = time.perf_counter()
-            acc += now - last
+            # Unpaced (--fast): one tick per frame, whatever the time it took.
+            acc += now - last if self.cfg.paced else DT
             last = now
             ticks_now = 0
             while acc >= DT and not done:
@@ -160,9 +179,12 @@ class App(Screens):
                     flash_until = res.tick + 12
                 stats.ticks = res.tick
                 done = bool(res.terminated[0] or res.truncated[0])
+                stats.time_limit = bool(res.truncated[0])
                 due = []
                 if res.probe[0] >= 0:
-                    due.append(level.probes[int(res.probe[0])].name)
+                    name = level.probes[int(res.probe[0])].name
+                    if not name == end_probe == END_OF_TRIAL:  # asked once, below
+                        due.append(name)
                 if next_periodic is not None and res.t >= next_periodic:
                     due.append(f"every_{self.cfg.probe_every:g}s")
                     next_periodic += self.cfg.probe_every
@@ -194,7 +216,7 @@ class App(Screens):
             interval = self.flip()
             if self.tick > 1:
                 stats.intervals_ms.append(interval)
-                if interval > DROP_FACTOR * 1000.0 / self.refresh_hz:
+                if self.cfg.paced and interval > DROP_FACTOR * 1000.0 / self.refresh_hz:
                     stats.dropped += 1
                     self.log("dropped_frame", {"interval_ms": round(interval, 3)})
             if self.cfg.auto_screenshots:
@@ -205,8 +227,9 @@ class App(Screens):
                         self.save_screenshot(f"{level.id}_{tag}")
         stats.crashes = int(engine.crashes[0])
         self.log("level_end", {"crashes": stats.crashes}, time.perf_counter_ns())
-        answer = self.ask(LEVEL_QUESTION, "level_end", game_frame)
-        self._record_probe(run_id, self.tick, "level_end", answer)
+        if end_probe is not None:
+            answer = self.ask(LEVEL_QUESTION, end_probe, game_frame)
+            self._record_probe(run_id, self.tick, end_probe, answer)
         stats.probes, stats.pauses = self.run_probes, self.run_pauses
         return stats
 

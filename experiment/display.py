@@ -37,6 +37,9 @@ class AppConfig:
     window_scale: float = 1.5
     screenshot_dir: Path | None = None
     auto_screenshots: bool = False
+    #: False (``--fast``, simulated participants only): ticks and frames as fast as the
+    #: machine allows; a tick's data do not depend on wall time, so they are the same.
+    paced: bool = True
 
 
 class Display:
@@ -110,7 +113,7 @@ class Display:
         flipping does not stretch every interval.
         """
         period = 1.0 / self.refresh_hz
-        if not self.vsync:
+        if not self.vsync and self.cfg.paced:
             now = time.perf_counter()
             self._deadline = max(self._deadline + period, now - period)
             while (remaining := self._deadline - time.perf_counter()) > 0:

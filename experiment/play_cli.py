@@ -47,6 +47,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="comma-separated level ids, aliases or files (default: the six paper levels)",
     )
     p.add_argument(
+        "--study",
+        metavar="FILE",
+        default=None,
+        help="run a study file (or a bundled one: paper, factorial): its trials in its "
+        "order with its seeds, conditions and probes, instead of the paper levels",
+    )
+    p.add_argument(
         "--agent",
         default="keyboard",
         choices=["keyboard", "bot", "model"],
@@ -56,7 +63,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--no-practice", dest="practice", action="store_false", help="skip the practice level"
     )
     p.add_argument(
-        "--scale", default="1-7", choices=["1-7", "0-100"], help="probe scale (default 1-7)"
+        "--scale",
+        default=None,
+        choices=["1-7", "0-100"],
+        help="probe scale (default 1-7; a study's own with --study)",
     )
     p.add_argument(
         "--probe-every",
@@ -75,7 +85,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--seed",
         type=seed_int("--seed"),
         default=None,
-        help="master seed of the study, 0..2**63-1 (default 2021)",
+        help="master seed of the study, 0..2**63-1 (default 2021; a study file's own "
+        "master_seed with --study)",
+    )
+    p.add_argument(
+        "--fast",
+        dest="paced",
+        action="store_false",
+        help="--agent bot/model only: play as fast as the machine allows instead of at 60 Hz "
+        "(the recorded ticks are the same; frame timing is not measured)",
     )
     p.add_argument(
         "--model",
@@ -105,12 +123,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_play(args: argparse.Namespace) -> int:
-    from soclab.experiment.session import (
-        DEFAULT_MASTER_SEED,
-        PlayOptions,
-        run_session,
-        summary_line,
-    )
+    from soclab.experiment.session import PlayOptions, run_session, summary_line
 
     k, t = args.model  # checked by kt_pair while parsing
     opts = PlayOptions(
@@ -123,12 +136,14 @@ def cmd_play(args: argparse.Namespace) -> int:
         scale=args.scale,
         probe_every=args.probe_every,
         break_seconds=args.break_seconds,
-        master_seed=DEFAULT_MASTER_SEED if args.seed is None else args.seed,
+        master_seed=args.seed,  # None: 2021, or the study's own master_seed
         model_k=k,
         model_threshold=t,
         protocol=args.protocol,
         screenshot_dir=args.screenshot_dir,
         auto_screenshots=args.auto_screenshots,
+        study=args.study,
+        paced=args.paced,
     )
     if opts.agent != "keyboard" and not os.environ.get("DISPLAY"):
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")

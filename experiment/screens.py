@@ -231,8 +231,11 @@ class Screens(Display):
         self.pilot_marker()
 
     def countdown(self, game_frame: pygame.Surface) -> None:
-        """1 s before the game resumes, so the answer key press is not steering."""
-        start = time.perf_counter()
+        """1 s before the game resumes, so the answer key press is not steering.
+
+        Unpaced (``--fast``) there is nobody to read it: the key state is cleared only.
+        """
+        start = time.perf_counter() - (0.0 if self.cfg.paced else 1.0)
         while (left := 1.0 - (time.perf_counter() - start)) > 0:
             self.handle_events(in_level=False)
             self.screen.fill(BG)

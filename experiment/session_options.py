@@ -26,16 +26,18 @@ class PlayOptionsInput(InputModel):
     levels: list[Text] | None = None
     agent: Literal["keyboard", "bot", "model"] = "keyboard"
     practice: Flag = True
-    scale: Literal["1-7", "0-100"] = "1-7"
+    scale: Literal["1-7", "0-100"] | None = None
     probe_every: Annotated[Number, Field(gt=0)] | None = None
     break_seconds: Annotated[Number, Field(ge=0)] = 10.0
-    master_seed: Annotated[Whole, Field(ge=0)] = 2021
+    master_seed: Annotated[Whole, Field(ge=0)] | None = None
     model_k: Unit = 0.5
     model_threshold: Unit = 0.5
     protocol: Text | None = None
     screenshot_dir: Text | None = None
     auto_screenshots: Flag = False
     window_scale: Annotated[Number, Field(gt=0, le=10)] = 1.5
+    study: Text | None = None
+    paced: Flag = True
 
 
 #: The command-line spelling of each option, for messages.
@@ -45,6 +47,7 @@ OPTION_NAMES = {name: "--" + name.replace("_", "-") for name in PlayOptionsInput
     "model_threshold": "--model T",
     "practice": "--no-practice",
     "window_scale": "window_scale",
+    "paced": "--fast",
 }
 
 
