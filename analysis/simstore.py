@@ -4,12 +4,13 @@
 frames and internals) into :class:`data.model_runs.ModelRun` values: engine frames
 by schema column, model internals with strategy codes as names, crash events, the
 model's own events and its probe answers. :func:`record_simulation` stores them
-through the one persistence path, :func:`data.model_runs.record_model_runs`.
+through the one persistence path, :func:`data.model_runs.record_model_runs`;
+:func:`record_study` stores a study's trials (``soclab simulate --study --db``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -46,53 +47,92 @@ def model_runs(
     config: Mapping[str, Any] | None = None,
 ) -> list[ModelRun]:
     """Every run of ``result`` as a :class:`ModelRun` (one session per parameter set)."""
+    return [
+        model_run(
+            level,
+            result,
+            i,
+            ModelSession(
+                participant_code(result.params[i]),
+                result.params[i].to_dict(),
+                dict(config or {}, level=level.id),
+                int(master_seed),
+            ),
+        )
+        for i in range(len(result.seeds))
+    ]
+
+
+def model_run(
+    level: Level,
+    result: SimulationResult,
+    i: int,
+    session: ModelSession,
+    extra_summary: Mapping[str, Any] | None = None,
+) -> ModelRun:
+    """Run ``i`` of ``result`` (frames and internals recorded) as a :class:`ModelRun`."""
     if result.frames is None or result.traces is None:
         raise ValueError(
             "storing a simulation needs simulate(..., record_frames=True, record_internals=True)"
         )
     active = result.traces["active"]
-    runs = []
-    for i, seed in enumerate(result.seeds):
-        p = result.params[i]
-        n = int(active[:, i].sum())
-        ticks = np.arange(1, n + 1)
-        fr = {k: v[:n, i] for k, v in result.frames.items()}
-        frames = {
-            "tick": ticks,
-            "t": ticks * DT,
-            "x": fr["x"],
-            "y": fr["y"],
-            "input": fr["action"],
-            "drift": fr["drift"],
-            "crash": fr["crashed"],
-            "suspended": fr["suspended"],
-        }
-        crashes = [
-            {"kind": "crash", "tick": int(ticks[t]), "x": float(fr["x"][t]), "y": float(fr["y"][t])}
-            for t in np.flatnonzero(fr["crashed"])
-        ]
-        probes = [
-            {k: pr[k] for k in ("tick", "scale", "rating", "ll_soc", "hl_soc")}
-            | {"probe": pr["name"]}
-            for pr in result.probes[i]
-        ]
-        session = ModelSession(
-            participant_code(p), p.to_dict(), dict(config or {}, level=level.id), int(master_seed)
-        )
-        runs.append(
-            ModelRun(
-                session=session,
-                level_id=level.id,
-                level_hash=level.content_hash,
-                seed=int(seed),
-                frames=frames,
-                internals=internals_columns({k: v[:n, i] for k, v in result.traces.items()}),
-                events=[*crashes, *result.events[i]],
-                probes=probes,
-                summary=result.summary()[i],
-            )
-        )
-    return runs
+    n = int(active[:, i].sum())
+    ticks = np.arange(1, n + 1)
+    fr = {k: v[:n, i] for k, v in result.frames.items()}
+    frames = {
+        "tick": ticks,
+        "t": ticks * DT,
+        "x": fr["x"],
+        "y": fr["y"],
+        "input": fr["action"],
+        "drift": fr["drift"],
+        "crash": fr["crashed"],
+        "suspended": fr["suspended"],
+    }
+    crashes = [
+        {"kind": "crash", "tick": int(ticks[t]), "x": float(fr["x"][t]), "y": float(fr["y"][t])}
+        for t in np.flatnonzero(fr["crashed"])
+    ]
+    probes = [
+        {k: pr[k] for k in ("tick", "scale", "rating", "ll_soc", "hl_soc")} | {"probe": pr["name"]}
+        for pr in result.probes[i]
+    ]
+    return ModelRun(
+        session=session,
+        level_id=level.id,
+        level_hash=level.content_hash,
+        seed=int(result.seeds[i]),
+        frames=frames,
+        internals=internals_columns({k: v[:n, i] for k, v in result.traces.items()}),
+        events=[*crashes, *result.events[i]],
+        probes=probes,
+        summary=result.summary()[i] | dict(extra_summary or {}),
+    )
+
+
+def record_study(
+    recorder: Recorder,
+    trial_runs: Sequence[Any],
+    params: ModelParams,
+    *,
+    config: Mapping[str, Any],
+    master_seed: int,
+    run_meta: Sequence[Mapping[str, Any]],
+) -> list[int]:
+    """Record a study's trials played by the model as one model session; run ids.
+
+    ``trial_runs``: :class:`model.study_run.TrialRun` in trial order (run order =
+    trial index). ``config``: the session config (the study and its trials, and the
+    text of each trial's level under ``level_files`` so ``soclab replay`` rebuilds
+    it). ``run_meta``: per trial, what its run summary gets besides the model's
+    figures (the study, block and conditions, as the app stores them).
+    """
+    session = ModelSession(participant_code(params), params.to_dict(), dict(config), master_seed)
+    runs = [
+        model_run(tr.trial.level, tr.result, tr.i, session, meta)
+        for tr, meta in zip(trial_runs, run_meta, strict=True)
+    ]
+    return record_model_runs(recorder, runs)
 
 
 def record_simulation(

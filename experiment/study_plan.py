@@ -30,7 +30,7 @@ from typing import Any
 from soclab.common.errors import BadInput
 from soclab.common.seeding import run_seed
 from soclab.levels.format import Level, parse_level
-from soclab.levels.study import END_OF_TRIAL, Study, expand
+from soclab.levels.study import END_OF_TRIAL, Study, Trial, expand
 
 #: The question of the level-end probe of ordinary sessions (experiment/app.py).
 LEVEL_END = "level_end"
@@ -57,11 +57,14 @@ def run_meta(study_id: str, trial: dict[str, Any]) -> dict[str, Any]:
     return {"study": {"id": study_id, **{k: trial[k] for k in keys}}}
 
 
-def new_study_plan(
-    study: Study, code: str, session_no: int, master: int, practice: Level | None
-) -> SessionPlan:
-    """Plan a fresh session of ``study`` for participant ``code`` (session ``session_no``)."""
-    trials = expand(study, code, session=session_no, master=master)
+def study_config(
+    study: Study, code: str, session_no: int, master: int, trials: list[Trial], practice: str | None
+) -> dict[str, Any]:
+    """The session config of a study session: the study, every trial, every level's text.
+
+    The same form for a participant in the app and for ``soclab simulate --study
+    --db``, so one analysis reads both.
+    """
     offset = 1 if practice is not None else 0
     described = [
         {
@@ -81,7 +84,7 @@ def new_study_plan(
         for t in trials
     ]
     meta = study.spec.study
-    config: dict[str, Any] = {
+    return {
         "session_no": session_no,
         "level_files": {t.level.id: t.level_toml() for t in trials},
         "study": {
@@ -93,10 +96,20 @@ def new_study_plan(
             "master_seed": master,
             "participant": code,
             "session": session_no,
-            "practice": practice.id if practice is not None else None,
+            "practice": practice,
             "trials": described,
         },
     }
+
+
+def new_study_plan(
+    study: Study, code: str, session_no: int, master: int, practice: Level | None
+) -> SessionPlan:
+    """Plan a fresh session of ``study`` for participant ``code`` (session ``session_no``)."""
+    trials = expand(study, code, session=session_no, master=master)
+    config = study_config(
+        study, code, session_no, master, trials, practice.id if practice is not None else None
+    )
     plan = _plan(config, master, code)
     config["seeds"] = plan.seeds
     if practice is not None:

@@ -1,7 +1,7 @@
 """``soclab simulate``: run the model on a level and report per-run outcomes (SPEC §8).
 
     soclab simulate --level ID [--baseline | --k K --threshold T] [--seeds N] [--json] [--db URL]
-    soclab simulate --study FILE --params K,T [--participant CODE] [--session N] [--json]
+    soclab simulate --study FILE --params K,T [--participant CODE] [--session N] [--json] [--db URL]
 
 Prints per run: crashes, strategy selections and mean LL / HL SoC (one JSON
 document with ``--json``). When a database is named (``--db URL`` before or after
@@ -202,11 +202,7 @@ def study_handler(args: argparse.Namespace) -> int:
     from soclab.model.params import ModelParams
     from soclab.model.study_run import simulate_trials
 
-    if getattr(args, "db", None) or os.environ.get("SOCLAB_DB"):
-        raise BadInput(
-            "simulate --study: recording a study in a database is not supported yet; "
-            "run without --db (and unset SOCLAB_DB)"
-        )
+    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
     if args.baseline:
         params = ModelParams.baseline()
     else:
@@ -217,8 +213,19 @@ def study_handler(args: argparse.Namespace) -> int:
     study = load_study(args.study)
     master = args.master_seed if args.master_seed is not None else study.spec.study.master_seed
     trials = expand(study, args.participant, session=args.session, master=master)
-    runs = simulate_trials(trials, params, probe_scale=study.spec.study.scale)
+    if db is not None:
+        from soclab.data.recorder import check as check_db
+
+        check_db(db)  # a bad address fails before minutes of simulation
+    runs = simulate_trials(
+        trials,
+        params,
+        probe_scale=study.spec.study.scale,
+        record_internals=db is not None,
+        record_frames=db is not None,
+    )
     rows = [r.row() for r in runs]
+    run_ids = record_study(db, study, args, master, params, runs) if db is not None else []
     doc = {
         "study": study.id,
         "study_file": study.source,
@@ -227,6 +234,7 @@ def study_handler(args: argparse.Namespace) -> int:
         "master_seed": master,
         "params": params.to_dict(),
         "trials": rows,
+        "recorded_run_ids": run_ids,
     }
     if args.json:
         from soclab.common.cliutil import print_json
@@ -250,7 +258,28 @@ def study_handler(args: argparse.Namespace) -> int:
             f"{r['trial']:>3} {r['level']:<24} {cond:<30} {r['seed']:>20} {r['crashes']:>7} "
             f"{r['mean_ll_soc']:>6.3f} {hl:>6}  {ratings}"
         )
+    if run_ids:
+        print(f"recorded runs {run_ids[0]}..{run_ids[-1]} (one model session)")
     return 0
+
+
+def record_study(db: str, study, args: argparse.Namespace, master: int, params, runs) -> list[int]:
+    """Record the study's trials as one model session, stored as the app stores a session.
+
+    The session config holds the study, its trials and every trial level's text (so
+    ``soclab replay`` rebuilds each) in the form ``soclab play --study`` writes;
+    each run's summary holds its trial's block and conditions (``soclab report``).
+    """
+    from soclab.analysis.simstore import record_study as store
+    from soclab.data.recorder import Recorder
+    from soclab.experiment.study_plan import run_meta, study_config
+
+    trials = [r.trial for r in runs]
+    config = study_config(study, args.participant, args.session, master, trials, None)
+    config |= {"command": "simulate --study", "seeds": [t.seed for t in trials]}
+    meta = [run_meta(study.id, t) for t in config["study"]["trials"]]
+    with Recorder(db) as rec:
+        return store(rec, runs, params, config=config, master_seed=master, run_meta=meta)
 
 
 def record(db: str, level, result, master_seed: int) -> list[int]:
