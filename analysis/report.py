@@ -20,6 +20,10 @@ directory, with a ``report.json`` that says what was estimated and what was not:
    **MixedLM** ``rating ~ hl_soc`` with a random intercept per participant (ratings
    of one person share a personal scale use). With a single participant the random
    effect cannot be estimated and OLS is reported instead, saying so.
+3. **End-of-trial ratings of study runs, people next to the model**
+   (:mod:`analysis.report_study`): ``rating ~ crash + drift + input_noise + level``
+   with a random intercept by participant, fitted per participant kind; a table and a
+   figure of the coefficients with 95 % CIs side by side.
 
 Small data are handled by reporting, for each model, why it could not be estimated
 (too few rows, no variation in the outcome, a singular design, non-convergence)
@@ -269,6 +273,30 @@ def _check_participant_known(db: Any, participant: str) -> None:
         )
 
 
+def _study_ratings(db: Any, participant: str | None, kinds, out: Path, doc: dict) -> list[str]:
+    """Analysis 3: end-of-trial ratings of study runs, people next to the model."""
+    from soclab.analysis import report_study
+
+    tab = report_study.study_rating_table(db, participant, kinds)
+    res = report_study.side_by_side(tab, kinds)
+    files: list[str] = []
+    if len(tab):
+        tab.to_csv(out / "study_ratings.csv", index=False)
+        files.append(str(out / "study_ratings.csv"))
+    wide, long = report_study.table_frames(res)
+    files += _write_table(wide, out / "study_ratings_side_by_side")
+    long.to_csv(out / "study_ratings_coefficients.csv", index=False)
+    files.append(str(out / "study_ratings_coefficients.csv"))
+    png = out / "study_ratings_side_by_side.png"
+    res["figure"] = str(png) if report_study.figure(res, png) else None
+    if res["figure"] is None:
+        res["figure_why"] = "no kind's model could be estimated"
+    else:
+        files.append(str(png))
+    doc["study_ratings"] = res
+    return files
+
+
 def build_report(
     db: Any = None,
     out_dir: str | Path = "report",
@@ -326,6 +354,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "ratings_vs_shadow_soc.png"))
     doc["ratings"] = rating_models(pairs)
+    files += _study_ratings(db, participant, kinds, out, doc)
     doc["files"] = files
     (out / "report.json").write_text(json.dumps(doc, indent=2, default=str))
     doc["files"].append(str(out / "report.json"))

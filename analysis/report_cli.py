@@ -4,8 +4,10 @@ Only people's data (participant kind ``human``) is analysed unless ``--include``
 names more kinds: ``model`` for the human-vs-model comparison, ``bot`` for the
 app's scripted player (docs/design.md §7, §8).
 
-Crashes by level × agent kind (Poisson GLM, GEE by participant) and probe ratings
-against shadow-model SoC (MixedLM by participant), as tables and plots in ``--out``
+Crashes by level × agent kind (Poisson GLM, GEE by participant), probe ratings
+against shadow-model SoC (MixedLM by participant) and the end-of-trial ratings of
+study runs, people next to the model (MixedLM ``rating ~ crash + drift +
+input_noise + level`` by participant), as tables and plots in ``--out``
 (default ``report``); see :mod:`analysis.report` for every statistical choice.
 """
 
@@ -46,6 +48,19 @@ def _line(name: str, res: dict[str, Any]) -> str:
     return f"  {name}: not estimated — {res.get('why')}"
 
 
+def _study_line(kind: str, res: dict[str, Any]) -> str:
+    if not res.get("estimated"):
+        return f"    {kind}: not estimated — {res.get('why')}"
+    coef = ", ".join(
+        f"{t} {c['estimate']:+.2f} [{c['ci_low']:+.2f}, {c['ci_high']:+.2f}]"
+        for t, c in res["coef"].items()
+        if not t.startswith(("Intercept", "level["))
+    )
+    missing = "; ".join(f"{t}: {why}" for t, why in res.get("not_estimable", {}).items())
+    line = f"    {kind}: {res['n_ratings']} ratings, {res['n_participants']} participants: {coef}"
+    return line + (f" (not estimable: {missing})" if missing else "")
+
+
 def handler(args: argparse.Namespace) -> int:
     from soclab.analysis.report import build_report
 
@@ -62,6 +77,10 @@ def handler(args: argparse.Namespace) -> int:
         if key in doc["crashes"]:
             print(_line(f"crashes {key}", doc["crashes"][key]))
     print(_line("ratings mixedlm", doc["ratings"]["mixedlm"]))
+    study = doc["study_ratings"]
+    print(f"  study end-of-trial ratings: {study['n_ratings']} ({study['formula']})")
+    for kind, res in study["by_kind"].items():
+        print(_study_line(kind, res))
     for f in doc["files"]:
         print(f"  wrote {f}")
     return 0
