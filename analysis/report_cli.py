@@ -58,7 +58,8 @@ def _study_line(kind: str, res: dict[str, Any]) -> str:
     )
     missing = "; ".join(f"{t}: {why}" for t, why in res.get("not_estimable", {}).items())
     line = f"    {kind}: {res['n_ratings']} ratings, {res['n_participants']} participants: {coef}"
-    return line + (f" (not estimable: {missing})" if missing else "")
+    line += f" (not estimable: {missing})" if missing else ""
+    return line + "".join(f"; {note}" for note in res.get("notes", []))
 
 
 def handler(args: argparse.Namespace) -> int:

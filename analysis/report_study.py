@@ -191,9 +191,23 @@ def fit_kind(tab: pd.DataFrame) -> dict[str, Any]:
         if not all(np.isfinite([c["se"] for c in coef.values()])):
             raise ValueError("some standard errors are not finite (a singular fit)")
         res["warnings"] = sorted({str(w.message).splitlines()[0] for w in caught})
+        res["notes"] = _fit_notes(res)
         return res | {"estimated": True, "coef": coef}
     except Exception as exc:  # noqa: BLE001 - reported, not raised
         return res | {"estimated": False, "why": f"the fit failed: {str(exc).splitlines()[0]}"}
+
+
+def _fit_notes(res: dict[str, Any]) -> list[str]:
+    """What a reader must know about a fit that did not go cleanly."""
+    notes = []
+    if res.get("converged") is False:
+        notes.append("MixedLM did not converge (statsmodels' warnings are in report.json)")
+    if res.get("group_var") is not None and res["group_var"] < 1e-6:
+        notes.append(
+            "random-intercept variance ~0 (participants do not differ in their level): "
+            "the coefficients are those of OLS"
+        )
+    return notes
 
 
 def side_by_side(tab: pd.DataFrame, kinds: tuple[str, ...]) -> dict[str, Any]:
@@ -243,7 +257,7 @@ def table_frames(res: dict[str, Any]) -> tuple[pd.DataFrame, pd.DataFrame]:
         col = [
             str(r.get("n_ratings", 0)),
             str(r.get("n_participants", 0)),
-            r["model"] if fitted else f"not estimated: {r.get('why')}",
+            "; ".join([r["model"], *r["notes"]]) if fitted else f"not estimated: {r.get('why')}",
         ]
         for t in terms:
             c = r.get("coef", {}).get(t)

@@ -159,3 +159,20 @@ def test_terms_that_do_not_vary_or_are_aliased_are_named():
     assert res["estimated"]
     assert res["not_estimable"]["drift"] == "not varied: every trial has drift=on"
     assert "aliased" in res["not_estimable"]["level[b]"] and "crash" in res["coef"]
+
+
+def test_a_random_intercept_at_zero_is_said():
+    """Simulated participants sharing parameters need not differ: the fit says so."""
+    one = _tab(24)
+    one["rating"] = np.clip(5 - 2 * one["crash"] + np.array([0, 1, -1, 0, 1, 0] * 4), 1, 7)
+    tab = pd.concat([one.assign(participant=f"P{p}") for p in range(3)], ignore_index=True)
+    res = fit_kind(tab.astype({"rating": float}))
+    assert res["estimated"] and res["group_var"] < 1e-6
+    assert any("random-intercept variance ~0" in n for n in res["notes"])
+    # the participants are the same, so the model matches what OLS gives
+    import statsmodels.api as sm
+    from soclab.analysis.report_study import design
+
+    x, _ = design(tab)
+    ols = sm.OLS(tab["rating"].to_numpy(float), x).fit()
+    assert res["coef"]["crash"]["estimate"] == pytest.approx(ols.params["crash"], abs=1e-6)
