@@ -123,8 +123,10 @@ class SoCAgent:
 
         goal = self.goal
         bias = self.bias
+        strategy_x = None
         if self.ccl is not None:
             self.ccl.tick(obs, self.scl.ll_soc, crashed)
+            strategy_x = self.ccl.seen_x
             if self.all_ccl:
                 goal, bias = self.ccl.goal_x, self.ccl.bias
             else:
@@ -135,14 +137,14 @@ class SoCAgent:
             goal = np.where(self.ccl_on, goal, base)
         goal = self.vision.clip_goal(obs, goal)
         self.goal, self.bias = goal, bias
-        u = self.scl.step(obs.x, crashed, goal, bias)
+        u = self.scl.step(obs.x, crashed, goal, bias, strategy_x)
         self.tick += 1
         self._obs = obs
         return u
 
     # -------------------------------------------------------------- internals
     def internals(self) -> dict[str, np.ndarray]:
-        """This tick's model state per agent (SPEC §4.5); arrays of shape (N,)."""
+        """This tick's model state per agent (design §4.5); arrays of shape (N,)."""
         s = self.scl
         out = {
             "input": s.action,
@@ -156,6 +158,10 @@ class SoCAgent:
             "goal_x": s.goal_c,
             "movement_goal_x": self.goal,
             "bias": self.bias,
+            "v_strategy": s.v_strategy,
+            "v_reaction": s.v_reaction,
+            "v_command": s.v_command,
+            "p_move": s.p_move,
         }
         if self.ccl is not None:
             out["hl_soc"] = np.where(self.ccl_on, self.ccl.hl_soc, np.nan)
@@ -181,7 +187,7 @@ class SoCAgent:
 
     # ------------------------------------------------------------------ probes
     def answer_probe(self, scale: str = "1-7") -> dict[str, np.ndarray]:
-        """The model's probe answer (SPEC §4.6) with its raw LL and HL SoC.
+        """The model's probe answer (design §4.6) with its raw LL and HL SoC.
 
         On the 1–7 scale the rating is round(1 + 6·HL); on 0–100 it is 100·HL. The
         baseline has no HL SoC; it answers from its LL SoC.
@@ -258,6 +264,10 @@ TRACE_KEYS = (
     "goal_x",
     "movement_goal_x",
     "bias",
+    "v_strategy",
+    "v_reaction",
+    "v_command",
+    "p_move",
     "strategy",
     "field_size",
 )
@@ -278,7 +288,7 @@ def simulate(
     The engine gets each run seed as given (so the model meets the disturbance a
     participant with that seed met); the agent spawns its own stream from it.
     With ``record_internals`` the result holds (T, N) traces of the model state
-    (SPEC §4.5); with ``record_frames`` the engine frames (x, y, input, drift,
+    (design §4.5); with ``record_frames`` the engine frames (x, y, input, drift,
     crash, suspended) for the recorder.
     """
     if isinstance(seeds, int | np.integer | np.random.SeedSequence):
@@ -348,10 +358,10 @@ def simulate(
                     }
                 )
         ended = res.terminated | res.truncated
-        if ended.any():
+        if np.count_nonzero(ended):
             active = active & ~ended
             all_active = False
-            if not active.any():
+            if not np.count_nonzero(active):
                 break
     n_sel = np.array([len(s) for s in selections], dtype=np.int64)
     denom = np.maximum(ticks, 1)

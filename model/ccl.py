@@ -1,4 +1,4 @@
-"""Cognitive control layer (CCL), ACT-R style and batched (paper §3.1, §3.4; SPEC §4.3).
+"""Cognitive control layer (CCL), ACT-R style and batched (paper §3.1, §3.4; design §4.3).
 
 A serial production system with a 50 ms cycle (every ``cycle_ticks`` ticks): in each
 cycle exactly one production fires per agent, chosen by the agent's decision state
@@ -77,7 +77,7 @@ def strategy_goal(
     ship_x: np.ndarray,
     offset: float,
 ) -> np.ndarray:
-    """Lateral goal (absolute x) of a strategy (SPEC §4.3 table).
+    """Lateral goal (absolute x) of a strategy (design §4.3 table).
 
     aO / aOO: left of the (leftmost) obstacle; Oa / OOa: right of the (rightmost);
     OaO: between the two; a: the free lane (the cone's gap in a cone); stay: here.
@@ -156,6 +156,8 @@ class CCL:
         self.strategy = np.full(n, -1, dtype=np.int64)
         self.goal_x = obs.x.copy()
         self.bias = np.zeros(n, dtype=np.int64)
+        #: the ship x the CCL perceived at its last cycle: its strategy's view of the ship
+        self.seen_x = obs.x.copy()
         self.last_selection = np.full(n, -np.inf)
         self.n_selections = np.zeros(n, dtype=np.int64)
         self._ev_selected = np.zeros(n, dtype=bool)
@@ -182,6 +184,7 @@ class CCL:
 
     def _cycle(self, obs, ll_soc: np.ndarray) -> None:
         now = self.time
+        self.seen_x = obs.x.copy()
         self.hl_tenths = hl_soc_update(self.hl_tenths, ll_soc)
         state = self.state
 
@@ -197,7 +200,7 @@ class CCL:
             | (disturbance != self.sit_disturbance)
             | self.crash_flag
         )
-        if changed.any():
+        if np.count_nonzero(changed):
             self.sit_formation = np.where(changed, code, self.sit_formation)
             self.sit_lead = np.where(changed, form["lead_id"], self.sit_lead)
             self.sit_disturbance = np.where(changed, disturbance, self.sit_disturbance)
@@ -223,10 +226,10 @@ class CCL:
             & monitor_triggers(self.hl_soc, self.threshold, since, self.window)
         )
 
-        if build.any():
+        if np.count_nonzero(build):
             self._build_field(build)
         new_state = state.copy()
-        if select.any():
+        if np.count_nonzero(select):
             empty = select & (self.field_n == 0)
             take = select & ~empty
             first = self.field[:, 0]
@@ -238,7 +241,7 @@ class CCL:
             # regenerate an empty field (paper §3.4.1, solution 1)
             new_state = np.where(empty, RETRIEVING, new_state)
             self.intention_reason = np.where(empty, 2, self.intention_reason)
-        if execute.any():
+        if np.count_nonzero(execute):
             goal = strategy_goal(
                 self.intention, self.sit_xmin, self.sit_xmax, self.sit_free, obs.x, self.offset
             )

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from soclab.levels.engine import Observation
 
-#: Lanes of the situated state (SPEC §4.3): left / centre / right thirds of the corridor.
+#: Lanes of the situated state (design §4.3): left / centre / right thirds of the corridor.
 LANE_LEFT, LANE_CENTRE, LANE_RIGHT = 0, 1, 2
 #: Formation codes: bit 4 = left lane blocked, 2 = centre, 1 = right; CONE = funnel ahead.
 FORMATION_CONE = 8
@@ -74,7 +74,7 @@ class Vision:
         hi -= pad
         clipped = np.minimum(np.maximum(goal, lo), hi)
         narrow = lo > hi  # (the rare case is handled apart: np.where costs as much as the rest)
-        if narrow.any():
+        if np.count_nonzero(narrow):
             return np.where(narrow, 0.5 * (lo + hi), clipped)
         return clipped
 
@@ -85,7 +85,7 @@ class Vision:
         block [dx − r − half_w − margin, dx + r + half_w + margin]; the walls bound
         the corridor (its narrowest part up to the look-ahead). Of the gaps left,
         the one nearest to the ship that the hull fits through is chosen (the widest
-        if none fits). This is the baseline's goal (SPEC §4.2).
+        if none fits). This is the baseline's goal (design §4.2).
         """
         lo_wall, hi_wall = self.corridor_near(obs)
         pad0 = self.half_w + self.margin
@@ -95,7 +95,7 @@ class Vision:
         dx, dy, r = ob[..., 0], ob[..., 1], ob[..., 2]
         reach_y = r + self.half_h
         relevant = obs.obstacle_mask & (dy >= -reach_y) & (dy <= self.lookahead + reach_y)
-        if not relevant.any():
+        if not np.count_nonzero(relevant):
             return obs.x + 0.5 * (lo_wall + hi_wall)
         pad = r + pad0
         left = np.where(relevant, dx - pad, np.inf)
@@ -161,7 +161,7 @@ class Vision:
         dx, dy, r = ob[..., 0], ob[..., 1], ob[..., 2]
         ahead = obs.obstacle_mask & (dy >= -(r + self.half_h))
         cone, gap_x = self.cone_ahead(obs)
-        if not ahead.any():
+        if not np.count_nonzero(ahead):
             i = self.ship_row
             lo, hi = obs.wall_left[:, i], obs.wall_right[:, i]
             centres = lo[:, None] + (hi - lo)[:, None] * _LANE_CENTRES
