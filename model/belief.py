@@ -26,6 +26,9 @@ VAR_FLOOR = 1e-5
 SMOOTHING = 1e-4
 #: Entries below this are treated as 0 inside logarithms (0 · log 0 = 0).
 _TINY = 1e-300
+# 0-d arrays of the constants: numpy converts a Python float anew in every call (which
+# costs as much as the operation itself on one agent's 61 hypotheses); same float64 values
+_0, _1, _SMOOTHING = np.array(0.0), np.array(1.0), np.array(SMOOTHING)
 
 
 def _as_float(a: ArrayLike) -> NDArray[np.float64]:
@@ -91,12 +94,12 @@ def update(p_top: ArrayLike, p_bottom: ArrayLike, K: ArrayLike) -> NDArray[np.fl
     distribution is renormalised (design §4.1).
     """
     p_top, p_bottom = _as_float(p_top), _as_float(p_bottom)
-    k = np.minimum(np.maximum(_as_float(K), 0.0), 1.0)
+    k = np.minimum(np.maximum(_as_float(K), _0), _1)
     if k.ndim:
         k = k[..., None]
     post = p_bottom - p_top
     post *= k
     post += p_top
-    post += SMOOTHING
-    post /= post.sum(axis=-1, keepdims=True)
+    post += _SMOOTHING
+    post /= np.add.reduce(post, axis=-1, keepdims=True)  # (= post.sum, without its wrapper)
     return post

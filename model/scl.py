@@ -48,7 +48,9 @@ STOCHASTIC_WIDENING = 3.0
 
 
 # --------------------------------------------------------------- equations
-def ll_soc_likelihood(m_perceived: np.ndarray, m_intended: np.ndarray, sigma: float) -> np.ndarray:
+def ll_soc_likelihood(
+    m_perceived: np.ndarray, m_intended: np.ndarray, sigma: float | np.ndarray
+) -> np.ndarray:
     """Eq. 6 with peak 1: p(m′) = exp(−(m′ − μ)² / (2σ²)), μ = m_I the intended movement.
 
     The paper prints a normaliser 1/√(2πσ); with it p could exceed 1 (σ < 1/2π)
@@ -56,7 +58,10 @@ def ll_soc_likelihood(m_perceived: np.ndarray, m_intended: np.ndarray, sigma: fl
     COMPAS's ``gaussian()`` drops it too, so p(m′) = 1 when the movement is as intended.
     """
     d = m_perceived - m_intended
-    return np.exp(-(d * d) / (2.0 * sigma * sigma))
+    d *= d
+    np.negative(d, out=d)
+    d /= 2.0 * sigma * sigma
+    return np.exp(d, out=d)
 
 
 def ll_soc_update(s_prev: np.ndarray, K: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -73,8 +78,10 @@ def intended_velocity(
     (§4) the spring is first order: it covers the remaining distance with time
     constant T = ``approach_s`` and at most the steering speed ``vmax``.
     """
-    v = (goal - x) * (1.0 / approach_s)
-    return np.minimum(np.maximum(v, -vmax), vmax)
+    v = goal - x
+    v *= 1.0 / approach_s
+    np.maximum(v, -vmax, out=v)
+    return np.minimum(v, vmax, out=v)
 
 
 def movement_distribution(mu_bins: np.ndarray, sigma: float, hyp: np.ndarray) -> np.ndarray:
@@ -105,11 +112,18 @@ class MovementTable:
         #: ties (and only those) for the hypothesis nearest this mean
         self.tie = -TIE_EPS * np.abs(hyp[None, :] - mus[:, None])
         self.last = n - 1
+        # 0-d arrays of the constants: numpy converts a Python number anew in every
+        # call (~0.15 µs each at N = 1), a 0-d array not; the float64 arithmetic is the same
+        self._steps0, self._offset0 = np.array(float(self.STEPS)), np.array(self._offset)
+        self._first0, self._last0 = np.array(0, dtype=np.int64), np.array(self.last)
 
     def index(self, mu_bins: np.ndarray) -> np.ndarray:
-        i = np.rint(mu_bins * self.STEPS - self._offset).astype(np.int64)
-        np.maximum(i, 0, out=i)
-        return np.minimum(i, self.last, out=i)
+        """Row of the table nearest each mean (N,), clipped to the table."""
+        x = mu_bins * self._steps0
+        x -= self._offset0
+        i = np.rint(x, out=x).astype(np.int64)
+        np.maximum(i, self._first0, out=i)
+        return np.minimum(i, self._last0, out=i)
 
 
 def compensation_bias(
@@ -122,10 +136,16 @@ def compensation_bias(
     felt drift is at least half the announced strength; before that it does not
     compensate (it cannot know which way). Unmarked and stochastic: no bias.
     """
-    speed = colour_speeds[bias]  # 0 for none / stochastic, and then the bias is 0
-    felt = np.abs(drift_felt) >= 0.5 * speed
-    return np.where(felt, -np.sign(drift_felt) * speed, 0.0)
+    speed = colour_speeds.take(bias)  # 0 for none / stochastic, and then the bias is 0
+    felt = np.abs(drift_felt) >= speed * _HALF
+    push = np.sign(drift_felt)
+    np.negative(push, out=push)
+    push *= speed
+    return np.where(felt, push, _ZERO)
 
+
+#: 0-d constants for the per-tick arithmetic (a Python float is converted in every call)
+_ZERO, _HALF = np.array(0.0), np.array(0.5)
 
 #: Sub-streams of an agent's SeedSequence for the SCL's noise (the CCL uses the stream itself).
 PERCEPTION_STREAM, MOTOR_STREAM = 1, 2
@@ -198,8 +218,12 @@ class DriftFilter:
         self.cov = np.diag([self.r, 1e4])
         self._steady: tuple[float, float] | None = None
 
-    def gains(self) -> tuple[float, float]:
-        """Advance the covariance by one tick; the (position, drift) gains of this tick."""
+    def gains(self) -> tuple[float | np.ndarray, float | np.ndarray]:
+        """Advance the covariance by one tick; the (position, drift) gains of this tick.
+
+        Once converged the gains are returned as 0-d arrays (the same float64 values),
+        which the per-tick arithmetic takes without converting a Python float each time.
+        """
         if self._steady is not None:
             return self._steady
         dt, c = self.dt, self.cov
@@ -210,7 +234,7 @@ class DriftFilter:
         k0, k1 = p00 / s, p01 / s
         cov = np.array([[(1 - k0) * p00, (1 - k0) * p01], [(1 - k0) * p01, p11 - k1 * p01]])
         if np.array_equal(cov, self.cov):  # converged: the gains no longer change
-            self._steady = (k0, k1)
+            self._steady = (np.array(k0), np.array(k1))
         self.cov = cov
         return k0, k1
 
@@ -241,6 +265,15 @@ class SCL:
         self._key_step = self.steer * self.dt  # px per tick of a pressed key
         self._acc_bounded = self.steer >= self.n_half * self.bin_speed
         self._bin_speeds = self.hyp * self.bin_speed
+        # 0-d arrays of the per-tick constants (see MovementTable: same float64 arithmetic,
+        # without converting a Python float in every numpy call)
+        self._c_dt = np.array(self.dt)
+        self._c_key_step = np.array(self._key_step)
+        self._c_half_step, self._c_neg_half_step = (
+            np.array(0.5 * self._key_step),
+            np.array(-0.5 * self._key_step),
+        )
+        self._c_inv_bin = np.array(self._inv_bin_speed)
         self.move_sigma = p0.move_sigma
         self.soc_sigma = p0.soc_sigma
         self.approach_s = p0.approach_s
@@ -249,6 +282,7 @@ class SCL:
         self.colour_speeds = np.array([0.0, *p0.colour_speeds, 0.0])
         k = np.array([np.nan if p.k is None else p.k for p in params], dtype=np.float64)
         self.dynamic = np.isnan(k)
+        self.all_dynamic = bool(self.dynamic.all())
         self.k_fixed = np.where(self.dynamic, 0.0, k)
         self.any_dynamic = bool(self.dynamic.any())
         self.has_strategy = np.array([p.uses_ccl for p in params])
@@ -268,6 +302,10 @@ class SCL:
         self._kernel_var = self.soc_sigma**2 + 2.0 * self.perception_sigma**2
         self._kernel_sigma = float(np.sqrt(self._kernel_var))
         self._jitter_var = self.jitter * (self.steer * dt) ** 2
+        self._c_kernel_var, self._c_jitter_var = (
+            np.array(self._kernel_var),
+            np.array(self._jitter_var),
+        )
         # movement distributions over a range wide enough for any goal pull and drift
         reach = 3.0 * self.n_half
         self._table = MovementTable(self.move_sigma, self.hyp, reach)
@@ -364,7 +402,9 @@ class SCL:
             x = x + self._pnoise.at(self.t)  # (the bank holds sigma * N(0, 1))
         self.perceived_x = x
         # the forward model: where the key the SCL believes it pressed put the ship
-        x_pred = self.x_hat + self.efference_key * self._key_step + self.drift_hat * self.dt
+        x_pred = self.efference_key * self._c_key_step
+        x_pred += self.x_hat
+        x_pred += self.drift_hat * self._c_dt
         err = x - x_pred
         if np.count_nonzero(crashed):  # the ship was put back: the jump is not evidence of a force
             err = np.where(crashed, 0.0, err)
@@ -372,8 +412,11 @@ class SCL:
             self._restart_window(x, crashed)
         k0, k1 = self._filter.gains()
         self.error = err
-        self.x_hat = x_pred + k0 * err
-        self.drift_hat = self.drift_hat + k1 * err
+        x_hat = err * k0
+        x_hat += x_pred
+        drift_hat = err * k1
+        drift_hat += self.drift_hat
+        self.x_hat, self.drift_hat = x_hat, drift_hat
 
     # 2 -------------------------------------------------------------- infer
     def infer(self, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
@@ -389,22 +432,22 @@ class SCL:
                 self.approach_s,
                 self.vmax,
             )
-            v_int, v_strat = v[:n].copy(), v[n:]
-            v[:n] -= self.drift_hat  # reaction: compensating the inferred force
-            v_react = v[:n]
-            marked = np.count_nonzero(bias) > 0
+            v_int, v_strat, v_react = v[:n].copy(), v[n:], v[:n]
+            v_react -= self.drift_hat  # reaction: compensating the inferred force
+            marked = np.count_nonzero(bias)
             if marked:  # strategy: plus the CCL's compensation bias for the marker
                 v_strat += compensation_bias(bias, self.drift_hat, self.colour_speeds)
-            idx = tab.index(v * self._inv_bin_speed)
+            idx = tab.index(v * self._c_inv_bin)
             i_react, i_strat = idx[:n], idx[n:]
             i_top = i_strat if self.all_strategy else np.where(self.has_strategy, i_strat, i_react)
-            p_strategy = tab.p[i_strat]
+            # both distributions in one look-up: reaction rows first, then strategy rows
+            p_both = tab.p.take(idx, axis=0)
+            p_bottom, p_strategy = p_both[:n], p_both[n:]
             if marked:
                 wide = bias == BIAS_STOCHASTIC
-                if np.count_nonzero(
-                    wide
-                ):  # an unpredictable disturbance: a less precise prediction
-                    p_strategy = np.where(wide[:, None], self._table_wide.p[i_strat], p_strategy)
+                if np.count_nonzero(wide):  # an unpredictable disturbance: a less precise one
+                    wide_p = self._table_wide.p.take(i_strat, axis=0)
+                    p_strategy = np.where(wide[:, None], wide_p, p_strategy)
             if self.all_strategy:
                 p_top = p_strategy
                 self.v_strategy = v_strat
@@ -414,17 +457,17 @@ class SCL:
         else:
             v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
             v_react = v_int - self.drift_hat  # reaction: compensating the inferred force
-            i_react = tab.index(v_react * self._inv_bin_speed)
+            i_react = tab.index(v_react * self._c_inv_bin)
             i_top = i_react  # (no top-down movement: ties go to the reaction's)
             p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
+            p_bottom = tab.p.take(i_react, axis=0)
         self.v_intended, self.v_reaction = v_int, v_react
-        p_bottom = tab.p[i_react]
         self.p_top, self.p_bottom, self._i_react = p_top, p_bottom, i_react
-        self._pooled_var = self._pooled_error_variance(p_top, p_bottom)
+        self._pool_prediction_error(p_top, p_bottom)
         self._F = self._pi = None
         if self.any_dynamic:
             K = belief.kalman_gain(self.free_energy, self.precision)  # eq. 2 (of eq. 3, 4)
-            if not self.dynamic.all():
+            if not self.all_dynamic:
                 K = np.where(self.dynamic, K, self.k_fixed)
         else:
             K = self.k_fixed
@@ -432,7 +475,9 @@ class SCL:
         self.k, self.post = K, post
         # the MAP movement; an exact tie (K = 0.5 with two equal peaks, noise-free) goes to
         # the hypothesis nearest the top-down movement, whatever the direction (NOTES 9)
-        self.v_command = self._bin_speeds[(post + tab.tie[i_top]).argmax(axis=1)]
+        tie = tab.tie.take(i_top, axis=0)
+        tie += post
+        self.v_command = self._bin_speeds.take(tie.argmax(axis=1))
 
     @property
     def free_energy(self) -> np.ndarray:
@@ -444,8 +489,8 @@ class SCL:
     @property
     def precision(self) -> np.ndarray:
         """π of this tick, eq. 3, from the pooled prediction-error variance."""
-        if self._pi is None:
-            self._pi = belief.precision_from_variance(self._pooled_var)
+        if self._pi is None:  # (a fixed K does not use it either)
+            self._pi = belief.precision_from_variance(self._sq_total * self._pool_scale)
         return self._pi
 
     @property
@@ -453,22 +498,23 @@ class SCL:
         """Where the command leads: its equilibrium given the inferred force (logged goal_x)."""
         return self.x_hat + (self.v_command + self.drift_hat) * self.approach_s
 
-    def _pooled_error_variance(self, p_top: np.ndarray, p_bottom: np.ndarray) -> np.ndarray:
-        """σ² of the prediction error P⁻ − P⁺ pooled over the last ``history`` ticks (eq. 3).
+    def _pool_prediction_error(self, p_top: np.ndarray, p_bottom: np.ndarray) -> None:
+        """Pool the prediction error P⁻ − P⁺ over the last ``history`` ticks (eq. 3).
 
         Both distributions sum to 1, so an error vector has mean 0 and the pooled
-        variance is the mean of the squared entries (COMPAS pools the last 30). A
-        running sum over the ring of per-tick sums of squares keeps it O(1) per tick.
+        variance σ² is the mean of the squared entries (COMPAS pools the last 30):
+        ``_sq_total * _pool_scale``, taken by :attr:`precision` when needed. A running
+        sum over the ring of per-tick sums of squares keeps it O(1) per tick.
         """
         d = p_bottom - p_top
         d *= d
-        sq = d.sum(axis=1)
+        sq = np.add.reduce(d, axis=1)  # (= d.sum(axis=1), without the method's wrapper)
         slot = self.t % self.history
         self._sq_total += sq - self.err_sq[:, slot]
         self.err_sq[:, slot] = sq
         if self.n_err < self.history:
             self.n_err += 1
-        return self._sq_total * (1.0 / (self.n_err * self.n_hyp))
+            self._pool_scale = 1.0 / (self.n_err * self.n_hyp)
 
     # 3 --------------------------------------------------- evaluate control
     def evaluate_control(self, crashed: np.ndarray) -> None:
@@ -478,7 +524,8 @@ class SCL:
         ticks): movement toward an earlier goal is no evidence about reaching this
         one, so a new goal (a jump of more than one key-tick) restarts the window.
         """
-        new_goal = np.abs(self.goal - self._eval_goal) > self._key_step
+        jump = self.goal - self._eval_goal
+        new_goal = np.abs(jump, out=jump) > self._c_key_step
         if np.count_nonzero(new_goal):
             self._restart_window(self.perceived_x, new_goal, keep_motor=True)
         self._eval_goal = self.goal
@@ -488,7 +535,9 @@ class SCL:
         if self._mnoise is not None:
             # the agent's own motor timing noise: each key change in the window lands a
             # tick early or late with probability `jitter`, one key-tick of movement
-            sigma = np.sqrt(self._kernel_var + self._jitter_var * self.n_changes)
+            sigma = self.n_changes * self._c_jitter_var
+            sigma += self._c_kernel_var
+            np.sqrt(sigma, out=sigma)
         p = ll_soc_likelihood(m_perceived, self.i_sum, sigma)  # eq. 6
         if np.count_nonzero(crashed):
             p = np.where(crashed, 0.0, p)  # a crash is a movement nobody intended
@@ -499,17 +548,22 @@ class SCL:
     # 4 -------------------------------------------------------- plan motor
     def plan_motor(self) -> np.ndarray:
         """Immediate keys for the MAP movement; then motor delay and jitter (if on)."""
-        step = self.steer * self.dt  # px per tick of a pressed key
-        acc = self._acc + self.v_command * self.dt
-        u = (acc >= 0.5 * step).astype(np.int64) - (acc <= -0.5 * step)
-        acc -= u * step
+        step = self._c_key_step  # px per tick of a pressed key
+        acc = self.v_command * self._c_dt
+        acc += self._acc
+        u = (acc >= self._c_half_step).astype(np.int64)
+        u -= acc <= self._c_neg_half_step
+        pressed = u * step
+        acc -= pressed
         # (with commands up to one key-tick per tick the residual stays within half a
         # key-tick; only a level whose steering is slower than the hypotheses needs a clip)
         self._acc = acc if self._acc_bounded else np.minimum(np.maximum(acc, -step), step)
         self.command = u
         # the movement this command intends toward the goal, as its keys deliver it: the
         # goal-directed part beyond the command's compensation, plus the pressed key
-        intended = (self.v_intended - self.v_command) * self.dt + u * step
+        intended = self.v_intended - self.v_command
+        intended *= self._c_dt
+        intended += pressed
         if self.delay or self._mnoise is not None:
             executed, expected, intended = self._execute(u, intended)
         else:
