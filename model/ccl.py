@@ -49,6 +49,8 @@ S_AO, S_OA, S_AOO, S_OOA, S_OAO, S_A, S_STAY = (STRATEGY_CODES[s] for s in STRAT
 NOISE_BANK = 256
 #: HL SoC is held as integer tenths so that eq. 7 moves it in exact steps of 0.1.
 TENTHS = 10
+# 0-d arrays of the constants (numpy converts a Python number anew in every call)
+_C_0, _C_TENTHS, _C_TENTH = np.array(0), np.array(TENTHS), np.array(1.0 / TENTHS)
 
 
 def hl_soc_update(hl_tenths: np.ndarray, ll_soc: np.ndarray) -> np.ndarray:
@@ -57,9 +59,10 @@ def hl_soc_update(hl_tenths: np.ndarray, ll_soc: np.ndarray) -> np.ndarray:
     HL SoC is held in integer tenths (``hl_tenths``) so that it moves in exact
     steps of 0.1 and never accumulates rounding error.
     """
-    hl = hl_tenths / TENTHS
-    step = (ll_soc > hl).astype(np.int64) - (ll_soc < hl - 1.0 / TENTHS)
-    return np.minimum(np.maximum(hl_tenths + step, 0), TENTHS)
+    hl = hl_tenths / _C_TENTHS
+    step = (ll_soc > hl).astype(np.int64)
+    step -= ll_soc < hl - _C_TENTH
+    return np.minimum(np.maximum(hl_tenths + step, _C_0), _C_TENTHS)
 
 
 def monitor_triggers(
@@ -137,6 +140,7 @@ class CCL:
         self.time = 0.0
         self.state = np.full(n, IDLE, dtype=np.int64)
         self.hl_tenths = np.full(n, int(round(initial_soc * TENTHS)), dtype=np.int64)
+        self._hl_of: np.ndarray | None = None  # the hl_tenths that self._hl was computed from
         # situated state (encoded situation and its geometry); -1 = nothing encoded yet
         self.sit_formation = np.full(n, -1, dtype=np.int64)
         self.sit_lead = np.full(n, -2, dtype=np.int64)
@@ -166,12 +170,18 @@ class CCL:
 
     @property
     def hl_soc(self) -> np.ndarray:
-        return self.hl_tenths / TENTHS
+        """HL SoC in [0, 1] (read-only; computed once per change of ``hl_tenths``)."""
+        if self._hl_of is not self.hl_tenths:
+            self._hl = self.hl_tenths / TENTHS
+            self._hl.setflags(write=False)
+            self._hl_of = self.hl_tenths
+        return self._hl
 
     # ------------------------------------------------------------------- tick
     def tick(self, obs, ll_soc: np.ndarray, crashed: np.ndarray) -> None:
         """Advance one engine tick; on every ``cycle``-th tick one production fires."""
-        self.crash_flag |= crashed
+        if np.count_nonzero(crashed):
+            self.crash_flag |= crashed
         if self._ev_tick:
             self._ev_selected[:] = False
             self._ev_rebuilt[:] = False
@@ -200,7 +210,8 @@ class CCL:
             | (disturbance != self.sit_disturbance)
             | self.crash_flag
         )
-        if np.count_nonzero(changed):
+        any_changed = np.count_nonzero(changed)
+        if any_changed:
             self.sit_formation = np.where(changed, code, self.sit_formation)
             self.sit_lead = np.where(changed, form["lead_id"], self.sit_lead)
             self.sit_disturbance = np.where(changed, disturbance, self.sit_disturbance)
@@ -211,20 +222,24 @@ class CCL:
             self.crash_flag = self.crash_flag & ~changed
             self.intention_reason = np.where(changed, 0, self.intention_reason)
 
+        # production 5: monitor-soc
+        since = now - self.last_selection
+        monitor = monitor_triggers(self.hl_soc, self.threshold, since, self.window)
+        if not any_changed and not np.count_nonzero(state):
+            # the usual cycle: nothing new and every agent idle, so only monitor-soc can
+            # fire (the masks below would all be empty; skipping them changes nothing)
+            if np.count_nonzero(monitor):
+                self.state = np.where(monitor, SELECT, state)
+                self.intention_reason = np.where(monitor, 1, self.intention_reason)
+            return
         rest = ~changed
+        monitor &= rest & (state == IDLE)
         # production 2: build-field (retrieval completes one cycle after the request)
         build = rest & (state == RETRIEVING)
         # production 3: select-strategy
         select = rest & (state == SELECT)
         # production 4: set-goal
         execute = rest & (state == EXECUTE)
-        # production 5: monitor-soc
-        since = now - self.last_selection
-        monitor = (
-            rest
-            & (state == IDLE)
-            & monitor_triggers(self.hl_soc, self.threshold, since, self.window)
-        )
 
         if np.count_nonzero(build):
             self._build_field(build)

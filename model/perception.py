@@ -12,6 +12,8 @@ per-tick work is then a few reductions on views.
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
 from soclab.levels.engine import Observation
 
@@ -26,6 +28,25 @@ FORMATION_DY = 60.0
 CONE_NARROWING = 40.0
 _LANE_BITS = np.array([4, 2, 1])
 _LANE_CENTRES = np.array([1 / 6, 1 / 2, 5 / 6])
+# 0-d arrays of constants used per tick (numpy converts a Python number in every call)
+_HALF, _NARROWING = np.array(0.5), np.array(CONE_NARROWING)
+_CODE_CONE, _CODE_NONE = np.array(FORMATION_CONE), np.array(0)
+
+
+@cache
+def _arange(n: int) -> np.ndarray:
+    """0 .. n-1 (read-only, one per batch size): the row index of a per-agent gather."""
+    rows = np.arange(n)
+    rows.setflags(write=False)
+    return rows
+
+
+@cache
+def _no_lead(n: int) -> np.ndarray:
+    """n times -1 (read-only): the lead obstacle id when there is none."""
+    ids = np.full(n, -1, dtype=np.int64)
+    ids.setflags(write=False)
+    return ids
 
 
 def lane_of(x_rel: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -68,10 +89,8 @@ class Vision:
         """
         lo, hi = self.corridor_near(obs)
         pad = self._pad
-        lo = obs.x + lo
-        lo += pad
-        hi = obs.x + hi
-        hi -= pad
+        lo = (obs.x + lo) + pad
+        hi = (obs.x + hi) - pad
         clipped = np.minimum(np.maximum(goal, lo), hi)
         narrow = lo > hi  # (the rare case is handled apart: np.where costs as much as the rest)
         if np.count_nonzero(narrow):
@@ -124,8 +143,8 @@ class Vision:
     def marker_ahead(self, obs: Observation) -> np.ndarray:
         """Marker code (0 none … 4 purple) of the nearest marked row at or ahead of the ship."""
         mk = obs.marker[:, self.ahead]
-        first = np.argmax(mk > 0, axis=1)  # 0 if none is marked, and then mk[., 0] == 0
-        return mk[np.arange(mk.shape[0]), first].astype(np.int64)
+        first = (mk > 0).argmax(axis=1)  # 0 if none is marked, and then mk[., 0] == 0
+        return mk[_arange(mk.shape[0]), first].astype(np.int64)
 
     def position(self, obs: Observation) -> np.ndarray:
         """The ship's own lane (0 left, 1 centre, 2 right) in the corridor at its row."""
@@ -137,10 +156,11 @@ class Vision:
         and the absolute x of the centre of its narrowest visible part (the gap)."""
         wl, wr = obs.wall_left[:, self.ahead], obs.wall_right[:, self.ahead]
         width = wr - wl
-        narrow = np.argmin(width, axis=1)
-        rows = np.arange(width.shape[0])
-        gap_x = obs.x + 0.5 * (wl[rows, narrow] + wr[rows, narrow])
-        return width.max(axis=1) - width[rows, narrow] > CONE_NARROWING, gap_x
+        narrow = width.argmin(axis=1)
+        rows = _arange(width.shape[0])
+        gap_x = obs.x + _HALF * (wl[rows, narrow] + wr[rows, narrow])
+        wmax = np.maximum.reduce(width, axis=1)  # (= width.max(axis=1), without its wrapper)
+        return wmax - width[rows, narrow] > _NARROWING, gap_x
 
     def formation(self, obs: Observation) -> dict[str, np.ndarray]:
         """The obstacle formation (or cone) the ship is heading into, per agent.
@@ -156,20 +176,22 @@ class Vision:
         of the free lane nearest to the ship (the cone's gap in a cone).
         """
         n = obs.x.shape[0]
-        rows = np.arange(n)
+        rows = _arange(n)
         ob = obs.obstacles
         dx, dy, r = ob[..., 0], ob[..., 1], ob[..., 2]
-        ahead = obs.obstacle_mask & (dy >= -(r + self.half_h))
+        # (no obstacle in view, as on a level without any: nothing is ahead)
+        seen = np.count_nonzero(obs.obstacle_mask)
+        ahead = obs.obstacle_mask & (dy >= -(r + self.half_h)) if seen else obs.obstacle_mask
         cone, gap_x = self.cone_ahead(obs)
-        if not np.count_nonzero(ahead):
+        if not seen or not np.count_nonzero(ahead):
             i = self.ship_row
             lo, hi = obs.wall_left[:, i], obs.wall_right[:, i]
             centres = lo[:, None] + (hi - lo)[:, None] * _LANE_CENTRES
-            free = np.argmin(np.abs(centres), axis=1)
+            free = np.abs(centres).argmin(axis=1)
             free_x = np.where(cone, gap_x, obs.x + centres[rows, free])
             return {
-                "code": np.where(cone, FORMATION_CONE, 0),
-                "lead_id": np.full(n, -1, dtype=np.int64),
+                "code": np.where(cone, _CODE_CONE, _CODE_NONE),
+                "lead_id": _no_lead(n),
                 "xmin": obs.x,
                 "xmax": obs.x,
                 "free_x": free_x,
