@@ -186,6 +186,13 @@ class Engine:
         self._zone_y0 = np.array([z.y0 for z in zones], dtype=float)
         self._zone_y1 = np.array([z.y1 for z in zones], dtype=float)
         self._zone_marker = np.array([MARKER_CODES[z.marker] for z in zones], dtype=np.int8)
+        self._build_marker_table()
+        # 0-d arrays of the per-tick constants: numpy converts a Python float anew in every
+        # call (as costly as the operation itself for one ship); the float64 values are the same
+        self._c_dt = np.array(self.dt)
+        self._c_steer = np.array(level.steer_speed)
+        self._c_dy = np.array(level.descent_speed * self.dt)
+        self._c_length = np.array(level.length)
         self._rows = np.arange(self.n)
         self.seeds: list[np.random.SeedSequence] = []
         self.tick = 0
@@ -231,6 +238,9 @@ class Engine:
             ]
             self._noise_tn = np.ascontiguousarray(np.stack(cols, axis=1))
         self._piece = np.zeros(self.n, dtype=np.int64)
+        self._next_bound = self._flat_bounds[self._row_base + 1]
+        self._drift = self._flat_values[self._row_base]
+        self._piece_zone = self._flat_zones[self._row_base]
         self._advance_pieces()
         self._next_probe = np.searchsorted(self._probe_y, lv.start_y, side="left")
         self._next_probe = np.full(self.n, self._next_probe, dtype=np.int64)
@@ -243,6 +253,30 @@ class Engine:
         self._all_false.setflags(write=False)
         self.zone = self._zone_of_piece()
         return self.observe()
+
+    def _markers_at(self, rows_y: np.ndarray) -> np.ndarray:
+        """Marker code painted at each y: that of the zone containing it, else 0."""
+        zi = np.searchsorted(self._zone_y0, rows_y, side="right") - 1
+        zc = np.maximum(zi, 0)
+        inside = (zi >= 0) & (rows_y < self._zone_y1[zc])
+        return np.where(inside, self._zone_marker[zc], 0).astype(np.int8)
+
+    def _build_marker_table(self) -> None:
+        """The markers as a step function of y, for one look-up per observation.
+
+        :meth:`_markers_at` changes value only at a zone's y0 (from it on, ``side="right"``)
+        or y1 (from it on, ``<``), so it is constant on [b_j, b_(j+1)) between the sorted
+        breakpoints b; its value there is its value at b_j (and below b_0 that at -inf).
+        ``self._mk_codes[searchsorted(b, y, "right")]`` is then :meth:`_markers_at` (y)
+        exactly, for any zones (the table is built by that very function).
+        """
+        bounds = np.unique(np.concatenate((self._zone_y0, self._zone_y1)))
+        self._mk_bounds = bounds
+        self._mk_codes = (
+            self._markers_at(np.concatenate(([-np.inf], bounds)))
+            if bounds.size
+            else np.zeros(1, dtype=np.int8)
+        )
 
     def _build_drift_tables(self) -> None:
         """Per ship, the drift as a piecewise-constant function of y.
@@ -293,17 +327,28 @@ class Engine:
         self._flat_values = self._values.ravel()
         self._flat_zones = self._zone_ids.ravel()
 
-    def _advance_pieces(self) -> None:
-        """Move each ship's piece pointer to the piece containing its y."""
+    def _advance_pieces(self) -> bool:
+        """Move each ship's piece pointer to the piece containing its y; True if any moved.
+
+        The piece's drift (``_drift``), zone (``_piece_zone``) and the y where the next
+        piece starts (``_next_bound``) are looked up only when a pointer moves.
+        """
+        moved = False
         while True:
-            nxt = self._flat_bounds[self._row_base + self._piece + 1]
-            move = self.y >= nxt
-            if not move.any():
-                return
+            move = self.y >= self._next_bound
+            if not np.count_nonzero(move):
+                break
             self._piece += move
+            flat = self._row_base + self._piece
+            self._next_bound = self._flat_bounds[flat + 1]
+            moved = True
+        if moved:
+            self._drift = self._flat_values[flat]
+            self._piece_zone = self._flat_zones[flat]
+        return moved
 
     def _zone_of_piece(self) -> np.ndarray:
-        return self._flat_zones[self._row_base + self._piece]
+        return self._piece_zone
 
     # ------------------------------------------------------------------- step
     def step(self, action: np.ndarray | Sequence[int] | int) -> StepResult:
@@ -312,25 +357,26 @@ class Engine:
         u = np.asarray(action, dtype=np.int64)
         if u.ndim == 0:
             u = np.full(self.n, int(u), dtype=np.int64)
-        if u.shape != (self.n,) or u.min() < -1 or u.max() > 1:
+        # (ufunc reductions: the ndarray.min/max methods add a Python wrapper per call)
+        if u.shape != (self.n,) or np.minimum.reduce(u) < -1 or np.maximum.reduce(u) > 1:
             raise ValueError(f"action must be {self.n} values in {{-1, 0, 1}}")
         # Ships that have finished stand still; while none has (the usual case) the
         # masks are skipped, which matters for small batches.
-        all_active = not self.done.any()
-        active = ~self.done
-        drift = self._flat_values[self._row_base + self._piece]
+        all_active = not np.count_nonzero(self.done)
+        drift = self._drift
         if not all_active:
+            active = ~self.done
             u = np.where(active, u, 0)
             drift = np.where(active, drift, 0.0)
-        steer = u * lv.steer_speed
+        steer = u * self._c_steer
         if self.use_input_noise and self._noise_y.size:
             k = np.searchsorted(self._noise_y, self.y, side="right") - 1
             steer = steer * np.where(k >= 0, self._noise_m[np.maximum(k, 0)], 1.0)
         if self.noise_sd > 0:
             steer = steer * self._noise_tn[min(self.tick, self._noise_ticks - 1)]
-        self.x = self.x + (steer + drift) * self.dt
+        self.x = self.x + (steer + drift) * self._c_dt
         if all_active:
-            self.y = self.y + lv.descent_speed * self.dt
+            self.y = self.y + self._c_dy
         else:
             self.y = np.where(active, self.y + lv.descent_speed * self.dt, self.y)
         self.tick += 1
@@ -342,7 +388,7 @@ class Engine:
         crashed = hit & ~suspended
         if not all_active:
             crashed &= active
-        if crashed.any():
+        if np.count_nonzero(crashed):
             middle = 0.5 * (self.left.x_at(self.y) + self.right.x_at(self.y))
             self.x = np.where(crashed, middle, self.x)
             self.suspended_until = np.where(
@@ -356,22 +402,28 @@ class Engine:
             due = self.y >= self._next_probe_y
             if not all_active:
                 due &= active
-            if due.any():
+            if np.count_nonzero(due):
                 probe = np.where(due, self._next_probe, -1)
                 self._next_probe = self._next_probe + due
                 self._next_probe_y = self._probe_y_inf[self._next_probe]
 
-        self._advance_pieces()
-        zone = self._zone_of_piece()
-        zone_changed = zone != self.zone
-        self.zone = zone
-        terminated = self.y >= lv.length
+        if self._advance_pieces():
+            zone = self._zone_of_piece()
+            zone_changed = zone != self.zone
+            self.zone = zone
+            if not all_active:
+                zone_changed &= active
+        else:  # no ship entered a new piece, so none changed zones
+            zone = self.zone
+            zone_changed = self._all_false
+        terminated = self.y >= self._c_length
         truncated = ~terminated if self.tick * self.dt >= lv.time_limit else self._all_false
         if not all_active:
-            zone_changed &= active
             terminated &= active
             truncated = truncated & active
-        self.done = self.done | terminated | truncated
+        self.done = self.done | terminated
+        if truncated is not self._all_false:
+            self.done |= truncated
         return StepResult(
             tick=self.tick,
             t=self.tick * self.dt,
@@ -392,20 +444,20 @@ class Engine:
     def observe(self) -> Observation:
         """What each ship sees now: walls, obstacles and markers in its field of view."""
         lv = self.level
-        rows_y = self.y[:, None] + self.rows_dy[None, :]
-        wl = self.left.x_at(rows_y) - self.x[:, None]
-        wr = self.right.x_at(rows_y) - self.x[:, None]
-        marker = np.zeros(rows_y.shape, dtype=np.int8)
-        if self._zone_y0.size:
-            zi = np.searchsorted(self._zone_y0, rows_y, side="right") - 1
-            zc = np.maximum(zi, 0)
-            inside = (zi >= 0) & (rows_y < self._zone_y1[zc])
-            marker = np.where(inside, self._zone_marker[zc], 0).astype(np.int8)
+        rows_y = self.y[:, None] + self.rows_dy
+        x_col = self.x[:, None]
+        wl = self.left.x_at(rows_y) - x_col
+        wr = self.right.x_at(rows_y) - x_col
+        if self._zone_y0.size:  # = self._markers_at(rows_y), by table (_build_marker_table)
+            marker = self._mk_codes.take(self._mk_bounds.searchsorted(rows_y, side="right"))
+        else:
+            marker = np.zeros(rows_y.shape, dtype=np.int8)
         vis = self._vis
         m = max(vis.max_candidates, 1)
         obs = np.zeros((self.n, m, 3))
         mask = np.zeros((self.n, m), dtype=bool)
-        ids = np.full((self.n, m), -1, dtype=np.int64)
+        ids = np.empty((self.n, m), dtype=np.int64)
+        ids.fill(-1)
         if vis.n:
             top = self.y - lv.view_above
             bottom = self.y + lv.fov

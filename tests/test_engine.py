@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from soclab.experiment.bot import LookAheadBot
 from soclab.levels.engine import DT, Engine
+from soclab.levels.format import MARKER_CODES
 from soclab.levels.registry import PAPER_LEVELS, load_level
 
 from tests.levelkit import make_level
@@ -152,6 +153,27 @@ def test_marked_zone_is_visible_before_the_ship_enters_it():
         e.step([0])
     obs = e.observe()
     assert e.y[0] < zone.y0 and (obs.marker == 1).any()
+
+
+def test_observed_markers_are_those_of_the_zone_containing_each_row():
+    """At and around every zone edge (adjacent zones, a gap, an unmarked zone) each row
+    reads the marker of the zone with y0 <= y < y1, and 0 outside every zone."""
+    zones = [(400, 700, "yellow"), (700, 900, "red"), (1000, 1200, "none"), (1300, 1500, "purple")]
+    level = make_level(
+        drift=[
+            {"y0": a, "y1": b, "kind": "uniform", "direction": "left", "strength": 30, "marker": m}
+            for a, b, m in zones
+        ]
+    )
+    e = Engine(level, 1)
+    e.reset([0])
+    edges = sorted({y for a, b, _ in zones for y in (a, b)})
+    probe_y = sorted({y + d for y in edges for d in (-1e-9, 0.0, 1e-9, -3.0, 3.0)} | {0.0, 1900.0})
+    for y in probe_y:
+        e.y = np.array([y - e.rows_dy[0]])  # the first observed row lies exactly at y
+        rows = e.y[0] + e.rows_dy
+        want = [next((MARKER_CODES.get(m, 0) for a, b, m in zones if a <= r < b), 0) for r in rows]
+        np.testing.assert_array_equal(e.observe().marker[0], want)
 
 
 def test_probes_fall_due_once_at_their_position():
