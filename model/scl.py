@@ -364,6 +364,10 @@ class SCL:
         self._int_ring = np.zeros((n, L))
         self._early = np.zeros((n, L), dtype=bool)
         self._late = np.zeros((n, L), dtype=bool)
+        # whether any agent's command of each slot lands early / late; a slot's columns
+        # above are written (and read) only when its flag is set
+        self._early_any = [False] * L
+        self._late_any = [False] * L
         self._prev_cmd = np.zeros(n, dtype=np.int64)
 
     @property
@@ -388,16 +392,20 @@ class SCL:
         ship position the CCL last perceived (its slower loop, one production per
         50 ms); it defaults to ``x``.
         """
-        self.perceive(x, crashed)
+        crash = crashed if np.count_nonzero(crashed) else None  # (None: no crash, the usual)
+        self.perceive(x, crash)
         self.infer(goal, bias, x if strategy_x is None else strategy_x)
-        self.evaluate_control(crashed)
+        self.evaluate_control(crash)
         u = self.plan_motor()
         self.t += 1
         return u
 
     # 1 ----------------------------------------------------------- perceive
-    def perceive(self, x: np.ndarray, crashed: np.ndarray) -> None:
-        """Perceived x (with noise), forward-model prediction error, inferred drift."""
+    def perceive(self, x: np.ndarray, crashed: np.ndarray | None) -> None:
+        """Perceived x (with noise), forward-model prediction error, inferred drift.
+
+        ``crashed`` marks the agents just put back after a crash (None: no agent was).
+        """
         if self._pnoise is not None:
             x = x + self._pnoise.at(self.t)  # (the bank holds sigma * N(0, 1))
         self.perceived_x = x
@@ -406,7 +414,7 @@ class SCL:
         x_pred += self.x_hat
         x_pred += self.drift_hat * self._c_dt
         err = x - x_pred
-        if np.count_nonzero(crashed):  # the ship was put back: the jump is not evidence of a force
+        if crashed is not None:  # the ship was put back: the jump is not evidence of a force
             err = np.where(crashed, 0.0, err)
             x_pred = np.where(crashed, x, x_pred)
             self._restart_window(x, crashed)
@@ -517,12 +525,13 @@ class SCL:
             self._pool_scale = 1.0 / (self.n_err * self.n_hyp)
 
     # 3 --------------------------------------------------- evaluate control
-    def evaluate_control(self, crashed: np.ndarray) -> None:
+    def evaluate_control(self, crashed: np.ndarray | None) -> None:
         """LL SoC (eq. 5–6): the perceived movement over the window vs the intended one.
 
         The window holds the movement since the current goal was set (at most W
         ticks): movement toward an earlier goal is no evidence about reaching this
         one, so a new goal (a jump of more than one key-tick) restarts the window.
+        ``crashed`` marks the agents just put back after a crash (None: no agent was).
         """
         jump = self.goal - self._eval_goal
         new_goal = np.abs(jump, out=jump) > self._c_key_step
@@ -539,7 +548,7 @@ class SCL:
             sigma += self._c_kernel_var
             np.sqrt(sigma, out=sigma)
         p = ll_soc_likelihood(m_perceived, self.i_sum, sigma)  # eq. 6
-        if np.count_nonzero(crashed):
+        if crashed is not None:
             p = np.where(crashed, 0.0, p)  # a crash is a movement nobody intended
         self.p_move = p
         self.ll_soc = ll_soc_update(self.ll_soc, self.k, p)  # eq. 5
@@ -551,8 +560,7 @@ class SCL:
         step = self._c_key_step  # px per tick of a pressed key
         acc = self.v_command * self._c_dt
         acc += self._acc
-        u = (acc >= self._c_half_step).astype(np.int64)
-        u -= acc <= self._c_neg_half_step
+        u = np.subtract(acc >= self._c_half_step, acc <= self._c_neg_half_step, dtype=np.int64)
         pressed = u * step
         acc -= pressed
         # (with commands up to one key-tick per tick the residual stays within half a
@@ -619,16 +627,20 @@ class SCL:
         i = t % NOISE_BLOCK
         change = u != self._prev_cmd
         self._prev_cmd = u
-        np.logical_and(change, bank.early[i], out=self._early[:, t % L])
-        np.logical_and(change, bank.late[i], out=self._late[:, t % L])
+        slot = t % L
+        if np.count_nonzero(change):  # (only a key change can land early or late)
+            early_now = np.logical_and(change, bank.early[i], out=self._early[:, slot])
+            late_now = np.logical_and(change, bank.late[i], out=self._late[:, slot])
+            self._early_any[slot] = bool(np.count_nonzero(early_now))
+            self._late_any[slot] = bool(np.count_nonzero(late_now))
+        else:
+            self._early_any[slot] = self._late_any[slot] = False
         s1, sm = (t - D + 1) % L, (t - D - 1) % L
         executed = expected
-        late = self._late[:, s0]
-        if np.count_nonzero(late):
-            executed = np.where(late, cmd[:, sm], executed)
-        early = self._early[:, s1]
-        if np.count_nonzero(early):
-            executed = np.where(early, cmd[:, s1], executed)
+        if self._late_any[s0]:
+            executed = np.where(self._late[:, s0], cmd[:, sm], executed)
+        if self._early_any[s1]:
+            executed = np.where(self._early[:, s1], cmd[:, s1], executed)
         return executed, expected, intended_now
 
     def _restart_window(self, x: np.ndarray, mask: np.ndarray, keep_motor: bool = False) -> None:
