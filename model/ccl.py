@@ -60,8 +60,7 @@ def hl_soc_update(hl_tenths: np.ndarray, ll_soc: np.ndarray) -> np.ndarray:
     steps of 0.1 and never accumulates rounding error.
     """
     hl = hl_tenths / _C_TENTHS
-    step = (ll_soc > hl).astype(np.int64)
-    step -= ll_soc < hl - _C_TENTH
+    step = np.subtract(ll_soc > hl, ll_soc < hl - _C_TENTH, dtype=np.int64)
     return np.minimum(np.maximum(hl_tenths + step, _C_0), _C_TENTHS)
 
 
