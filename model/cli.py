@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import argparse
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from soclab.common.cliutil import kt_pair, positive_int, seed_int, unit_interval, whole_number
 from soclab.common.errors import BadInput
+
+if TYPE_CHECKING:
+    from soclab.model.params import ModelParams
 
 #: Most runs one ``simulate`` makes: they are simulated as one batch in memory.
 MAX_SEEDS = 10_000
@@ -116,6 +119,18 @@ def check_options(args: argparse.Namespace) -> None:
         )
 
 
+def params_from_args(args: argparse.Namespace) -> ModelParams:
+    """The baseline, or the full model with --k/--threshold (0.5 each when not given)."""
+    from soclab.model.params import ModelParams
+
+    if args.baseline:
+        return ModelParams.baseline()
+    return ModelParams.full(
+        k=0.5 if args.k is None else args.k,
+        threshold=0.5 if args.threshold is None else args.threshold,
+    )
+
+
 def handler(args: argparse.Namespace) -> int:
     """Run the simulation, print the outcome, record it when a database is named."""
     if (args.study is None) == (args.level is None):
@@ -128,18 +143,10 @@ def handler(args: argparse.Namespace) -> int:
         return study_handler(args)
     from soclab.levels.registry import load_level
     from soclab.model.agent import simulate
-    from soclab.model.params import ModelParams
 
     db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
-    if args.baseline:
-        params = ModelParams.baseline()
-    else:
-        params = ModelParams.full(
-            k=0.5 if args.k is None else args.k,
-            threshold=0.5 if args.threshold is None else args.threshold,
-        )
+    params = params_from_args(args)
     level = load_level(args.level)
-    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
     if args.master_seed is None:
         args.master_seed = 0
     seeds = run_seeds(args.master_seed, args.seeds)
@@ -199,17 +206,10 @@ def handler(args: argparse.Namespace) -> int:
 def study_handler(args: argparse.Namespace) -> int:
     """``--study``: the model plays every trial of a participant, with that participant's seeds."""
     from soclab.levels.study import expand, load_study
-    from soclab.model.params import ModelParams
     from soclab.model.study_run import simulate_trials
 
     db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
-    if args.baseline:
-        params = ModelParams.baseline()
-    else:
-        params = ModelParams.full(
-            k=0.5 if args.k is None else args.k,
-            threshold=0.5 if args.threshold is None else args.threshold,
-        )
+    params = params_from_args(args)
     study = load_study(args.study)
     master = args.master_seed if args.master_seed is not None else study.spec.study.master_seed
     trials = expand(study, args.participant, session=args.session, master=master)
