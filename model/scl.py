@@ -31,212 +31,42 @@ dynamic gain of eq. 2.
 All state is held in (N,) and (N, 61) arrays; the per-tick path has no per-agent
 Python loop and no reduction across agents, so an agent's numbers are the same in a
 batch of 1 and of 1000. Choices and their reasons: ``model/NOTES.md``.
+
+The SCL's equation functions and movement table are in ``model/movement.py``, its
+noise bank in ``model/noise.py``, the motor delay and jitter in ``model/motor.py`` and
+the forward model's drift filter in ``model/drift_filter.py`` (one job per module);
+their names are re-exported here.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from soclab.model import belief
+
+# The equations, the noise bank, the motor queue and the drift filter live in their own
+# modules (one job each); `X as X` re-exports the names from here, where they were defined.
+from soclab.model.drift_filter import R_FLOOR as R_FLOOR
+from soclab.model.drift_filter import DriftFilter as DriftFilter
+from soclab.model.motor import MotorQueue as MotorQueue
+from soclab.model.movement import BIAS_MEDIUM as BIAS_MEDIUM
+from soclab.model.movement import BIAS_NAMES as BIAS_NAMES
+from soclab.model.movement import BIAS_NONE as BIAS_NONE
+from soclab.model.movement import BIAS_STOCHASTIC as BIAS_STOCHASTIC
+from soclab.model.movement import BIAS_STRONG as BIAS_STRONG
+from soclab.model.movement import BIAS_WEAK as BIAS_WEAK
+from soclab.model.movement import STOCHASTIC_WIDENING as STOCHASTIC_WIDENING
+from soclab.model.movement import TIE_EPS as TIE_EPS
+from soclab.model.movement import MovementTable as MovementTable
+from soclab.model.movement import compensation_bias as compensation_bias
+from soclab.model.movement import intended_velocity as intended_velocity
+from soclab.model.movement import ll_soc_likelihood as ll_soc_likelihood
+from soclab.model.movement import ll_soc_update as ll_soc_update
+from soclab.model.movement import movement_distribution as movement_distribution
+from soclab.model.noise import MOTOR_STREAM as MOTOR_STREAM
+from soclab.model.noise import NOISE_BLOCK as NOISE_BLOCK
+from soclab.model.noise import PERCEPTION_STREAM as PERCEPTION_STREAM
+from soclab.model.noise import NoiseBank as NoiseBank
 from soclab.model.params import ModelParams
-
-#: Disturbance classes the CCL can announce (design §4.3), by marker code.
-BIAS_NONE, BIAS_WEAK, BIAS_MEDIUM, BIAS_STRONG, BIAS_STOCHASTIC = 0, 1, 2, 3, 4
-BIAS_NAMES = ("none", "weak", "medium", "strong", "stochastic")
-#: The strategy's movement is this much wider under a stochastic marker: the CCL
-#: expects a disturbance of unknown direction, so its prediction is less precise.
-STOCHASTIC_WIDENING = 3.0
-
-
-# --------------------------------------------------------------- equations
-def ll_soc_likelihood(
-    m_perceived: np.ndarray, m_intended: np.ndarray, sigma: float | np.ndarray
-) -> np.ndarray:
-    """Eq. 6 with peak 1: p(m′) = exp(−(m′ − μ)² / (2σ²)), μ = m_I the intended movement.
-
-    The paper prints a normaliser 1/√(2πσ); with it p could exceed 1 (σ < 1/2π)
-    and LL SoC would leave [0, 1], which eq. 7 compares against HL SoC in [0, 1].
-    COMPAS's ``gaussian()`` drops it too, so p(m′) = 1 when the movement is as intended.
-    """
-    d = m_perceived - m_intended
-    d *= d
-    np.negative(d, out=d)
-    d /= 2.0 * sigma * sigma
-    return np.exp(d, out=d)
-
-
-def ll_soc_update(s_prev: np.ndarray, K: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Eq. 5: ŝ_t = ŝ_{t−1} + K_t (p(m′) − ŝ_{t−1}); stays in [0, 1] for K, p in [0, 1]."""
-    return s_prev + K * (p - s_prev)
-
-
-def intended_velocity(
-    goal: np.ndarray, x: np.ndarray, approach_s: float, vmax: float
-) -> np.ndarray:
-    """The movement toward the goal (px/s): the spring's pull, (goal − x) / T, saturated.
-
-    §3.2: the SCL is a damped spring whose equilibrium is the goal. With no inertia
-    (§4) the spring is first order: it covers the remaining distance with time
-    constant T = ``approach_s`` and at most the steering speed ``vmax``.
-    """
-    v = goal - x
-    v *= 1.0 / approach_s
-    np.maximum(v, -vmax, out=v)
-    return np.minimum(v, vmax, out=v)
-
-
-def movement_distribution(mu_bins: np.ndarray, sigma: float, hyp: np.ndarray) -> np.ndarray:
-    """A Gaussian over the movement hypotheses around ``mu_bins`` (N,), normalised per row."""
-    d = (hyp - np.asarray(mu_bins, dtype=np.float64)[:, None]) / sigma
-    g = np.exp(-0.5 * d * d)
-    return g / g.sum(axis=1, keepdims=True)
-
-
-class MovementTable:
-    """:func:`movement_distribution` precomputed on a grid of 1/``STEPS`` bin, with its log.
-
-    The per-tick path looks the two distributions (and ln P⁻ for eq. 4) up instead
-    of evaluating 2 × 61 exponentials per agent; the mean is rounded to 1/16 bin
-    (0.25 px/s), far below anything the command (whole bins) resolves.
-    """
-
-    STEPS = 16
-
-    def __init__(self, sigma: float, hyp: np.ndarray, reach: float) -> None:
-        self.lo = -float(reach)
-        self._offset = self.lo * self.STEPS
-        n = int(round(2 * reach * self.STEPS)) + 1
-        mus = self.lo + np.arange(n) / self.STEPS
-        self.p = movement_distribution(mus, sigma, hyp)
-        self.logp = np.log(np.maximum(self.p, 1e-300))
-        #: -TIE_EPS * |h - mu|: added to a posterior before its argmax, it decides exact
-        #: ties (and only those) for the hypothesis nearest this mean
-        self.tie = -TIE_EPS * np.abs(hyp[None, :] - mus[:, None])
-        self.last = n - 1
-        # 0-d arrays of the constants: numpy converts a Python number anew in every
-        # call (~0.15 µs each at N = 1), a 0-d array not; the float64 arithmetic is the same
-        self._steps0, self._offset0 = np.array(float(self.STEPS)), np.array(self._offset)
-        self._first0, self._last0 = np.array(0, dtype=np.int64), np.array(self.last)
-
-    def index(self, mu_bins: np.ndarray) -> np.ndarray:
-        """Row of the table nearest each mean (N,), clipped to the table."""
-        x = mu_bins * self._steps0
-        x -= self._offset0
-        i = np.rint(x, out=x).astype(np.int64)
-        np.maximum(i, self._first0, out=i)
-        return np.minimum(i, self._last0, out=i)
-
-
-def compensation_bias(
-    bias: np.ndarray, drift_felt: np.ndarray, colour_speeds: np.ndarray
-) -> np.ndarray:
-    """The CCL strategy's compensation (px/s, signed) for the announced disturbance class.
-
-    A colour announces a strength, not a direction (design §1). The strategy
-    counters the announced strength in the direction of the felt push, once the
-    felt drift is at least half the announced strength; before that it does not
-    compensate (it cannot know which way). Unmarked and stochastic: no bias.
-    """
-    speed = colour_speeds.take(bias)  # 0 for none / stochastic, and then the bias is 0
-    felt = np.abs(drift_felt) >= speed * _HALF
-    push = np.sign(drift_felt)
-    np.negative(push, out=push)
-    push *= speed
-    return np.where(felt, push, _ZERO)
-
-
-#: 0-d constants for the per-tick arithmetic (a Python float is converted in every call)
-_ZERO, _HALF = np.array(0.0), np.array(0.5)
-
-#: Sub-streams of an agent's SeedSequence for the SCL's noise (the CCL uses the stream itself).
-PERCEPTION_STREAM, MOTOR_STREAM = 1, 2
-#: Ticks of noise drawn per agent at a time (one call per agent and block, not per tick).
-NOISE_BLOCK = 256
-#: Far below any real difference between posterior entries (~1e-4 and up), far above
-#: rounding error (~1e-17): decides only exact ties of the MAP (see SCL.infer).
-TIE_EPS = 1e-12
-#: Measurement variance floor of the drift filter (px²): perception without noise is exact.
-R_FLOOR = 1e-4
-
-
-class NoiseBank:
-    """Per-agent, per-tick random numbers, drawn in blocks from each agent's own stream.
-
-    Agent i's value at tick t is the t-th number of its own generator, whatever the
-    batch and whatever the agent did, so runs stay bit-identical alone and in a
-    batch. ``kind`` is ``"normal"`` (standard normal, times ``scale``) or
-    ``"jitter"`` (a uniform u in [0, 1) per tick, kept as the two events
-    u < ``scale``/2 — early — and u >= 1 − ``scale``/2 — late).
-    """
-
-    def __init__(
-        self, seeds: list[np.random.SeedSequence], stream: int, kind: str, scale: float
-    ) -> None:
-        self.gens = [
-            np.random.Generator(
-                np.random.PCG64(np.random.SeedSequence(s.entropy, spawn_key=(*s.spawn_key, stream)))
-            )
-            for s in seeds
-        ]
-        self.kind, self.scale = kind, scale
-        n = len(seeds)
-        # (tick in block, agent): the rows of one tick are contiguous
-        self.block = np.empty((NOISE_BLOCK, n))
-        self.early = np.empty((NOISE_BLOCK, n), dtype=bool)
-        self.late = np.empty((NOISE_BLOCK, n), dtype=bool)
-
-    def refill(self) -> None:
-        normal = self.kind == "normal"
-        for j, g in enumerate(self.gens):
-            self.block[:, j] = g.standard_normal(NOISE_BLOCK) if normal else g.random(NOISE_BLOCK)
-        if normal:
-            self.block *= self.scale
-        else:
-            half = 0.5 * self.scale
-            np.less(self.block, half, out=self.early)
-            np.greater_equal(self.block, 1.0 - half, out=self.late)
-
-    def at(self, t: int) -> np.ndarray:
-        """The (N,) numbers of tick t (ticks must be asked for in order, from 0)."""
-        i = t % NOISE_BLOCK
-        if i == 0:
-            self.refill()
-        return self.block[i]
-
-
-class DriftFilter:
-    """The forward model's state estimate (x, d) with a Kalman filter (§3.2, "inferred force").
-
-    State: position x (px) and the deviating force d (px/s, a drift). Prediction:
-    x⁻ = x̂ + (u · steer + d̂) dt from the key the SCL believes it pressed; the
-    perceived x corrects both. Measurement variance = the agent's own perceptual
-    noise (floored at ``R_FLOOR``), process variance ``drift_q`` on d. Gains do
-    not depend on the data, so one 2×2 covariance serves the whole batch.
-    """
-
-    def __init__(self, dt: float, r: float, q: float) -> None:
-        self.dt, self.r, self.q = dt, max(r, R_FLOOR), q
-        self.cov = np.diag([self.r, 1e4])
-        self._steady: tuple[float, float] | None = None
-
-    def gains(self) -> tuple[float | np.ndarray, float | np.ndarray]:
-        """Advance the covariance by one tick; the (position, drift) gains of this tick.
-
-        Once converged the gains are returned as 0-d arrays (the same float64 values),
-        which the per-tick arithmetic takes without converting a Python float each time.
-        """
-        if self._steady is not None:
-            return self._steady
-        dt, c = self.dt, self.cov
-        p00 = c[0, 0] + 2 * dt * c[0, 1] + dt * dt * c[1, 1]
-        p01 = c[0, 1] + dt * c[1, 1]
-        p11 = c[1, 1] + self.q
-        s = p00 + self.r
-        k0, k1 = p00 / s, p01 / s
-        cov = np.array([[(1 - k0) * p00, (1 - k0) * p01], [(1 - k0) * p01, p11 - k1 * p01]])
-        if np.array_equal(cov, self.cov):  # converged: the gains no longer change
-            self._steady = (np.array(k0), np.array(k1))
-        self.cov = cov
-        return k0, k1
 
 
 class SCL:
@@ -357,18 +187,8 @@ class SCL:
         self._mnoise = (
             NoiseBank(self.seeds, MOTOR_STREAM, "jitter", self.jitter) if self.jitter > 0 else None
         )
-        # motor commands in flight: the last delay + 2 ticks of commands (with the intended
-        # movement that goes with each) and whether each (a key change) lands early or late
-        L = self.delay + 2
-        self._cmd_ring = np.zeros((n, L), dtype=np.int64)
-        self._int_ring = np.zeros((n, L))
-        self._early = np.zeros((n, L), dtype=bool)
-        self._late = np.zeros((n, L), dtype=bool)
-        # whether any agent's command of each slot lands early / late; a slot's columns
-        # above are written (and read) only when its flag is set
-        self._early_any = [False] * L
-        self._late_any = [False] * L
-        self._prev_cmd = np.zeros(n, dtype=np.int64)
+        # motor commands in flight (motor delay and jitter, model/motor.py)
+        self._motor = MotorQueue(n, self.delay, self._mnoise)
 
     @property
     def drift_estimate(self) -> np.ndarray:
@@ -602,46 +422,8 @@ class SCL:
     def _execute(
         self, u: np.ndarray, intended: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Motor delay and jitter: (key executed now, key the SCL expects now, its intention).
-
-        A command issued at tick s reaches the key at s + D (D = ``delay``); a key
-        *change* lands at s + D - 1 or s + D + 1 instead with probability jitter/2
-        each. At tick t the key is the latest command that has landed: the one of
-        t - D + 1 if it was early, else that of t - D unless it is late, else that of
-        t - D - 1 (which has always landed). A change overtaken by a later one that
-        lands first never shows. The SCL's efference copy knows the nominal delay
-        (a forward model of its own latency) but not the jitter: it expects the
-        command of t - D, with the intended movement that went with it.
-        """
-        t, L, D = self.t, self.delay + 2, self.delay
-        cmd = self._cmd_ring
-        cmd[:, t % L] = u
-        self._int_ring[:, t % L] = intended
-        s0 = (t - D) % L
-        expected = cmd[:, s0].copy()
-        intended_now = self._int_ring[:, s0].copy()
-        if self._mnoise is None:
-            return expected, expected, intended_now
-        bank = self._mnoise
-        bank.at(t)
-        i = t % NOISE_BLOCK
-        change = u != self._prev_cmd
-        self._prev_cmd = u
-        slot = t % L
-        if np.count_nonzero(change):  # (only a key change can land early or late)
-            early_now = np.logical_and(change, bank.early[i], out=self._early[:, slot])
-            late_now = np.logical_and(change, bank.late[i], out=self._late[:, slot])
-            self._early_any[slot] = bool(np.count_nonzero(early_now))
-            self._late_any[slot] = bool(np.count_nonzero(late_now))
-        else:
-            self._early_any[slot] = self._late_any[slot] = False
-        s1, sm = (t - D + 1) % L, (t - D - 1) % L
-        executed = expected
-        if self._late_any[s0]:
-            executed = np.where(self._late[:, s0], cmd[:, sm], executed)
-        if self._early_any[s1]:
-            executed = np.where(self._early[:, s1], cmd[:, s1], executed)
-        return executed, expected, intended_now
+        """Motor delay and jitter of this tick's command (see :meth:`MotorQueue.execute`)."""
+        return self._motor.execute(self.t, u, intended)
 
     def _restart_window(self, x: np.ndarray, mask: np.ndarray, keep_motor: bool = False) -> None:
         """Restart the evaluation window at x (after a crash put the ship back, or a new goal)."""
