@@ -12,9 +12,10 @@ Units are pixels and seconds, with a fixed tick of 1/60 s (docs/design.md §1). 
     dy = descent_speed * dt
 
 where ``input_noise(y)`` is the level's deterministic modifier segments and ``m(t)``
-its stochastic modifier (:func:`noise_modifiers`), both only while input noise is
-enabled. ``m`` is drawn per ship at ``reset`` from the ship's own seed, so a replay
-from level + seed + inputs meets the same noise.
+its stochastic modifier (:func:`~soclab.levels.disturbance.noise_modifiers`), both only
+while input noise is enabled. ``m`` is drawn per ship at ``reset`` from the ship's own
+seed, so a replay from level + seed + inputs meets the same noise. The drift segments
+and the noise are drawn in ``levels/disturbance.py`` (its names are re-exported here).
 
 then the hull is tested against walls and obstacles. A crash is counted, the ship
 is put back to the corridor middle at its current y, and collisions are suspended
@@ -31,7 +32,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
+
+# The seeded disturbances (drift segments, input-noise modifiers) are built in
+# levels/disturbance.py; `X as X` re-exports the names from here, where they were defined.
+from soclab.levels.disturbance import DRIFT_STREAM as DRIFT_STREAM
+from soclab.levels.disturbance import NOISE_STREAM as NOISE_STREAM
+from soclab.levels.disturbance import drift_tables, input_noise_table
+from soclab.levels.disturbance import noise_modifiers as noise_modifiers
+from soclab.levels.disturbance import stream_seed as stream_seed
 from soclab.levels.format import MARKER_CODES, Level
 from soclab.levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
 
@@ -42,46 +50,6 @@ OBS_ROW_STEP = 20.0
 
 #: Integer codes of the steering input.
 LEFT, NONE, RIGHT = -1, 0, 1
-
-#: Spawn-key suffixes of a run seed's engine streams: drift segments (the first
-#: spawned child, as before) and stochastic input noise. The agent uses 0x50C.
-DRIFT_STREAM = 0
-NOISE_STREAM = 0x1A0
-
-
-def stream_seed(seed: np.random.SeedSequence, stream: int) -> np.random.SeedSequence:
-    """A fixed child of ``seed`` for one engine stream.
-
-    Built from entropy and spawn key rather than ``seed.spawn()``, whose result
-    depends on how often the sequence was spawned before: resetting twice with the
-    same SeedSequence object must meet the same disturbance.
-    """
-    return np.random.SeedSequence(
-        seed.entropy, spawn_key=(*seed.spawn_key, stream), pool_size=seed.pool_size
-    )
-
-
-def noise_modifiers(
-    rng: np.random.Generator, n_ticks: int, sd: float, tau: float, dt: float = DT
-) -> np.ndarray:
-    """One ship's stochastic steering modifiers m(t) = max(0, 1 + e(t)) for n_ticks.
-
-    e is a stationary AR(1) (a sampled Ornstein-Uhlenbeck process) with SD ``sd``
-    and correlation time ``tau`` s: e(0) ~ N(0, sd²) and
-    e(t) = a·e(t-1) + sqrt(1 - a²)·sd·z(t), a = exp(-dt/tau) (a = 0 for tau = 0,
-    independent noise every tick). Correlated noise is what a player can feel: at
-    60 Hz independent draws average out within a few ticks. All draws come from
-    ``rng`` in one call, so a ship's modifiers do not depend on its batch.
-    """
-    z = rng.standard_normal(n_ticks)
-    a = float(np.exp(-dt / tau)) if tau > 0 else 0.0
-    b = float(np.sqrt(1.0 - a * a))
-    e = np.empty(n_ticks)
-    e[0] = sd * z[0]
-    if n_ticks > 1:
-        # the recursion as a first-order IIR filter, started from e(0)
-        e[1:], _ = lfilter([b * sd], [1.0, -a], z[1:], zi=[a * e[0]])
-    return np.maximum(0.0, 1.0 + e)
 
 
 @dataclass
@@ -226,17 +194,7 @@ class Engine:
         self.done = np.zeros(self.n, dtype=bool)
         self._build_drift_tables()
         if self.noise_sd > 0:
-            # (ticks, ships): one row per tick, contiguous for the step's lookup.
-            cols = [
-                noise_modifiers(
-                    np.random.Generator(np.random.PCG64(stream_seed(seed, NOISE_STREAM))),
-                    self._noise_ticks,
-                    self.noise_sd,
-                    lv.input_noise_tau,
-                )
-                for seed in self.seeds
-            ]
-            self._noise_tn = np.ascontiguousarray(np.stack(cols, axis=1))
+            self._noise_tn = input_noise_table(lv, self.seeds, self._noise_ticks, self.noise_sd, DT)
         self._piece = np.zeros(self.n, dtype=np.int64)
         self._next_bound = self._flat_bounds[self._row_base + 1]
         self._drift = self._flat_values[self._row_base]
@@ -279,48 +237,13 @@ class Engine:
         )
 
     def _build_drift_tables(self) -> None:
-        """Per ship, the drift as a piecewise-constant function of y.
+        """Per ship, the drift as a piecewise-constant function of y (:func:`drift_tables`).
 
         Row i holds ship i's piece boundaries (padded with +inf), drift value and
-        zone index per piece. Uniform zones are the same for all ships; stochastic
-        zones are split into segments drawn from each ship's own generator.
+        zone index per piece; flattened here for the step's one-index look-up.
         """
-        lv = self.level
-        per_ship: list[tuple[list[float], list[float], list[int]]] = []
-        for seed in self.seeds:
-            rng = np.random.Generator(np.random.PCG64(stream_seed(seed, DRIFT_STREAM)))
-            bounds, values, zone_ids = [-np.inf], [0.0], [-1]
-            for zi, z in enumerate(lv.drift):
-                if z.kind == "uniform":
-                    bounds.append(z.y0)
-                    values.append(z.direction * z.strength_min)
-                    zone_ids.append(zi)
-                else:
-                    y = z.y0
-                    while y < z.y1:
-                        bounds.append(y)
-                        sign = 1.0 if rng.random() < 0.5 else -1.0
-                        values.append(sign * rng.uniform(z.strength_min, z.strength_max))
-                        zone_ids.append(zi)
-                        y += rng.uniform(z.segment_min, z.segment_max)
-                bounds.append(z.y1)
-                values.append(0.0)
-                zone_ids.append(-1)
-            # Drop zero-length pieces created by adjacent zones.
-            keep = [
-                k for k in range(len(bounds)) if k + 1 == len(bounds) or bounds[k + 1] > bounds[k]
-            ]
-            per_ship.append(
-                ([bounds[k] for k in keep], [values[k] for k in keep], [zone_ids[k] for k in keep])
-            )
-        width = max(len(b) for b, _, _ in per_ship) + 1
-        self._bounds = np.full((self.n, width), np.inf)
-        self._values = np.zeros((self.n, width))
-        self._zone_ids = np.full((self.n, width), -1, dtype=np.int64)
-        for i, (b, v, zid) in enumerate(per_ship):
-            self._bounds[i, : len(b)] = b
-            self._values[i, : len(v)] = v
-            self._zone_ids[i, : len(zid)] = zid
+        self._bounds, self._values, self._zone_ids = drift_tables(self.level, self.seeds)
+        width = self._bounds.shape[1]
         self._width = width
         self._row_base = self._rows * width
         self._flat_bounds = self._bounds.ravel()
