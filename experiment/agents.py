@@ -41,7 +41,7 @@ class KeyboardAgent:
     def steer(self, obs: Observation, held: set[int]) -> None:
         return None
 
-    def probe_answer(self, scale: str) -> float | None:
+    def probe_answer(self, scale: str, probe: str | None = None) -> float | None:
         return None
 
     def level_started(self, level, seed: int) -> None:
@@ -99,7 +99,7 @@ class BotAgent(_InjectingAgent):
     def decide(self, obs: Observation) -> int:
         return int(self._bot.act(obs)[0])
 
-    def probe_answer(self, scale: str) -> float:
+    def probe_answer(self, scale: str, probe: str | None = None) -> float:
         """A plausible rating: the bot feels in control most of the time."""
         return (
             float(self._rng.integers(4, 8))
@@ -126,12 +126,19 @@ class ModelAgent(_InjectingAgent):
     def decide(self, obs: Observation) -> int:
         return int(self._agent.act(obs)[0])
 
-    def probe_answer(self, scale: str) -> float:
-        """round(1 + 6 HL) or 100 HL (docs/design.md §4.6); the raw LL/HL go with the answer."""
-        answer = self._agent.answer_probe(scale=scale)
-        first = {k: np.asarray(v).ravel()[0] for k, v in answer.items()}
+    def probe_answer(self, scale: str, probe: str | None = None) -> float:
+        """The model's retrospective judgement of the period the probe asks about, on the
+        scale (docs/design.md §4.6): the whole trial for an end-of-trial or end-of-level
+        question, else the time since the previous probe; the raw LL/HL SoC and the
+        judgement go with the answer."""
+        from soclab.model.agent import TRIAL_PROBES
+
+        scope = "trial" if probe in TRIAL_PROBES else "since_last"
+        answer = self._agent.answer_probe(scale=scale, scope=scope)
+        first = {k: np.asarray(v).ravel()[0] for k, v in answer.items() if k != "scale"}
         self.last_probe = {
-            k: (None if np.isnan(first[k]) else float(first[k])) for k in ("ll_soc", "hl_soc")
+            k: (None if np.isnan(first[k]) else float(first[k]))
+            for k in ("ll_soc", "hl_soc", "judgement")
         }
         return float(first["rating"])
 

@@ -161,7 +161,7 @@ class Screens(Display):
         lo, hi, step = (1, 7, 1) if scale == "1-7" else (0, 100, 5)
         value = (lo + hi) // 2
         path: list[list[float]] = [[0.0, float(value)]]
-        target = self.agent.probe_answer(scale) if self.agent.automatic else None
+        target = self.agent.probe_answer(scale, probe) if self.agent.automatic else None
         shown_ns = time.perf_counter_ns()
         self.log("probe_shown", {"probe": probe, "question": question, "scale": scale}, shown_ns)
         frames = 0

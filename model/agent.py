@@ -26,13 +26,30 @@ import numpy as np
 from soclab.common.errors import BadInput
 from soclab.levels.engine import DT, Engine, Observation
 from soclab.levels.format import Level
-from soclab.model import perception
+from soclab.levels.study import END_OF_TRIAL
+from soclab.model import judgement, perception
 from soclab.model.ccl import CCL, STRATEGY_NAMES
 from soclab.model.params import ModelParams
 from soclab.model.scl import BIAS_NAMES, BIAS_NONE, SCL
 
 #: Spawn-key suffix of the agent's generator, so it never meets the engine's streams.
 AGENT_STREAM = 0x50C
+#: Probe names whose question is about the whole trial (scope ``trial``); every other
+#: probe asks about the time since the previous one (docs/design.md §4.6).
+TRIAL_PROBES = (END_OF_TRIAL, "level_end")
+
+
+def rating_from_judgement(j: np.ndarray, scale: str) -> np.ndarray:
+    """The default mapping of a judgement j in [0, 1] onto the scale (docs/design.md §4.6).
+
+    1-7: ``round(1 + 6·j)`` (halves up); 0-100: ``100·j``. A person's own mapping (cut
+    points) is fitted in analysis/ordinal.py; this is the model's until one is given.
+    """
+    if scale == "1-7":
+        return np.floor(1.0 + 6.0 * j + 0.5)
+    if scale in ("0-100", "100"):
+        return 100.0 * j
+    raise BadInput(f"probe scale: must be '1-7' or '0-100', got {scale!r}")
 
 
 def agent_seed(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:
@@ -110,6 +127,16 @@ class SoCAgent:
         if self.ccl is not None:
             self.ccl.reset(obs, self.scl.initial_soc)
         self._obs = obs
+        # What a retrospective judgement needs (model/judgement.py), one row per tick:
+        # LL and HL SoC, and the crashes and strategy changes the model registered. The
+        # event rows are written only on the (rare) ticks with an event.
+        cap = int(np.ceil(self.level.time_limit / DT)) + 3
+        self._ll = np.zeros((cap, self.n))
+        self._hl = np.full((cap, self.n), np.nan)
+        self._crash = np.zeros((cap, self.n), dtype=bool)
+        self._switch = np.zeros((cap, self.n), dtype=bool)
+        self._n_selected = np.zeros(self.n, dtype=np.int64)
+        self._period_start = np.zeros(self.n, dtype=np.int64)
 
     # -------------------------------------------------------------------- act
     def act(self, obs: Observation) -> np.ndarray:
@@ -138,9 +165,30 @@ class SoCAgent:
         goal = self.vision.clip_goal(obs, goal)
         self.goal, self.bias = goal, bias
         u = self.scl.step(obs.x, crashed, goal, bias, strategy_x)
+        self._remember(crashed)
         self.tick += 1
         self._obs = obs
         return u
+
+    def _remember(self, crashed: np.ndarray) -> None:
+        """Keep this tick's LL/HL SoC, crash and strategy-change marks for the judgement."""
+        t = self.tick
+        if t >= self._ll.shape[0]:  # a longer run than the time limit allows: grow
+            for name in ("_ll", "_hl", "_crash", "_switch"):
+                a = getattr(self, name)
+                setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+            self._hl[t:] = np.nan
+        self._ll[t] = self.scl.ll_soc
+        if np.count_nonzero(crashed):
+            self._crash[t] = crashed
+        ccl = self.ccl
+        if ccl is not None:
+            self._hl[t] = ccl.hl_soc
+            if ccl._ev_tick and np.count_nonzero(ccl._ev_selected):
+                sel = ccl._ev_selected
+                # the first selection sets a strategy; only later ones change it
+                self._switch[t] = sel & (self._n_selected > 0)
+                self._n_selected += sel
 
     # -------------------------------------------------------------- internals
     def internals(self) -> dict[str, np.ndarray]:
@@ -186,23 +234,54 @@ class SoCAgent:
         return [] if self.ccl is None else self.ccl.events
 
     # ------------------------------------------------------------------ probes
-    def answer_probe(self, scale: str = "1-7") -> dict[str, np.ndarray]:
-        """The model's probe answer (design §4.6) with its raw LL and HL SoC.
+    def answer_probe(
+        self,
+        scale: str = "1-7",
+        scope: str = "since_last",
+        agents: Sequence[int] | np.ndarray | None = None,
+    ) -> dict[str, np.ndarray]:
+        """The model's probe answer (docs/design.md §4.6): a retrospective judgement.
 
-        On the 1–7 scale the rating is round(1 + 6·HL); on 0–100 it is 100·HL. The
-        baseline has no HL SoC; it answers from its LL SoC.
+        The model judges its own experience of control over the period the probe asks
+        about, ``scope`` ``since_last`` (from the tick after its previous probe, the
+        first from the trial start) or ``trial`` (the whole trial so far), with
+        :func:`model.judgement.judge` in the chosen form (:data:`judgement.DEFAULT_FORM`,
+        peak-end, default parameters; model/NOTES.md "Retrospective judgement"), and
+        maps it onto the scale by :func:`rating_from_judgement` (1-7: round(1 + 6·j)).
+        ``agents``: the agents asked (default all); the arrays are in that order.
+        The answer also holds the raw LL and HL SoC at the probe tick, the judgement
+        and its two peak-end parts (``worst`` and ``final`` moment), so that a fit can
+        free the peak weight without re-simulating. A probe starts the next period.
         """
-        ll = self.scl.ll_soc.copy()
-        hl = self.ccl.hl_soc.copy() if self.ccl is not None else np.full(self.n, np.nan)
-        hl = np.where(self.ccl_on, hl, np.nan)
-        basis = np.where(np.isnan(hl), ll, hl)
-        if scale == "1-7":
-            rating = np.floor(1.0 + 6.0 * basis + 0.5)
-        elif scale in ("0-100", "100"):
-            rating = 100.0 * basis
-        else:
-            raise BadInput(f"probe scale: must be '1-7' or '0-100', got {scale!r}")
-        return {"rating": rating, "ll_soc": ll, "hl_soc": hl, "scale": np.full(self.n, scale)}
+        if scope not in ("since_last", "trial"):
+            raise BadInput(f"probe scope: must be 'since_last' or 'trial', got {scope!r}")
+        rating_from_judgement(np.zeros(0), scale)  # a bad scale fails before any state changes
+        idx = np.arange(self.n) if agents is None else np.asarray(agents, dtype=np.int64)
+        ll_now = self.scl.ll_soc[idx].copy()
+        hl_now = self.ccl.hl_soc[idx].copy() if self.ccl is not None else np.full(len(idx), np.nan)
+        hl_now = np.where(self.ccl_on[idx], hl_now, np.nan)
+        end = max(self.tick, 1)
+        if self.tick == 0:  # asked before the first tick: nothing to judge but the start
+            self._remember(np.zeros(self.n, dtype=bool))
+        start = np.zeros(len(idx), dtype=np.int64)
+        if scope == "since_last":
+            start = np.minimum(self._period_start[idx], end - 1)
+        hl = np.where(self.ccl_on[idx][:, None], self._hl[:end, idx].T, np.nan)
+        m = judgement.momentary(
+            self._ll[:end, idx].T, hl, self._crash[:end, idx].T, self._switch[:end, idx].T, dt=DT
+        )
+        worst, final = judgement.peak_end_parts(m, start, np.full(len(idx), end), dt=DT)
+        j = judgement.peak_end_combine(worst, final)
+        self._period_start[idx] = end
+        return {
+            "rating": rating_from_judgement(j, scale),
+            "judgement": j,
+            "worst": worst,
+            "final": final,
+            "ll_soc": ll_now,
+            "hl_soc": hl_now,
+            "scale": np.full(len(idx), scale),
+        }
 
 
 # ---------------------------------------------------------------------------
@@ -289,7 +368,12 @@ def simulate(
     participant with that seed met); the agent spawns its own stream from it.
     With ``record_internals`` the result holds (T, N) traces of the model state
     (design §4.5); with ``record_frames`` the engine frames (x, y, input, drift,
-    crash, suspended) for the recorder.
+    crash, suspended) for the recorder. Probes are answered by
+    :meth:`SoCAgent.answer_probe` when the engine reaches them, and a level's
+    ``end_of_trial`` probe (a study's ``after_trial``) also when a time limit ends the
+    run first; each answer's judgement also goes to the run's events as a
+    ``probe_judgement`` event (form, scope, judgement and its parts), so that a
+    database keeps it next to the rating.
     """
     if isinstance(seeds, int | np.integer | np.random.SeedSequence):
         seeds = [seeds]
@@ -312,6 +396,8 @@ def simulate(
     probes: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     active_ticks: list[np.ndarray] = []
     all_active = True  # while no run has ended, the masks below are skipped
+    names = [p.name for p in level.probes]
+    end_probe = names.index(END_OF_TRIAL) if END_OF_TRIAL in names else None
     for _ in range(limit):
         u = agent.act(obs)
         res = eng.step(u)
@@ -343,20 +429,13 @@ def simulate(
                 if ev["kind"] == "strategy_selected":
                     selections[i].append(e)
         due = np.flatnonzero(res.probe >= 0) if res.probe.max() >= 0 else ()
-        if len(due):
-            ans = agent.answer_probe(probe_scale)
-            for i in due:
-                probes[i].append(
-                    {
-                        "tick": res.tick,
-                        "probe": int(res.probe[i]),
-                        "name": level.probes[int(res.probe[i])].name,
-                        "scale": probe_scale,
-                        "rating": float(ans["rating"][i]),
-                        "ll_soc": float(ans["ll_soc"][i]),
-                        "hl_soc": None if np.isnan(ans["hl_soc"][i]) else float(ans["hl_soc"][i]),
-                    }
-                )
+        asked = [(int(i), int(res.probe[i])) for i in due]
+        if end_probe is not None and np.count_nonzero(res.truncated):
+            # a trial cut short by its time limit still gets its end-of-trial question,
+            # at the tick it ends, as the participant app asks it
+            asked += [(int(i), end_probe) for i in np.flatnonzero(res.truncated)]
+        if asked:
+            _answer_probes(agent, level, asked, res.tick, probe_scale, probes, events)
         ended = res.terminated | res.truncated
         if np.count_nonzero(ended):
             active = active & ~ended
@@ -384,3 +463,53 @@ def simulate(
     if record_frames:
         result.frames = {k: np.stack(v) for k, v in frames.items()}
     return result
+
+
+def _answer_probes(
+    agent: SoCAgent,
+    level: Level,
+    asked: list[tuple[int, int]],
+    tick: int,
+    scale: str,
+    probes: list[list[dict[str, Any]]],
+    events: list[list[dict[str, Any]]],
+) -> None:
+    """Answer the (agent, probe index) pairs due this tick; one call per scope."""
+    for scope in ("since_last", "trial"):
+        pairs = [
+            (i, k) for i, k in asked if (level.probes[k].name in TRIAL_PROBES) == (scope == "trial")
+        ]
+        if not pairs:
+            continue
+        ans = agent.answer_probe(scale, scope, [i for i, _ in pairs])
+        for a, (i, k) in enumerate(pairs):
+            hl = float(ans["hl_soc"][a])
+            name = level.probes[k].name
+            j = float(ans["judgement"][a])
+            probes[i].append(
+                {
+                    "tick": tick,
+                    "probe": k,
+                    "name": name,
+                    "scale": scale,
+                    "rating": float(ans["rating"][a]),
+                    "ll_soc": float(ans["ll_soc"][a]),
+                    "hl_soc": None if np.isnan(hl) else hl,
+                    "judgement": j,
+                    "worst": float(ans["worst"][a]),
+                    "final": float(ans["final"][a]),
+                    "scope": scope,
+                }
+            )
+            events[i].append(
+                {
+                    "kind": "probe_judgement",
+                    "probe": name,
+                    "form": judgement.DEFAULT_FORM,
+                    "scope": scope,
+                    "judgement": j,
+                    "worst": float(ans["worst"][a]),
+                    "final": float(ans["final"][a]),
+                    "tick": tick,
+                }
+            )

@@ -100,6 +100,34 @@ def smoothed(m: np.ndarray, mask: np.ndarray, window: int) -> np.ndarray:
     return np.where(mask, out, np.nan)
 
 
+def peak_end_parts(
+    m: np.ndarray,
+    start: np.ndarray,
+    end: np.ndarray,
+    *,
+    moment_s: float = MOMENT_S,
+    dt: float = 1.0 / 60.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The two moments the peak-end rule uses: (worst moment, final moment) of each period.
+
+    Moments are ``moment_s`` causal moving averages of ``m`` inside the period. Kept
+    apart from :func:`peak_end_combine` so that a fit can vary ``w_peak`` on stored
+    parts without re-simulating (analysis/fit_ratings.py).
+    """
+    mask = _period_mask(start, end, m.shape[1])
+    s = smoothed(m, mask, max(1, round(moment_s / dt)))
+    worst = np.nanmin(s, axis=1)
+    final = s[np.arange(m.shape[0]), np.asarray(end) - 1]
+    return worst, final
+
+
+def peak_end_combine(
+    worst: np.ndarray | float, final: np.ndarray | float, w_peak: float = 0.5
+) -> np.ndarray:
+    """Peak-end rule, the judgement from its parts: ``w_peak·worst + (1 - w_peak)·final``."""
+    return w_peak * np.asarray(worst) + (1.0 - w_peak) * np.asarray(final)
+
+
 def peak_end(
     m: np.ndarray,
     start: np.ndarray,
@@ -119,11 +147,8 @@ def peak_end(
     control the most intense moment is the one with the least control. Moments are
     ``moment_s`` moving averages; ``w_peak = 0.5`` is the plain average of the rule.
     """
-    mask = _period_mask(start, end, m.shape[1])
-    s = smoothed(m, mask, max(1, round(moment_s / dt)))
-    worst = np.nanmin(s, axis=1)
-    final = s[np.arange(m.shape[0]), np.asarray(end) - 1]
-    return w_peak * worst + (1.0 - w_peak) * final
+    worst, final = peak_end_parts(m, start, end, moment_s=moment_s, dt=dt)
+    return peak_end_combine(worst, final, w_peak)
 
 
 def recency_weighted(

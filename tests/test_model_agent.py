@@ -121,7 +121,8 @@ def test_probe_answers_on_both_scales() -> None:
     for runs in r.probes:
         assert len(runs) == len(lv.probes) == 1
         p = runs[0]
-        assert p["rating"] == round(1 + 6 * p["hl_soc"])
+        # the default mapping of the retrospective judgement (tests/test_probe_judgement.py)
+        assert p["rating"] == np.floor(1 + 6 * p["judgement"] + 0.5)
         assert 1 <= p["rating"] <= 7
     eng = Engine(lv, 1)
     obs = eng.reset([0])
@@ -129,7 +130,7 @@ def test_probe_answers_on_both_scales() -> None:
     agent.reset(obs)
     agent.act(obs)
     ans = agent.answer_probe("0-100")
-    assert ans["rating"][0] == pytest.approx(100 * ans["ll_soc"][0])
+    assert ans["rating"][0] == pytest.approx(100 * ans["judgement"][0])
     assert np.isnan(ans["hl_soc"][0])
     with pytest.raises(BadInput, match="probe scale"):
         agent.answer_probe("1-5")

@@ -137,10 +137,8 @@ def test_the_model_through_the_app_plays_a_study_as_simulate_study_does(tmp_path
         asked = probes[probes["run_id"] == run["id"]]
         expected = [(p["tick"], p["name"], p["rating"]) for p in tr.row()["probes"]]
         if tr.trial.block == "cut":
-            # simulate() asks only the probes the engine reaches; the app also asks the
-            # end-of-trial question of a trial cut off by its time limit
-            assert END_OF_TRIAL not in [name for _, name, _ in expected]
-            expected = expected + [(n, END_OF_TRIAL, asked["rating"].iloc[-1])]
+            # cut off by its time limit: both ask the end-of-trial question at its last tick
+            assert expected[-1][:2] == (n, END_OF_TRIAL)
         assert list(zip(asked["tick"], asked["probe"], asked["rating"], strict=True)) == expected
         assert set(asked["respondent"]) == {"model"} and asked["hl_soc"].notna().all()
     read.dispose()
