@@ -30,8 +30,9 @@ from soclab.common.errors import BadInput
 STATS: tuple[str, ...] = ("crashes", "strategy_changes")
 #: The optional continuous statistic (``--stats counts+drift``).
 DRIFT_STAT = "drift_excursion"
-#: What ``--stats`` may name: the counts alone (default) or the counts and the drift response.
-STATS_CHOICES: tuple[str, ...] = ("counts", "counts+drift")
+#: What ``--stats`` may name: the counts alone (default), the counts and the drift
+#: response, or the counts and the probe ratings (analysis/fit_ratings.py).
+STATS_CHOICES: tuple[str, ...] = ("counts", "counts+drift", "counts+ratings")
 #: Floor of the SD of the drift excursion's Gaussian (px); see analysis.fit_likelihood.
 DRIFT_SD_FLOOR = 1.0
 #: Lattice: theta = index / LATTICE.
@@ -82,21 +83,46 @@ def _zone_mean(dr: np.ndarray) -> np.ndarray:
         return np.nanmean(dr, axis=1)
 
 
-def simulate_stats_task(
-    task: tuple[str, list[tuple[float, float] | None], list[int]],
-) -> tuple[np.ndarray, np.ndarray]:
-    """One level, M parameter points × R seeds → (M, R, len(STATS)) counts and (M, R) drift.
+def probe_parts(res: Any, level: Any) -> np.ndarray:
+    """(N, Q, 2) peak-end parts (worst, final moment) of each run's answer to each of the
+    level's Q probes (index = the probe's position in ``level.probes``; NaN: not asked)."""
+    out = np.full((len(res.probes), max(len(level.probes), 1), 2), np.nan)
+    for i, asked in enumerate(res.probes):
+        for p in asked:
+            out[i, p["probe"]] = (p["worst"], p["final"])
+    return out
 
-    The drift excursion (:func:`run_drift`) is computed from the same runs whatever
-    ``--stats`` says, so one bank serves both. ``None`` as a point is the baseline. A
-    module-level function so that it can be shipped to worker processes and Dask workers.
-    """
+
+def task_level(level_id: str, text: str | None) -> Any:
+    """The level of a simulation task: bundled by id, or parsed from its stored TOML text."""
     from soclab.levels.registry import load_level
+
+    if text is None:
+        return load_level(level_id)
+    import tomllib
+
+    from soclab.levels.format import parse_level
+
+    return parse_level(tomllib.loads(text), f"stored level {level_id}")
+
+
+def simulate_stats_task(
+    task: tuple,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One level, M parameter points × R seeds → (M, R, len(STATS)) counts, (M, R) drift
+    and (M, R, Q, 2) probe-judgement parts (:func:`probe_parts`).
+
+    ``task`` is ``(level_id, points, seeds)`` or ``(level_id, points, seeds, level_text)``
+    (a study trial's level, stored with its session). The drift excursion and the
+    judgements are computed from the same runs whatever ``--stats`` says, so one bank
+    serves every choice. ``None`` as a point is the baseline. A module-level function so
+    that it can be shipped to worker processes and Dask workers.
+    """
     from soclab.model.agent import simulate
     from soclab.model.params import ModelParams
 
-    level_id, points, seeds = task
-    level = load_level(level_id)
+    level_id, points, seeds = task[:3]
+    level = task_level(level_id, task[3] if len(task) > 3 else None)
     params = []
     for p in points:
         pp = (
@@ -108,7 +134,13 @@ def simulate_stats_task(
     res = simulate(level, params, list(seeds) * len(points), record_frames=True)
     st = run_stats(res.frames["action"].T, res.crashes, res.ticks)
     dr = run_drift(res, level)
-    return st.reshape(len(points), len(seeds), len(STATS)), dr.reshape(len(points), len(seeds))
+    parts = probe_parts(res, level)
+    m, r = len(points), len(seeds)
+    return (
+        st.reshape(m, r, len(STATS)),
+        dr.reshape(m, r),
+        parts.reshape(m, r, *parts.shape[1:]),
+    )
 
 
 def point_of(index: tuple[int, int] | None) -> tuple[float, float] | None:
@@ -132,10 +164,16 @@ class SimBank:
         seed: int,
         runner: Any = None,
         chunk: int = 96,
+        level_texts: dict[str, str] | None = None,
     ) -> None:
         if reps < 1:
             raise BadInput(f"--sim-reps {reps}: must be >= 1")
         self.level_ids = list(level_ids)
+        #: TOML text of levels that are not bundled (study trials), by id
+        self.level_texts = dict(level_texts or {})
+        self.n_probes = max(
+            max(len(task_level(lv, self.level_texts.get(lv)).probes), 1) for lv in self.level_ids
+        )
         self.reps = int(reps)
         self.seed = int(seed)
         self.seeds = {lv: crn_seeds(lv, reps, seed) for lv in self.level_ids}
@@ -143,6 +181,7 @@ class SimBank:
         self.chunk = chunk
         self._cache: dict[tuple[int, int] | None, np.ndarray] = {}
         self._drift: dict[tuple[int, int] | None, np.ndarray] = {}
+        self._parts: dict[tuple[int, int] | None, np.ndarray] = {}
         self.n_simulated_runs = 0
         self.sim_seconds = 0.0
 
@@ -158,7 +197,9 @@ class SimBank:
         for li, lv in enumerate(self.level_ids):
             for a in range(0, len(missing), self.chunk):
                 part = missing[a : a + self.chunk]
-                tasks.append((lv, [point_of(i) for i in part], self.seeds[lv]))
+                tasks.append(
+                    (lv, [point_of(i) for i in part], self.seeds[lv], self.level_texts.get(lv))
+                )
                 where.append((li, a, len(part)))
         if self.runner is None:
             results = [simulate_stats_task(t) for t in tasks]
@@ -166,12 +207,15 @@ class SimBank:
             results = self.runner.map(simulate_stats_task, tasks)
         out = np.zeros((len(missing), len(self.level_ids), self.reps, len(STATS)), dtype=np.int64)
         drift = np.full((len(missing), len(self.level_ids), self.reps), np.nan)
-        for (li, a, n), (st, dr) in zip(where, results, strict=True):
+        parts = np.full((len(missing), len(self.level_ids), self.reps, self.n_probes, 2), np.nan)
+        for (li, a, n), (st, dr, pp) in zip(where, results, strict=True):
             out[a : a + n, li] = st
             drift[a : a + n, li] = dr
+            parts[a : a + n, li, :, : pp.shape[2]] = pp
         for j, idx in enumerate(missing):
             self._cache[idx] = out[j]
             self._drift[idx] = drift[j]
+            self._parts[idx] = parts[j]
         self.n_simulated_runs += len(missing) * len(self.level_ids) * self.reps
         self.sim_seconds += time.perf_counter() - t0
 
@@ -195,17 +239,34 @@ class SimBank:
         self.ensure(indices)
         return np.stack([self._drift[i] for i in indices])
 
+    def parts(self, indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
+        """(M, L, R, Q, 2) peak-end parts of the probe answers of the cached runs (NaN: none)."""
+        self.ensure(indices)
+        return np.stack([self._parts[i] for i in indices])
+
 
 @dataclass
 class Observed:
     """A participant's data: ``counts[level_id]`` is (n_runs, len(STATS)),
-    ``drift[level_id]`` the (n_runs,) drift excursions of the same runs (NaN: none)."""
+    ``drift[level_id]`` the (n_runs,) drift excursions of the same runs (NaN: none),
+    ``ratings[level_id]`` their probe ratings."""
 
     participant: str
     counts: dict[str, np.ndarray]
     run_ids: list[int] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     drift: dict[str, np.ndarray] = field(default_factory=dict)
+    #: ``ratings[level_id]``: (n_runs, Q) 1-7 ratings of the same runs by probe index
+    #: (the probe's position in the level's probes; NaN: not asked or not answered)
+    ratings: dict[str, np.ndarray] = field(default_factory=dict)
+    #: TOML text of levels that are not bundled (study trials), by id
+    level_texts: dict[str, str] = field(default_factory=dict)
+    #: synthetic participants only: (n_runs, Q, 2) peak-end parts of their own answers
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_ratings(self) -> int:
+        return int(sum(np.isfinite(r).sum() for r in self.ratings.values()))
 
     @property
     def n_counts(self) -> int:
@@ -240,19 +301,22 @@ def synthetic_batch(
     reps: int,
     seed: int,
     runner: Any = None,
+    level_texts: dict[str, str] | None = None,
 ) -> list[Observed]:
     """Counts of synthetic participants (``params``: ModelParams each) on ``reps`` runs per level.
 
     All participants of a level run as one batch (agents are batch-invariant, so
-    this equals simulating each alone).
+    this equals simulating each alone). Each Observed also holds its runs' probe
+    judgement parts (``parts``), from which analysis/fit_ratings.py draws ratings.
     """
+    texts = level_texts or {}
     tasks = []
     for lv in level_ids:
         seeds, plist = [], []
         for name, p in zip(names, params, strict=True):
             seeds += participant_seeds(name, lv, reps, seed)
             plist += [p] * reps
-        tasks.append((lv, plist, seeds))
+        tasks.append((lv, plist, seeds, texts.get(lv)))
     results = (
         runner.map(_synthetic_task, tasks)
         if runner is not None
@@ -261,20 +325,30 @@ def synthetic_batch(
     out = []
     for i, name in enumerate(names):
         sl = slice(i * reps, (i + 1) * reps)
-        counts = {lv: st[sl] for lv, (st, _) in zip(level_ids, results, strict=True)}
-        drift = {lv: dr[sl] for lv, (_, dr) in zip(level_ids, results, strict=True)}
-        out.append(Observed(participant=name, counts=counts, drift=drift))
+        per = list(zip(level_ids, results, strict=True))
+        out.append(
+            Observed(
+                participant=name,
+                counts={lv: res[0][sl] for lv, res in per},
+                drift={lv: res[1][sl] for lv, res in per},
+                parts={lv: res[2][sl] for lv, res in per},
+                level_texts={lv: texts[lv] for lv in level_ids if lv in texts},
+            )
+        )
     return out
 
 
-def _synthetic_task(task: tuple[str, list[Any], list[int]]) -> tuple[np.ndarray, np.ndarray]:
-    from soclab.levels.registry import load_level
+def _synthetic_task(task: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from soclab.model.agent import simulate
 
-    lv, plist, seeds = task
-    level = load_level(lv)
+    lv, plist, seeds = task[:3]
+    level = task_level(lv, task[3] if len(task) > 3 else None)
     res = simulate(level, plist, seeds, record_frames=True)
-    return run_stats(res.frames["action"].T, res.crashes, res.ticks), run_drift(res, level)
+    return (
+        run_stats(res.frames["action"].T, res.crashes, res.ticks),
+        run_drift(res, level),
+        probe_parts(res, level),
+    )
 
 
 def synthetic_observed(

@@ -1,9 +1,9 @@
 """``soclab fit`` and ``soclab recover`` (docs/design.md §7, §8).
 
-    soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift] [--no-smooth]
+    soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
     soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--replications N]
-               [--n-baseline M] [--sim-reps R] [--out DIR] [--stats counts|counts+drift] [--no-smooth]
+               [--n-baseline M] [--sim-reps R] [--out DIR] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
                [--workers N | --dask | --scheduler ADDRESS] [--json]
 
 ``fit`` estimates fixed K and the CCL threshold for one participant from per-level
@@ -197,10 +197,11 @@ def _fit_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--stats",
-        choices=("counts", "counts+drift"),
+        choices=("counts", "counts+drift", "counts+ratings"),
         default="counts",
         help="fitted statistics: crash and strategy-change counts (default), or also the "
-        "peak drift excursion per level (see docs/recovery/fit-statistics.md)",
+        "peak drift excursion per level (see docs/recovery/fit-statistics.md), or also the "
+        "1-7 probe ratings through the participant's own mapping (analysis/fit_ratings.py)",
     )
     p.add_argument(
         "--smooth",
@@ -262,6 +263,8 @@ def fit_handler(args: argparse.Namespace) -> int:
     print(
         f"  preferred by AIC: {doc['preferred_by_aic']}; {doc['n_simulated_runs']} simulated runs"
     )
+    if doc.get("ratings"):
+        _print_ratings(doc)
     for note in doc["skipped"]:
         print(f"  skipped {note}")
     if doc.get("fit_ids"):
@@ -269,6 +272,24 @@ def fit_handler(args: argparse.Namespace) -> int:
             f"  stored as fit {doc['fit_ids']['full']} (full) and {doc['fit_ids']['baseline']} (baseline)"
         )
     return 0
+
+
+def _print_ratings(doc: dict[str, Any]) -> None:
+    r = doc["ratings"]
+    m = r["mapping"]
+    cats = m["categories"]
+    print(
+        f"  ratings: {doc['n_ratings']} ({cats[0]}-{cats[-1]} used), judgement peak-end "
+        f"w_peak {m['w_peak']:.2f}; mapping slope {m['slope']:.2f}, cut points "
+        + " ".join(f"{c:.2f}" for c in m["cuts"])
+        + f"; ratings logL {r['loglik_ratings']:.2f} (baseline {r['baseline_loglik_ratings']:.2f})"
+    )
+    w = r["without_ratings"]
+    print(
+        f"  without the ratings (counts only): K {w['k']:.3f}, threshold {w['threshold']:.3f}, "
+        f"AIC {w['aic']:.2f}, BIC {w['bic']:.2f} (baseline AIC {w['baseline_aic']:.2f}); "
+        f"with them: AIC {doc['aic']:.2f}, BIC {doc['bic']:.2f} ({r['n_params_full']} parameters)"
+    )
 
 
 def recover_handler(args: argparse.Namespace) -> int:

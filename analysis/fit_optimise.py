@@ -22,7 +22,10 @@ smoothed moments (:func:`analysis.fit_likelihood.smooth_grid`); the best lattice
 its log-likelihood, AIC and BIC come from the point's own simulations either way.
 
 **Model comparison.** AIC = 2k − 2 ln L and BIC = k ln n − 2 ln L with k = 2 for the
-full model and 0 for the baseline, n = the number of observed values scored.
+full model and 0 for the baseline, n = the number of observed values scored. With
+``--stats counts+ratings`` (analysis/fit_ratings.py) both models also count the
+judgement and mapping parameters profiled at each θ (w_peak, slope, cut points), and
+the counts-only fit is reported beside it (``ratings["without_ratings"]``).
 
 PyBADS, which docs/design.md §7 allows, is not offered: the objective is piecewise
 constant on a lattice, which BADS's surrogate does not model, and differential
@@ -34,7 +37,7 @@ from __future__ import annotations
 import time
 import zlib
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -71,7 +74,7 @@ class FitSettingsInput(InputModel):
     starts: Count = 2
     popsize: Count = 6
     maxiter: Count = 8
-    stats: Literal["counts", "counts+drift"] = "counts"
+    stats: Literal["counts", "counts+drift", "counts+ratings"] = "counts"
     smooth: Flag = True
 
 
@@ -98,6 +101,10 @@ class FitSettings:
     def use_drift(self) -> bool:
         return self.stats == "counts+drift"
 
+    @property
+    def use_ratings(self) -> bool:
+        return self.stats == "counts+ratings"
+
 
 @dataclass
 class FitResult:
@@ -121,6 +128,11 @@ class FitResult:
     run_ids: list[int] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     n_drift_values: int = 0
+    n_ratings: int = 0
+    #: ``--stats counts+ratings``: the judgement and mapping parameters at the estimate,
+    #: the ratings log-likelihood, the baseline's mapping, and the counts-only fit's
+    #: K, threshold, AIC and BIC (the comparison "without the ratings")
+    ratings: dict[str, Any] | None = None
 
     @property
     def preferred(self) -> str:
@@ -185,11 +197,23 @@ def fit_observed(
         raise BadInput(f"fit: levels {missing} are not in the simulation bank")
     runs0 = bank.n_simulated_runs
     evaluated: dict[tuple[int, int], float] = {}
+    term = None
+    if s.use_ratings:
+        from soclab.analysis.fit_ratings import RatingData, RatingsTerm
+
+        data = RatingData.from_observed(observed, bank.level_ids)
+        if not data.ok:
+            raise BadInput(
+                f"participant {observed.participant}: --stats counts+ratings: {data.reason}"
+            )
+        term = RatingsTerm(data, bank)
 
     def total_loglik(indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
         ll = synthetic_loglik(observed, bank.level_ids, bank.stats(indices))
         if s.use_drift:
             ll = ll + drift_loglik(observed, bank.level_ids, bank.drift(indices))
+        if term is not None:
+            ll = ll + term.loglik(indices)
         return ll
 
     def loglik_of(indices: list[tuple[int, int]]) -> np.ndarray:
@@ -204,6 +228,8 @@ def fit_observed(
     ll_grid = loglik_of(grid)
     if s.smooth:
         ll_grid = _smoothed_grid_loglik(observed, bank, grid, s.use_drift)
+        if term is not None:  # the ratings term is profiled per cell, not smoothed
+            ll_grid = ll_grid + term.loglik(grid)
     w = np.exp(ll_grid - ll_grid.max())
     w /= w.sum()
     pts = np.array([point_of(i) for i in grid])
@@ -262,18 +288,47 @@ def fit_observed(
     k_hat, t_hat = point_of(best_idx)
     base_ll = float(total_loglik([None])[0])
     n_drift = observed.n_drift if s.use_drift else 0
-    n = observed.n_counts + n_drift
+    n_ratings = term.data.n if term is not None else 0
+    n = observed.n_counts + n_drift + n_ratings
+    k_full, k_base = 2, 0
+    ratings = None
+    if term is not None:
+        mapping, base_mapping = term.mapping(best_idx), term.mapping(None)
+        k_full += mapping.n_params
+        k_base += base_mapping.n_params
+        counts_only = fit_observed(observed, bank, replace(s, stats="counts"))
+        ratings = {
+            "judgement_form": "peak_end",
+            "mapping": mapping.as_dict(),
+            "loglik_ratings": float(term.loglik([best_idx])[0]),
+            "baseline_mapping": base_mapping.as_dict(),
+            "baseline_loglik_ratings": float(term.loglik([None])[0]),
+            "n_params_full": k_full,
+            "without_ratings": {
+                "k": counts_only.k,
+                "threshold": counts_only.threshold,
+                "loglik": counts_only.loglik,
+                "aic": counts_only.aic,
+                "bic": counts_only.bic,
+                "baseline_aic": counts_only.baseline_aic,
+                "baseline_bic": counts_only.baseline_bic,
+                "preferred_by_aic": counts_only.preferred,
+                "posterior_mean_k": counts_only.uncertainty["k"]["posterior_mean"],
+                "posterior_mean_threshold": counts_only.uncertainty["threshold"]["posterior_mean"],
+            },
+        }
+    log_n = float(np.log(max(n, 1)))
     return FitResult(
         participant=observed.participant,
         k=float(k_hat),
         threshold=float(t_hat),
         loglik=float(best_ll),
-        aic=4.0 - 2.0 * best_ll,
-        bic=2.0 * float(np.log(max(n, 1))) - 2.0 * best_ll,
+        aic=2.0 * k_full - 2.0 * best_ll,
+        bic=k_full * log_n - 2.0 * best_ll,
         uncertainty=uncertainty,
         baseline_loglik=base_ll,
-        baseline_aic=-2.0 * base_ll,
-        baseline_bic=-2.0 * base_ll,
+        baseline_aic=2.0 * k_base - 2.0 * base_ll,
+        baseline_bic=k_base * log_n - 2.0 * base_ll,
         n_counts=observed.n_counts,
         n_evaluations=len(evaluated),
         n_simulated_runs=bank.n_simulated_runs - runs0,
@@ -284,4 +339,6 @@ def fit_observed(
         run_ids=list(observed.run_ids),
         skipped=list(observed.skipped),
         n_drift_values=n_drift,
+        n_ratings=n_ratings,
+        ratings=ratings,
     )
