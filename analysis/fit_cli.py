@@ -3,7 +3,7 @@
     soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
     soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--replications N]
-               [--n-baseline M] [--sim-reps R] [--out DIR] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
+               [--n-baseline M] [--study FILE] [--sim-reps R] [--out DIR] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
                [--workers N | --dask | --scheduler ADDRESS] [--json]
 
 ``fit`` estimates fixed K and the CCL threshold for one participant from per-level
@@ -130,6 +130,20 @@ def add_parser(subparsers: Any) -> None:
         default=None,
         help="the protocol's levels, bundled ids or aliases, e.g. a,d,f "
         "(default: the six paper levels)",
+    )
+    r.add_argument(
+        "--study",
+        metavar="FILE",
+        default=None,
+        help="the protocol's levels are this study's trial levels (bundled: factorial, paper); "
+        "--reps runs of each",
+    )
+    r.add_argument(
+        "--precompute",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="simulate the whole 41x41 lattice first (default; --no-precompute: only the "
+        "points the fits ask for, cheaper with many levels and few participants)",
     )
     r.add_argument(
         "--replications",
@@ -311,6 +325,8 @@ def recover_handler(args: argparse.Namespace) -> int:
         workers=args.workers,
         out_dir=args.out,
         progress=progress.wanted(args.json),
+        study=args.study,
+        precompute=args.precompute,
     )
     if args.out:
         out = Path(args.out)
@@ -350,6 +366,15 @@ def recover_handler(args: argparse.Namespace) -> int:
                 f"{b['true_from']:.1f}-{b['true_to']:.1f} {fmt(b['rmse'])}" for b in bins if b["n"]
             )
         )
+        if "ratings_recovery" in e:
+            print(
+                "      judgement/mapping: "
+                + "; ".join(
+                    f"{name} r {fmt(v['r'])} bias {v['bias']:+.3f} RMSE {v['rmse']:.3f}"
+                    for name, v in e["ratings_recovery"].items()
+                    if v["n"]
+                )
+            )
         c = e["model_confusion"]
         print(
             f"      model recovery (AIC): "

@@ -24,6 +24,10 @@ with the same CRN simulation bank, likelihood and optimiser):
 * **Statistics.** ``settings.stats`` (``--stats``) chooses what the fit scores: the
   counts (default) or the counts and the drift excursion (:mod:`analysis.fit`). The
   synthetic participants carry both, from the same runs.
+* **Ratings** (``--stats counts+ratings``, optionally on a study's trial levels with
+  ``study``): each synthetic participant also has a true peak weight and response
+  mapping, and r, bias and RMSE of those are reported too
+  (:mod:`analysis.recover_ratings`).
 * **Sizing.** With several ``reps`` values (e.g. ``--reps 1,3,10``) the same
   participants (same parameters) are simulated and refitted at each protocol
   size, so one can read how r grows with the repetitions per level.
@@ -45,14 +49,14 @@ from soclab.analysis.fit import BASELINE, FitSettings, SimBank, fit_observed, sy
 from soclab.common.errors import BadInput
 
 
-def design(n: int, seed: int) -> np.ndarray:
-    """(n, 2) true (K, T) from a seeded scrambled Latin hypercube on [0, 1]²."""
+def design(n: int, seed: int, dims: int = 2) -> np.ndarray:
+    """(n, dims) points of a seeded scrambled Latin hypercube on [0, 1]^dims (K, T first)."""
     from scipy.stats import qmc
 
     if n < 1:
         raise BadInput(f"--n {n}: must be >= 1")
     sampler = qmc.LatinHypercube(
-        d=2, rng=np.random.default_rng(np.random.SeedSequence([seed, 0xD5]))
+        d=dims, rng=np.random.default_rng(np.random.SeedSequence([seed, 0xD5]))
     )
     return sampler.random(n)
 
@@ -114,6 +118,7 @@ def run_recovery(
     out_dir: str | Path | None = None,
     precompute: bool = True,
     progress: bool = False,
+    study: str | None = None,
 ) -> dict[str, Any]:
     """Simulate, fit and summarise; see the module docstring. Returns a JSON-ready dict.
 
@@ -133,6 +138,13 @@ def run_recovery(
         raise BadInput(f"--reps {reps}: every value must be >= 1")
     if replications < 1:
         raise BadInput(f"--replications {replications}: must be >= 1")
+    texts: dict[str, str] = {}
+    if study is not None:
+        from soclab.analysis.recover_ratings import study_levels
+
+        if level_ids:
+            raise BadInput("recover: give --levels or --study, not both")
+        level_ids, texts = study_levels(study)
     level_ids = list(level_ids or PAPER_LEVELS)
     n_base = max(2, n // 5) if n_baseline is None else int(n_baseline)
     t0 = time.perf_counter()
@@ -140,6 +152,7 @@ def run_recovery(
         "n": n,
         "n_baseline": n_base,
         "levels": level_ids,
+        "study": study,
         "reps": reps,
         "design": "scrambled Latin hypercube on [0,1]^2",
         "design_seed": seed,
@@ -159,7 +172,7 @@ def run_recovery(
         for i in range(replications):
             s_i = replace(s, seed=s.seed + i)
             truth = design(n, seed + i)
-            bank = SimBank(level_ids, s_i.sim_reps, s_i.seed, runner)
+            bank = SimBank(level_ids, s_i.sim_reps, s_i.seed, runner, level_texts=texts)
             if precompute:
                 bank.precompute_lattice()
             by_reps = [
@@ -174,6 +187,7 @@ def run_recovery(
                     runner,
                     out_dir if i == 0 else None,
                     fitted,
+                    texts,
                 )  # fmt: skip
                 for r in reps
             ]
@@ -218,8 +232,10 @@ def _recover_at(
     runner: Any,
     out_dir: str | Path | None,
     fitted: Any = None,
+    texts: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """One protocol size: simulate the synthetic participants with r runs per level and fit them."""
+    from soclab.analysis import recover_ratings as rr
     from soclab.model.params import ModelParams
 
     n = truth.shape[0]
@@ -231,9 +247,17 @@ def _recover_at(
     names = [f"syn-full-{i}" for i in range(n)] + [f"syn-base-{i}" for i in range(n_base)]
     params = [ModelParams.full(k=float(k), threshold=float(t)) for k, t in truth]
     params += [ModelParams.baseline()] * n_base
-    observed = synthetic_batch(names, params, level_ids, r, seed, runner)
+    observed = synthetic_batch(names, params, level_ids, r, seed, runner, level_texts=texts)
+    rating_true: list[dict[str, float]] = []
+    rating_est: list[dict[str, float]] = []
+    if s.use_ratings:
+        units = design(len(names), seed + 0x7A7, dims=3)
+        mappings = rr.give_ratings(observed, units, seed)
+        rating_true = [rr.true_values(m) for m in mappings[:n]]
     for i, obs in enumerate(observed):
         res = fit_observed(obs, bank, s)
+        if s.use_ratings and i < n:
+            rating_est.append(rr.estimates(res.ratings))
         if fitted is not None:
             fitted.update()
         if i >= n:
@@ -263,6 +287,10 @@ def _recover_at(
         "model_confusion": confusion,
         "participants": rows,
     }
+    if s.use_ratings:
+        entry["ratings_recovery"] = rr.rating_recovery(rating_true, rating_est)
+        for row, t, e in zip(rows, rating_true, rating_est, strict=True):
+            row.update({f"true_{k}": v for k, v in t.items()} | e)
     if out_dir is not None:
         entry["scatter_png"] = _scatter(
             truth, est, post_mean, Path(out_dir) / f"recovery_reps{r}.png", r, len(level_ids)
