@@ -6,6 +6,7 @@ import json
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pytest
 from soclab.experiment.cli import main
 
@@ -82,4 +83,14 @@ def test_simulate_records_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert {"strategy_selected", "action_field_rebuilt"} <= events
     probes = con.execute("select respondent, scale, rating, hl_soc from probe_response").fetchall()
     assert len(probes) == 2 and all(p[0] == "model" and p[1] == "1-7" for p in probes)
-    assert all(p[2] == round(1 + 6 * p[3]) for p in probes)
+    # the rating is the retrospective judgement, stored beside it as a probe_judgement
+    # event of the same run and tick (design §4.6), mapped by round(1 + 6 j)
+    judged = con.execute(
+        "select p.rating, e.payload from probe_response p join event e "
+        "on e.run_id = p.run_id and e.tick = p.tick and e.kind = 'probe_judgement'"
+    ).fetchall()
+    assert len(judged) == 2
+    for rating, payload in judged:
+        j = json.loads(payload)
+        assert j["form"] == "peak_end" and j["scope"] == "since_last"
+        assert rating == np.floor(1 + 6 * j["judgement"] + 0.5)

@@ -66,7 +66,10 @@ def test_memory_resolves_most_specific_chunk(tmp_path):
     ("kw", "expected"),
     [
         ({"sim_reps": 0}, "field 'sim_reps': must be >= 1, got 0"),
-        ({"stats": "drift"}, "field 'stats': must be 'counts' or 'counts+drift', got 'drift'"),
+        (
+            {"stats": "drift"},
+            "field 'stats': must be 'counts', 'counts+drift' or 'counts+ratings', got 'drift'",
+        ),
         ({"smooth": 1}, "field 'smooth': expected true or false"),
         ({"popsize": 2.5}, "field 'popsize': expected a whole number"),
     ],
