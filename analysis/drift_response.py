@@ -33,7 +33,7 @@ def drift_response(
     """Peak lateral excursion after the onset of each drift zone: ``(N, Z)`` float, px.
 
     ``x``, ``y``: the ship's position per tick, ``(N, ticks)`` (or ``(ticks,)``), as
-    recorded for humans and models alike; ``level``: the :class:`levels.format.Level`
+    recorded for humans and models alike; ``level``: the :class:`levels.level.Level`
     played (its ``drift`` zones, in y order, give the Z columns).
 
     For zone z and run n, the entry tick e is the first tick with ``y >= z.y0``; the

@@ -16,10 +16,10 @@ participant's recorded frames, a model run and 10⁵ simulated runs of a fit:
   :data:`DRIFT_WINDOW_S` after it enters each drift zone, from x and y per tick
   (vectorised over ``(N, ticks)``); :func:`drift_response_frames` for one recorded run.
   It is not part of :func:`run_measures` (whose results stay as they were); it lives in
-  :mod:`analysis.drift_response` and is re-exported here.
+  :mod:`analysis.drift_response` (and the DataFrame helpers in :mod:`analysis.measures_runs`).
 
 Array convention: batched arrays are ``(N, ticks)`` — one row per run, one column per
-60 Hz tick, in the order the ticks were played. (``model.agent.simulate`` traces are
+60 Hz tick, in the order the ticks were played. (``model.simulation.simulate`` traces are
 ``(ticks, N)``: pass ``traces["input"].T``.)
 
 **What counts as a strategy change** (paper §4.1: "a significant directional change
@@ -395,30 +395,16 @@ def _nanmean(x: np.ndarray) -> float:
     return float(np.mean(x[np.isfinite(x)])) if np.isfinite(x).any() else float("nan")
 
 
-# The measures of recorded runs and the drift response have their own modules (they read
-# DataFrames and positions, not input arrays); one import path for all.
-from soclab.analysis.drift_response import (  # noqa: E402
-    DRIFT_WINDOW_S,
-    drift_response,
-    drift_response_frames,
-)
-from soclab.analysis.measures_runs import measures_by_run, run_measures  # noqa: E402
-
 __all__ = [
     "AFTER_S",
     "BEFORE_S",
-    "DRIFT_WINDOW_S",
     "DT",
     "MIN_HOLD",
     "SIGNIFICANCE",
     "STEP_S",
     "count_strategy_changes",
     "crashes",
-    "drift_response",
-    "drift_response_frames",
     "mean_soc_around_changes",
-    "measures_by_run",
-    "run_measures",
     "soc_around_changes",
     "step_directions",
     "strategy_change_mask",

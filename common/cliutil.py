@@ -4,7 +4,7 @@ The argparse *types* below are the one place where a command-line value is
 checked: a whole number, a finite real number in a range, a seed, a ``K,T`` pair,
 or an output location that can be written. argparse applies them while it parses,
 so a bad value stops the command with one line and exit status 2 before any work
-starts (see ``experiment/cli.py``). Each type rejects NaN, infinities, numbers
+starts (see ``cli/main.py``). Each type rejects NaN, infinities, numbers
 too large to mean anything, and text that is not a number; each message names the
 value it got (argparse prefixes the option).
 """

@@ -12,7 +12,7 @@ Modules, one job each:
 * :mod:`data.lifecycle` — dead-session detection and resume;
 * :mod:`data.read` — pandas DataFrames for analysis;
 * :mod:`data.export` — CSV/Parquet export and its loader;
-* :mod:`data.admin`, :mod:`data.cli` — ``soclab db init | upgrade | export``;
+* :mod:`data.admin` — ``soclab db init | upgrade | export`` (its command line: ``soclab.cli.data``);
 * :mod:`data.bench` — recorder benchmark for ``soclab bench``;
 * :mod:`data.pgtest` — a throw-away PostgreSQL server for tests.
 """

@@ -2,8 +2,8 @@
 
 The one place where model output reaches the database (docs/design.md §6). It
 takes plain numbers (numpy arrays, dicts, lists), never model objects, so the data
-layer does not depend on the model: :mod:`analysis.simstore` turns a
-``model.agent.SimulationResult`` or a shadow replay into :class:`ModelRun` values,
+layer does not depend on the model: :mod:`experiment.model_recording` turns a
+``model.simulation.SimulationResult`` or a shadow replay into :class:`ModelRun` values,
 and simulations (``soclab simulate``, ``paper``) and replay (``--model``,
 ``--shadow``) all store them through :func:`record_model_runs`.
 

@@ -2,7 +2,7 @@
 
 :func:`open_for_recording` resolves the address, connects, checks (or builds) the
 schema and proves that a write works. Every problem a user can cause becomes
-``levels.errors.BadInput`` naming the database and the problem: a malformed or
+``common.errors.BadInput`` naming the database and the problem: a malformed or
 unsupported URL, an unreachable server, a missing database, a schema from a
 newer soclab, a read-only file or directory, a (nearly) full disk.
 """

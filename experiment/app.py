@@ -32,7 +32,7 @@ from soclab.experiment.display import ACCENT, BG, TEXT, AppConfig, Display
 from soclab.experiment.screens import QuitSession, Screens
 from soclab.experiment.study_plan import LEVEL_END
 from soclab.levels.engine import DT, Engine
-from soclab.levels.format import Level
+from soclab.levels.level import Level
 from soclab.levels.render import Renderer
 from soclab.levels.study import END_OF_TRIAL
 

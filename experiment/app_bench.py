@@ -54,7 +54,8 @@ def bench_app(seconds: float = 60.0) -> dict:
     import pygame
     from soclab.data.recorder import Recorder
     from soclab.experiment.agents import BotAgent
-    from soclab.experiment.app import App, AppConfig
+    from soclab.experiment.app import App
+    from soclab.experiment.display import AppConfig
     from soclab.experiment.texts import ParticipantTexts
 
     level = long_level(seconds)

@@ -1,6 +1,6 @@
 """What the options of ``soclab play`` may be, declared once (docs/design.md §8).
 
-:func:`check_play_options` validates a :class:`~soclab.experiment.session.PlayOptions`
+:func:`check_play_options` validates a :class:`~soclab.experiment.session_setup.PlayOptions`
 with the pydantic model below before a session starts, so a wrong value (from the
 command line or from a script building the options) is one line naming the option and
 the value, exit status 2, and nothing is recorded.

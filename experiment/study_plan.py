@@ -13,7 +13,7 @@ session of them, the way experiment/session.py makes one of the paper levels:
   ``soclab replay`` rebuilds exactly the level a trial was played on and a resumed
   session plays the very trials it planned, even if the study file has changed;
 * each run's summary gets its trial's description (:func:`run_meta`), so an
-  analysis finds the conditions with the run (analysis/report_study.py).
+  analysis finds the conditions with the run (analysis/report/study.py).
 
 A trial of a block with ``probes.after_trial`` ends with one question about the
 whole trial (named :data:`levels.study.END_OF_TRIAL`), asked at the level end also
@@ -29,7 +29,8 @@ from typing import Any
 
 from soclab.common.errors import BadInput
 from soclab.common.seeding import run_seed
-from soclab.levels.format import Level, parse_level
+from soclab.levels.format import parse_level
+from soclab.levels.level import Level
 from soclab.levels.study import END_OF_TRIAL, Study, Trial, expand
 
 #: The question of the level-end probe of ordinary sessions (experiment/app.py).

@@ -20,7 +20,8 @@ from typing import Any
 
 import tomli_w
 from soclab.common.errors import BadInput
-from soclab.levels.format import Level, parse_level
+from soclab.levels.format import parse_level
+from soclab.levels.level import Level
 
 #: The original's marker colours and what they mean (docs/design.md §1, compas-levels/README).
 COMPAS_COLOURS: dict[str, str] = {

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.signal import lfilter
-from soclab.levels.format import Level
+from soclab.levels.level import Level
 
 #: Spawn-key suffixes of a run seed's engine streams: drift segments (the first
 #: spawned child, as before) and stochastic input noise. The agent uses 0x50C.

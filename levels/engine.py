@@ -15,7 +15,7 @@ where ``input_noise(y)`` is the level's deterministic modifier segments and ``m(
 its stochastic modifier (:func:`~soclab.levels.disturbance.noise_modifiers`), both only
 while input noise is enabled. ``m`` is drawn per ship at ``reset`` from the ship's own
 seed, so a replay from level + seed + inputs meets the same noise. The drift segments
-and the noise are drawn in ``levels/disturbance.py`` (its names are re-exported here).
+and the noise are drawn in ``levels/disturbance.py`` (callers import its names from there).
 
 then the hull is tested against walls and obstacles. A crash is counted, the ship
 is put back to the corridor middle at its current y, and collisions are suspended
@@ -32,16 +32,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-# The seeded disturbances (drift segments, input-noise modifiers) are built in
-# levels/disturbance.py; `X as X` re-exports the names from here, where they were defined.
-from soclab.levels.disturbance import DRIFT_STREAM as DRIFT_STREAM
-from soclab.levels.disturbance import NOISE_STREAM as NOISE_STREAM
 from soclab.levels.disturbance import drift_tables, input_noise_table
-from soclab.levels.disturbance import noise_modifiers as noise_modifiers
-from soclab.levels.disturbance import stream_seed as stream_seed
-from soclab.levels.format import MARKER_CODES, Level
 from soclab.levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
+from soclab.levels.level import MARKER_CODES, Level
 
 TICK_HZ = 60
 DT = 1.0 / TICK_HZ

@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from soclab.levels.engine import Engine, Observation
-from soclab.levels.format import Level
+from soclab.levels.level import Level
 from soclab.levels.registry import load_level
 from soclab.levels.render import Renderer, to_rgb_array
 

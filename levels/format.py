@@ -11,7 +11,7 @@ and the offending value, because an experimenter editing a level needs to know e
 what to fix.
 
 The parsed types, the marker colours and the content hash live in
-:mod:`soclab.levels.level` and are re-exported here.
+:mod:`soclab.levels.level` and are imported from there.
 """
 
 from __future__ import annotations
@@ -38,40 +38,22 @@ from soclab.levels.checks import (
 )
 from soclab.levels.level import (
     DEFAULTS,
-    MARKER_CODES,
-    MARKER_NAMES,
     MARKERS,
     MAX_DURATION_S,
     MAX_TIME_LIMIT_S,
     NOISE_PRESETS,
     NOISE_TAU_DEFAULT,
-    DriftZone,
     Level,
     Obstacle,
     Probe,
     content_hash,
-    noise_label,
     wall_x,
 )
 
 __all__ = [
-    "DEFAULTS",
-    "MARKERS",
-    "MARKER_CODES",
-    "MARKER_NAMES",
-    "MAX_DURATION_S",
-    "NOISE_PRESETS",
-    "NOISE_TAU_DEFAULT",
-    "DriftZone",
-    "Level",
     "LevelDocument",
-    "Obstacle",
-    "Probe",
-    "content_hash",
     "load_level_file",
-    "noise_label",
     "parse_level",
-    "wall_x",
 ]
 
 _ID_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]{0,63}$")

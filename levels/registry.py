@@ -14,7 +14,8 @@ from functools import cache
 from pathlib import Path
 
 from soclab.common.errors import BadInput
-from soclab.levels.format import Level, load_level_file
+from soclab.levels.format import load_level_file
+from soclab.levels.level import Level
 
 BUNDLED_DIR = Path(__file__).resolve().parent / "bundled"
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from soclab.levels.format import MARKERS, Level
+from soclab.levels.level import MARKERS, Level
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pygame
 from soclab.levels.engine import Engine, Observation
-from soclab.levels.format import Level, noise_label
+from soclab.levels.level import Level, noise_label
 from soclab.levels.render import Renderer
 
 

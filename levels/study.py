@@ -46,7 +46,8 @@ from soclab.common.seeding import (
     participant_number,
     run_seed,
 )
-from soclab.levels.format import NOISE_PRESETS, Level, parse_level
+from soclab.levels.format import parse_level
+from soclab.levels.level import NOISE_PRESETS, Level
 from soclab.levels.registry import BUNDLED_DIR, resolve_id
 from soclab.levels.study_schema import BUILTIN_FACTORS, Block, StudyFile, one_line, suggest
 

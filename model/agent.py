@@ -24,12 +24,14 @@ from typing import Any
 import numpy as np
 from soclab.common.errors import BadInput
 from soclab.levels.engine import DT, Observation
-from soclab.levels.format import Level
+from soclab.levels.level import Level
 from soclab.levels.study import END_OF_TRIAL
 from soclab.model import judgement, perception
-from soclab.model.ccl import CCL, STRATEGY_NAMES
+from soclab.model.ccl import CCL
+from soclab.model.memory import STRATEGY_NAMES
+from soclab.model.movement import BIAS_NAMES, BIAS_NONE
 from soclab.model.params import ModelParams
-from soclab.model.scl import BIAS_NAMES, BIAS_NONE, SCL
+from soclab.model.scl import SCL
 
 #: Spawn-key suffix of the agent's generator, so it never meets the engine's streams.
 AGENT_STREAM = 0x50C
@@ -281,14 +283,3 @@ class SoCAgent:
             "hl_soc": hl_now,
             "scale": np.full(len(idx), scale),
         }
-
-
-def __getattr__(name: str) -> Any:
-    """``simulate``, ``SimulationResult`` and ``TRACE_KEYS`` live in model/simulation.py;
-    importing them from here still works (lazily, so neither module imports the other
-    at load time)."""
-    if name in ("simulate", "SimulationResult", "TRACE_KEYS"):
-        from soclab.model import simulation
-
-        return getattr(simulation, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,7 +1,7 @@
 """Model speed (design §9): one agent vs real time, and 1000 agents in level-runs/s.
 
 Both figures run the engine and the full model together through
-:func:`model.agent.simulate` on a paper level of about 25 s, exactly as a study
+:func:`model.simulation.simulate` on a paper level of about 25 s, exactly as a study
 would, without recording internals. Benchmarks, not timed tests.
 """
 
@@ -24,8 +24,8 @@ def bench_model(
     several runs (a single run takes ~0.2 s, so it is easily hit by other load).
     """
     from soclab.levels.registry import load_level
-    from soclab.model.agent import simulate
     from soclab.model.params import ModelParams
+    from soclab.model.simulation import simulate
 
     level = load_level(level_id)
     params = ModelParams.full(k=0.5, threshold=0.5)

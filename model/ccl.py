@@ -30,7 +30,7 @@ per-agent Python runs only to format the (rare) events.
 from __future__ import annotations
 
 import numpy as np
-from soclab.levels.format import Level
+from soclab.levels.level import Level
 from soclab.model import perception
 from soclab.model.memory import (
     DISTURBANCE_NAMES,

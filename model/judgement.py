@@ -112,7 +112,7 @@ def peak_end_parts(
 
     Moments are ``moment_s`` causal moving averages of ``m`` inside the period. Kept
     apart from :func:`peak_end_combine` so that a fit can vary ``w_peak`` on stored
-    parts without re-simulating (analysis/fit_ratings.py).
+    parts without re-simulating (analysis/fit/ratings.py).
     """
     mask = _period_mask(start, end, m.shape[1])
     s = smoothed(m, mask, max(1, round(moment_s / dt)))

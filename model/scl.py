@@ -35,37 +35,25 @@ batch of 1 and of 1000. Choices and their reasons: ``model/NOTES.md``.
 The SCL's equation functions and movement table are in ``model/movement.py``, its
 noise bank in ``model/noise.py``, the motor delay and jitter in ``model/motor.py`` and
 the forward model's drift filter in ``model/drift_filter.py`` (one job per module);
-their names are re-exported here.
+callers import those names from there.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from soclab.model import belief
-
-# The equations, the noise bank, the motor queue and the drift filter live in their own
-# modules (one job each); `X as X` re-exports the names from here, where they were defined.
-from soclab.model.drift_filter import R_FLOOR as R_FLOOR
-from soclab.model.drift_filter import DriftFilter as DriftFilter
-from soclab.model.motor import MotorQueue as MotorQueue
-from soclab.model.movement import BIAS_MEDIUM as BIAS_MEDIUM
-from soclab.model.movement import BIAS_NAMES as BIAS_NAMES
-from soclab.model.movement import BIAS_NONE as BIAS_NONE
-from soclab.model.movement import BIAS_STOCHASTIC as BIAS_STOCHASTIC
-from soclab.model.movement import BIAS_STRONG as BIAS_STRONG
-from soclab.model.movement import BIAS_WEAK as BIAS_WEAK
-from soclab.model.movement import STOCHASTIC_WIDENING as STOCHASTIC_WIDENING
-from soclab.model.movement import TIE_EPS as TIE_EPS
-from soclab.model.movement import MovementTable as MovementTable
-from soclab.model.movement import compensation_bias as compensation_bias
-from soclab.model.movement import intended_velocity as intended_velocity
-from soclab.model.movement import ll_soc_likelihood as ll_soc_likelihood
-from soclab.model.movement import ll_soc_update as ll_soc_update
-from soclab.model.movement import movement_distribution as movement_distribution
-from soclab.model.noise import MOTOR_STREAM as MOTOR_STREAM
-from soclab.model.noise import NOISE_BLOCK as NOISE_BLOCK
-from soclab.model.noise import PERCEPTION_STREAM as PERCEPTION_STREAM
-from soclab.model.noise import NoiseBank as NoiseBank
+from soclab.model.drift_filter import DriftFilter
+from soclab.model.motor import MotorQueue
+from soclab.model.movement import (
+    BIAS_STOCHASTIC,
+    STOCHASTIC_WIDENING,
+    MovementTable,
+    compensation_bias,
+    intended_velocity,
+    ll_soc_likelihood,
+    ll_soc_update,
+)
+from soclab.model.noise import MOTOR_STREAM, PERCEPTION_STREAM, NoiseBank
 from soclab.model.params import ModelParams
 
 

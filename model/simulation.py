@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 from soclab.levels.engine import DT, Engine
-from soclab.levels.format import Level
+from soclab.levels.level import Level
 from soclab.levels.study import END_OF_TRIAL
 from soclab.model import judgement
 from soclab.model.agent import TRIAL_PROBES, SoCAgent

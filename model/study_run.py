@@ -1,6 +1,6 @@
 """The model plays a study: every trial of a participant, with that participant's seeds.
 
-:func:`simulate_trials` runs the model (:func:`model.agent.simulate`) on expanded
+:func:`simulate_trials` runs the model (:func:`model.simulation.simulate`) on expanded
 study trials (:func:`levels.study.expand`). Trials that share a level (the same
 content hash) run as one batch; since the engine and the agent keep every run
 independent of its batch (docs/design.md §3), a trial's run is the one it would have
@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 from soclab.levels.study import Trial
-from soclab.model.agent import SimulationResult, simulate
 from soclab.model.params import ModelParams
+from soclab.model.simulation import SimulationResult, simulate
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from soclab.levels.format import Level, parse_level
+from soclab.levels.format import parse_level
+from soclab.levels.level import Level
 
 BASE: dict[str, Any] = {
     "level": {"id": "t", "length": 2000},

@@ -19,14 +19,13 @@ from soclab.analysis.measures import (
     count_strategy_changes,
     crashes,
     mean_soc_around_changes,
-    measures_by_run,
-    run_measures,
     soc_around_changes,
     step_directions,
     strategy_change_mask,
     strategy_changes,
     strategy_changes_batch,
 )
+from soclab.analysis.measures_runs import measures_by_run, run_measures
 from soclab.common.errors import BadInput
 
 REPO = Path(__file__).resolve().parents[1]
@@ -239,7 +238,7 @@ def test_same_function_on_a_soclab_play_bot_session(tmp_path):
         "[[obstacles]]\nx = 400\ny = 600\nr = 25\n"
     )
     db = f"sqlite:///{tmp_path / 'play.sqlite'}"
-    cmd = [sys.executable, "-m", "soclab.experiment.cli", "--db", db, "play", "--participant", "P003",
+    cmd = [sys.executable, "-m", "soclab.cli.main", "--db", db, "play", "--participant", "P003",
            "--pilot", "--agent", "bot", "--levels", str(level), "--no-practice",
            "--break-seconds", "0"]  # fmt: skip
     env = {"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "PATH": "/usr/bin:/bin"}
@@ -254,12 +253,12 @@ def test_same_function_on_a_soclab_play_bot_session(tmp_path):
 
 
 def test_same_function_on_a_recorded_model_run(tmp_path):
-    from soclab.analysis.simstore import record_simulation
     from soclab.data import read
     from soclab.data.recorder import Recorder
+    from soclab.experiment.model_recording import record_simulation
     from soclab.levels.registry import load_level
-    from soclab.model.agent import simulate
     from soclab.model.params import ModelParams
+    from soclab.model.simulation import simulate
 
     level = load_level("b_obstacles_left_center")
     res = simulate(
@@ -297,7 +296,7 @@ def _zones(*y0s: float):
 
 
 def test_drift_response_is_the_peak_excursion_in_the_window_after_zone_entry():
-    from soclab.analysis.measures import drift_response
+    from soclab.analysis.drift_response import drift_response
 
     ticks = 120
     y = np.arange(ticks, dtype=float)[None, :].repeat(3, axis=0)  # 1 px of y per tick
@@ -331,7 +330,7 @@ def test_drift_response_is_the_peak_excursion_in_the_window_after_zone_entry():
 
 
 def test_drift_response_of_a_frames_table_equals_the_array_form():
-    from soclab.analysis.measures import drift_response, drift_response_frames
+    from soclab.analysis.drift_response import drift_response, drift_response_frames
 
     ticks = 80
     x = 400.0 + np.concatenate(

@@ -11,8 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
+from soclab.common.seeding import participant_number
 from soclab.data import read
-from soclab.experiment.plan import level_order, participant_number
+from soclab.experiment.plan import level_order
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -61,7 +62,7 @@ def env() -> dict[str, str]:
 def play_cmd(db: str, code: str, levels: list[str], *extra: str, agent: str = "bot") -> list[str]:
     """``soclab play`` for a pilot session on short levels, no practice, no breaks."""
     return [
-        sys.executable, "-m", "soclab.experiment.cli", "--db", db, "play", "--participant", code,
+        sys.executable, "-m", "soclab.cli.main", "--db", db, "play", "--participant", code,
         "--pilot", "--agent", agent, "--levels", ",".join(levels), "--no-practice",
         "--break-seconds", "0", *extra,
     ]  # fmt: skip
@@ -273,7 +274,7 @@ def _key(key: int):
 
 
 def _options(tmp_path, code: str):
-    from soclab.experiment.session import PlayOptions
+    from soclab.experiment.session_setup import PlayOptions
 
     return PlayOptions(
         participant=code,
@@ -365,7 +366,7 @@ def test_bad_input_one_line_exit_2_before_any_window(tmp_path, args, expect):
         args = ["--db", f"sqlite:///{tmp_path / 'x.sqlite'}", *args]
     db_at = args.index("--db")
     db_args, rest = args[db_at : db_at + 2], args[:db_at] + args[db_at + 2 :]
-    cmd = [sys.executable, "-m", "soclab.experiment.cli", *db_args, "play", "--agent", "bot", *rest]
+    cmd = [sys.executable, "-m", "soclab.cli.main", *db_args, "play", "--agent", "bot", *rest]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=60)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
@@ -440,7 +441,7 @@ def test_real_window_with_xdotool_keys(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "soclab.experiment.cli",
+        "soclab.cli.main",
         "--db",
         db,
         "play",
@@ -522,7 +523,7 @@ def test_real_window_with_xdotool_keys(tmp_path):
     assert len(pngs) == 2
     import numpy as np
     import pygame
-    from soclab.experiment.app import ACCENT
+    from soclab.experiment.display import ACCENT
     from soclab.levels.render import CORRIDOR, to_rgb_array
 
     def has(img, rgb) -> bool:
@@ -554,11 +555,11 @@ def test_sigterm_in_a_real_window_stops_within_a_second_and_resumes(tmp_path):
 
 @pytest.mark.slow
 def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
-    """The app's model agent decides once per tick, so its run equals model.agent.simulate."""
+    """The app's model agent decides once per tick, so its run equals model.simulation.simulate."""
     import numpy as np
     from soclab.levels.format import load_level_file
-    from soclab.model.agent import simulate
     from soclab.model.params import ModelParams
+    from soclab.model.simulation import simulate
 
     db = f"sqlite:///{tmp_path / 'm.sqlite'}"
     levels = write_levels(tmp_path, 1)

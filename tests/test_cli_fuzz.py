@@ -22,8 +22,8 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from soclab.cli.main import build_parser
 from soclab.common.errors import BadInput
-from soclab.experiment.cli import build_parser
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -150,7 +150,7 @@ def test_real_commands_end_in_0_or_one_line_2(tmp_path, base, options, value, wh
     """End to end: a value the parser accepts must also run; one it refuses stops at once."""
     argv = [a.replace("{tmp}", str(tmp_path)) for a in base] + [f"{options[which]}={value}"]
     proc = subprocess.run(
-        [sys.executable, "-m", "soclab.experiment.cli", *argv],
+        [sys.executable, "-m", "soclab.cli.main", *argv],
         capture_output=True,
         text=True,
         cwd=tmp_path,

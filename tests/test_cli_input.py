@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 import pytest
+from soclab.cli.main import build_parser, main
 from soclab.common import cliutil
 from soclab.common.errors import BadInput
-from soclab.experiment.cli import build_parser, main
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -216,7 +216,7 @@ def test_recover_with_unwritable_out_fails_at_once(afile, tmp_path):
     """Before: it computed for minutes and failed when writing the results."""
     t0 = time.monotonic()
     proc = subprocess.run(
-        [sys.executable, "-m", "soclab.experiment.cli", "recover", "--out", str(afile)],
+        [sys.executable, "-m", "soclab.cli.main", "recover", "--out", str(afile)],
         capture_output=True,
         text=True,
         cwd=tmp_path,
@@ -286,8 +286,8 @@ def test_report_for_an_unknown_participant_exits_2(tmp_path, capsys):
 
 # ------------------------------------------------------------------ identity
 def test_codes_are_matched_in_full():
-    from soclab.data.recorder import validate_participant_code
-    from soclab.experiment.plan import validate_code
+    from soclab.common.seeding import validate_code
+    from soclab.data.store import validate_participant_code
 
     for check in (validate_code, validate_participant_code):
         assert check("P001") == "P001"
@@ -297,7 +297,8 @@ def test_codes_are_matched_in_full():
 
 
 def test_seeds_use_the_whole_code_and_the_order_stays_balanced():
-    from soclab.experiment.plan import level_order, participant_number, run_seed
+    from soclab.common.seeding import participant_number, run_seed
+    from soclab.experiment.plan import level_order
 
     levels = ["a", "b", "c", "d", "e", "f"]
     codes = ["P001", "Q001", "p001", "P1", "P01"]
@@ -320,7 +321,7 @@ def test_seeds_use_the_whole_code_and_the_order_stays_balanced():
 
 def test_a_session_gets_whole_code_seeds(tmp_path):
     """The app stores the seeds it plays with: two codes with one number differ."""
-    from soclab.experiment.plan import run_seed
+    from soclab.common.seeding import run_seed
 
     assert run_seed(2021, "P007", 0, 0) != run_seed(2021, "Q007", 0, 0)
     with pytest.raises(BadInput):
@@ -329,7 +330,8 @@ def test_a_session_gets_whole_code_seeds(tmp_path):
 
 def test_passwords_are_masked_in_the_play_summary_and_in_errors(monkeypatch):
     from soclab.data.db import display_url, parse_url
-    from soclab.experiment.session import PlayOptions, summary_line
+    from soclab.experiment.session import summary_line
+    from soclab.experiment.session_setup import PlayOptions
 
     url = "postgresql+psycopg://lab:s3cr3t-pw@db.example:5432/soclab"
     for result in (0, 3):
@@ -351,7 +353,7 @@ def test_passwords_are_masked_in_the_play_summary_and_in_errors(monkeypatch):
 def test_password_is_masked_when_the_server_is_unreachable():
     proc = subprocess.run(
         [
-            sys.executable, "-m", "soclab.experiment.cli",
+            sys.executable, "-m", "soclab.cli.main",
             "--db", "postgresql://lab:s3cr3t-pw@127.0.0.1:1/none",
             "play", "--participant", "P001", "--agent", "bot",
         ],
@@ -394,7 +396,7 @@ def test_play_refuses_a_level_file_with_a_bundled_id(tmp_path):
     changed = _bundled_copy(tmp_path, change=True)
     db = f"sqlite:///{tmp_path / 'p.sqlite'}"
     proc = subprocess.run(
-        [sys.executable, "-m", "soclab.experiment.cli", "--db", db, "play",
+        [sys.executable, "-m", "soclab.cli.main", "--db", db, "play",
          "--participant", "P001", "--agent", "bot", "--levels", str(changed)],
         capture_output=True, text=True, cwd=REPO, timeout=60,
         env={**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"},

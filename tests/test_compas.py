@@ -90,7 +90,7 @@ def test_import_compas_cli(compas_dir, tmp_path):
         [
             sys.executable,
             "-m",
-            "soclab.experiment.cli",
+            "soclab.cli.main",
             "levels",
             "import-compas",
             str(compas_dir / "level_training.json"),
@@ -107,7 +107,7 @@ def test_import_compas_cli(compas_dir, tmp_path):
         [
             sys.executable,
             "-m",
-            "soclab.experiment.cli",
+            "soclab.cli.main",
             "levels",
             "import-compas",
             str(tmp_path / "missing.json"),

@@ -27,7 +27,7 @@ def test_bench_recorder_reports_flat_figures(tmp_path):
 
 
 def test_bench_only_rejects_an_unknown_name(capsys):
-    from soclab.experiment.cli import main
+    from soclab.cli.main import main
 
     assert main(["bench", "--only", "engine,fitt"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from soclab.cli.data import add_parser, main
 from soclab.data import read
-from soclab.data.cli import add_parser, main
 from soclab.data.db import ENV_VAR, default_url, resolve_url
 from soclab.data.migrate import head_revision
 from soclab.data.recorder import Recorder
@@ -77,7 +77,7 @@ def test_upgrade_and_export_from_the_command_line(db_url, tmp_path, capsys):
 )
 def test_bad_input_exits_2_with_one_line(argv, needle):
     res = subprocess.run(
-        [sys.executable, "-m", "soclab.data.cli", *argv],
+        [sys.executable, "-m", "soclab.cli.data", *argv],
         cwd=REPO,
         capture_output=True,
         text=True,

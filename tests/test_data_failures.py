@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from soclab.data import read
 from soclab.data.db import make_engine, parse_url
-from soclab.data.recorder import Recorder, RecordingError
+from soclab.data.faults import RecordingError
+from soclab.data.recorder import Recorder
 from sqlalchemy import create_engine, text
 
 
@@ -140,9 +141,9 @@ def test_storage_fault_at_level_end_rescues_next_to_db_and_marks(sqlite_url, fau
     """The database cannot be written when the level ends: one line, a rescue file, marks."""
     from pathlib import Path
 
+    from soclab.cli.main import main
     from soclab.data import writer
-    from soclab.data.recorder import StorageFault
-    from soclab.experiment.cli import main
+    from soclab.data.faults import StorageFault
     from sqlalchemy.exc import OperationalError
 
     rec = Recorder(sqlite_url, end_flush_s=1.0)
@@ -197,7 +198,7 @@ def test_storage_fault_at_level_end_rescues_next_to_db_and_marks(sqlite_url, fau
 
 
 def test_corrupt_sqlite_file_gives_one_line_and_exit_2_everywhere(sqlite_url, tmp_path, capsys):
-    from soclab.experiment.cli import main
+    from soclab.cli.main import main
 
     with Recorder(sqlite_url) as rec:
         sid, rid = _app_like_run(rec, n=3000)
@@ -232,8 +233,8 @@ def test_corrupt_sqlite_file_gives_one_line_and_exit_2_everywhere(sqlite_url, tm
 
 def test_app_storage_fault_says_so_and_keeps_the_data(sqlite_url, tmp_path, monkeypatch, capsys):
     """play: the database stops accepting frames mid-level -> screen, one line, rescue file."""
+    from soclab.cli.main import main
     from soclab.data import writer
-    from soclab.experiment.cli import main
     from sqlalchemy.exc import OperationalError
 
     from tests.test_app import write_levels

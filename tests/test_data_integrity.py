@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from soclab.cli.main import main
 from soclab.data import read
 from soclab.data.columns import FRAME_DATA_COLUMNS, FrameDigest, frames_checksum
 from soclab.data.db import make_engine, parse_url
 from soclab.data.recorder import Recorder
-from soclab.experiment.cli import main
 from sqlalchemy import text
 
 

@@ -10,7 +10,8 @@ import pytest
 from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.provenance import config_hash
-from soclab.data.recorder import Recorder, validate_participant_code
+from soclab.data.recorder import Recorder
+from soclab.data.store import validate_participant_code
 
 LEVELS = ["a_cone_marked_light", "b_obstacles_left_center", "c_cone_stochastic"]
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from soclab.experiment.bot import LookAheadBot
 from soclab.levels.engine import DT, Engine
-from soclab.levels.format import MARKER_CODES
+from soclab.levels.level import MARKER_CODES
 from soclab.levels.registry import PAPER_LEVELS, load_level
 
 from tests.levelkit import make_level
@@ -260,7 +260,7 @@ def steer_displacements(engine: Engine, ticks: int, action: int = 1) -> np.ndarr
 
 
 def test_noise_presets_parse_and_only_noisy_levels_change_their_hash():
-    from soclab.levels.format import NOISE_PRESETS
+    from soclab.levels.level import NOISE_PRESETS
 
     plain = make_level(walls=WIDE)
     weak, strong = noisy_level("weak"), noisy_level("strong")
@@ -355,7 +355,8 @@ def test_reset_twice_with_one_seedsequence_meets_the_same_disturbance():
 
 
 def test_a_noisy_run_replays_bit_exactly_from_level_seed_and_inputs():
-    from soclab.analysis.replay import frames_checksum, resimulate
+    from soclab.analysis.replay.verify import resimulate
+    from soclab.data.columns import frames_checksum
 
     level = make_level(
         input_noise={"level": "strong"},

@@ -7,28 +7,25 @@ import json
 import numpy as np
 import pytest
 from scipy import stats
-from soclab.analysis.fit import (
+from soclab.analysis.fit.bank import (
     DRIFT_SD_FLOOR,
     LATTICE,
-    FitSettings,
     Observed,
     SimBank,
     crn_seeds,
-    drift_loglik,
-    fit_observed,
     participant_seeds,
-    smooth_grid,
-    synthetic_loglik,
     synthetic_observed,
 )
-from soclab.analysis.simstore import record_simulation
+from soclab.analysis.fit.likelihood import drift_loglik, smooth_grid, synthetic_loglik
+from soclab.analysis.fit.optimise import FitSettings, fit_observed
+from soclab.cli.main import main
 from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.recorder import Recorder
-from soclab.experiment.cli import main
+from soclab.experiment.model_recording import record_simulation
 from soclab.levels.registry import load_level
-from soclab.model.agent import simulate
 from soclab.model.params import ModelParams
+from soclab.model.simulation import simulate
 
 FAST = FitSettings(sim_reps=4, starts=1, popsize=3, maxiter=3)
 
@@ -79,7 +76,7 @@ def test_common_random_numbers_same_seeds_for_every_candidate():
         sa[0, 0, :, 1], count_strategy_changes(res.frames["action"].T, lengths=res.ticks)
     )
     # the drift excursions of the same runs are cached alongside, batch-invariant too
-    from soclab.analysis.fit import run_drift
+    from soclab.analysis.fit.bank import run_drift
 
     np.testing.assert_array_equal(a.drift(pts[:1])[0, 0], run_drift(res, level))
     np.testing.assert_array_equal(a.drift(pts), b.drift(pts))
@@ -126,7 +123,7 @@ def test_smooth_grid_is_a_renormalised_121_kernel_that_skips_empty_cells():
 def test_drift_excursion_is_smaller_with_a_higher_k():
     """The statistic carries K: measured on d (20 seeds per K): 19.1 +- 0.9 px at K = 0.1,
     16.7 +- 1.0 px at K = 0.9 (threshold 0.5); K >= 0.5 are alike (docs/recovery/fit-statistics.md)."""
-    from soclab.analysis.fit import run_drift
+    from soclab.analysis.fit.bank import run_drift
 
     level = load_level("d_unmarked_medium_long")
     seeds = list(range(1000, 1020))
@@ -190,7 +187,8 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
 @pytest.mark.slow
 def test_fit_cli_stores_full_and_baseline_rows(tmp_path, capsys):
     db = f"sqlite:///{tmp_path / 'f.sqlite'}"
-    from soclab.analysis.fit import observed_from_db, run_drift
+    from soclab.analysis.fit.bank import run_drift
+    from soclab.analysis.fit.io import observed_from_db
 
     params = ModelParams.full(k=0.3, threshold=0.95)
     sim_drift = {}

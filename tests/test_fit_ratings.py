@@ -1,4 +1,4 @@
-"""``--stats counts+ratings``: the probe ratings as data of the fit (analysis/fit_ratings.py)."""
+"""``--stats counts+ratings``: the probe ratings as data of the fit (analysis/fit/ratings.py)."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 import pytest
-from soclab.analysis.fit import Observed
-from soclab.analysis.fit_ratings import (
+from soclab.analysis.fit.bank import Observed
+from soclab.analysis.fit.ratings import (
     RatingData,
     RatingMapping,
     add_synthetic_ratings,
@@ -16,7 +16,7 @@ from soclab.analysis.fit_ratings import (
     ratings_loglik_of,
 )
 from soclab.analysis.ordinal import fit_mapping
-from soclab.experiment.cli import main
+from soclab.cli.main import main
 
 TRUE = RatingMapping(0.5, 12.0, np.array([4.0, 6.5, 8.0, 9.5]), np.array([3, 4, 5, 6, 7]))
 

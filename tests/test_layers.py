@@ -1,14 +1,16 @@
-"""The import layers hold: common <- levels <- model | data <- experiment | analysis <- CLI.
+"""The import layers hold: common <- levels <- model | data <- experiment <- analysis <- cli,
+and no two modules import each other (no import cycle at all).
 
 The contract is `[tool.importlinter]` in pyproject.toml. import-linter reads the import
 graph from files, but the editable install reaches `soclab.*` through an import hook, so
-the test lays the six folders out as a real `soclab/` package in a temporary directory
-and lints that. The second test plants a back-import in such a copy and checks the
-contract catches it, so a green run means something.
+the tests lay the seven folders out as a real `soclab/` package in a temporary directory
+and lint that. Other tests plant a back-import or a cycle in such a copy and check it is
+caught, so a green run means something.
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -17,7 +19,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-LAYERS = ("common", "levels", "model", "data", "analysis", "experiment")
+LAYERS = ("common", "levels", "model", "data", "experiment", "analysis", "cli")
 
 pytest.importorskip("importlinter")
 
@@ -55,23 +57,122 @@ def test_layer_contract_holds(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("module", "back_import", "broken"),
+    ("module", "back_import", "broken", "tally"),
     [
         # levels reaching up to an agent (what screenshot used to do).
-        ("levels/screenshot.py", "from soclab.experiment import bot", "Layers"),
+        (
+            "levels/screenshot.py",
+            "from soclab.experiment import bot",
+            ("Layers",),
+            "1 kept, 1 broken",
+        ),
         # model and data are independent of each other.
-        ("model/ccl.py", "from soclab.data import schema", "Layers"),
-        # experiment and analysis are independent of each other.
-        ("analysis/measures.py", "from soclab.experiment import session", "Layers"),
-        # nothing imports the command line.
-        ("analysis/fit.py", "from soclab.analysis import fit_cli", "The command line"),
+        ("model/ccl.py", "from soclab.data import schema", ("Layers",), "1 kept, 1 broken"),
+        # the app does not reach up into the analysis.
+        (
+            "experiment/session.py",
+            "from soclab.analysis import measures",
+            ("Layers",),
+            "1 kept, 1 broken",
+        ),
+        # nothing imports the command line: both contracts say so.
+        (
+            "analysis/fit/optimise.py",
+            "from soclab.cli import fit",
+            ("Layers", "The command line"),
+            "0 kept, 2 broken",
+        ),
     ],
 )
-def test_a_back_import_breaks_the_contract(tmp_path, module, back_import, broken):
+def test_a_back_import_breaks_the_contract(tmp_path, module, back_import, broken, tally):
     pkg = mirror(tmp_path)
     target = pkg / module
     target.write_text(target.read_text() + f"\n{back_import}  # planted by the test\n")
     res = lint(tmp_path)
     assert res.returncode == 1, res.stdout + res.stderr
-    assert "1 kept, 1 broken" in res.stdout
-    assert broken in res.stdout.split("Broken contracts")[1]
+    assert tally in res.stdout
+    for name in broken:
+        assert name in res.stdout.split("Broken contracts")[1]
+
+
+#: Cycles another change is taking apart (the fault handler reaches back into the recorder
+#: for its grace period). Each entry must still be a cycle, so it is deleted once it is not.
+PENDING_CYCLES = {frozenset({"soclab.data.faults", "soclab.data.recorder"})}
+
+
+def import_cycles(where: Path) -> list[list[str]]:
+    """Every import cycle among the modules of the ``soclab`` copy under ``where``.
+
+    grimp (import-linter's graph builder) reads every import, also those inside
+    functions; those under ``if TYPE_CHECKING`` never run and are left out. The cycles
+    are the strongly connected components of more than one module (Tarjan's algorithm).
+    """
+    code = f"""
+import json, sys
+sys.path.insert(0, {str(where)!r})
+import grimp
+g = grimp.build_graph("soclab", cache_dir=None, exclude_type_checking_imports=True)
+print(json.dumps({{m: sorted(g.find_modules_directly_imported_by(m)) for m in g.modules}}))
+"""
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    graph: dict[str, list[str]] = json.loads(res.stdout)
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for module in sorted(graph):
+        if module not in index:
+            visit(module)
+    return cycles
+
+
+def test_no_module_imports_another_that_imports_it(tmp_path):
+    mirror(tmp_path)
+    cycles = [c for c in import_cycles(tmp_path) if frozenset(c) not in PENDING_CYCLES]
+    assert cycles == [], f"import cycles: {cycles}"
+    found = {frozenset(c) for c in import_cycles(tmp_path)}
+    assert PENDING_CYCLES <= found, f"no longer cycles, delete them: {PENDING_CYCLES - found}"
+
+
+@pytest.mark.parametrize(
+    ("module", "planted"),
+    [
+        # a pair importing each other, at load time
+        ("levels/geometry.py", "from soclab.levels import engine"),
+        # a longer loop through a lazy import: agent -> engine -> geometry -> agent
+        ("levels/geometry.py", "def _planted():\n    from soclab.model import agent"),
+    ],
+)
+def test_a_planted_cycle_is_found(tmp_path, module, planted):
+    pkg = mirror(tmp_path)
+    target = pkg / module
+    target.write_text(target.read_text() + f"\n\n{planted}  # planted by the test\n")
+    cycles = import_cycles(tmp_path)
+    assert any("soclab." + module.removesuffix(".py").replace("/", ".") in c for c in cycles), (
+        cycles
+    )

@@ -15,9 +15,10 @@ import math
 import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from soclab.cli.main import main
 from soclab.common.errors import BadInput
-from soclab.experiment.cli import main
-from soclab.levels.format import Level, parse_level
+from soclab.levels.format import parse_level
+from soclab.levels.level import Level
 
 from tests.levelkit import level_table
 
@@ -139,7 +140,7 @@ def test_arbitrary_documents_load_or_fail_in_one_line(doc):
 @settings(max_examples=60, deadline=None)
 @given(near_valid())
 def test_levels_check_exits_0_or_2_with_one_line(tmp_path_factory, doc):
-    """The command line's own path (soclab.experiment.cli.main), in process for speed."""
+    """The command line's own path (soclab.cli.main.main), in process for speed."""
     # TOML has no null: the CLI sample keeps to what a file can hold
     try:
         text = tomli_w.dumps(doc)

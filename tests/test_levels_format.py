@@ -177,7 +177,7 @@ def test_toml_syntax_error_names_the_line(tmp_path):
 
 def _soclab(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "soclab.experiment.cli", *args],
+        [sys.executable, "-m", "soclab.cli.main", *args],
         capture_output=True,
         text=True,
         cwd=REPO,

@@ -7,8 +7,9 @@ import pytest
 from soclab.common.errors import BadInput
 from soclab.levels.engine import Engine
 from soclab.levels.registry import load_level, paper_levels
-from soclab.model.agent import SoCAgent, agent_seed, simulate
+from soclab.model.agent import SoCAgent, agent_seed
 from soclab.model.params import ModelParams
+from soclab.model.simulation import simulate
 
 
 @pytest.mark.parametrize(

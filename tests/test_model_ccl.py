@@ -10,11 +10,12 @@ from soclab.common.errors import BadInput
 from soclab.levels.engine import DT, Engine
 from soclab.levels.format import parse_level
 from soclab.levels.registry import load_level
-from soclab.model.agent import SoCAgent, simulate
+from soclab.model.agent import SoCAgent
 from soclab.model.ccl import hl_soc_update, monitor_triggers
 from soclab.model.memory import STRATEGY_CODES, load_memory
 from soclab.model.params import ModelParams
 from soclab.model.perception import FORMATION_NAMES
+from soclab.model.simulation import simulate
 
 FULL = ModelParams.full(k=0.5, threshold=0.5)
 

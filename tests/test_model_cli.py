@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from soclab.experiment.cli import main
+from soclab.cli.main import main
 
 
 def test_simulate_json(capsys: pytest.CaptureFixture[str]) -> None:

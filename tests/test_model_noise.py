@@ -9,8 +9,8 @@ from soclab.analysis.measures import strategy_changes_batch
 from soclab.common.errors import BadInput
 from soclab.levels.engine import DT
 from soclab.levels.registry import load_level, paper_levels
-from soclab.model.agent import simulate
 from soclab.model.params import NOISE_OFF, ModelParams
+from soclab.model.simulation import simulate
 
 
 @pytest.mark.parametrize(

@@ -12,9 +12,15 @@ from soclab.levels.engine import Engine
 from soclab.levels.format import parse_level
 from soclab.levels.registry import load_level, paper_levels
 from soclab.model import belief
-from soclab.model.agent import SoCAgent, simulate
+from soclab.model.agent import SoCAgent
+from soclab.model.movement import (
+    compensation_bias,
+    intended_velocity,
+    ll_soc_likelihood,
+    ll_soc_update,
+)
 from soclab.model.params import ModelParams
-from soclab.model.scl import compensation_bias, intended_velocity, ll_soc_likelihood, ll_soc_update
+from soclab.model.simulation import simulate
 
 
 def drift_level(strength: float = 60, direction: str = "right", marker: str = "none", **extra):

@@ -12,8 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats
-from soclab.analysis import paper, paper_report_sections, paper_stats, paper_tables
 from soclab.analysis.measures import strategy_changes
+from soclab.analysis.paper import conditions, constants
+from soclab.analysis.paper import report_sections as paper_report_sections
+from soclab.analysis.paper import run as paper
+from soclab.analysis.paper import stats as paper_stats
+from soclab.analysis.paper import tables as paper_tables
 from soclab.common.errors import BadInput
 
 REPO = Path(__file__).resolve().parents[1]
@@ -21,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def soclab(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "soclab.experiment.cli", *args],
+        [sys.executable, "-m", "soclab.cli.main", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
@@ -85,14 +89,14 @@ def test_paper_seeds_2_smoke(tmp_path):
     # the K-effect table: one row per level x K, per setting, in the report and the CSV
     keff = pd.read_csv(out / "k_effect.csv")
     assert len(keff) == 2 * 6 * 3 and not keff.duplicated(["noise", "level_id", "k"]).any()
-    assert set(keff["k"]) == set(paper.KS) and set(keff["n_thresholds"]) == {3}
+    assert set(keff["k"]) == set(constants.KS) and set(keff["n_thresholds"]) == {3}
     k_section = report.split("## Effect of K per level")[1].split("## Figures")[0]
     for title in ("### Noise-free", "### Default noise"):
         table = k_section.split(title)[1].split("\n\n")[1].splitlines()
         assert table[0].startswith("| level | K | crashes | strategy changes | mean LL SoC")
         body = [r.split(" | ")[:2] for r in table[2:]]
         levels = sorted(cells["level_id"].unique())
-        assert body == [[f"| {lv}", f"{k:g}"] for lv in levels for k in paper.KS]
+        assert body == [[f"| {lv}", f"{k:g}"] for lv in levels for k in constants.KS]
     # no machine path, no citation of the design reference outside the repository
     assert str(tmp_path) not in report and "sqlite://" not in report
     assert MACHINE_PATH.findall(report) == []
@@ -126,7 +130,7 @@ def test_same_seeds_same_results_whatever_the_workers():
     conds = [
         c
         for noise in (False, True)
-        for c in paper.paper_conditions(ks=(0.5,), thresholds=(0.3, 0.7), noise=noise)
+        for c in conditions.paper_conditions(ks=(0.5,), thresholds=(0.3, 0.7), noise=noise)
     ]
     kw = {"conditions": conds, "levels": ["c_cone_stochastic"], "progress": False}
     one = paper.run_grid(3, master_seed=5, workers=1, **kw)
@@ -145,15 +149,17 @@ def test_same_seeds_same_results_whatever_the_workers():
 
 
 def test_noise_settings_build_noise_free_and_default_setups():
-    both = paper.study_conditions(paper.noise_settings("both"))
+    both = conditions.study_conditions(conditions.noise_settings("both"))
     assert [c.noise for c in both] == ["off"] * 10 + ["on"] * 10
     for off, on in zip(both[:10], both[10:], strict=True):
         assert off.name == on.name
         assert off.params == on.params.without_noise()
         assert on.params.noisy and not off.params.noisy
-    assert [c.noise for c in paper.study_conditions(paper.noise_settings("on"))] == ["on"] * 10
+    assert [c.noise for c in conditions.study_conditions(conditions.noise_settings("on"))] == [
+        "on"
+    ] * 10
     with pytest.raises(BadInput, match="--noise"):
-        paper.noise_settings("loud")
+        conditions.noise_settings("loud")
 
 
 def test_example_run_is_the_grid_run_and_scored_by_the_shared_measure():
@@ -162,7 +168,7 @@ def test_example_run_is_the_grid_run_and_scored_by_the_shared_measure():
         2,
         master_seed=9,
         workers=1,
-        conditions=paper.paper_conditions(ks=(0.5,), thresholds=(0.5,)),
+        conditions=conditions.paper_conditions(ks=(0.5,), thresholds=(0.5,)),
         levels=["a_cone_marked_light", "b_obstacles_left_center"],
         progress=False,
     )
@@ -182,7 +188,7 @@ def synthetic_runs(
     """A fake grid with chosen effects: changes grow with threshold, crashes depend on K."""
     rng = np.random.default_rng(seed)
     rows = []
-    for ci, cond in enumerate(paper.paper_conditions()):
+    for ci, cond in enumerate(conditions.paper_conditions()):
         p = cond.params
         for li, lid in enumerate("abcdef"):
             for s in range(10):
@@ -248,7 +254,7 @@ def test_k_effect_table_pools_thresholds_per_seed_one_row_per_level_and_k():
     table = paper_tables.k_effect_table(runs)
     assert len(table) == 6 * 3
     assert table[["level_id", "k"]].values.tolist() == [
-        [lv, k] for lv in "abcdef" for k in paper.KS
+        [lv, k] for lv in "abcdef" for k in constants.KS
     ]
     assert set(table["n_seeds"]) == {10} and set(table["n_thresholds"]) == {3}
     # by hand: per seed the mean over the three thresholds, then mean and CI over seeds
@@ -310,7 +316,7 @@ def test_out_that_is_a_file_is_bad_input(tmp_path):
 def test_no_noise_is_noise_off_and_both_is_the_default():
     import argparse
 
-    from soclab.analysis import paper_cli
+    from soclab.cli import paper as paper_cli
 
     parser = argparse.ArgumentParser()
     paper_cli.add_parser(parser.add_subparsers())

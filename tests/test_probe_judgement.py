@@ -14,8 +14,9 @@ from soclab.levels.engine import DT, Engine
 from soclab.levels.registry import load_level
 from soclab.levels.study import END_OF_TRIAL
 from soclab.model import judgement as J
-from soclab.model.agent import SoCAgent, rating_from_judgement, simulate
+from soclab.model.agent import SoCAgent, rating_from_judgement
 from soclab.model.params import ModelParams
+from soclab.model.simulation import simulate
 
 
 def _agent_traces(r, i: int) -> dict[str, np.ndarray]:

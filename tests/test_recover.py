@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from soclab.analysis.fit import FitSettings
-from soclab.analysis.recover import (
+from soclab.analysis.fit.optimise import FitSettings
+from soclab.analysis.recover.run import design, run_recovery
+from soclab.analysis.recover.stats import (
     across_replications,
-    design,
     lowest_r_entries,
     recommend,
     recovery_stats,
-    run_recovery,
 )
 from soclab.common.errors import BadInput
 
@@ -108,7 +107,7 @@ def test_tiny_recovery_runs_end_to_end(tmp_path):
 
 
 def test_recover_levels_option_names_a_bad_level(capsys):
-    from soclab.experiment.cli import main
+    from soclab.cli.main import main
 
     with pytest.raises(SystemExit) as exc:
         main(["recover", "--levels", "a,zz"])

@@ -4,14 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from soclab.analysis.fit import FitSettings
-from soclab.analysis.recover import run_recovery
-from soclab.analysis.recover_ratings import (
-    RATING_PARAMS,
-    shift_of,
-    study_levels,
-    true_mapping,
-)
+from soclab.analysis.fit.optimise import FitSettings
+from soclab.analysis.recover.ratings import RATING_PARAMS, shift_of, study_levels, true_mapping
+from soclab.analysis.recover.run import run_recovery
 from soclab.levels.format import parse_level
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pygame
 import pytest
 from soclab.levels.engine import Engine
-from soclab.levels.format import MARKERS
+from soclab.levels.level import MARKERS
 from soclab.levels.registry import PAPER_LEVELS, load_level
 from soclab.levels.render import Renderer, to_rgb_array
 from soclab.levels.screenshot import screenshot

@@ -10,18 +10,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from soclab.analysis import replay, replay_shadow
-from soclab.analysis.simstore import record_simulation
+from soclab.analysis.replay import recorded
+from soclab.analysis.replay import shadow as replay_shadow
+from soclab.analysis.replay import verify as replay
+from soclab.cli.main import main
 from soclab.common.errors import BadInput
 from soclab.data import read
+from soclab.data.columns import frames_checksum
 from soclab.data.recorder import Recorder
 from soclab.experiment.bot import LookAheadBot
-from soclab.experiment.cli import main
+from soclab.experiment.model_recording import record_simulation
 from soclab.levels.engine import Engine
 from soclab.levels.format import load_level_file
 from soclab.levels.registry import load_level
-from soclab.model.agent import simulate
 from soclab.model.params import ModelParams
+from soclab.model.simulation import simulate
 
 from tests.test_app import env, play_cmd, write_levels
 
@@ -78,25 +81,25 @@ def bot_run(tmp_path):
 
 def test_recorded_bot_run_resimulates_bit_exactly(bot_run):
     db, level_path, rid = bot_run
-    run = replay.load_run(rid, db)
-    level = replay.resolve_level(run, level_path)
+    run = recorded.load_run(rid, db)
+    level = recorded.resolve_level(run, level_path)
     check = replay.verify_run(run, level)
     assert check.verified and check.complete
-    assert check.checksum_recorded == check.checksum_replayed == replay.frames_checksum(run.frames)
+    assert check.checksum_recorded == check.checksum_replayed == frames_checksum(run.frames)
     assert run.n_ticks > 250 and (run.inputs != 0).any()
 
 
 def test_tampered_input_row_is_named_by_tick(bot_run, capsys):
     db, level_path, rid = bot_run
-    run = replay.load_run(rid, db)
+    run = recorded.load_run(rid, db)
     tick = int(np.flatnonzero(run.inputs == 0)[40]) + 1  # a tick the bot did not steer
     read.dispose()
     path = db.removeprefix("sqlite:///")
     with sqlite3.connect(path) as con:
         con.execute("UPDATE frame SET input = 1 WHERE run_id = ? AND tick = ?", (rid, tick))
-    run = replay.load_run(rid, db)
+    run = recorded.load_run(rid, db)
     with pytest.raises(replay.ReplayMismatch) as exc:
-        replay.verify_run(run, replay.resolve_level(run, level_path))
+        replay.verify_run(run, recorded.resolve_level(run, level_path))
     assert exc.value.tick == tick and exc.value.column == "x"
     assert f"tick {tick}" in str(exc.value) and "input logged at tick" in str(exc.value)
     assert main(["--db", db, "replay", str(rid), "--level", level_path]) == 1
@@ -105,19 +108,19 @@ def test_tampered_input_row_is_named_by_tick(bot_run, capsys):
 
 def test_level_hash_mismatch_names_both_hashes(bot_run, tmp_path):
     db, level_path, rid = bot_run
-    run = replay.load_run(rid, db)
+    run = recorded.load_run(rid, db)
     other = Path(level_path).read_text().replace("strength = 30", "strength = 31")
     changed = tmp_path / "changed.toml"
     changed.write_text(other)
     with pytest.raises(BadInput) as exc:
-        replay.resolve_level(run, changed)
+        recorded.resolve_level(run, changed)
     assert run.level_hash in str(exc.value) and load_level_file(changed).content_hash in str(
         exc.value
     )
     with pytest.raises(BadInput, match="not a bundled level"):
-        replay.resolve_level(run)
+        recorded.resolve_level(run)
     with pytest.raises(BadInput, match="run 999 does not exist"):
-        replay.load_run(999, db)
+        recorded.load_run(999, db)
 
 
 def test_shadow_of_a_model_run_reproduces_its_soc(tmp_path):
@@ -127,8 +130,8 @@ def test_shadow_of_a_model_run_reproduces_its_soc(tmp_path):
     res = simulate(level, params, [77], record_frames=True, record_internals=True)
     with Recorder(db) as rec:
         (rid,) = record_simulation(rec, level, res)
-    run = replay.load_run(rid, db)
-    assert replay.verify_run(run, replay.resolve_level(run)).verified
+    run = recorded.load_run(rid, db)
+    assert replay.verify_run(run, recorded.resolve_level(run)).verified
     p, source = replay_shadow.shadow_params_for(run, db)
     assert p == params and "own" in source
     sh = replay_shadow.shadow_run(level, run.seed, run.inputs, p)
@@ -194,7 +197,7 @@ def test_model_on_run_and_render(bot_run, tmp_path, capsys):
     model_sess = sess[sess["participant_code"] == "model-full-k40-t60"].iloc[0]
     assert model_sess["config"]["source_run_id"] == rid
     model_run = read.runs(db, session_id=int(model_sess["id"])).iloc[0]
-    assert model_run["seed"] == replay.load_run(rid, db).seed
+    assert model_run["seed"] == recorded.load_run(rid, db).seed
     pngs = sorted(out.glob("frame_*.png"))
     assert len(pngs) == doc["render"]["png_frames"] >= 4 and list((out / "model").glob("*.png"))
     assert doc["render"]["video"] or "soclab[video]" in doc["render"]["video_note"]
@@ -221,7 +224,7 @@ def test_bot_session_played_through_the_app_replays_bit_exactly(tmp_path):
     # after the file is gone.
     Path(levels[0]).unlink()
     proc = subprocess.run(
-        [sys.executable, "-m", "soclab.experiment.cli", "--db", db, "replay", str(rid), "--json"],
+        [sys.executable, "-m", "soclab.cli.main", "--db", db, "replay", str(rid), "--json"],
         capture_output=True,
         text=True,
         cwd=REPO,
@@ -246,7 +249,7 @@ def _sql(db: str, *stmts: str) -> None:
 
 def test_last_100_frames_deleted_fails_replay_naming_them(bot_run, capsys):
     db, level_path, rid = bot_run
-    n = replay.load_run(rid, db).n_ticks
+    n = recorded.load_run(rid, db).n_ticks
     _sql(db, f"DELETE FROM frame WHERE run_id = {rid} AND tick > {n - 100}")
     code = main(["--db", db, "replay", str(rid), "--level", level_path])
     err = capsys.readouterr().err
@@ -258,15 +261,15 @@ def test_last_100_frames_deleted_fails_replay_naming_them(bot_run, capsys):
 def test_truncation_of_a_run_without_stored_count_is_still_caught(bot_run):
     """Runs recorded before counts were stored: a completed run must reach the level's end."""
     db, level_path, rid = bot_run
-    n = replay.load_run(rid, db).n_ticks
+    n = recorded.load_run(rid, db).n_ticks
     _sql(
         db,
         f"UPDATE run SET n_frames = NULL, frames_checksum = NULL WHERE id = {rid}",
         f"DELETE FROM frame WHERE run_id = {rid} AND tick > {n - 100}",
     )
-    run = replay.load_run(rid, db)
+    run = recorded.load_run(rid, db)
     with pytest.raises(replay.ReplayMismatch, match="before the level ends"):
-        replay.verify_run(run, replay.resolve_level(run, level_path))
+        replay.verify_run(run, recorded.resolve_level(run, level_path))
 
 
 def test_stored_checksum_disagreeing_fails_replay(bot_run, capsys):
@@ -280,13 +283,13 @@ def test_stored_checksum_disagreeing_fails_replay(bot_run, capsys):
 
 
 def test_render_without_a_video_writer_says_how_to_get_one(bot_run, tmp_path, monkeypatch):
-    from soclab.analysis import replay_render
+    from soclab.analysis.replay import render as replay_render
 
     db, level_path, rid = bot_run
     monkeypatch.setattr(replay_render, "find_video_writer", lambda: None)
-    run = replay.load_run(rid, db)
+    run = recorded.load_run(rid, db)
     info = replay_render.render_run(
-        replay.resolve_level(run, level_path), run.frames, tmp_path / "r", every=60
+        recorded.resolve_level(run, level_path), run.frames, tmp_path / "r", every=60
     )
     assert info["video"] is None and 'pip install "soclab[video]"' in info["video_note"]
     assert info["png_frames"] == len(list((tmp_path / "r").glob("*.png"))) > 0
@@ -296,11 +299,11 @@ def test_render_writes_a_video_with_the_video_extra(bot_run, tmp_path):
     pytest.importorskip(
         "imageio_ffmpeg", reason="the optional extra soclab[video] is not installed"
     )
-    from soclab.analysis import replay_render
+    from soclab.analysis.replay import render as replay_render
 
     db, level_path, rid = bot_run
-    run = replay.load_run(rid, db)
+    run = recorded.load_run(rid, db)
     info = replay_render.render_run(
-        replay.resolve_level(run, level_path), run.frames, tmp_path / "v", every=30
+        recorded.resolve_level(run, level_path), run.frames, tmp_path / "v", every=30
     )
     assert info["video"] and Path(info["video"]).stat().st_size > 1000

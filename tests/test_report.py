@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 import pandas as pd
-from soclab.analysis.report import build_report, crash_models, rating_models
+from soclab.analysis.report.recorded import build_report, crash_models, rating_models
+from soclab.cli.main import main
 from soclab.data import read
 from soclab.data.recorder import Recorder
-from soclab.experiment.cli import main
 
 
 def test_empty_database_reports_what_was_not_estimated(tmp_path, capsys):

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from soclab.analysis.report import build_report
-from soclab.analysis.report_study import fit_kind
+from soclab.analysis.report.recorded import build_report
+from soclab.analysis.report.study import fit_kind
+from soclab.cli.main import main
 from soclab.data import read
 from soclab.data.recorder import Recorder
-from soclab.experiment.cli import main
 
 LEVELS = ("a_x", "b_y", "c_z")
 TRUE = {"crash": -1.5, "drift[on]": -0.8, "input_noise[weak]": -0.4, "input_noise[strong]": -1.0}
@@ -171,7 +171,7 @@ def test_a_random_intercept_at_zero_is_said():
     assert any("random-intercept variance ~0" in n for n in res["notes"])
     # the participants are the same, so the model matches what OLS gives
     import statsmodels.api as sm
-    from soclab.analysis.report_study import design
+    from soclab.analysis.report.study import design
 
     x, _ = design(tab)
     ols = sm.OLS(tab["rating"].to_numpy(float), x).fit()

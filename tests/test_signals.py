@@ -133,7 +133,7 @@ def _wait(cond, timeout: float, what: str) -> None:
 
 def _soclab(*args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "soclab.experiment.cli", *args],
+        [sys.executable, "-m", "soclab.cli.main", *args],
         cwd=kw.pop("cwd"),
         env=_env() | kw.pop("env", {}),
         start_new_session=True,

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from soclab.cli.main import main
 from soclab.common.errors import BadInput
 from soclab.data import read
-from soclab.experiment.cli import main
-from soclab.experiment.session import PlayOptions, run_session
+from soclab.experiment.session import run_session
+from soclab.experiment.session_setup import PlayOptions
 from soclab.levels.study import END_OF_TRIAL, expand, load_study
 
 LEVEL = """

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
+from soclab.cli.main import main
 from soclab.data import read
-from soclab.experiment.cli import main
 from soclab.levels.study import END_OF_TRIAL, expand, load_study
 
 STUDY = """

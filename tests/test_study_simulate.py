@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 import pytest
-from soclab.experiment.cli import main
+from soclab.cli.main import main
 from soclab.levels.study import expand, load_study
-from soclab.model.agent import simulate
 from soclab.model.params import ModelParams
+from soclab.model.simulation import simulate
 from soclab.model.study_run import simulate_trials
 
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from soclab.analysis.fit import FitSettings
+from soclab.analysis.fit.optimise import FitSettings
 from soclab.common.errors import BadInput
-from soclab.experiment.session import PlayOptions
 from soclab.experiment.session_options import check_play_options
+from soclab.experiment.session_setup import PlayOptions
 from soclab.model.memory import DEFAULT_MEMORY, load_memory
 from soclab.model.params import ModelParams
 from soclab.model.params_input import params_from_input

@@ -7,7 +7,7 @@ with ``--write FILE`` and after it with ``--check FILE``::
     ... change the code ...
     .venv/bin/python tests/trace_hashes.py --check /tmp/ref.json
 
-Per paper level and parameter set it runs :func:`model.agent.simulate` with internals
+Per paper level and parameter set it runs :func:`model.simulation.simulate` with internals
 and frames on a batch of three and of one, and hashes every frame column, every internal trace, the
 events, the probe answers and the run summary; a shadow replay (imposed keys) and a
 mixed batch (full with fixed and dynamic K, and the baseline) are hashed too. Any bit
@@ -23,10 +23,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from soclab.analysis.replay_shadow import shadow_run
+from soclab.analysis.replay.shadow import shadow_run
 from soclab.levels.registry import paper_levels
-from soclab.model.agent import simulate
 from soclab.model.params import ModelParams
+from soclab.model.simulation import simulate
 
 SEEDS = [0, 7, 123]
 

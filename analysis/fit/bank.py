@@ -1,0 +1,358 @@
+"""The simulation bank of the per-participant fit: simulated statistics under common random numbers.
+
+A fit compares a participant's per-level statistics (crash and strategy-change counts,
+optionally the drift excursion; docs/design.md §5, §7) with the same statistics of
+simulated runs at candidate parameters θ = (K, threshold). The R simulation seeds of a
+level are fixed for a fit (``SeedSequence([seed, crc32(level id)])``), and every
+candidate θ, and the baseline, is simulated with the same seeds (common random numbers):
+the objective is a deterministic function of θ, differences between candidates are not
+swamped by seed noise, and a simulated θ can be cached (:class:`SimBank`) and shared by
+every participant fitted with the same seeds (recovery does). θ lives on a lattice of
+step 1/40 in [0, 1]², which makes the cache exact (why 1/40: :mod:`analysis.fit.optimise`).
+
+Synthetic participants for recovery are simulated here too, with seeds that never meet
+a fit's CRN seeds (:func:`participant_seeds`).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from soclab.common.errors import BadInput
+
+#: Statistics per run, in the order of the last axis of every stats array.
+STATS: tuple[str, ...] = ("crashes", "strategy_changes")
+#: The optional continuous statistic (``--stats counts+drift``).
+DRIFT_STAT = "drift_excursion"
+#: What ``--stats`` may name: the counts alone (default), the counts and the drift
+#: response, or the counts and the probe ratings (analysis/fit/ratings.py).
+STATS_CHOICES: tuple[str, ...] = ("counts", "counts+drift", "counts+ratings")
+#: Floor of the SD of the drift excursion's Gaussian (px); see analysis.fit.likelihood.
+DRIFT_SD_FLOOR = 1.0
+#: Lattice: theta = index / LATTICE.
+LATTICE = 40
+#: Grid of cell midpoints (lattice indices 2, 6, …, 38 = 0.05, 0.15, …, 0.95).
+GRID_INDEX = np.arange(2, LATTICE, 4)
+METHOD = "synthetic-NB+DE(CRN)"
+BASELINE = "baseline"
+
+
+def crn_seeds(level_id: str, reps: int, seed: int) -> list[int]:
+    """The R common-random-number seeds of a level for a fit with master ``seed``."""
+    ss = np.random.SeedSequence([int(seed), zlib.crc32(level_id.encode())])
+    return [int(s >> np.uint64(1)) for s in ss.generate_state(reps, np.uint64)]
+
+
+def run_stats(inputs: np.ndarray, crashes: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """(N, len(STATS)) counts from (N, ticks) inputs: crashes, strategy changes."""
+    from soclab.analysis import measures
+
+    changes = measures.count_strategy_changes(inputs, lengths=lengths)
+    return np.stack([np.asarray(crashes, dtype=np.int64), changes], axis=1)
+
+
+def run_drift(res: Any, level: Any) -> np.ndarray:
+    """(N,) drift excursion per run of a :func:`model.simulation.simulate` result (frames recorded).
+
+    The mean over the level's drift zones of :func:`analysis.drift_response.drift_response`
+    (every paper level has at most one zone); NaN for a level without drift.
+    """
+    from soclab.analysis.drift_response import drift_response
+
+    dr = drift_response(
+        np.stack(res.frames["x"]).T,
+        np.stack(res.frames["y"]).T,
+        level,
+        crashed=np.stack(res.frames["crashed"]).T,
+        lengths=res.ticks,
+    )
+    return _zone_mean(dr)
+
+
+def _zone_mean(dr: np.ndarray) -> np.ndarray:
+    if dr.shape[1] == 0:
+        return np.full(dr.shape[0], np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(dr, axis=1)
+
+
+def probe_parts(res: Any, level: Any) -> np.ndarray:
+    """(N, Q, 2) peak-end parts (worst, final moment) of each run's answer to each of the
+    level's Q probes (index = the probe's position in ``level.probes``; NaN: not asked)."""
+    out = np.full((len(res.probes), max(len(level.probes), 1), 2), np.nan)
+    for i, asked in enumerate(res.probes):
+        for p in asked:
+            out[i, p["probe"]] = (p["worst"], p["final"])
+    return out
+
+
+def task_level(level_id: str, text: str | None) -> Any:
+    """The level of a simulation task: bundled by id, or parsed from its stored TOML text."""
+    from soclab.levels.registry import load_level
+
+    if text is None:
+        return load_level(level_id)
+    import tomllib
+
+    from soclab.levels.format import parse_level
+
+    return parse_level(tomllib.loads(text), f"stored level {level_id}")
+
+
+def simulate_stats_task(
+    task: tuple,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One level, M parameter points × R seeds → (M, R, len(STATS)) counts, (M, R) drift
+    and (M, R, Q, 2) probe-judgement parts (:func:`probe_parts`).
+
+    ``task`` is ``(level_id, points, seeds)`` or ``(level_id, points, seeds, level_text)``
+    (a study trial's level, stored with its session). The drift excursion and the
+    judgements are computed from the same runs whatever ``--stats`` says, so one bank
+    serves every choice. ``None`` as a point is the baseline. A module-level function so
+    that it can be shipped to worker processes and Dask workers.
+    """
+    from soclab.model.params import ModelParams
+    from soclab.model.simulation import simulate
+
+    level_id, points, seeds = task[:3]
+    level = task_level(level_id, task[3] if len(task) > 3 else None)
+    params = []
+    for p in points:
+        pp = (
+            ModelParams.baseline()
+            if p is None
+            else ModelParams.full(k=float(p[0]), threshold=float(p[1]))
+        )
+        params.extend([pp] * len(seeds))
+    res = simulate(level, params, list(seeds) * len(points), record_frames=True)
+    st = run_stats(res.frames["action"].T, res.crashes, res.ticks)
+    dr = run_drift(res, level)
+    parts = probe_parts(res, level)
+    m, r = len(points), len(seeds)
+    return (
+        st.reshape(m, r, len(STATS)),
+        dr.reshape(m, r),
+        parts.reshape(m, r, *parts.shape[1:]),
+    )
+
+
+def point_of(index: tuple[int, int] | None) -> tuple[float, float] | None:
+    """Lattice index → (K, T); ``None`` (the baseline) stays ``None``."""
+    return None if index is None else (index[0] / LATTICE, index[1] / LATTICE)
+
+
+class SimBank:
+    """Cache of simulated statistics per lattice point under fixed CRN seeds.
+
+    ``stats(indices)`` returns (M, L, R, S) counts for lattice indices (or ``None`` for
+    the baseline), ``drift(indices)`` the (M, L, R) drift excursions of the same runs,
+    simulating the missing points as one batch per level (split into ``chunk`` points
+    per task) on ``runner``.
+    """
+
+    def __init__(
+        self,
+        level_ids: Sequence[str],
+        reps: int,
+        seed: int,
+        runner: Any = None,
+        chunk: int = 96,
+        level_texts: dict[str, str] | None = None,
+    ) -> None:
+        if reps < 1:
+            raise BadInput(f"--sim-reps {reps}: must be >= 1")
+        self.level_ids = list(level_ids)
+        #: TOML text of levels that are not bundled (study trials), by id
+        self.level_texts = dict(level_texts or {})
+        self.n_probes = max(
+            max(len(task_level(lv, self.level_texts.get(lv)).probes), 1) for lv in self.level_ids
+        )
+        self.reps = int(reps)
+        self.seed = int(seed)
+        self.seeds = {lv: crn_seeds(lv, reps, seed) for lv in self.level_ids}
+        self.runner = runner
+        self.chunk = chunk
+        self._cache: dict[tuple[int, int] | None, np.ndarray] = {}
+        self._drift: dict[tuple[int, int] | None, np.ndarray] = {}
+        self._parts: dict[tuple[int, int] | None, np.ndarray] = {}
+        self.n_simulated_runs = 0
+        self.sim_seconds = 0.0
+
+    def __len__(self) -> int:
+        return len(self._cache)
+
+    def ensure(self, indices: Sequence[tuple[int, int] | None]) -> None:
+        missing = list(dict.fromkeys(i for i in indices if i not in self._cache))
+        if not missing:
+            return
+        t0 = time.perf_counter()
+        tasks, where = [], []
+        for li, lv in enumerate(self.level_ids):
+            for a in range(0, len(missing), self.chunk):
+                part = missing[a : a + self.chunk]
+                tasks.append(
+                    (lv, [point_of(i) for i in part], self.seeds[lv], self.level_texts.get(lv))
+                )
+                where.append((li, a, len(part)))
+        if self.runner is None:
+            results = [simulate_stats_task(t) for t in tasks]
+        else:
+            results = self.runner.map(simulate_stats_task, tasks)
+        out = np.zeros((len(missing), len(self.level_ids), self.reps, len(STATS)), dtype=np.int64)
+        drift = np.full((len(missing), len(self.level_ids), self.reps), np.nan)
+        parts = np.full((len(missing), len(self.level_ids), self.reps, self.n_probes, 2), np.nan)
+        for (li, a, n), (st, dr, pp) in zip(where, results, strict=True):
+            out[a : a + n, li] = st
+            drift[a : a + n, li] = dr
+            parts[a : a + n, li, :, : pp.shape[2]] = pp
+        for j, idx in enumerate(missing):
+            self._cache[idx] = out[j]
+            self._drift[idx] = drift[j]
+            self._parts[idx] = parts[j]
+        self.n_simulated_runs += len(missing) * len(self.level_ids) * self.reps
+        self.sim_seconds += time.perf_counter() - t0
+
+    def precompute_lattice(self) -> None:
+        """Simulate every lattice point (and the baseline) in large batches.
+
+        Worth it when many participants are fitted with one bank (recovery): each
+        fit is then a lookup, and the batches are large enough to run at full speed.
+        """
+        pts: list[tuple[int, int] | None] = [
+            (a, b) for a in range(LATTICE + 1) for b in range(LATTICE + 1)
+        ]
+        self.ensure([*pts, None])
+
+    def stats(self, indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
+        self.ensure(indices)
+        return np.stack([self._cache[i] for i in indices])
+
+    def drift(self, indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
+        """(M, L, R) drift excursions (px; NaN on levels without drift) of the cached runs."""
+        self.ensure(indices)
+        return np.stack([self._drift[i] for i in indices])
+
+    def parts(self, indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
+        """(M, L, R, Q, 2) peak-end parts of the probe answers of the cached runs (NaN: none)."""
+        self.ensure(indices)
+        return np.stack([self._parts[i] for i in indices])
+
+
+@dataclass
+class Observed:
+    """A participant's data: ``counts[level_id]`` is (n_runs, len(STATS)),
+    ``drift[level_id]`` the (n_runs,) drift excursions of the same runs (NaN: none),
+    ``ratings[level_id]`` their probe ratings."""
+
+    participant: str
+    counts: dict[str, np.ndarray]
+    run_ids: list[int] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    drift: dict[str, np.ndarray] = field(default_factory=dict)
+    #: ``ratings[level_id]``: (n_runs, Q) 1-7 ratings of the same runs by probe index
+    #: (the probe's position in the level's probes; NaN: not asked or not answered)
+    ratings: dict[str, np.ndarray] = field(default_factory=dict)
+    #: TOML text of levels that are not bundled (study trials), by id
+    level_texts: dict[str, str] = field(default_factory=dict)
+    #: synthetic participants only: (n_runs, Q, 2) peak-end parts of their own answers
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_ratings(self) -> int:
+        return int(sum(np.isfinite(r).sum() for r in self.ratings.values()))
+
+    @property
+    def n_counts(self) -> int:
+        return int(sum(c.size for c in self.counts.values()))
+
+    @property
+    def n_drift(self) -> int:
+        """Finite drift excursions (what the drift term scores)."""
+        return int(sum(np.isfinite(d).sum() for d in self.drift.values()))
+
+    @property
+    def level_ids(self) -> list[str]:
+        return list(self.counts)
+
+
+def participant_seeds(name: str, level_id: str, reps: int, seed: int) -> list[int]:
+    """Run seeds of a synthetic participant: ``SeedSequence([seed, crc32(name), crc32(level), 7])``.
+
+    They never coincide with a fit's CRN seeds (:func:`crn_seeds`), so a fit does not
+    meet the very realisations that made the data.
+    """
+    ss = np.random.SeedSequence(
+        [int(seed), zlib.crc32(name.encode()), zlib.crc32(level_id.encode()), 7]
+    )
+    return [int(x >> np.uint64(1)) for x in ss.generate_state(reps, np.uint64)]
+
+
+def synthetic_batch(
+    names: Sequence[str],
+    params: Sequence[Any],
+    level_ids: Sequence[str],
+    reps: int,
+    seed: int,
+    runner: Any = None,
+    level_texts: dict[str, str] | None = None,
+) -> list[Observed]:
+    """Counts of synthetic participants (``params``: ModelParams each) on ``reps`` runs per level.
+
+    All participants of a level run as one batch (agents are batch-invariant, so
+    this equals simulating each alone). Each Observed also holds its runs' probe
+    judgement parts (``parts``), from which analysis/fit/ratings.py draws ratings.
+    """
+    texts = level_texts or {}
+    tasks = []
+    for lv in level_ids:
+        seeds, plist = [], []
+        for name, p in zip(names, params, strict=True):
+            seeds += participant_seeds(name, lv, reps, seed)
+            plist += [p] * reps
+        tasks.append((lv, plist, seeds, texts.get(lv)))
+    results = (
+        runner.map(_synthetic_task, tasks)
+        if runner is not None
+        else [_synthetic_task(t) for t in tasks]
+    )
+    out = []
+    for i, name in enumerate(names):
+        sl = slice(i * reps, (i + 1) * reps)
+        per = list(zip(level_ids, results, strict=True))
+        out.append(
+            Observed(
+                participant=name,
+                counts={lv: res[0][sl] for lv, res in per},
+                drift={lv: res[1][sl] for lv, res in per},
+                parts={lv: res[2][sl] for lv, res in per},
+                level_texts={lv: texts[lv] for lv in level_ids if lv in texts},
+            )
+        )
+    return out
+
+
+def _synthetic_task(task: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from soclab.model.simulation import simulate
+
+    lv, plist, seeds = task[:3]
+    level = task_level(lv, task[3] if len(task) > 3 else None)
+    res = simulate(level, plist, seeds, record_frames=True)
+    return (
+        run_stats(res.frames["action"].T, res.crashes, res.ticks),
+        run_drift(res, level),
+        probe_parts(res, level),
+    )
+
+
+def synthetic_observed(
+    name: str, params: Any, level_ids: Sequence[str], reps: int, seed: int
+) -> Observed:
+    """One synthetic participant (see :func:`synthetic_batch`)."""
+    return synthetic_batch([name], [params], level_ids, reps, seed)[0]

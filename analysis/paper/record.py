@@ -1,0 +1,94 @@
+"""The paper study in the database: one summaries-only model session per condition and
+noise setting, and the example runs in full (frames, model frames, events).
+
+:mod:`analysis.paper.run` computes the runs, this module stores them; the stored summaries carry the same measures as
+``runs.csv``, plus the noise setting, so a study can be re-analysed from the
+database alone (docs/design.md §6).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import pandas as pd
+from soclab.analysis.paper.conditions import Condition, Example
+from soclab.analysis.paper.constants import MEASURES
+
+#: Measures stored as whole numbers.
+_COUNTS = {"crashes", "strategy_changes", "strategy_selections", "ticks"}
+
+
+def _summary(row: pd.Series) -> dict[str, Any]:
+    """A run's summary as stored: study, noise setting, condition, seed index, measures."""
+    out: dict[str, Any] = {"study": "paper", "noise": row["noise"], "condition": row["condition"]}
+    out["seed_index"] = int(row["seed_index"])
+    for name in (*MEASURES, "ticks"):
+        v = float(row[name])
+        out[name] = None if math.isnan(v) else (int(v) if name in _COUNTS else v)
+    out["strategies"] = row["strategies"].split() if row["strategies"] else []
+    return out
+
+
+def record_grid(
+    db: str | None,
+    runs: pd.DataFrame,
+    conditions: list[Condition],
+    *,
+    master_seed: int,
+    examples: Sequence[Example] = (),
+) -> dict[str, Any]:
+    """Store the grid: a summaries-only model session per condition and noise setting
+    (``add_runs``), and the example runs in full via ``experiment.model_recording``.
+
+    Returns the database (display form), session ids per noise setting and condition,
+    and example run ids per noise setting and panel.
+    """
+    from soclab.data.recorder import Recorder
+    from soclab.experiment.model_recording import participant_code, record_simulation
+
+    config = {
+        "study": "paper",
+        "seeds": int(runs["seed_index"].nunique()),
+        "levels": sorted(runs["level_id"].unique().tolist()),
+    }
+    sessions: dict[str, dict[str, int]] = {}
+    example_ids: dict[str, dict[str, int | None]] = {}
+    with Recorder(db) as rec:
+        where = rec.where
+        for cond in conditions:
+            sub = runs[(runs["noise"] == cond.noise) & (runs["condition"] == cond.name)]
+            sid = rec.start_session(
+                participant_code=participant_code(cond.params),
+                kind="model",
+                mode="sim",
+                master_seed=int(master_seed),
+                config=dict(config, condition=cond.name, noise=cond.noise),
+                model_params=cond.params.to_dict(),
+                summaries_only=True,
+            )
+            specs = [
+                {
+                    "level_id": r["level_id"],
+                    "level_hash": r["level_hash"],
+                    "seed": int(r["seed"]),
+                    "order": i,
+                    "summary": _summary(r),
+                }
+                for i, (_, r) in enumerate(sub.iterrows())
+            ]
+            rec.add_runs(sid, specs)
+            rec.end_session(sid, status="completed")
+            sessions.setdefault(cond.noise, {})[cond.name] = sid
+        for ex in examples:
+            (rid,) = record_simulation(
+                rec,
+                ex.level,
+                ex.result,
+                master_seed=master_seed,
+                config={"study": "paper-example", "panel": ex.panel, "noise": ex.noise},
+            )
+            ex.run_id = rid
+            example_ids.setdefault(ex.noise, {})[ex.panel] = rid
+    return {"db": where, "sessions": sessions, "example_run_ids": example_ids}

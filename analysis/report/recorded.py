@@ -1,0 +1,361 @@
+"""Statistics for recorded data (docs/design.md §7): crashes by level × agent kind, ratings vs model SoC.
+
+Two analyses, each written as tables (CSV and markdown) and a plot into the report
+directory, with a ``report.json`` that says what was estimated and what was not:
+
+1. **Crashes by level × agent kind.** Unit: one completed run (practice and shadow
+   replays excluded — a shadow run repeats a human trajectory). Agent kind is the
+   participant kind. Only people (``human``) are analysed unless asked otherwise:
+   ``--include model`` adds the model's runs for the human-vs-model comparison,
+   ``--include bot`` the app's scripted player (rehearsal data). Model: Poisson GLM, log link,
+   ``crashes ~ C(level) * C(kind)`` (main effects only when one factor has a single
+   level). Crash counts are repeated within participants, so when there are at least
+   3 participants a Poisson **GEE** grouped by participant (exchangeable working
+   correlation, robust SEs) is fitted too, and its SEs should be preferred. A
+   negative-binomial GLM is not fitted by default: its dispersion cannot be estimated
+   from mostly-zero model crash counts, which is exactly the usual data here.
+2. **Probe ratings against model SoC.** For every shadow replay (``soclab replay
+   --shadow``) the participant's rating at a probe is paired with the model's HL SoC
+   (and LL SoC) at the same tick along the same trajectory. Model: linear
+   **MixedLM** ``rating ~ hl_soc`` with a random intercept per participant (ratings
+   of one person share a personal scale use). With a single participant the random
+   effect cannot be estimated and OLS is reported instead, saying so.
+3. **End-of-trial ratings of study runs, people next to the model**
+   (:mod:`analysis.report.study`): ``rating ~ crash + drift + input_noise + level``
+   with a random intercept by participant, fitted per participant kind; a table and a
+   figure of the coefficients with 95 % CIs side by side.
+
+Small data are handled by reporting, for each model, why it could not be estimated
+(too few rows, no variation in the outcome, a singular design, non-convergence)
+instead of failing.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from soclab.common.errors import BadInput
+
+
+def crash_table(
+    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+) -> pd.DataFrame:
+    """One row per completed non-practice, non-shadow run of ``kinds``: participant, kind, level, crashes."""
+    from soclab.data import read
+    from soclab.levels.registry import PRACTICE_LEVEL
+
+    runs = read.run_summary(db)
+    if runs.empty:
+        return pd.DataFrame(columns=["run_id", "participant", "kind", "level", "crashes"])
+    sess = read.sessions(db)[["id", "config"]].rename(columns={"id": "session_id"})
+    runs = runs.merge(sess, on="session_id", how="left")
+    shadow = runs["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
+    keep = (runs["status"] == "completed") & (runs["level_id"] != PRACTICE_LEVEL) & ~shadow
+    keep &= runs["participant_kind"].isin(kinds)
+    runs = runs[keep]
+    summ = (
+        runs["summary.crashes"]
+        if "summary.crashes" in runs
+        else pd.Series(np.nan, index=runs.index)
+    )
+    crashes = np.where(runs["n_frames"] > 0, runs["crash_frames"], summ)
+    out = pd.DataFrame(
+        {
+            "run_id": runs["run_id"].to_numpy(),
+            "participant": runs["participant_code"].to_numpy(),
+            "kind": runs["participant_kind"].to_numpy(),
+            "level": runs["level_id"].to_numpy(),
+            "crashes": pd.to_numeric(pd.Series(crashes), errors="coerce").to_numpy(),
+        }
+    ).dropna(subset=["crashes"])
+    out["crashes"] = out["crashes"].astype(int)
+    if participant is not None:
+        out = out[(out["kind"] != "human") | (out["participant"] == participant)]
+    return out.reset_index(drop=True)
+
+
+def probe_shadow_table(
+    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+) -> pd.DataFrame:
+    """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick."""
+    from soclab.data import read
+
+    sess = read.sessions(db)
+    if sess.empty:
+        return pd.DataFrame()
+    shadow_sessions = sess[
+        sess["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
+    ]
+    if shadow_sessions.empty:
+        return pd.DataFrame()
+    runs = read.runs(db)
+    probes = read.probes(db=db)
+    kind_of = dict(zip(sess["id"], sess["participant_kind"], strict=True))
+    session_of = dict(zip(runs["id"], runs["session_id"], strict=True))
+    rows = []
+    for _, s in shadow_sessions.iterrows():
+        src = int(s["config"]["source_run_id"])
+        if kind_of.get(session_of.get(src)) not in kinds:
+            continue
+        for _, sr in runs[runs["session_id"] == s["id"]].iterrows():
+            mp = probes[probes["run_id"] == sr["id"]][["tick", "ll_soc", "hl_soc", "rating"]]
+            hp = probes[(probes["run_id"] == src) & (probes["respondent"] == "human")]
+            if mp.empty or hp.empty:
+                continue
+            m = hp.merge(
+                mp.rename(columns={"rating": "model_rating"}).drop_duplicates("tick"),
+                on="tick",
+                suffixes=("", "_m"),
+            )
+            for _, r in m.iterrows():
+                rows.append(
+                    {
+                        "participant": s["config"].get("source_participant", ""),
+                        "source_run_id": src,
+                        "shadow_run_id": int(sr["id"]),
+                        "shadow_params": f"k={s['model_params'].get('k')},t={s['model_params'].get('threshold')}",
+                        "probe": r["probe"],
+                        "tick": int(r["tick"]),
+                        "scale": r["scale"],
+                        "rating": float(r["rating"]),
+                        "model_rating": float(r["model_rating"]),
+                        "ll_soc": r["ll_soc_m"] if "ll_soc_m" in m else r["ll_soc"],
+                        "hl_soc": r["hl_soc_m"] if "hl_soc_m" in m else r["hl_soc"],
+                    }
+                )
+    out = pd.DataFrame(rows)
+    if participant is not None and len(out):
+        out = out[out["participant"] == participant]
+    return out.reset_index(drop=True)
+
+
+def _write_table(df: pd.DataFrame, path: Path) -> list[str]:
+    df.to_csv(path.with_suffix(".csv"), index=False)
+    try:
+        md = df.to_markdown(index=False)
+    except ImportError:  # tabulate missing: a plain fixed-width table
+        md = df.to_string(index=False)
+    path.with_suffix(".md").write_text(md + "\n")
+    return [str(path.with_suffix(".csv")), str(path.with_suffix(".md"))]
+
+
+def crash_models(tab: pd.DataFrame) -> dict[str, Any]:
+    """Poisson GLM (and GEE by participant when possible) of crashes on level × kind."""
+    import statsmodels.api as sm
+    import statsmodels.formula.api as smf
+
+    res: dict[str, Any] = {"n_runs": int(len(tab))}
+    if len(tab) < 3:
+        res["glm"] = {"estimated": False, "why": f"only {len(tab)} runs"}
+        return res
+    if tab["crashes"].sum() == 0:
+        res["glm"] = {
+            "estimated": False,
+            "why": "no crashes at all: every rate is 0, nothing to model",
+        }
+        return res
+    terms = []
+    if tab["level"].nunique() > 1:
+        terms.append("C(level)")
+    if tab["kind"].nunique() > 1:
+        terms.append("C(kind)")
+    formula = "crashes ~ " + (" * ".join(terms) if terms else "1")
+    for name, f in (("glm", formula), ("glm_main_effects", formula.replace(" * ", " + "))):
+        if name == "glm_main_effects" and " * " not in formula:
+            break
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                fit = smf.glm(f, data=tab, family=sm.families.Poisson()).fit()
+            if not np.all(np.isfinite(fit.bse)) or np.any(fit.bse > 1e3):
+                raise ValueError("some rates are 0 in a cell (quasi-separation): SEs are unbounded")
+            res[name] = {
+                "estimated": True,
+                "formula": f,
+                "coef": fit.params.to_dict(),
+                "se": fit.bse.to_dict(),
+                "p": fit.pvalues.to_dict(),
+                "aic": float(fit.aic),
+                "deviance": float(fit.deviance),
+                "pearson_chi2_per_df": float(fit.pearson_chi2 / max(fit.df_resid, 1)),
+            }
+        except Exception as exc:  # noqa: BLE001 - reported, not raised
+            res[name] = {"estimated": False, "formula": f, "why": str(exc).splitlines()[0]}
+    if tab["participant"].nunique() >= 3:
+        f = formula.replace(" * ", " + ")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                gee = smf.gee(
+                    f,
+                    groups="participant",
+                    data=tab,
+                    family=sm.families.Poisson(),
+                    cov_struct=sm.cov_struct.Exchangeable(),
+                ).fit()
+            res["gee"] = {
+                "estimated": True,
+                "formula": f,
+                "groups": "participant",
+                "coef": gee.params.to_dict(),
+                "robust_se": gee.bse.to_dict(),
+                "p": gee.pvalues.to_dict(),
+            }
+        except Exception as exc:  # noqa: BLE001
+            res["gee"] = {"estimated": False, "formula": f, "why": str(exc).splitlines()[0]}
+    else:
+        res["gee"] = {
+            "estimated": False,
+            "why": f"{tab['participant'].nunique()} participants (need >= 3)",
+        }
+    return res
+
+
+def rating_models(tab: pd.DataFrame) -> dict[str, Any]:
+    """MixedLM of probe ratings on shadow-model HL SoC, random intercept per participant."""
+    import statsmodels.formula.api as smf
+
+    res: dict[str, Any] = {"n_pairs": int(len(tab))}
+    if len(tab) < 3:
+        res["mixedlm"] = {
+            "estimated": False,
+            "why": f"only {len(tab)} rating/model pairs (run replay --shadow)",
+        }
+        return res
+    d = tab.dropna(subset=["rating", "hl_soc"])
+    if d["hl_soc"].nunique() < 2 or d["rating"].nunique() < 2:
+        res["mixedlm"] = {"estimated": False, "why": "no variation in ratings or in model HL SoC"}
+        return res
+    groups = d["participant"].nunique()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            if groups >= 2:
+                fit = smf.mixedlm("rating ~ hl_soc", d, groups=d["participant"]).fit()
+                kind = "mixedlm"
+            else:
+                fit = smf.ols("rating ~ hl_soc", d).fit()
+                kind = "ols (one participant: no random effect)"
+        res["mixedlm"] = {
+            "estimated": True,
+            "model": kind,
+            "coef": fit.params.to_dict(),
+            "se": fit.bse.to_dict(),
+            "p": fit.pvalues.to_dict(),
+            "groups": int(groups),
+        }
+    except Exception as exc:  # noqa: BLE001
+        res["mixedlm"] = {"estimated": False, "why": str(exc).splitlines()[0]}
+    return res
+
+
+def _check_participant_known(db: Any, participant: str) -> None:
+    """BadInput unless ``participant`` is a valid code with at least one session in ``db``.
+
+    A report of a code nobody has (a typo) would otherwise be an empty report and
+    exit status 0, which reads as "this person had no crashes".
+    """
+    from soclab.data import read
+    from soclab.data.store import validate_participant_code
+
+    validate_participant_code(participant)
+    sess = read.sessions(db)
+    codes = set(sess["participant_code"]) if len(sess) else set()
+    if participant not in codes:
+        raise BadInput(
+            f"--participant {participant!r}: no session with this code in the database "
+            f"({len(codes)} participant code(s) recorded)"
+        )
+
+
+def _study_ratings(db: Any, participant: str | None, kinds, out: Path, doc: dict) -> list[str]:
+    """Analysis 3: end-of-trial ratings of study runs, people next to the model."""
+    from soclab.analysis.report import study as report_study
+
+    tab = report_study.study_rating_table(db, participant, kinds)
+    res = report_study.side_by_side(tab, kinds)
+    files: list[str] = []
+    if len(tab):
+        tab.to_csv(out / "study_ratings.csv", index=False)
+        files.append(str(out / "study_ratings.csv"))
+    wide, long = report_study.table_frames(res)
+    files += _write_table(wide, out / "study_ratings_side_by_side")
+    long.to_csv(out / "study_ratings_coefficients.csv", index=False)
+    files.append(str(out / "study_ratings_coefficients.csv"))
+    png = out / "study_ratings_side_by_side.png"
+    res["figure"] = str(png) if report_study.figure(res, png) else None
+    if res["figure"] is None:
+        res["figure_why"] = "no kind's model could be estimated"
+    else:
+        files.append(str(png))
+    doc["study_ratings"] = res
+    return files
+
+
+def build_report(
+    db: Any = None,
+    out_dir: str | Path = "report",
+    participant: str | None = None,
+    include: tuple[str, ...] | list[str] | None = None,
+) -> dict[str, Any]:
+    """Tables, models and plots into ``out_dir``; returns the ``report.json`` document.
+
+    ``include``: participant kinds analysed besides ``human`` (``bot``, ``model``).
+    """
+    from soclab.data import read
+
+    kinds = read.analysed_kinds(include)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if participant is not None:  # before anything is written
+        _check_participant_known(db, participant)
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BadInput(f"--out {out}: cannot create the directory: {exc}") from None
+    files: list[str] = []
+    crashes = crash_table(db, participant, kinds)
+    doc: dict[str, Any] = {"participant": participant, "kinds": list(kinds), "out": str(out)}
+    if len(crashes):
+        desc = (
+            crashes.groupby(["level", "kind"])["crashes"]
+            .agg(runs="size", mean="mean", sd="std", total="sum")
+            .reset_index()
+        )
+        files += _write_table(desc, out / "crashes_by_level_kind")
+        fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
+        piv = desc.pivot(index="level", columns="kind", values="mean")
+        piv.plot.bar(ax=ax)
+        ax.set_ylabel("mean crashes per run")
+        ax.set_title("Crashes by level and agent kind")
+        fig.savefig(out / "crashes_by_level_kind.png", dpi=100)
+        plt.close(fig)
+        files.append(str(out / "crashes_by_level_kind.png"))
+    doc["crashes"] = crash_models(crashes)
+    pairs = probe_shadow_table(db, participant, kinds)
+    if len(pairs):
+        files += _write_table(pairs, out / "ratings_vs_shadow_soc")
+        fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
+        for name, g in pairs.groupby("participant"):
+            ax.scatter(g["hl_soc"], g["rating"], label=str(name), s=16)
+        ax.set_xlabel("shadow model HL SoC at the probe")
+        ax.set_ylabel("participant rating")
+        ax.legend(fontsize=7)
+        fig.savefig(out / "ratings_vs_shadow_soc.png", dpi=100)
+        plt.close(fig)
+        files.append(str(out / "ratings_vs_shadow_soc.png"))
+    doc["ratings"] = rating_models(pairs)
+    files += _study_ratings(db, participant, kinds, out, doc)
+    doc["files"] = files
+    (out / "report.json").write_text(json.dumps(doc, indent=2, default=str))
+    doc["files"].append(str(out / "report.json"))
+    return doc

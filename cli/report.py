@@ -1,0 +1,87 @@
+"""``soclab report [--participant CODE] [--include bot,model] [--out DIR] [--json] [--db URL]``.
+
+Only people's data (participant kind ``human``) is analysed unless ``--include``
+names more kinds: ``model`` for the human-vs-model comparison, ``bot`` for the
+app's scripted player (docs/design.md §7, §8).
+
+Crashes by level × agent kind (Poisson GLM, GEE by participant), probe ratings
+against shadow-model SoC (MixedLM by participant) and the end-of-trial ratings of
+study runs, people next to the model (MixedLM ``rating ~ crash + drift +
+input_noise + level`` by participant), as tables and plots in ``--out``
+(default ``report``); see :mod:`analysis.report.recorded` for every statistical choice.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from soclab.common.cliutil import add_db_argument, output_dir, print_json
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser("report", help="statistics and plots of the recorded data")
+    p.add_argument(
+        "--participant", metavar="CODE", default=None, help="only this participant's runs"
+    )
+    p.add_argument(
+        "--include",
+        metavar="KINDS",
+        default="",
+        help="participant kinds analysed besides human, comma-separated: bot,model",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        type=output_dir("--out"),
+        default="report",
+        help="report directory (report)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    add_db_argument(p)
+    p.set_defaults(func=handler)
+
+
+def _line(name: str, res: dict[str, Any]) -> str:
+    if res.get("estimated"):
+        return f"  {name}: estimated ({res.get('formula') or res.get('model')})"
+    return f"  {name}: not estimated — {res.get('why')}"
+
+
+def _study_line(kind: str, res: dict[str, Any]) -> str:
+    if not res.get("estimated"):
+        return f"    {kind}: not estimated — {res.get('why')}"
+    coef = ", ".join(
+        f"{t} {c['estimate']:+.2f} [{c['ci_low']:+.2f}, {c['ci_high']:+.2f}]"
+        for t, c in res["coef"].items()
+        if not t.startswith(("Intercept", "level["))
+    )
+    missing = "; ".join(f"{t}: {why}" for t, why in res.get("not_estimable", {}).items())
+    line = f"    {kind}: {res['n_ratings']} ratings, {res['n_participants']} participants: {coef}"
+    line += f" (not estimable: {missing})" if missing else ""
+    return line + "".join(f"; {note}" for note in res.get("notes", []))
+
+
+def handler(args: argparse.Namespace) -> int:
+    from soclab.analysis.report.recorded import build_report
+
+    include = [k for k in args.include.split(",") if k.strip()]
+    doc = build_report(getattr(args, "db", None), args.out, args.participant, include)
+    if args.json:
+        print_json(doc)
+        return 0
+    print(
+        f"report in {doc['out']}: {doc['crashes']['n_runs']} runs of {'/'.join(doc['kinds'])}, "
+        f"{doc['ratings']['n_pairs']} rating/model pairs"
+    )
+    for key in ("glm", "glm_main_effects", "gee"):
+        if key in doc["crashes"]:
+            print(_line(f"crashes {key}", doc["crashes"][key]))
+    print(_line("ratings mixedlm", doc["ratings"]["mixedlm"]))
+    study = doc["study_ratings"]
+    print(f"  study end-of-trial ratings: {study['n_ratings']} ({study['formula']})")
+    for kind, res in study["by_kind"].items():
+        print(_study_line(kind, res))
+    for f in doc["files"]:
+        print(f"  wrote {f}")
+    return 0
