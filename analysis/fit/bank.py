@@ -72,10 +72,11 @@ def run_drift(res: Any, level: Any) -> np.ndarray:
         crashed=np.stack(res.frames["crashed"]).T,
         lengths=res.ticks,
     )
-    return _zone_mean(dr)
+    return zone_mean(dr)
 
 
-def _zone_mean(dr: np.ndarray) -> np.ndarray:
+def zone_mean(dr: np.ndarray) -> np.ndarray:
+    """(N,) mean over the drift zones of an (N, zones) excursion array; NaN without zones."""
     if dr.shape[1] == 0:
         return np.full(dr.shape[0], np.nan)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():

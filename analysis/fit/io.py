@@ -27,7 +27,7 @@ from soclab.analysis.fit.bank import (
     STATS,
     Observed,
     SimBank,
-    _zone_mean,
+    zone_mean,
 )
 from soclab.analysis.fit.optimise import FitResult, FitSettings, fit_observed
 from soclab.common.errors import BadInput
@@ -105,7 +105,7 @@ def observed_from_db(participant: str, db: Any = None) -> Observed:
             np.array([m["crashes"], m["strategy_changes"]], dtype=np.int64)
         )
         dr = drift_response_frames(fr, level)
-        drift.setdefault(lid, []).append(float(_zone_mean(dr[None, :])[0]))
+        drift.setdefault(lid, []).append(float(zone_mean(dr[None, :])[0]))
         ratings.setdefault(lid, []).append(_run_ratings(pr_all[pr_all["run_id"] == rid], level))
         used.append(rid)
     order = [lv for lv in levels if lv in counts] + sorted(lv for lv in counts if lv not in levels)
