@@ -17,6 +17,7 @@ from soclab.analysis.measures import (
     _nanmean,
     crashes,
     mean_soc_around_changes,
+    soc_around_monitor_selections,
     strategy_changes,
 )
 from soclab.common.errors import BadInput
@@ -28,13 +29,19 @@ def run_measures(
     *,
     dt: float = DT,
     change_kw: Mapping[str, Any] | None = None,
+    events: pd.DataFrame | None = None,
 ) -> dict[str, float | int]:
     """Every measure of one recorded run (human or model).
 
     ``frames`` is the run's ``data.read.frames`` table; ``model_frames`` (models only)
     its ``data.read.model_frames`` table, whose ``ll_soc`` / ``hl_soc`` are then
     averaged around the changes. Returns crashes, strategy changes, and (with model
-    frames) mean LL/HL SoC and LL/HL SoC before/after changes.
+    frames) mean LL/HL SoC and LL/HL SoC before/after changes. With the run's
+    ``data.read.events`` table as well, also LL/HL SoC before/after the model's own
+    monitor-triggered selections (``*_soc_before_monitor`` / ``*_soc_after_monitor``)
+    and their number (``monitor_selections``). ``change_kw`` goes to
+    :func:`analysis.strategy_changes.strategy_changes` (``step_s``, ``min_hold``,
+    ``significance``, ``count_first``).
     """
     kw = dict(change_kw or {})
     out: dict[str, float | int] = {"crashes": int(crashes(frames))}
@@ -53,6 +60,11 @@ def run_measures(
             before, after = mean_soc_around_changes(t, soc, times)
             out[f"{name}_soc_before"] = before
             out[f"{name}_soc_after"] = after
+            if events is not None:
+                b, a = soc_around_monitor_selections(mf["tick"], soc, events, dt)
+                out[f"{name}_soc_before_monitor"] = _nanmean(b)
+                out[f"{name}_soc_after_monitor"] = _nanmean(a)
+                out["monitor_selections"] = int(b.size)
     return out
 
 
@@ -62,6 +74,7 @@ def measures_by_run(
     *,
     dt: float = DT,
     change_kw: Mapping[str, Any] | None = None,
+    events: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """:func:`run_measures` for every run of a frames table: one row per ``run_id``."""
     if "run_id" not in frames.columns:
@@ -71,9 +84,16 @@ def measures_by_run(
         if model_frames is not None and len(model_frames)
         else {}
     )
+    ev_by = (
+        {rid: g for rid, g in events.groupby("run_id")}
+        if events is not None and len(events)
+        else {}
+    )
+    empty = None if events is None else events.iloc[0:0]
     rows = []
     for rid, g in frames.groupby("run_id", sort=True):
         row = {"run_id": int(rid)}
-        row.update(run_measures(g, mf_by.get(rid), dt=dt, change_kw=change_kw))
+        ev = ev_by.get(rid, empty)
+        row.update(run_measures(g, mf_by.get(rid), dt=dt, change_kw=change_kw, events=ev))
         rows.append(row)
     return pd.DataFrame(rows)

@@ -41,23 +41,63 @@ def seq(*parts: tuple[int, int]) -> np.ndarray:
 # ------------------------------------------------------------- hand-made inputs
 def test_reversal_held_six_steps_counts_at_its_onset():
     u = seq((0, 10), (1, 8), (-1, 6), (0, 4))
-    times = strategy_changes(u)
-    # first held run (right) at step 10, the reversal (left) at step 18
-    np.testing.assert_allclose(times, [10 * 0.05, 18 * 0.05])
-    np.testing.assert_allclose(strategy_changes(u, count_first=False), [18 * 0.05])
+    # the reversal (left) at step 18 is the change; the first held run (right, step 10)
+    # leaves the straight lead-in and is not a change unless asked for
+    np.testing.assert_allclose(strategy_changes(u), [18 * 0.05])
+    np.testing.assert_allclose(strategy_changes(u, count_first=True), [10 * 0.05, 18 * 0.05])
+
+
+def test_the_first_held_run_is_not_a_change_by_default():
+    # one held run only (the first reaction to the first obstacle): no change
+    u = seq((0, 10), (1, 8), (0, 10))
+    assert strategy_changes(u).size == 0
+    assert count_strategy_changes(u)[0] == 0
+    assert strategy_change_mask(u)[0].sum() == 0
+    assert strategy_changes(u, count_first=True).size == 1
+    # the first held run is the first *held* one: a short burst before it does not use it up
+    u = seq((0, 4), (-1, 3), (0, 2), (1, 8), (-1, 7))
+    np.testing.assert_allclose(strategy_changes(u), [17 * 0.05])
+
+
+def test_ten_ms_steps_of_the_authors_code_work_on_60_hz_input():
+    from soclab.analysis.strategy_changes import COMPAS_STEP_S
+
+    # 6 steps of 10 ms = 60 ms: 4 ticks of one key (66.7 ms) are held, 3 ticks (50 ms) not
+    lead = np.zeros(30, dtype=np.int8)
+    held = np.concatenate([lead, np.ones(20, np.int8), -np.ones(4, np.int8), np.zeros(20, np.int8)])
+    short = np.concatenate(
+        [lead, np.ones(20, np.int8), -np.ones(3, np.int8), np.zeros(20, np.int8)]
+    )
+    t_held = strategy_changes(held, step_s=COMPAS_STEP_S)
+    np.testing.assert_allclose(t_held, [50 * DT])  # the reversal's first tick
+    assert strategy_changes(short, step_s=COMPAS_STEP_S).size == 0
+    # ... where 50 ms steps see neither reversal (4 ticks < 6 steps of 3 ticks)
+    assert strategy_changes(held).size == 0
+    d, first_tick = step_directions(held, step_s=COMPAS_STEP_S)
+    assert d.shape[1] == int(np.ceil(held.size * DT / COMPAS_STEP_S - 1e-9))
+    assert first_tick[0] == 0 and np.all(np.diff(first_tick) >= 0)
+    # the batched forms and lengths agree with the single-run function at 10 ms too
+    u = np.stack([held, np.concatenate([held[:60], np.zeros(14, np.int8)])])
+    counts = count_strategy_changes(u, step_s=COMPAS_STEP_S, lengths=[74, 60])
+    alone = [strategy_changes(held, step_s=COMPAS_STEP_S), strategy_changes(held[:60], step_s=0.01)]
+    assert counts.tolist() == [a.size for a in alone]
+    times = strategy_changes_batch(u, step_s=COMPAS_STEP_S, lengths=[74, 60])
+    for got, want in zip(times, alone, strict=True):
+        np.testing.assert_allclose(got, want)
 
 
 def test_reversal_held_five_steps_does_not_count():
     u = seq((0, 10), (1, 8), (-1, 5), (0, 10))
-    np.testing.assert_allclose(strategy_changes(u), [0.5])
-    assert strategy_changes(u, count_first=False).size == 0
+    assert strategy_changes(u).size == 0
+    np.testing.assert_allclose(strategy_changes(u, count_first=True), [0.5])
     # ... and with a minimum hold of 5 it would
-    assert strategy_changes(u, min_hold=5).size == 2
+    np.testing.assert_allclose(strategy_changes(u, min_hold=5), [18 * 0.05])
 
 
 def test_reversal_cut_short_by_the_end_of_the_run_does_not_count():
     u = seq((0, 2), (1, 7), (-1, 5))
-    assert strategy_changes(u).size == 1
+    assert strategy_changes(u).size == 0
+    assert strategy_changes(seq((0, 2), (1, 7), (-1, 6))).size == 1
 
 
 def test_jitter_is_not_a_strategy_change():
@@ -72,15 +112,17 @@ def test_jitter_is_not_a_strategy_change():
     # pulsing 1 tick in 3 (as when compensating a weak drift) is below significance
     pulse = np.tile([1, 0, 0], 100)
     assert strategy_changes(pulse).size == 0
-    # 2 ticks in 3 is a significant direction, and held for 100 steps it counts once
-    assert strategy_changes(np.tile([1, 1, 0], 100)).size == 1
+    # 2 ticks in 3 is a significant direction, and held for 100 steps it is one held run
+    assert strategy_changes(np.tile([1, 1, 0], 100), count_first=True).size == 1
+    assert strategy_changes(np.concatenate([np.tile([1, 1, 0], 10), -np.ones(18)])).size == 1
 
 
 def test_same_direction_after_a_pause_or_a_short_opposite_burst_is_one_strategy():
-    assert strategy_changes(seq((1, 6), (0, 20), (1, 6))).size == 1
-    assert strategy_changes(seq((1, 6), (-1, 3), (1, 6))).size == 1
+    assert strategy_changes(seq((1, 6), (0, 20), (1, 6))).size == 0
+    assert strategy_changes(seq((1, 6), (-1, 3), (1, 6))).size == 0
     # but a held opposite run in between makes both later runs changes
-    assert strategy_changes(seq((1, 6), (-1, 6), (1, 6))).size == 3
+    assert strategy_changes(seq((1, 6), (-1, 6), (1, 6))).size == 2
+    assert strategy_changes(seq((1, 6), (-1, 6), (1, 6)), count_first=True).size == 3
 
 
 def test_step_directions_use_mean_input_with_significance():
@@ -95,9 +137,9 @@ def test_step_directions_use_mean_input_with_significance():
 def test_general_step_length_and_times_use_t0():
     u = seq((0, 4), (1, 10))  # 12 ticks of lead-in
     # 100 ms steps of 6 ticks: onset at tick 12 = step 2
-    np.testing.assert_allclose(strategy_changes(u, step_s=0.1, min_hold=3), [0.2])
+    np.testing.assert_allclose(strategy_changes(u, step_s=0.1, min_hold=3, count_first=True), [0.2])
     # 40 ms steps (2.4 ticks, uneven): onset is the first step whose mean is directional
-    times = strategy_changes(u, step_s=0.04, min_hold=6, t0=1.0)
+    times = strategy_changes(u, step_s=0.04, min_hold=6, t0=1.0, count_first=True)
     assert times.size == 1 and 1.0 + 12 * DT - 0.04 <= times[0] <= 1.0 + 12 * DT + 0.04
 
 
@@ -220,8 +262,11 @@ def test_same_function_on_a_recorded_human_like_run(tmp_path):
     times = strategy_changes(frames)
     # the same changes as on the raw array, on the frames' clock (first tick at t = DT)
     np.testing.assert_allclose(times, strategy_changes(u, t0=DT))
-    # the obstacles force the bot off the centre line at least once; the same seed, the same changes
-    assert times.size >= 1
+    # the obstacles force the bot off the centre line at least once (its first held run,
+    # not counted); the same seed, the same changes
+    first_too = strategy_changes(frames, count_first=True)
+    assert first_too.size >= 1 and times.size == first_too.size - 1
+    np.testing.assert_allclose(times, first_too[1:])
     assert times.size == strategy_changes(_bot_run("b_obstacles_left_center", 4)[0]).size
     assert crashes(frames) == n_crash == int(crash.sum())
     by_run = measures_by_run(frames)
@@ -246,7 +291,7 @@ def test_same_function_on_a_soclab_play_bot_session(tmp_path):
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     frames = read.frames(db=db)
-    m = run_measures(frames)
+    m = run_measures(frames, change_kw={"count_first": True})
     assert m["crashes"] == 0 and m["strategy_changes"] >= 1  # it steers round the obstacle
     np.testing.assert_allclose(
         strategy_changes(frames), strategy_changes(frames["input"].to_numpy(), t0=DT)
@@ -278,15 +323,18 @@ def test_same_function_on_a_recorded_model_run(tmp_path):
         (rid,) = record_simulation(rec, level, res)
     frames, mframes = read.frames(rid, db=db), read.model_frames(rid, db=db)
     m = run_measures(frames, mframes)
-    times = strategy_changes(u, t0=DT)
+    times = strategy_changes(u, t0=DT, count_first=True)
+    m = run_measures(frames, mframes, change_kw={"count_first": True})
     assert m["strategy_changes"] == times.size >= 1  # one obstacle formation to pass
+    assert run_measures(frames, mframes)["strategy_changes"] == times.size - 1
     assert m["crashes"] == int(res.crashes[0])
     before, after = mean_soc_around_changes(t, ll, times)
     assert m["ll_soc_before"] == pytest.approx(before)
     assert m["ll_soc_after"] == pytest.approx(after)
     assert m["mean_ll_soc"] == pytest.approx(res.mean_ll_soc[0])
     # the batched counter on simulate's (ticks, N) trace agrees
-    assert count_strategy_changes(res.traces["input"].T, lengths=res.ticks)[0] == times.size
+    n_first = count_strategy_changes(res.traces["input"].T, lengths=res.ticks, count_first=True)
+    assert n_first[0] == times.size
 
 
 # ------------------------------------------------------------- drift response
@@ -345,3 +393,73 @@ def test_drift_response_of_a_frames_table_equals_the_array_form():
     want = drift_response(x, np.arange(ticks) * 3.0, _zones(90.0))[0]
     np.testing.assert_array_equal(got, want)
     assert got[0] == 10.0
+
+
+# ------------------------------------- SoC around the model's monitor-triggered selections
+def test_soc_around_monitor_selections_on_a_constructed_run():
+    from soclab.analysis.measures import monitor_selection_ticks, soc_around_monitor_selections
+
+    tick = np.arange(1, 301)
+    soc = np.where(tick < 120, 0.2, 0.8)
+    events = [
+        {"kind": "strategy_selected", "tick": 30, "reason": "situation"},
+        {"kind": "action_field_rebuilt", "tick": 60},
+        {"kind": "strategy_selected", "tick": 120, "reason": "monitor"},
+        {"kind": "strategy_selected", "tick": 200, "reason": "regenerate"},
+    ]
+    assert monitor_selection_ticks(events).tolist() == [120]
+    assert monitor_selection_ticks(events, reasons=("situation", "monitor")).tolist() == [30, 120]
+    before, after = soc_around_monitor_selections(tick, soc, events)
+    # 150 ms = 9 ticks before (111..119), 600 ms = 37 ticks from the selection (120..156)
+    assert before.tolist() == [pytest.approx(0.2)] and after.tolist() == [pytest.approx(0.8)]
+    # the events table of the database: reason in the payload
+    df = pd.DataFrame(
+        {
+            "kind": [e["kind"] for e in events],
+            "tick": [e["tick"] for e in events],
+            "payload": [{"reason": e.get("reason")} for e in events],
+        }
+    )
+    assert monitor_selection_ticks(df).tolist() == [120]
+    with pytest.raises(BadInput):
+        monitor_selection_ticks(df.drop(columns="payload"))
+
+
+def test_soc_around_monitor_selections_on_a_model_run(tmp_path):
+    """On a recorded model run the database path gives what the in-memory path gives,
+    and HL SoC is below the threshold before each monitor-triggered selection."""
+    from soclab.analysis.measures import monitor_selection_ticks, soc_around_monitor_selections
+    from soclab.analysis.simstore import record_simulation
+    from soclab.data import read
+    from soclab.data.recorder import Recorder
+    from soclab.levels.registry import load_level
+    from soclab.model.agent import simulate
+    from soclab.model.params import ModelParams
+
+    level = load_level("c")  # stochastic drift: monitoring fires
+    res = simulate(
+        level,
+        ModelParams.full(k=0.5, threshold=0.7),
+        [3],
+        record_internals=True,
+        record_frames=True,
+    )
+    n = int(res.ticks[0])
+    tick = np.arange(1, n + 1)
+    hl = res.traces["hl_soc"][:n, 0]
+    ticks = monitor_selection_ticks(res.events[0])
+    assert ticks.size >= 1
+    b, a = soc_around_monitor_selections(tick, hl, res.events[0])
+    assert b.size == ticks.size and np.all(b[np.isfinite(b)] < 1.0)
+    db = f"sqlite:///{tmp_path / 'model.sqlite'}"
+    with Recorder(db) as rec:
+        (rid,) = record_simulation(rec, level, res)
+    frames, mframes = read.frames(rid, db=db), read.model_frames(rid, db=db)
+    ev = read.events(rid, db=db)
+    np.testing.assert_array_equal(monitor_selection_ticks(ev), ticks)
+    m = run_measures(frames, mframes, events=ev)
+    assert m["monitor_selections"] == ticks.size
+    assert m["hl_soc_before_monitor"] == pytest.approx(float(np.nanmean(b)))
+    assert m["hl_soc_after_monitor"] == pytest.approx(float(np.nanmean(a)))
+    by_run = measures_by_run(frames, mframes, events=ev)
+    assert by_run.loc[0, "monitor_selections"] == ticks.size
