@@ -183,8 +183,8 @@ class SoCAgent:
         ccl = self.ccl
         if ccl is not None:
             self._hl[t] = ccl.hl_soc
-            if ccl._ev_tick and np.count_nonzero(ccl._ev_selected):
-                sel = ccl._ev_selected
+            if ccl.has_events and np.count_nonzero(ccl.selected):
+                sel = ccl.selected
                 # the first selection sets a strategy; only later ones change it
                 self._switch[t] = sel & (self._n_selected > 0)
                 self._n_selected += sel

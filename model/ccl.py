@@ -17,17 +17,24 @@ Productions (one per cycle, first match wins)::
     build-field       retrieval done -> action field = <= 3 strategies by reliability
     select-strategy   take the best strategy off the field -> action intention
                       (empty field -> request a new retrieval: regenerate, paper solution 1)
-    set-goal          action intention -> goal x and compensation bias for the SCL
-    monitor-soc       HL SoC < threshold and >= 300 ms since the last selection -> select
+    set-goal          action intention -> goal x and compensation bias for the SCL;
+                      HL SoC += soc_boost x threshold (COMPAS select-strategy-N)
+    monitor-soc       HL SoC < threshold and >= 300 ms since the last selection -> select,
+                      or, where no marker gives the disturbance, explain first
+    explain-soc       the failing strategy is explained by a stronger hidden disturbance:
+                      the assumed class goes up one step (COMPAS low-soc-*-disturbance)
+                      -> select (the next strategy carries the new class as its bias)
 
-So a new situation changes the goal four cycles (150–200 ms) after it comes into
-view, never in the tick it appears. HL SoC is updated every cycle (eq. 7).
-
-Everything is held in (N,) arrays; a cycle is a handful of masked numpy updates, and
-per-agent Python runs only to format the (rare) events.
+An empty field at select-strategy lowers HL SoC by ``depletion_penalty`` (COMPAS
+select-strategy-no-left); ``ModelParams.without_compas_ccl()`` turns boost, penalty and
+explanation off. A new situation changes the goal four cycles (150–200 ms) after it
+comes into view. HL SoC is updated every cycle (eq. 7). Everything is held in (N,)
+arrays; per-agent Python runs only to format the (rare) events.
 """
 
 from __future__ import annotations
+
+from enum import IntEnum
 
 import numpy as np
 from soclab.levels.format import Level
@@ -39,36 +46,48 @@ from soclab.model.memory import (
     STRATEGY_NAMES,
     load_memory,
 )
+from soclab.model.monitoring import (
+    D_STOCHASTIC,
+    HL_UNITS,
+    depletion_penalty,
+    escalate_disturbance,
+    hl_soc_update,
+    monitor_triggers,
+    selection_boost,
+)
 from soclab.model.params import ModelParams
 
-# decision states of the goal buffer
-IDLE, RETRIEVING, SELECT, EXECUTE = 0, 1, 2, 3
-STATE_NAMES = ("idle", "retrieving", "select", "execute")
+
+class Decision(IntEnum):
+    """Decision state of the goal buffer: which production may fire next."""
+
+    IDLE = 0  # monitoring (monitor-soc) or nothing to do
+    RETRIEVING = 1  # a retrieval was requested: build-field fires next
+    SELECT = 2  # select-strategy fires next
+    EXECUTE = 3  # set-goal fires next
+    EXPLAIN = 4  # explain-soc fires next
+
+
+class Reason(IntEnum):
+    """Why the current intention is being selected (the ``reason`` of its event)."""
+
+    SITUATION = 0  # a new situation was noticed
+    MONITOR = 1  # action monitoring: HL SoC below the CCL threshold
+    REGENERATE = 2  # the action field was depleted and regenerated
+
+
+class Code(IntEnum):
+    """Codes that mean "nothing" in the CCL's integer buffers."""
+
+    NONE = -1  # no strategy, no intention, an empty action-field slot, no formation yet
+    UNENCODED = -2  # lead obstacle before any encoding (vision's "no lead obstacle" is -1)
+
+
 S_AO, S_OA, S_AOO, S_OOA, S_OAO, S_A, S_STAY = (STRATEGY_CODES[s] for s in STRATEGY_NAMES)
+#: Disturbance classes (declarative memory and the SCL's compensation bias).
+D_NONE = DISTURBANCE_NAMES.index("none")
 #: Noise draws kept per agent for retrievals (reused cyclically past this many).
 NOISE_BANK = 256
-#: HL SoC is held as integer tenths so that eq. 7 moves it in exact steps of 0.1.
-TENTHS = 10
-# 0-d arrays of the constants (numpy converts a Python number anew in every call)
-_C_0, _C_TENTHS, _C_TENTH = np.array(0), np.array(TENTHS), np.array(1.0 / TENTHS)
-
-
-def hl_soc_update(hl_tenths: np.ndarray, ll_soc: np.ndarray) -> np.ndarray:
-    """Eq. 7, every 50 ms: +0.1 if LL > HL; −0.1 if LL < HL − 0.1; clipped to [0, 1].
-
-    HL SoC is held in integer tenths (``hl_tenths``) so that it moves in exact
-    steps of 0.1 and never accumulates rounding error.
-    """
-    hl = hl_tenths / _C_TENTHS
-    step = np.subtract(ll_soc > hl, ll_soc < hl - _C_TENTH, dtype=np.int64)
-    return np.minimum(np.maximum(hl_tenths + step, _C_0), _C_TENTHS)
-
-
-def monitor_triggers(
-    hl_soc: np.ndarray, threshold: np.ndarray, since_selection: np.ndarray, window: float
-) -> np.ndarray:
-    """Action monitoring (§3.4.4): HL SoC below the CCL threshold, outside the 300 ms window."""
-    return (hl_soc < threshold) & (since_selection >= window)
 
 
 def strategy_goal(
@@ -120,6 +139,13 @@ class CCL:
         self.threshold = np.array(
             [p.threshold if p.threshold is not None else -1.0 for p in params], dtype=np.float64
         )
+        #: HL SoC added at each selection (HL units): soc_boost x threshold
+        self.boost_units = np.rint(
+            HL_UNITS * p0.soc_boost * np.maximum(self.threshold, 0.0)
+        ).astype(np.int64)
+        self.boosts = bool(np.count_nonzero(self.boost_units))
+        self.penalty_units = int(round(HL_UNITS * p0.depletion_penalty))
+        self.explains = bool(p0.escalate_disturbance)
         self.seeds = seeds
         noise = p0.retrieval_noise
         # ACT-R transient activation noise, drawn up front from each agent's own stream
@@ -137,43 +163,50 @@ class CCL:
         n = self.n
         self.t = 0
         self.time = 0.0
-        self.state = np.full(n, IDLE, dtype=np.int64)
-        self.hl_tenths = np.full(n, int(round(initial_soc * TENTHS)), dtype=np.int64)
-        self._hl_of: np.ndarray | None = None  # the hl_tenths that self._hl was computed from
-        # situated state (encoded situation and its geometry); -1 = nothing encoded yet
-        self.sit_formation = np.full(n, -1, dtype=np.int64)
-        self.sit_lead = np.full(n, -2, dtype=np.int64)
-        self.sit_disturbance = np.full(n, -1, dtype=np.int64)
+        self.state = np.full(n, Decision.IDLE, dtype=np.int64)
+        self.hl_units = np.full(n, int(round(initial_soc * HL_UNITS)), dtype=np.int64)
+        self._hl_of: np.ndarray | None = None  # the hl_units that self._hl was computed from
+        # situated state (encoded situation and its geometry); NONE = nothing encoded yet
+        self.sit_formation = np.full(n, Code.NONE, dtype=np.int64)
+        self.sit_lead = np.full(n, Code.UNENCODED, dtype=np.int64)
+        #: the disturbance class the marker ahead announces (vision)
+        self.sit_disturbance = np.full(n, Code.NONE, dtype=np.int64)
+        #: the disturbance class the CCL assumes: the marker's, or where there is none,
+        #: its explanation of a failing strategy (explain-soc); retrieval and bias use it
+        self.assumed = np.full(n, D_NONE, dtype=np.int64)
         self.sit_position = np.zeros(n, dtype=np.int64)
         self.sit_xmin = obs.x.copy()
         self.sit_xmax = obs.x.copy()
         self.sit_free = obs.x.copy()
         self.crash_flag = np.zeros(n, dtype=bool)
         # retrieval / action field
-        self.field = np.full((n, self.field_cap), -1, dtype=np.int64)
+        self.field = np.full((n, self.field_cap), Code.NONE, dtype=np.int64)
         self.field_n = np.zeros(n, dtype=np.int64)
         self.n_retrievals = np.zeros(n, dtype=np.int64)
         # action intention and goal
-        self.intention = np.full(n, -1, dtype=np.int64)
-        self.intention_reason = np.zeros(n, dtype=np.int64)  # 0 situation, 1 monitor, 2 regenerate
-        self.strategy = np.full(n, -1, dtype=np.int64)
+        self.intention = np.full(n, Code.NONE, dtype=np.int64)
+        self.intention_reason = np.full(n, Reason.SITUATION, dtype=np.int64)
+        self.strategy = np.full(n, Code.NONE, dtype=np.int64)
         self.goal_x = obs.x.copy()
         self.bias = np.zeros(n, dtype=np.int64)
         #: the ship x the CCL perceived at its last cycle: its strategy's view of the ship
         self.seen_x = obs.x.copy()
         self.last_selection = np.full(n, -np.inf)
         self.n_selections = np.zeros(n, dtype=np.int64)
-        self._ev_selected = np.zeros(n, dtype=bool)
+        #: agents whose goal was set this tick (a strategy selected; valid if has_events)
+        self.selected = np.zeros(n, dtype=bool)
         self._ev_rebuilt = np.zeros(n, dtype=bool)
-        self._ev_tick = False
+        self._ev_explained = np.zeros(n, dtype=bool)
+        #: whether this tick has any event (selection, rebuilt field, explanation)
+        self.has_events = False
 
     @property
     def hl_soc(self) -> np.ndarray:
-        """HL SoC in [0, 1] (read-only; computed once per change of ``hl_tenths``)."""
-        if self._hl_of is not self.hl_tenths:
-            self._hl = self.hl_tenths / TENTHS
+        """HL SoC in [0, 1] (read-only; computed once per change of ``hl_units``)."""
+        if self._hl_of is not self.hl_units:
+            self._hl = self.hl_units / HL_UNITS
             self._hl.setflags(write=False)
-            self._hl_of = self.hl_tenths
+            self._hl_of = self.hl_units
         return self._hl
 
     # ------------------------------------------------------------------- tick
@@ -181,10 +214,11 @@ class CCL:
         """Advance one engine tick; on every ``cycle``-th tick one production fires."""
         if np.count_nonzero(crashed):
             self.crash_flag |= crashed
-        if self._ev_tick:
-            self._ev_selected[:] = False
+        if self.has_events:
+            self.selected = np.zeros(self.n, dtype=bool)
             self._ev_rebuilt[:] = False
-            self._ev_tick = False
+            self._ev_explained[:] = False
+            self.has_events = False
         fire = self.t % self.cycle == 0
         self.t += 1
         self.time = self.t / 60.0
@@ -194,7 +228,7 @@ class CCL:
     def _cycle(self, obs, ll_soc: np.ndarray) -> None:
         now = self.time
         self.seen_x = obs.x.copy()
-        self.hl_tenths = hl_soc_update(self.hl_tenths, ll_soc)
+        self.hl_units = hl_soc_update(self.hl_units, ll_soc)
         state = self.state
 
         # vision (a parallel module): what the situation looks like now
@@ -213,13 +247,17 @@ class CCL:
         if any_changed:
             self.sit_formation = np.where(changed, code, self.sit_formation)
             self.sit_lead = np.where(changed, form["lead_id"], self.sit_lead)
+            # a new colour (or its end) replaces the assumption; a new formation or a
+            # crash keeps an explained one (COMPAS monitor-situation copies it)
+            recoloured = changed & (disturbance != self.sit_disturbance)
+            self.assumed = np.where(recoloured, disturbance, self.assumed)
             self.sit_disturbance = np.where(changed, disturbance, self.sit_disturbance)
             self.sit_position = np.where(changed, self.vision.position(obs), self.sit_position)
             self.sit_xmin = np.where(changed, form["xmin"], self.sit_xmin)
             self.sit_xmax = np.where(changed, form["xmax"], self.sit_xmax)
             self.sit_free = np.where(changed, free_x, self.sit_free)
             self.crash_flag = self.crash_flag & ~changed
-            self.intention_reason = np.where(changed, 0, self.intention_reason)
+            self.intention_reason = np.where(changed, Reason.SITUATION, self.intention_reason)
 
         # production 5: monitor-soc
         since = now - self.last_selection
@@ -228,55 +266,80 @@ class CCL:
             # the usual cycle: nothing new and every agent idle, so only monitor-soc can
             # fire (the masks below would all be empty; skipping them changes nothing)
             if np.count_nonzero(monitor):
-                self.state = np.where(monitor, SELECT, state)
-                self.intention_reason = np.where(monitor, 1, self.intention_reason)
+                self.state = np.where(monitor, self._after_monitor(), state)
+                self.intention_reason = np.where(monitor, Reason.MONITOR, self.intention_reason)
             return
         rest = ~changed
-        monitor &= rest & (state == IDLE)
+        monitor &= rest & (state == Decision.IDLE)
         # production 2: build-field (retrieval completes one cycle after the request)
-        build = rest & (state == RETRIEVING)
+        build = rest & (state == Decision.RETRIEVING)
         # production 3: select-strategy
-        select = rest & (state == SELECT)
+        select = rest & (state == Decision.SELECT)
         # production 4: set-goal
-        execute = rest & (state == EXECUTE)
+        execute = rest & (state == Decision.EXECUTE)
+        # production 6: explain-soc
+        explain = rest & (state == Decision.EXPLAIN)
 
         if np.count_nonzero(build):
             self._build_field(build)
         new_state = state.copy()
+        if np.count_nonzero(explain):
+            # the strategy failed without a visible cause: assume the next stronger
+            # hidden disturbance; the next strategy from the field will carry it
+            self.assumed = np.where(explain, escalate_disturbance(self.assumed), self.assumed)
+            new_state = np.where(explain, Decision.SELECT, new_state)
+            self._ev_explained = explain & self.enabled
+            self.has_events = True
         if np.count_nonzero(select):
             empty = select & (self.field_n == 0)
             take = select & ~empty
             first = self.field[:, 0]
             self.intention = np.where(take, first, self.intention)
             self.field[take, :-1] = self.field[take, 1:]
-            self.field[take, -1] = -1
+            self.field[take, -1] = Code.NONE
             self.field_n = np.where(take, self.field_n - 1, self.field_n)
-            new_state = np.where(take, EXECUTE, new_state)
-            # regenerate an empty field (paper §3.4.1, solution 1)
-            new_state = np.where(empty, RETRIEVING, new_state)
-            self.intention_reason = np.where(empty, 2, self.intention_reason)
+            new_state = np.where(take, Decision.EXECUTE, new_state)
+            # regenerate an empty field (paper §3.4.1, solution 1), at a cost to HL SoC
+            new_state = np.where(empty, Decision.RETRIEVING, new_state)
+            self.intention_reason = np.where(empty, Reason.REGENERATE, self.intention_reason)
+            if self.penalty_units and np.count_nonzero(empty):
+                self.hl_units = np.where(
+                    empty, depletion_penalty(self.hl_units, self.penalty_units), self.hl_units
+                )
         if np.count_nonzero(execute):
             goal = strategy_goal(
                 self.intention, self.sit_xmin, self.sit_xmax, self.sit_free, obs.x, self.offset
             )
             self.goal_x = np.where(execute, goal, self.goal_x)
-            self.bias = np.where(execute, np.maximum(self.sit_disturbance, 0), self.bias)
+            self.bias = np.where(execute, self.assumed, self.bias)
             self.strategy = np.where(execute, self.intention, self.strategy)
             self.last_selection = np.where(execute, now, self.last_selection)
             self.n_selections += execute
-            self._ev_selected = execute & self.enabled
-            self._ev_tick = True
-            new_state = np.where(execute, IDLE, new_state)
-        new_state = np.where(build, SELECT, new_state)
-        new_state = np.where(monitor, SELECT, new_state)
-        self.intention_reason = np.where(monitor, 1, self.intention_reason)
-        new_state = np.where(changed, RETRIEVING, new_state)
+            if self.boosts:
+                self.hl_units = np.where(
+                    execute, selection_boost(self.hl_units, self.boost_units), self.hl_units
+                )
+            self.selected = execute & self.enabled
+            self.has_events = True
+            new_state = np.where(execute, Decision.IDLE, new_state)
+        new_state = np.where(build, Decision.SELECT, new_state)
+        new_state = np.where(monitor, self._after_monitor(), new_state)
+        self.intention_reason = np.where(monitor, Reason.MONITOR, self.intention_reason)
+        new_state = np.where(changed, Decision.RETRIEVING, new_state)
         self.state = new_state
+
+    def _after_monitor(self) -> np.ndarray | int:
+        """The state monitor-soc leads to: explain-soc where no marker gives the
+        disturbance and a stronger one is left to assume, else select-strategy."""
+        if not self.explains:
+            return Decision.SELECT
+        can = (self.sit_disturbance <= D_NONE) & (self.assumed < D_STOCHASTIC)
+        return np.where(can, Decision.EXPLAIN, Decision.SELECT)
 
     def _build_field(self, mask: np.ndarray) -> None:
         """Retrieve <= field_size strategies for the encoded situation, best first."""
         f = np.maximum(self.sit_formation, 0)
-        d = np.maximum(self.sit_disturbance, 0)
+        d = self.assumed
         rel = self.memory.reliability[f, d, self.sit_position]  # (N, 7)
         rows = np.arange(self.n)
         noise = self._noise[rows, self.n_retrievals % NOISE_BANK]
@@ -284,7 +347,7 @@ class CCL:
         act = np.where(eligible, rel + noise, -np.inf)
         order = np.argsort(-act, axis=1, kind="stable")[:, : self.field_cap]
         ok = np.take_along_axis(eligible, order, axis=1)
-        fld = np.where(ok, order, -1)
+        fld = np.where(ok, order, Code.NONE)
         n_ok = ok.sum(axis=1)
         # nothing reliable enough: fall back to "stay" (ACT-R retrieval failure heuristic)
         fld[:, 0] = np.where(n_ok == 0, S_STAY, fld[:, 0])
@@ -293,16 +356,25 @@ class CCL:
         self.field_n = np.where(mask, n_ok, self.field_n)
         self.n_retrievals += mask
         self._ev_rebuilt = mask & self.enabled
-        self._ev_tick = True
+        self.has_events = True
 
     # ----------------------------------------------------------------- events
     @property
     def events(self) -> list[dict]:
-        """This tick's events (strategy selected, action field rebuilt), per agent index."""
+        """This tick's events (disturbance assumed, action field rebuilt, strategy
+        selected), per agent index."""
         out: list[dict] = []
-        if not self._ev_tick:
+        if not self.has_events:
             return out
-        reasons = ("situation", "monitor", "regenerate")
+        for i in np.flatnonzero(self._ev_explained):
+            out.append(
+                {
+                    "agent": int(i),
+                    "kind": "disturbance_assumed",
+                    "disturbance": DISTURBANCE_NAMES[self.assumed[i]],
+                    "hl_soc": float(self.hl_soc[i]),
+                }
+            )
         for i in np.flatnonzero(self._ev_rebuilt):
             out.append(
                 {
@@ -310,11 +382,11 @@ class CCL:
                     "kind": "action_field_rebuilt",
                     "field": [STRATEGY_NAMES[c] for c in self.field[i] if c >= 0],
                     "formation": perception.FORMATION_NAMES[self.sit_formation[i]],
-                    "disturbance": DISTURBANCE_NAMES[max(self.sit_disturbance[i], 0)],
+                    "disturbance": DISTURBANCE_NAMES[self.assumed[i]],
                     "position": POSITION_NAMES[self.sit_position[i]],
                 }
             )
-        for i in np.flatnonzero(self._ev_selected):
+        for i in np.flatnonzero(self.selected):
             out.append(
                 {
                     "agent": int(i),
@@ -322,7 +394,7 @@ class CCL:
                     "strategy": STRATEGY_NAMES[self.strategy[i]],
                     "goal_x": float(self.goal_x[i]),
                     "bias": DISTURBANCE_NAMES[self.bias[i]],
-                    "reason": reasons[self.intention_reason[i]],
+                    "reason": Reason(self.intention_reason[i]).name.lower(),
                     "hl_soc": float(self.hl_soc[i]),
                 }
             )

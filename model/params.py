@@ -29,6 +29,10 @@ NOISE_OFF = {
     "motor_jitter": 0.0,
     "retrieval_noise": 0.0,
 }
+#: The CCL mechanisms of the authors' code that the paper does not describe, switched
+#: off (``ModelParams.without_compas_ccl``): the selection boost and the depletion
+#: penalty of HL SoC and the explanation of low SoC by a hidden disturbance.
+COMPAS_CCL_OFF = {"soc_boost": 0.0, "depletion_penalty": 0.0, "escalate_disturbance": False}
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,10 @@ class ModelParams:
     retrieval_noise: float = 0.05  # ACT-R transient activation noise s on chunk reliabilities
     field_size: int = 3  # at most this many strategies in the action field
     memory: str | None = None  # path of the declarative-memory TOML; None = model/strategies.toml
+    # --- CCL: what COMPAS's productions do beyond the paper (NOTES "CCL"; design §4.3)
+    soc_boost: float = 2.0  # each selection adds soc_boost x threshold to HL SoC; 0 = off
+    depletion_penalty: float = 0.14  # HL SoC lost when the action field is depleted; 0 = off
+    escalate_disturbance: bool = True  # low SoC unmarked -> assume a stronger hidden drift
     # --- sensorimotor noise (NOTES.md, "Sensorimotor noise"); all 0 = the noise-free model
     perception_noise: float = 1.0  # sigma (px) of Gaussian noise on the ship x the SCL perceives
     motor_delay_ticks: int = 3  # key commands reach the key 3 ticks = 50 ms later (ACT-R)
@@ -109,6 +117,11 @@ class ModelParams:
         """
         return self.replace(**NOISE_OFF)
 
+    def without_compas_ccl(self) -> ModelParams:
+        """The same agent without the CCL mechanisms of COMPAS that the paper does not
+        describe (selection boost, depletion penalty, disturbance explanation)."""
+        return self.replace(**COMPAS_CCL_OFF)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-ready) for the session's model-parameter record."""
         return asdict(self)
@@ -150,6 +163,13 @@ class ModelParams:
         _unit("initial_soc", self.initial_soc, allow_none=False)
         _nonnegative("strategy_offset", self.strategy_offset)
         _nonnegative("retrieval_noise", self.retrieval_noise)
+        _nonnegative("soc_boost", self.soc_boost)
+        _unit("depletion_penalty", self.depletion_penalty, allow_none=False)
+        if not isinstance(self.escalate_disturbance, bool):
+            raise BadInput(
+                "model parameter 'escalate_disturbance': must be true or false, "
+                f"got {self.escalate_disturbance!r}"
+            )
         _nonnegative("perception_noise", self.perception_noise)
         _unit("motor_jitter", self.motor_jitter, allow_none=False)
         for name, lo in (

@@ -11,8 +11,8 @@ from soclab.levels.engine import DT, Engine
 from soclab.levels.format import parse_level
 from soclab.levels.registry import load_level
 from soclab.model.agent import SoCAgent, simulate
-from soclab.model.ccl import hl_soc_update, monitor_triggers
 from soclab.model.memory import STRATEGY_CODES, load_memory
+from soclab.model.monitoring import hl_soc_update, monitor_triggers
 from soclab.model.params import ModelParams
 from soclab.model.perception import FORMATION_NAMES
 
@@ -29,10 +29,10 @@ def corridor(**extra) -> dict:
 
 
 def test_hl_soc_update_steps_by_tenths() -> None:
-    hl = np.array([5, 5, 5, 0, 10])  # tenths
-    ll = np.array([0.9, 0.45, 0.3, 0.0, 1.0])
+    hl = np.array([50, 50, 50, 0, 100, 36])  # hundredths
+    ll = np.array([0.9, 0.45, 0.3, 0.0, 1.0, 0.2])
     # LL > HL: +0.1; HL-0.1 <= LL <= HL: hold; LL < HL-0.1: -0.1; clipped to [0, 1]
-    np.testing.assert_array_equal(hl_soc_update(hl, ll), [6, 5, 4, 0, 10])
+    np.testing.assert_array_equal(hl_soc_update(hl, ll), [60, 50, 40, 0, 100, 26])
 
 
 def test_eq7_against_the_paper() -> None:
@@ -40,15 +40,15 @@ def test_eq7_against_the_paper() -> None:
     unchanged, step by step for a long random LL sequence (clipped to [0, 1])."""
     rng = np.random.default_rng(7)
     ll = np.clip(np.cumsum(rng.normal(0, 0.15, 400)) * 0.2 + 0.5, 0, 1)
-    hl_ref, tenths = 0.5, np.array([5])
+    hl_ref, units = 0.5, np.array([50])
     for v in ll:
         if v > hl_ref:
             hl_ref = min(hl_ref + 0.1, 1.0)
         elif v < hl_ref - 0.1:
             hl_ref = max(hl_ref - 0.1, 0.0)
         hl_ref = round(hl_ref, 12)  # HL SoC takes the values k/10 exactly
-        tenths = hl_soc_update(tenths, np.array([v]))
-        assert tenths[0] / 10 == pytest.approx(hl_ref, abs=1e-9)
+        units = hl_soc_update(units, np.array([v]))
+        assert units[0] / 100 == pytest.approx(hl_ref, abs=1e-9)
 
 
 def test_monitoring_needs_low_soc_and_the_300ms_window() -> None:
@@ -59,8 +59,9 @@ def test_monitoring_needs_low_soc_and_the_300ms_window() -> None:
 
 
 def test_hl_soc_moves_in_steps_of_a_tenth_every_50ms() -> None:
+    """Eq. 7 alone (COMPAS's boost and penalty off): steps of exactly 0.1 on cycles."""
     lv = load_level("c")  # stochastic drift: HL SoC goes up and down
-    r = simulate(lv, FULL, [3], record_internals=True)
+    r = simulate(lv, FULL.without_compas_ccl(), [3], record_internals=True)
     hl = r.traces["hl_soc"][:, 0]
     assert np.all((hl >= 0) & (hl <= 1))
     steps = np.diff(hl)
@@ -144,13 +145,16 @@ def test_low_hl_soc_switches_strategy_but_not_again_within_300ms() -> None:
         ticks = [e["tick"] for e in sel if e["kind"] == "strategy_selected"]
         reasons = [e["reason"] for e in sel if e["kind"] == "strategy_selected"]
         hl = r.traces["hl_soc"][:, i]
+        explained = {e["tick"] for e in sel if e["kind"] == "disturbance_assumed"}
         for j in range(1, len(ticks)):
             if reasons[j] == "monitor":
                 n_monitor += 1
                 # selected because HL SoC had fallen below the threshold when the
                 # monitoring production fired, two cycles (6 ticks) before the goal
-                # was set; the event's tick is the engine tick after that act()
-                assert hl[ticks[j] - 1 - 6] < 0.7
+                # was set, or three (9) when explain-soc came between (2 cycles
+                # before the goal); the event's tick is the engine tick after that act()
+                back = 9 if ticks[j] - 6 in explained else 6
+                assert hl[ticks[j] - 1 - back] < 0.7
                 # ... and never within 300 ms of the previous selection
                 assert (ticks[j] - ticks[j - 1]) * DT >= 0.3 - 1e-9
     assert n_monitor >= 3, "low HL SoC must trigger strategy changes"
@@ -193,3 +197,115 @@ def test_memory_resolves_specific_chunks_and_rejects_bad_files(tmp_path: Path) -
     bad.write_text('[[chunk]]\nstrategy = "a"\nreliability = 1.5\n')
     with pytest.raises(BadInput, match="reliability"):
         load_memory(bad)
+
+
+# ------------------------------------------- COMPAS's HL SoC dynamics and explanation
+def _selection_rows(events: list[dict], reason: str | None = None) -> list[int]:
+    """Trace rows (tick - 1) at which a strategy's goal was set."""
+    return [
+        e["tick"] - 1
+        for e in events
+        if e["kind"] == "strategy_selected" and (reason is None or e["reason"] == reason)
+    ]
+
+
+def test_boost_penalty_and_escalation_as_functions() -> None:
+    from soclab.model.monitoring import (
+        depletion_penalty,
+        escalate_disturbance,
+        selection_boost,
+    )
+
+    # COMPAS select-strategy-N: + soc_boost x threshold (2 x 0.3 = 0.6), at most 1
+    np.testing.assert_array_equal(
+        selection_boost(np.array([20, 50]), np.array([60, 60])), [80, 100]
+    )
+    # COMPAS select-strategy-no-left: - 0.14, at least 0
+    np.testing.assert_array_equal(depletion_penalty(np.array([30, 10]), 14), [16, 0])
+    # COMPAS low-soc-*-disturbance: none -> weak -> medium -> strong -> stochastic (stays)
+    np.testing.assert_array_equal(escalate_disturbance(np.arange(5)), [1, 2, 3, 4, 4])
+    assert ModelParams.full().without_compas_ccl().soc_boost == 0.0
+    for bad in ({"soc_boost": -1.0}, {"depletion_penalty": 2.0}, {"escalate_disturbance": 1}):
+        with pytest.raises(BadInput, match=next(iter(bad))):
+            ModelParams.full(**bad)
+
+
+def test_selection_boost_raises_hl_soc_after_a_selection() -> None:
+    """Each selection adds soc_boost x threshold to HL SoC (COMPAS); without the boost a
+    selection moves HL SoC by eq. 7 alone (at most 0.1)."""
+    lv = load_level("d")  # unmarked drift: HL SoC falls and monitoring fires
+    p = ModelParams.full(k=0.5, threshold=0.3).without_noise()
+    on = simulate(lv, p, [1], record_internals=True)
+    off = simulate(lv, p.replace(soc_boost=0.0), [1], record_internals=True)
+    hl = on.traces["hl_soc"][:, 0]
+    rows = _selection_rows(on.events[0], "monitor")
+    assert rows, "monitoring must fire in level d"
+    for r in rows:
+        # +0.6 (2 x 0.3) on top of eq. 7's step of at most -0.1, or up to full control
+        assert hl[r] - hl[r - 1] >= min(0.5, 1.0 - hl[r - 1]) - 1e-9, (r, hl[r - 1], hl[r])
+    hl_off = off.traces["hl_soc"][:, 0]
+    rows_off = _selection_rows(off.events[0], "monitor")
+    assert rows_off
+    assert all(abs(hl_off[r] - hl_off[r - 1]) <= 0.1 + 1e-9 for r in rows_off)
+    assert np.max(np.abs(np.diff(hl_off))) <= 0.1 + 1e-9
+
+
+def test_depletion_penalty_lowers_hl_soc_when_the_field_is_depleted() -> None:
+    """An empty action field at select-strategy costs 0.14 of HL SoC (COMPAS), on top of
+    eq. 7's step; without the penalty HL SoC stays on the grid of tenths."""
+    lv = load_level("c")  # monitoring empties the field: regenerate
+    p = ModelParams.full(k=0.5, threshold=0.7).without_noise()
+    for penalty in (0.14, 0.0):
+        r = simulate(lv, p.replace(depletion_penalty=penalty), [1], record_internals=True)
+        hl = r.traces["hl_soc"][:, 0]
+        regen = _selection_rows(r.events[0], "regenerate")
+        assert regen, "the field must be depleted at least once"
+        for row in regen:
+            d = row - 9  # the depleted select-strategy: 3 cycles before the goal
+            drop = hl[d - 1] - hl[d]
+            if penalty:
+                assert drop == pytest.approx(0.14, abs=0.1 + 1e-9) and drop >= 0.04 - 1e-9
+                assert round(hl[d] * 100) % 10 != 0 or hl[d] == 0.0
+            else:
+                assert abs(drop) <= 0.1 + 1e-9
+        on_grid = np.abs(hl * 10 - np.round(hl * 10)) < 1e-9
+        assert on_grid.all() != bool(penalty)
+
+
+def test_escalation_gives_a_bias_to_an_unmarked_drift_in_level_d() -> None:
+    """Under the unmarked drift of level d a failing strategy is explained by a hidden
+    disturbance (none -> weak -> medium ...), which reaches the SCL as a compensation
+    bias; without the explanation an unmarked drift never gets one."""
+    lv = load_level("d")
+    p = ModelParams.full(k=0.3, threshold=0.5).without_noise()
+    on = simulate(lv, p, [1], record_internals=True, record_frames=True)
+    off = simulate(lv, p.replace(escalate_disturbance=False), [1], record_internals=True)
+    n = int(on.ticks[0])
+    in_zone = on.frames["drift"][:n, 0] != 0
+    bias = on.traces["bias"][:n, 0]
+    assumed = [e["disturbance"] for e in on.events[0] if e["kind"] == "disturbance_assumed"]
+    assert assumed[:2] == ["weak", "medium"]
+    assert np.count_nonzero(bias[in_zone] == 2) > 60  # medium, the drift's own class
+    chosen = [e["bias"] for e in on.events[0] if e["kind"] == "strategy_selected"]
+    assert chosen[0] == "none" and "medium" in chosen
+    assert not np.any(off.traces["bias"][: int(off.ticks[0]), 0])
+    assert not any(e["kind"] == "disturbance_assumed" for e in off.events[0])
+    # the bias reaches the SCL's strategy: with the medium bias the strategy's movement
+    # compensates the drift (K = 0.3 follows the strategy), so the ship holds its goal
+    x, g = on.frames["x"][:n, 0], on.traces["movement_goal_x"][:n, 0]
+    held = in_zone & (bias == 2)
+    assert np.median(np.abs(x - g)[held]) < 5.0
+
+
+def test_a_marker_replaces_the_explained_disturbance() -> None:
+    """Where a colour announces the disturbance the CCL does not explain it away: on a
+    marked zone monitoring selects the next strategy, with the colour's class."""
+    lv = parse_level(stochastic_level())
+    r = simulate(lv, ModelParams.full(k=0.5, threshold=0.7), list(range(3)), record_internals=True)
+    for ev in r.events:
+        sel = [e for e in ev if e["kind"] == "strategy_selected"]
+        marked = min(e["tick"] for e in sel if e["bias"] == "stochastic")  # purple encoded
+        after = [e for e in sel if e["tick"] > marked and e["reason"] == "monitor"]
+        assert len(after) >= 2
+        assert all(e["bias"] == "stochastic" for e in after)
+        assert not any(e["kind"] == "disturbance_assumed" and e["tick"] > marked for e in ev)
