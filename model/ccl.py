@@ -84,8 +84,7 @@ class Code(IntEnum):
 
 
 S_AO, S_OA, S_AOO, S_OOA, S_OAO, S_A, S_STAY = (STRATEGY_CODES[s] for s in STRATEGY_NAMES)
-#: Disturbance classes (declarative memory and the SCL's compensation bias).
-D_NONE = DISTURBANCE_NAMES.index("none")
+D_NONE = DISTURBANCE_NAMES.index("none")  # no disturbance (no marker, nothing explained)
 #: Noise draws kept per agent for retrievals (reused cyclically past this many).
 NOISE_BANK = 256
 
