@@ -34,11 +34,22 @@ arrays; per-agent Python runs only to format the (rare) events.
 
 from __future__ import annotations
 
-from enum import IntEnum
-
 import numpy as np
 from soclab.levels.format import Level
 from soclab.model import perception
+from soclab.model.ccl_states import (
+    BY_MONITOR,
+    BY_REGENERATE,
+    BY_SITUATION,
+    EXECUTE,
+    EXPLAIN,
+    IDLE,
+    NO_CODE,
+    RETRIEVING,
+    SELECT,
+    UNENCODED,
+    Reason,
+)
 from soclab.model.memory import (
     DISTURBANCE_NAMES,
     POSITION_NAMES,
@@ -56,32 +67,6 @@ from soclab.model.monitoring import (
     selection_boost,
 )
 from soclab.model.params import ModelParams
-
-
-class Decision(IntEnum):
-    """Decision state of the goal buffer: which production may fire next."""
-
-    IDLE = 0  # monitoring (monitor-soc) or nothing to do
-    RETRIEVING = 1  # a retrieval was requested: build-field fires next
-    SELECT = 2  # select-strategy fires next
-    EXECUTE = 3  # set-goal fires next
-    EXPLAIN = 4  # explain-soc fires next
-
-
-class Reason(IntEnum):
-    """Why the current intention is being selected (the ``reason`` of its event)."""
-
-    SITUATION = 0  # a new situation was noticed
-    MONITOR = 1  # action monitoring: HL SoC below the CCL threshold
-    REGENERATE = 2  # the action field was depleted and regenerated
-
-
-class Code(IntEnum):
-    """Codes that mean "nothing" in the CCL's integer buffers."""
-
-    NONE = -1  # no strategy, no intention, an empty action-field slot, no formation yet
-    UNENCODED = -2  # lead obstacle before any encoding (vision's "no lead obstacle" is -1)
-
 
 S_AO, S_OA, S_AOO, S_OOA, S_OAO, S_A, S_STAY = (STRATEGY_CODES[s] for s in STRATEGY_NAMES)
 D_NONE = DISTURBANCE_NAMES.index("none")  # no disturbance (no marker, nothing explained)
@@ -162,14 +147,14 @@ class CCL:
         n = self.n
         self.t = 0
         self.time = 0.0
-        self.state = np.full(n, Decision.IDLE, dtype=np.int64)
+        self.state = np.full(n, IDLE, dtype=np.int64)
         self.hl_units = np.full(n, int(round(initial_soc * HL_UNITS)), dtype=np.int64)
         self._hl_of: np.ndarray | None = None  # the hl_units that self._hl was computed from
         # situated state (encoded situation and its geometry); NONE = nothing encoded yet
-        self.sit_formation = np.full(n, Code.NONE, dtype=np.int64)
-        self.sit_lead = np.full(n, Code.UNENCODED, dtype=np.int64)
+        self.sit_formation = np.full(n, NO_CODE, dtype=np.int64)
+        self.sit_lead = np.full(n, UNENCODED, dtype=np.int64)
         #: the disturbance class the marker ahead announces (vision)
-        self.sit_disturbance = np.full(n, Code.NONE, dtype=np.int64)
+        self.sit_disturbance = np.full(n, NO_CODE, dtype=np.int64)
         #: the disturbance class the CCL assumes: the marker's, or where there is none,
         #: its explanation of a failing strategy (explain-soc); retrieval and bias use it
         self.assumed = np.full(n, D_NONE, dtype=np.int64)
@@ -179,13 +164,13 @@ class CCL:
         self.sit_free = obs.x.copy()
         self.crash_flag = np.zeros(n, dtype=bool)
         # retrieval / action field
-        self.field = np.full((n, self.field_cap), Code.NONE, dtype=np.int64)
+        self.field = np.full((n, self.field_cap), NO_CODE, dtype=np.int64)
         self.field_n = np.zeros(n, dtype=np.int64)
         self.n_retrievals = np.zeros(n, dtype=np.int64)
         # action intention and goal
-        self.intention = np.full(n, Code.NONE, dtype=np.int64)
-        self.intention_reason = np.full(n, Reason.SITUATION, dtype=np.int64)
-        self.strategy = np.full(n, Code.NONE, dtype=np.int64)
+        self.intention = np.full(n, NO_CODE, dtype=np.int64)
+        self.intention_reason = np.full(n, BY_SITUATION, dtype=np.int64)
+        self.strategy = np.full(n, NO_CODE, dtype=np.int64)
         self.goal_x = obs.x.copy()
         self.bias = np.zeros(n, dtype=np.int64)
         #: the ship x the CCL perceived at its last cycle: its strategy's view of the ship
@@ -256,7 +241,7 @@ class CCL:
             self.sit_xmax = np.where(changed, form["xmax"], self.sit_xmax)
             self.sit_free = np.where(changed, free_x, self.sit_free)
             self.crash_flag = self.crash_flag & ~changed
-            self.intention_reason = np.where(changed, Reason.SITUATION, self.intention_reason)
+            self.intention_reason = np.where(changed, BY_SITUATION, self.intention_reason)
 
         # production 5: monitor-soc
         since = now - self.last_selection
@@ -266,18 +251,18 @@ class CCL:
             # fire (the masks below would all be empty; skipping them changes nothing)
             if np.count_nonzero(monitor):
                 self.state = np.where(monitor, self._after_monitor(), state)
-                self.intention_reason = np.where(monitor, Reason.MONITOR, self.intention_reason)
+                self.intention_reason = np.where(monitor, BY_MONITOR, self.intention_reason)
             return
         rest = ~changed
-        monitor &= rest & (state == Decision.IDLE)
+        monitor &= rest & (state == IDLE)
         # production 2: build-field (retrieval completes one cycle after the request)
-        build = rest & (state == Decision.RETRIEVING)
+        build = rest & (state == RETRIEVING)
         # production 3: select-strategy
-        select = rest & (state == Decision.SELECT)
+        select = rest & (state == SELECT)
         # production 4: set-goal
-        execute = rest & (state == Decision.EXECUTE)
+        execute = rest & (state == EXECUTE)
         # production 6: explain-soc
-        explain = rest & (state == Decision.EXPLAIN)
+        explain = rest & (state == EXPLAIN)
 
         if np.count_nonzero(build):
             self._build_field(build)
@@ -286,7 +271,7 @@ class CCL:
             # the strategy failed without a visible cause: assume the next stronger
             # hidden disturbance; the next strategy from the field will carry it
             self.assumed = np.where(explain, escalate_disturbance(self.assumed), self.assumed)
-            new_state = np.where(explain, Decision.SELECT, new_state)
+            new_state = np.where(explain, SELECT, new_state)
             self._ev_explained = explain & self.enabled
             self.has_events = True
         if np.count_nonzero(select):
@@ -295,12 +280,12 @@ class CCL:
             first = self.field[:, 0]
             self.intention = np.where(take, first, self.intention)
             self.field[take, :-1] = self.field[take, 1:]
-            self.field[take, -1] = Code.NONE
+            self.field[take, -1] = NO_CODE
             self.field_n = np.where(take, self.field_n - 1, self.field_n)
-            new_state = np.where(take, Decision.EXECUTE, new_state)
+            new_state = np.where(take, EXECUTE, new_state)
             # regenerate an empty field (paper §3.4.1, solution 1), at a cost to HL SoC
-            new_state = np.where(empty, Decision.RETRIEVING, new_state)
-            self.intention_reason = np.where(empty, Reason.REGENERATE, self.intention_reason)
+            new_state = np.where(empty, RETRIEVING, new_state)
+            self.intention_reason = np.where(empty, BY_REGENERATE, self.intention_reason)
             if self.penalty_units and np.count_nonzero(empty):
                 self.hl_units = np.where(
                     empty, depletion_penalty(self.hl_units, self.penalty_units), self.hl_units
@@ -320,20 +305,20 @@ class CCL:
                 )
             self.selected = execute & self.enabled
             self.has_events = True
-            new_state = np.where(execute, Decision.IDLE, new_state)
-        new_state = np.where(build, Decision.SELECT, new_state)
+            new_state = np.where(execute, IDLE, new_state)
+        new_state = np.where(build, SELECT, new_state)
         new_state = np.where(monitor, self._after_monitor(), new_state)
-        self.intention_reason = np.where(monitor, Reason.MONITOR, self.intention_reason)
-        new_state = np.where(changed, Decision.RETRIEVING, new_state)
+        self.intention_reason = np.where(monitor, BY_MONITOR, self.intention_reason)
+        new_state = np.where(changed, RETRIEVING, new_state)
         self.state = new_state
 
     def _after_monitor(self) -> np.ndarray | int:
         """The state monitor-soc leads to: explain-soc where no marker gives the
         disturbance and a stronger one is left to assume, else select-strategy."""
         if not self.explains:
-            return Decision.SELECT
+            return SELECT
         can = (self.sit_disturbance <= D_NONE) & (self.assumed < D_STOCHASTIC)
-        return np.where(can, Decision.EXPLAIN, Decision.SELECT)
+        return np.where(can, EXPLAIN, SELECT)
 
     def _build_field(self, mask: np.ndarray) -> None:
         """Retrieve <= field_size strategies for the encoded situation, best first."""
@@ -346,7 +331,7 @@ class CCL:
         act = np.where(eligible, rel + noise, -np.inf)
         order = np.argsort(-act, axis=1, kind="stable")[:, : self.field_cap]
         ok = np.take_along_axis(eligible, order, axis=1)
-        fld = np.where(ok, order, Code.NONE)
+        fld = np.where(ok, order, NO_CODE)
         n_ok = ok.sum(axis=1)
         # nothing reliable enough: fall back to "stay" (ACT-R retrieval failure heuristic)
         fld[:, 0] = np.where(n_ok == 0, S_STAY, fld[:, 0])
