@@ -309,3 +309,30 @@ def test_a_marker_replaces_the_explained_disturbance() -> None:
         assert len(after) >= 2
         assert all(e["bias"] == "stochastic" for e in after)
         assert not any(e["kind"] == "disturbance_assumed" and e["tick"] > marked for e in ev)
+
+
+@pytest.mark.slow
+def test_threshold_changes_path_selections_and_changes_noise_free() -> None:
+    """Noise-free, K = 0.5: thresholds 0.3 and 0.7 give different paths and different
+    selections where HL SoC falls (levels c-f; in a and b it stays at 1 and the
+    threshold cannot act). Measured: max |x(0.3) - x(0.7)| 0 / 0 / 2 / 113 / 112 / 2 px
+    in a-f; selections 4/9 in c, 4/8 in d and e; strategy changes (10 ms steps) 0/2 in
+    d and e, equal elsewhere and equal in every level at 50 ms steps."""
+    from soclab.analysis.measures import COMPAS_STEP_S, count_strategy_changes
+    from soclab.levels.registry import paper_levels
+
+    path_differs, selections_differ, changes_differ = [], [], []
+    for lv in paper_levels():
+        ps = [ModelParams.full(k=0.5, threshold=t).without_noise() for t in (0.3, 0.7)]
+        r = simulate(lv, ps, [1, 1], record_frames=True, record_internals=True)
+        n = int(r.ticks.min())
+        if np.abs(r.frames["x"][:n, 0] - r.frames["x"][:n, 1]).max() > 1.0:
+            path_differs.append(lv.id)
+        if r.strategy_selections[0] != r.strategy_selections[1]:
+            selections_differ.append(lv.id)
+        c = count_strategy_changes(r.traces["input"].T, lengths=r.ticks, step_s=COMPAS_STEP_S)
+        if c[0] != c[1]:
+            changes_differ.append(lv.id)
+    assert len(path_differs) >= 3, path_differs
+    assert len(selections_differ) >= 3, selections_differ
+    assert len(changes_differ) >= 2, changes_differ
