@@ -4,9 +4,12 @@ Every measure works on plain numpy arrays, so that the same code scores a
 participant's recorded frames, a model run and 10⁵ simulated runs of a fit:
 
 * :func:`crashes` — crashes per run;
-* the strategy-change measure (paper §4.1) — :func:`strategy_changes` and its batched
-  forms, defined in :mod:`analysis.strategy_changes` (what counts, the step length
-  and the first held run are explained there);
+* :func:`strategy_changes` — onset times of strategy changes in one run's steering
+  input (paper §4.1, below); :func:`count_strategy_changes`,
+  :func:`strategy_change_mask` and :func:`strategy_changes_batch` are the vectorised
+  forms over an ``(N, ticks)`` array (the single-run function calls the batched one,
+  so there is exactly one definition; the steps and held runs are computed in
+  :mod:`analysis.strategy_steps`);
 * :func:`soc_around_changes` — mean SoC over [t − 150 ms, t) and [t, t + 600 ms] of
   each change (paper §4.1);
 * :func:`monitor_selection_ticks` / :func:`soc_around_monitor_selections` — the same
@@ -17,6 +20,40 @@ participant's recorded frames, a model run and 10⁵ simulated runs of a fit:
   database (``data.read.frames`` / ``data.read.model_frames`` DataFrames);
 * :func:`drift_response` — the peak lateral excursion of the ship in the first
   :data:`DRIFT_WINDOW_S` after it enters each drift zone (:mod:`analysis.drift_response`).
+
+Array convention: batched arrays are ``(N, ticks)`` — one row per run, one column per
+60 Hz tick, in the order the ticks were played. (``model.simulation.simulate`` traces
+are ``(ticks, N)``: pass ``traces["input"].T``.)
+
+**What counts as a strategy change** (paper §4.1: "a significant directional change
+that is then kept for at least 6 simulation steps"):
+
+1. The input u ∈ {−1, 0, +1} per tick is cut into simulation steps of ``step_s``.
+   The paper does not give the step's length. Two are supported: :data:`STEP_S`
+   = 50 ms, one ACT-R cycle and soclab's CCL cycle (3 ticks at 60 Hz; tick i
+   belongs to step ⌊i·dt/step_s⌋, a step's value is the mean input over the ticks it
+   holds, a last partial step averages the ticks it has), and :data:`COMPAS_STEP_S`
+   = 10 ms, the environment step of the authors' code (COMPAS ``actr.py``,
+   ``stepSize = 10``). A step shorter than a tick samples the tick it starts in
+   (the key held at that moment), so 6 steps of 10 ms are 60 ms of one key.
+2. A step is *directional* if |mean| ≥ ``significance`` (default 0.5: at least 2 of 3
+   ticks pressed the same way, net); its direction is the sign, otherwise 0. So
+   jitter (alternating keys) and light pulsing (e.g. 1 tick in 3, as when a weak
+   drift is compensated) are direction 0 at 50 ms steps.
+3. A *held run* is a maximal run of consecutive steps with the same non-zero
+   direction that lasts ≥ ``min_hold`` steps (6). Shorter runs, and pauses
+   (direction 0), are ignored: they neither count nor reset anything.
+4. A strategy change is the onset (first step) of a held run whose direction differs
+   from the previous held run's. Runs of the same direction separated by a pause or
+   by a short opposite burst are one strategy.
+5. **The first held run of a run is not a change** (``count_first=False``, the
+   default): it leaves the straight lead-in every level starts with, so it is the
+   first reaction to the first obstacle or drift, not a change of a strategy that was
+   being held. ``count_first=True`` counts it too.
+
+The onset time of a change is the time of the tick its onset step starts in,
+``t0 + i·dt``, on the same clock as the run's frames when ``t0`` is the time of the
+run's first tick (the DataFrame helpers do this).
 """
 
 from __future__ import annotations
@@ -26,23 +63,26 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-
-# The strategy-change measure is one of the measures of design §5; its functions are
-# part of this module's interface.
-from soclab.analysis.strategy_changes import (
-    COMPAS_STEP_S,
-    DT,
-    MIN_HOLD,
-    SIGNIFICANCE,
-    STEP_S,
-    count_strategy_changes,
+from soclab.analysis.strategy_steps import (
+    as_inputs,
+    change_mask_from_directions,
+    frame_inputs,
     step_directions,
-    strategy_change_mask,
-    strategy_changes,
-    strategy_changes_batch,
 )
 from soclab.common.errors import BadInput
 
+#: The engine's tick (s); duplicated from ``levels.engine.DT`` as a default only.
+DT = 1.0 / 60.0
+#: The simulation step: one ACT-R cycle, soclab's CCL cycle (the default).
+STEP_S = 0.05
+#: The simulation step of the authors' code (COMPAS ``actr.py``: ``stepSize = 10`` ms).
+COMPAS_STEP_S = 0.01
+#: Steps a new direction must be kept to count as a strategy change.
+MIN_HOLD = 6
+#: |mean input| over a step at which the step counts as directional.
+SIGNIFICANCE = 0.5
+#: Rows per chunk in the batched detector (bounds memory for 10⁵-run batches).
+CHUNK_ROWS = 8192
 #: SoC windows around a change (paper §4.1: prior 150 ms, posterior 600 ms).
 BEFORE_S = 0.15
 AFTER_S = 0.6
@@ -76,6 +116,115 @@ def crashes(frames: Any) -> Any:
     raise BadInput(
         f"crashes: expected per-tick flags of shape (ticks,) or (N, ticks), got {arr.shape}"
     )
+
+
+# ------------------------------------------------------------- strategy changes
+def strategy_change_mask(
+    inputs: Any,
+    dt: float = DT,
+    step_s: float = STEP_S,
+    min_hold: int = MIN_HOLD,
+    significance: float = SIGNIFICANCE,
+    *,
+    count_first: bool = False,
+    lengths: Sequence[int] | np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised detector: ``(onset mask (N, S) bool, first tick of each step (S,))``.
+
+    ``mask[n, s]`` is True where a strategy change of run n begins at step s, as
+    defined in the module docstring. ``inputs`` is ``(N, ticks)`` (or ``(ticks,)``).
+    """
+    if isinstance(min_hold, bool) or not isinstance(min_hold, int | np.integer) or min_hold < 1:
+        raise BadInput(f"strategy changes: min_hold must be a whole number >= 1, got {min_hold!r}")
+    d, starts = step_directions(inputs, dt, step_s, significance, lengths)
+    return change_mask_from_directions(d, int(min_hold), count_first), starts
+
+
+def count_strategy_changes(
+    inputs: Any,
+    dt: float = DT,
+    step_s: float = STEP_S,
+    min_hold: int = MIN_HOLD,
+    significance: float = SIGNIFICANCE,
+    *,
+    count_first: bool = False,
+    lengths: Sequence[int] | np.ndarray | None = None,
+) -> np.ndarray:
+    """Strategy changes per run of an ``(N, ticks)`` input array: ``(N,)`` int64.
+
+    Works in chunks of :data:`CHUNK_ROWS` rows, so 10⁵ runs of 25 s need ~60 MB.
+    """
+    x = as_inputs(inputs)
+    ln = None if lengths is None else np.asarray(lengths, dtype=np.int64).reshape(-1)
+    if ln is not None and ln.shape[0] != x.shape[0]:
+        raise BadInput(f"strategy changes: {ln.shape[0]} lengths for {x.shape[0]} runs")
+    out = np.zeros(x.shape[0], dtype=np.int64)
+    for a in range(0, x.shape[0], CHUNK_ROWS):
+        b = a + CHUNK_ROWS
+        mask, _ = strategy_change_mask(
+            x[a:b],
+            dt,
+            step_s,
+            min_hold,
+            significance,
+            count_first=count_first,
+            lengths=None if ln is None else ln[a:b],
+        )
+        out[a:b] = mask.sum(axis=1)
+    return out
+
+
+def strategy_changes_batch(
+    inputs: Any,
+    dt: float = DT,
+    step_s: float = STEP_S,
+    min_hold: int = MIN_HOLD,
+    significance: float = SIGNIFICANCE,
+    *,
+    count_first: bool = False,
+    lengths: Sequence[int] | np.ndarray | None = None,
+    t0: float | Sequence[float] | np.ndarray = 0.0,
+) -> list[np.ndarray]:
+    """Onset times (s) of the strategy changes of every run of an ``(N, ticks)`` array.
+
+    ``t0`` is the time of each run's first tick (scalar or per run).
+    """
+    mask, starts = strategy_change_mask(
+        inputs, dt, step_s, min_hold, significance, count_first=count_first, lengths=lengths
+    )
+    t0s = np.broadcast_to(np.asarray(t0, dtype=float), (mask.shape[0],))
+    return [t0s[i] + starts[np.flatnonzero(mask[i])] * dt for i in range(mask.shape[0])]
+
+
+def strategy_changes(
+    inputs: Any,
+    dt: float = DT,
+    step_s: float = STEP_S,
+    min_hold: int = MIN_HOLD,
+    significance: float = SIGNIFICANCE,
+    *,
+    count_first: bool = False,
+    t0: float = 0.0,
+) -> np.ndarray:
+    """Onset times (s) of the strategy changes in one run's steering input.
+
+    ``inputs``: the per-tick input (−1/0/+1) as a 1-D array, or one run's frames
+    DataFrame (``input`` column; then ticks missing from ``tick`` count as no input
+    and the times are on the frames' ``t`` clock). See the module docstring for
+    exactly what counts; the first held run counts only with ``count_first=True``.
+    """
+    if isinstance(inputs, pd.DataFrame):
+        u, t0 = frame_inputs(inputs, dt)
+    else:
+        u = np.asarray(inputs)
+        if u.ndim != 1:
+            raise BadInput(
+                f"strategy_changes: one run's input must be 1-D, got shape {u.shape}; "
+                "use strategy_changes_batch or count_strategy_changes for (N, ticks)"
+            )
+    return strategy_changes_batch(
+        u[None, :], dt, step_s, min_hold, significance, count_first=count_first, t0=t0
+    )[0]
 
 
 # --------------------------------------------------------- SoC around a change
@@ -222,7 +371,6 @@ __all__ = [
     "run_measures",
     "soc_around_changes",
     "soc_around_monitor_selections",
-    "step_directions",
     "strategy_change_mask",
     "strategy_changes",
     "strategy_changes_batch",

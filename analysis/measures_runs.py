@@ -40,7 +40,7 @@ def run_measures(
     ``data.read.events`` table as well, also LL/HL SoC before/after the model's own
     monitor-triggered selections (``*_soc_before_monitor`` / ``*_soc_after_monitor``)
     and their number (``monitor_selections``). ``change_kw`` goes to
-    :func:`analysis.strategy_changes.strategy_changes` (``step_s``, ``min_hold``,
+    :func:`analysis.measures.strategy_changes` (``step_s``, ``min_hold``,
     ``significance``, ``count_first``).
     """
     kw = dict(change_kw or {})

@@ -22,11 +22,11 @@ from soclab.analysis.measures import (
     measures_by_run,
     run_measures,
     soc_around_changes,
-    step_directions,
     strategy_change_mask,
     strategy_changes,
     strategy_changes_batch,
 )
+from soclab.analysis.strategy_steps import step_directions
 from soclab.common.errors import BadInput
 
 REPO = Path(__file__).resolve().parents[1]
@@ -60,7 +60,7 @@ def test_the_first_held_run_is_not_a_change_by_default():
 
 
 def test_ten_ms_steps_of_the_authors_code_work_on_60_hz_input():
-    from soclab.analysis.strategy_changes import COMPAS_STEP_S
+    from soclab.analysis.measures import COMPAS_STEP_S
 
     # 6 steps of 10 ms = 60 ms: 4 ticks of one key (66.7 ms) are held, 3 ticks (50 ms) not
     lead = np.zeros(30, dtype=np.int8)
@@ -73,7 +73,7 @@ def test_ten_ms_steps_of_the_authors_code_work_on_60_hz_input():
     assert strategy_changes(short, step_s=COMPAS_STEP_S).size == 0
     # ... where 50 ms steps see neither reversal (4 ticks < 6 steps of 3 ticks)
     assert strategy_changes(held).size == 0
-    d, first_tick = step_directions(held, step_s=COMPAS_STEP_S)
+    d, first_tick = step_directions(held, DT, COMPAS_STEP_S, 0.5)
     assert d.shape[1] == int(np.ceil(held.size * DT / COMPAS_STEP_S - 1e-9))
     assert first_tick[0] == 0 and np.all(np.diff(first_tick) >= 0)
     # the batched forms and lengths agree with the single-run function at 10 ms too
@@ -127,10 +127,10 @@ def test_same_direction_after_a_pause_or_a_short_opposite_burst_is_one_strategy(
 
 def test_step_directions_use_mean_input_with_significance():
     u = np.array([1, 1, 0, 1, 0, 0, -1, -1, -1, 1, -1, 0, 1])
-    d, starts = step_directions(u)
+    d, starts = step_directions(u, DT, 0.05, 0.5)
     assert starts.tolist() == [0, 3, 6, 9, 12]
     assert d[0].tolist() == [1, 0, -1, 0, 1]  # the last, partial step is its one tick
-    d, _ = step_directions(u, significance=1 / 3)
+    d, _ = step_directions(u, DT, 0.05, 1 / 3)
     assert d[0].tolist() == [1, 1, -1, 0, 1]
 
 
