@@ -139,9 +139,12 @@ def test_motor_delay_and_jitter_shift_key_changes() -> None:
     assert abs(shifts[-1] / total - 0.25) < 0.05 and abs(shifts[1] / total - 0.25) < 0.05
 
 
-def _paper_grid(params: list[ModelParams], n_seeds: int = 20) -> dict[str, np.ndarray]:
-    """Crashes and strategy changes (input measure) per run, for each parameter set."""
-    out = {"crashes": [], "changes": []}
+def _paper_grid(
+    params: list[ModelParams], n_seeds: int = 20, step_s: float = 0.05
+) -> dict[str, np.ndarray]:
+    """Crashes, strategy changes (input measure, steps of ``step_s``) and the model's own
+    selections per run, for each parameter set."""
+    out = {"crashes": [], "changes": [], "selections": []}
     for li, lv in enumerate(paper_levels()):
         seeds = [
             int(np.random.SeedSequence(99, spawn_key=(li, s)).generate_state(1)[0])
@@ -150,21 +153,27 @@ def _paper_grid(params: list[ModelParams], n_seeds: int = 20) -> dict[str, np.nd
         r = simulate(
             lv, [p for p in params for _ in seeds], seeds * len(params), record_internals=True
         )
-        times = strategy_changes_batch(r.traces["input"].T, lengths=r.ticks, t0=DT)
+        times = strategy_changes_batch(r.traces["input"].T, step_s=step_s, lengths=r.ticks, t0=DT)
         out["crashes"].append(r.crashes.reshape(len(params), n_seeds))
+        out["selections"].append(r.strategy_selections.reshape(len(params), n_seeds))
         out["changes"].append(np.array([t.size for t in times]).reshape(len(params), n_seeds))
     return {k: np.concatenate(v, axis=1) for k, v in out.items()}
 
 
 @pytest.mark.slow
 def test_threshold_changes_observable_behaviour_under_noise() -> None:
-    """With noise a higher CCL threshold gives more strategy changes and more crashes
-    (20 seeds x 6 paper levels; measured 1.9 vs 2.4 changes and more crashes per run,
-    with the eq. 6 kernel including the agent's sensory noise, NOTES item 32).
-    Without noise the threshold hardly shows in the input (1.9 changes either way)."""
+    """With noise a higher CCL threshold gives more selections, more strategy changes
+    at the authors' 10 ms steps and more crashes (20 seeds x 6 paper levels, K = 0.5,
+    0.3 vs 0.7; measured 4.5 vs 10.9 selections, 2.13 vs 2.48 changes, 0.06 vs 0.22
+    crashes per run). At 50 ms steps the changes hardly differ (0.38 vs 0.40): the
+    keys flicker (NOTES item 13), and a selection that re-aims without reversing the
+    held direction is no change (NOTES, "The strategy-change measure")."""
     g = _paper_grid(
-        [ModelParams.full(k=0.5, threshold=0.3), ModelParams.full(k=0.5, threshold=0.7)]
+        [ModelParams.full(k=0.5, threshold=0.3), ModelParams.full(k=0.5, threshold=0.7)],
+        step_s=0.01,
     )
+    sel_lo, sel_hi = g["selections"].mean(axis=1)
+    assert sel_hi > 2 * sel_lo, (sel_lo, sel_hi)
     lo, hi = g["changes"].mean(axis=1)
     assert hi - lo > 0.25, (lo, hi)
     c_lo, c_hi = g["crashes"].mean(axis=1)
