@@ -158,12 +158,10 @@ class SoCAgent:
             else:
                 goal = np.where(self.ccl_on, self.ccl.goal_x, goal)
                 bias = np.where(self.ccl_on, self.ccl.bias, BIAS_NONE)
-        if not self.all_ccl:
-            base = self.vision.free_gap_centre(obs)
-            goal = np.where(self.ccl_on, goal, base)
-        goal = self.vision.clip_goal(obs, goal)
-        self.goal, self.bias = goal, bias
+        if self.any_ccl:  # (the baseline's goal is its own course, which the SCL keeps)
+            goal = self.vision.clip_goal(obs, goal)
         u = self.scl.step(obs.x, crashed, goal, bias, strategy_x)
+        self.goal, self.bias = self.scl.goal, bias
         self._remember(crashed)
         self.tick += 1
         self._obs = obs

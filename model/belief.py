@@ -10,9 +10,10 @@ axes are independent layers (e.g. one per agent). Reductions run only along the 
 axis, so one agent's numbers never depend on the other rows of a batch.
 
 Numerical guards (design §4.1): the prediction-error variance is floored at
-``VAR_FLOOR``, K is clipped to [0, 1], and a posterior gets ``SMOOTHING`` added to
-every entry and is renormalised, so that no hypothesis ever reaches probability 0
-(which would make the next KL divergence infinite and freeze the belief).
+``VAR_FLOOR`` (a guard against ln 0 only, far below any variance the smoothed
+distributions produce), K is clipped to [0, 1], and a posterior gets ``SMOOTHING``
+added to every entry and is renormalised, so that no hypothesis ever reaches
+probability 0 (which would make the next KL divergence infinite and freeze the belief).
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-#: Floor of the prediction-error variance in eq. 3, so π stays finite (≤ ln 1e5 ≈ 11.5).
-VAR_FLOOR = 1e-5
+#: Floor of the prediction-error variance in eq. 3, so π stays finite (≤ ln 1e12 ≈ 27.6).
+#: Only a guard: a smoothed posterior (``SMOOTHING``) differs from the evidence it took
+#: in full by a variance of ≈ 3e-8 over 61 hypotheses, so the floor never decides π.
+VAR_FLOOR = 1e-12
 #: Added to every posterior entry before renormalising (eq. 1 guard, COMPAS value).
 SMOOTHING = 1e-4
 #: Entries below this are treated as 0 inside logarithms (0 · log 0 = 0).
@@ -53,22 +56,56 @@ def free_energy(
     return float(f) if np.ndim(f) == 0 else f
 
 
-def precision_from_variance(var: ArrayLike) -> NDArray[np.float64] | float:
-    """Eq. 3 given the variance: π = ln(1 / max(var, VAR_FLOOR))."""
+def precision(var: ArrayLike) -> NDArray[np.float64] | float:
+    """Precision of a layer, eq. 3: π = ln(1 / σ²(P⁻ − P⁺)), σ² floored at ``VAR_FLOOR``.
+
+    ``var`` is the variance of the prediction error P⁻ − P⁺: across the hypotheses of
+    one error vector (:func:`error_variance`) or over the entries of the error vectors
+    pooled over a short history (:class:`ErrorPool`, as the SCL and COMPAS do).
+    """
     pi = -np.log(np.maximum(_as_float(var), VAR_FLOOR))
     return float(pi) if np.ndim(pi) == 0 else pi
 
 
-def precision(p_top: ArrayLike, p_bottom: ArrayLike) -> NDArray[np.float64] | float:
-    """Precision of a layer, eq. 3: π = ln(1 / σ²(P⁻ − P⁺)).
-
-    The variance is taken across the hypotheses (last axis) of the prediction-error
-    vector P⁻ − P⁺ and floored at ``VAR_FLOOR``. A layer that pools the variance over
-    a short history of error vectors (as the SCL and COMPAS do) passes that variance
-    to :func:`precision_from_variance`.
-    """
+def error_variance(p_top: ArrayLike, p_bottom: ArrayLike) -> NDArray[np.float64] | float:
+    """σ²(P⁻ − P⁺) across the hypotheses (last axis) of one prediction-error vector."""
     d = _as_float(p_bottom) - _as_float(p_top)
-    return precision_from_variance(d.var(axis=-1))
+    v = d.var(axis=-1)
+    return float(v) if np.ndim(v) == 0 else v
+
+
+class ErrorPool:
+    """The variance of the prediction errors P⁻ − P⁺ of N layers over their last ``history`` ticks.
+
+    COMPAS pools the last 30 error vectors (``deque(maxlen=30)``) and takes ``np.var``
+    over all their entries. Both distributions sum to 1, so every error vector has
+    mean 0 and the pooled variance is the mean of the squared entries; a ring of
+    per-tick sums of squares and their running total keep it O(1) per tick. Rows are
+    independent (no reduction across layers).
+    """
+
+    def __init__(self, n: int, history: int) -> None:
+        self.history = history
+        self.sq = np.zeros((n, history))
+        self.total = np.zeros(n)
+        self.count = 0
+        self._scale = 1.0
+
+    def push(self, p_top: np.ndarray, p_bottom: np.ndarray, t: int) -> None:
+        """Add tick t's error vectors (N, H); the oldest one leaves once ``history`` are held."""
+        d = p_bottom - p_top
+        d *= d
+        sq = np.add.reduce(d, axis=1)  # (= d.sum(axis=1), without the method's wrapper)
+        slot = t % self.history
+        self.total += sq - self.sq[:, slot]
+        self.sq[:, slot] = sq
+        if self.count < self.history:
+            self.count += 1
+            self._scale = 1.0 / (self.count * p_top.shape[1])
+
+    def variance(self) -> np.ndarray:
+        """σ² over every entry of the pooled error vectors, per layer (N,)."""
+        return self.total * self._scale
 
 
 def kalman_gain(F: ArrayLike, pi: ArrayLike) -> NDArray[np.float64] | float:

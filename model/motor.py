@@ -1,17 +1,155 @@
-"""The SCL's motor stage: commands in flight, with motor delay and jitter (paper §3.2).
+"""The SCL's motor stage: from a commanded movement to keys, and keys in flight (§3.2, §4).
 
-Split out of ``model/scl.py``: what happens to a key command between the SCL and the
-key is one job (model/NOTES.md, "Sensorimotor noise"; docs/design.md §4.2). The SCL's
-forward model knows the nominal delay but not the jitter, so :meth:`MotorQueue.execute`
-returns the key executed, the key the efference copy expects, and the intended movement
-that went with the latter. The jitter events come from the agent's own
-:class:`~soclab.model.noise.NoiseBank` stream, so a run is bit-identical in any batch.
+Two jobs of one stage (model/NOTES.md, "Motor output" and "Sensorimotor noise";
+docs/design.md §4.2):
+
+- **choosing keys** for the SCL's commanded movement: :class:`HoldKeys`, a person's
+  intermittent presses (a key goes down when the movement still to make exceeds a
+  tolerance and stays down until it is made; presses have a minimum duration and a
+  correction a refractory period after the previous one), or :class:`PulseKeys`, the
+  one-tick pulse-density variant (``ModelParams.key_hold = False``);
+- **delivering them**: :class:`MotorQueue`, the motor delay and jitter. The SCL's
+  forward model knows the nominal delay but not the jitter, so
+  :meth:`MotorQueue.execute` returns the key executed, the key the efference copy
+  expects, and the intended movement that went with the latter. The jitter events
+  come from the agent's own :class:`~soclab.model.noise.NoiseBank` stream, so a run
+  is bit-identical in any batch.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from soclab.model.noise import NOISE_BLOCK, NoiseBank
+
+_ZERO = np.array(0.0)
+
+
+class HoldKeys:
+    """A person's key presses for N agents: intermittent, pressed and held (§4: no inertia).
+
+    Each tick :meth:`plan` gets ``lead``, the movement (px) the command still asks for
+    beyond where the ship will be when a key pressed now lands (the SCL's command
+    equilibrium minus its predicted position, without the keys already in flight, which
+    this planner adds). Both decisions reckon with the drift the ship will feel during a
+    refractory period. With the key up, a key goes down in the direction of the movement
+    once at least ``refractory`` ticks have passed since the last release and the
+    movement exceeds ``tol`` both now and after that drift (a drift that carries the
+    ship toward its target needs no key). A key that is down stays down for at least
+    ``min_press`` ticks and until the movement is made after that drift: under a steady
+    drift a press overshoots by what the drift takes back before the next correction can
+    start. The key of a tick depends only on the agent's own state.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        step: float,
+        tol: float,
+        min_press: int,
+        refractory: int,
+        delay: int,
+        dt: float,
+    ) -> None:
+        self.n = n
+        self.step, self.tol = np.array(step), np.array(tol)
+        self.min_press, self.refractory = min_press, refractory
+        self.refractory_s = np.array(refractory * dt)
+        self.delay = delay
+        self.key = np.zeros(n, dtype=np.int64)
+        #: the first tick at which each agent's key may change again
+        self.ready_at = np.zeros(n, dtype=np.int64)
+        self._next_ready = 0  # the earliest of them (only to skip ticks with nothing to do)
+        self.ring = np.zeros((n, max(delay, 1)), dtype=np.int64)  # the last `delay` keys issued
+        self.inflight = np.zeros(n, dtype=np.int64)  # their sum: movement still to land
+        self._last_change = -(delay + 1)  # the last tick any key changed
+
+    def plan(self, t: int, lead: np.ndarray, drift: np.ndarray) -> np.ndarray:
+        """This tick's key (-1, 0, +1) per agent; ``drift`` is the inferred drift (px/s)."""
+        key = self.key
+        if t >= self._next_ready:
+            new = self._decide(t, key, lead, drift)
+            if new is not key:
+                self.key = key = new
+                self._last_change = t
+        if self.delay and t - self._last_change <= self.delay:
+            # (otherwise every key in flight equals the current one: nothing to update)
+            slot = t % self.delay
+            self.inflight += key - self.ring[:, slot]
+            self.ring[:, slot] = key
+        return key
+
+    def _decide(self, t: int, key: np.ndarray, lead: np.ndarray, drift: np.ndarray) -> np.ndarray:
+        """The keys of the agents whose key may change at tick t (the others keep theirs)."""
+        e = self.inflight * self.step
+        np.subtract(lead, e, out=e)  # the movement still to make once the keys in flight land
+        # what remains of it after the drift of one refractory period
+        rest = drift * self.refractory_s
+        np.subtract(e, rest, out=rest)
+        ready = self.ready_at <= t
+        down = key != 0
+        n_down = np.count_nonzero(down)
+        new = key
+        if n_down < self.n:
+            # a key goes down when the movement exceeds the tolerance, now and after the
+            # drift of a refractory period (a drift that carries the ship there needs no key)
+            sign = np.sign(e).astype(np.int64)
+            press = e * sign > self.tol
+            press &= rest * sign > self.tol
+            press &= ready
+            if n_down:
+                press &= ~down
+            if np.count_nonzero(press):
+                new = np.where(press, sign, new)
+        if n_down:
+            # the movement is made once what remains after the drift of the refractory
+            # period no longer lies in the key's direction
+            release = rest * key <= _ZERO
+            release &= ready
+            if n_down < self.n:
+                release &= down
+            if np.count_nonzero(release):
+                new = np.where(release, 0, new)
+        if new is key:  # (some agent was ready: it may change next tick)
+            self._next_ready = t + 1
+            return key
+        changed = new != key
+        wait = np.where(new != 0, self.min_press, self.refractory)
+        wait += t
+        self.ready_at = np.where(changed, wait, self.ready_at)
+        self._next_ready = max(int(self.ready_at.min()), t + 1)
+        return new
+
+    def restart(self, mask: np.ndarray) -> None:
+        """Nothing: a press in progress continues after the ship is put back."""
+
+
+class PulseKeys:
+    """One-tick keys by pulse-density modulation (the fast variant, ``key_hold = False``).
+
+    Each tick the key that keeps the keys' cumulative movement nearest to the commanded
+    one: the residual (commanded minus pressed movement) stays within half a key-tick,
+    so the mean movement is exact and keys change up to every tick.
+    """
+
+    def __init__(self, n: int, step: float, bounded: bool) -> None:
+        self.step, self.bounded = np.array(step), bounded
+        self._half, self._neg_half = np.array(0.5 * step), np.array(-0.5 * step)
+        self.acc = np.zeros(n)
+
+    def plan(self, v_command: np.ndarray, dt: np.ndarray) -> np.ndarray:
+        step = self.step
+        acc = v_command * dt
+        acc += self.acc
+        u = np.subtract(acc >= self._half, acc <= self._neg_half, dtype=np.int64)
+        acc -= u * step
+        # (with commands up to one key-tick per tick the residual stays within half a
+        # key-tick; only a level whose steering is slower than the hypotheses needs a clip)
+        self.acc = acc if self.bounded else np.minimum(np.maximum(acc, -step), step)
+        return u
+
+    def restart(self, mask: np.ndarray) -> None:
+        """Forget the residual of the agents in ``mask`` (the ship was put back)."""
+        self.acc = np.where(mask, 0.0, self.acc)
 
 
 class MotorQueue:

@@ -21,9 +21,6 @@ BIAS_NAMES = ("none", "weak", "medium", "strong", "stochastic")
 #: The strategy's movement is this much wider under a stochastic marker: the CCL
 #: expects a disturbance of unknown direction, so its prediction is less precise.
 STOCHASTIC_WIDENING = 3.0
-#: Far below any real difference between posterior entries (~1e-4 and up), far above
-#: rounding error (~1e-17): decides only exact ties of the MAP (see SCL.infer).
-TIE_EPS = 1e-12
 #: 0-d constants for the per-tick arithmetic (a Python float is converted in every call)
 _ZERO, _HALF = np.array(0.0), np.array(0.5)
 
@@ -89,9 +86,6 @@ class MovementTable:
         mus = self.lo + np.arange(n) / self.STEPS
         self.p = movement_distribution(mus, sigma, hyp)
         self.logp = np.log(np.maximum(self.p, 1e-300))
-        #: -TIE_EPS * |h - mu|: added to a posterior before its argmax, it decides exact
-        #: ties (and only those) for the hypothesis nearest this mean
-        self.tie = -TIE_EPS * np.abs(hyp[None, :] - mus[:, None])
         self.last = n - 1
         # 0-d arrays of the constants: numpy converts a Python number anew in every
         # call (~0.15 µs each at N = 1), a 0-d array not; the float64 arithmetic is the same

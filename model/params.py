@@ -48,7 +48,7 @@ class ModelParams:
     window_ticks: int = 15  # SCL evaluation window (250 ms); 1 bin = 1 px per window = 4 px/s
     n_half: int = 30  # hypotheses -n_half..+n_half bins (61, as COMPAS): +-120 px/s = steering
     move_sigma: float = 4.0  # width (bins) of the strategy's and the reaction's movement (P+, P-)
-    soc_sigma: float = 2.0  # sigma (px) of the LL SoC kernel, eq. 6: one key-tick of movement
+    soc_sigma: float = 2.0  # sigma (px) of a movement perceived over the window (eq. 6 kernel)
     history: int = 30  # prediction errors pooled for the precision, eq. 3 (COMPAS: 30)
     initial_soc: float = 1.0  # LL and HL SoC at the start of a run
     # --- SCL: the movement toward a goal and the inferred deviating force (drift)
@@ -57,8 +57,8 @@ class ModelParams:
     goal_margin: float = 12.0  # keep the goal this far (px) from walls, beyond the half hull
     # --- CCL: what the marker colours announce (px/s; design §1 defaults)
     colour_speeds: tuple[float, float, float] = (30.0, 60.0, 120.0)  # weak, medium, strong
-    # --- baseline goal
-    lookahead_s: float = 0.5  # the baseline aims at the centre of the free gap this far ahead
+    # --- goal clipping: a goal stays inside the corridor up to this far ahead (s of descent)
+    lookahead_s: float = 0.5
     # --- CCL
     cycle_ticks: int = 3  # one production per 50 ms (3 ticks at 60 Hz)
     monitor_window_s: float = 0.3  # action monitoring is halted this long after a selection
@@ -70,6 +70,12 @@ class ModelParams:
     perception_noise: float = 1.0  # sigma (px) of Gaussian noise on the ship x the SCL perceives
     motor_delay_ticks: int = 3  # key commands reach the key 3 ticks = 50 ms later (ACT-R)
     motor_jitter: float = 0.5  # P(a key change lands 1 tick early or late), half each (ACT-R)
+    # --- a person's key presses (NOTES.md, "Motor output"); deterministic: the timing
+    # noise of a press is motor_jitter above. key_hold False = one-tick pulse-density keys
+    key_hold: bool = True
+    press_tolerance: float = 5.0  # px of movement still to make before a key goes down
+    min_press_s: float = 0.1  # a press lasts at least this long (keystroke dwell, ~100 ms)
+    refractory_s: float = 0.2  # no new press sooner than this after a release (s)
 
     def __post_init__(self) -> None:
         # a JSON round trip (the session's parameter record) turns the tuple into a list
@@ -84,7 +90,7 @@ class ModelParams:
 
     @classmethod
     def baseline(cls, **kw: Any) -> ModelParams:
-        """The baseline: SCL only, dynamic K, goal = centre of the free gap ahead."""
+        """The baseline: SCL only, dynamic K; it holds its own course (no goal from a CCL)."""
         return cls(variant="baseline", k=None, threshold=None, **kw).validated()
 
     @property
@@ -152,6 +158,13 @@ class ModelParams:
         _nonnegative("retrieval_noise", self.retrieval_noise)
         _nonnegative("perception_noise", self.perception_noise)
         _unit("motor_jitter", self.motor_jitter, allow_none=False)
+        if not isinstance(self.key_hold, bool):
+            raise BadInput(
+                f"model parameter 'key_hold': must be true or false, got {self.key_hold!r}"
+            )
+        _positive("press_tolerance", self.press_tolerance)
+        _nonnegative("min_press_s", self.min_press_s)
+        _nonnegative("refractory_s", self.refractory_s)
         for name, lo in (
             ("window_ticks", 1),
             ("n_half", 1),

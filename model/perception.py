@@ -97,48 +97,6 @@ class Vision:
             return np.where(narrow, 0.5 * (lo + hi), clipped)
         return clipped
 
-    def free_gap_centre(self, obs: Observation) -> np.ndarray:
-        """Absolute x of the centre of the free gap to aim for, up to the look-ahead.
-
-        Obstacles that are not yet behind the ship and start within the look-ahead
-        block [dx − r − half_w − margin, dx + r + half_w + margin]; the walls bound
-        the corridor (its narrowest part up to the look-ahead). Of the gaps left,
-        the one nearest to the ship that the hull fits through is chosen (the widest
-        if none fits). This is the baseline's goal (design §4.2).
-        """
-        lo_wall, hi_wall = self.corridor_near(obs)
-        pad0 = self.half_w + self.margin
-        lo_wall = lo_wall + pad0
-        hi_wall = hi_wall - pad0
-        ob = obs.obstacles
-        dx, dy, r = ob[..., 0], ob[..., 1], ob[..., 2]
-        reach_y = r + self.half_h
-        relevant = obs.obstacle_mask & (dy >= -reach_y) & (dy <= self.lookahead + reach_y)
-        if not np.count_nonzero(relevant):
-            return obs.x + 0.5 * (lo_wall + hi_wall)
-        pad = r + pad0
-        left = np.where(relevant, dx - pad, np.inf)
-        right = np.where(relevant, dx + pad, -np.inf)
-        order = np.argsort(left, axis=1, kind="stable")
-        left = np.take_along_axis(left, order, axis=1)
-        right = np.take_along_axis(right, order, axis=1)
-        reach = np.maximum.accumulate(right, axis=1)  # furthest right edge so far
-        n, m = left.shape
-        # gap k lies between the blocked run before obstacle k and obstacle k; one more at the end
-        g_lo = np.empty((n, m + 1))
-        g_hi = np.empty((n, m + 1))
-        g_lo[:, 0] = lo_wall
-        g_lo[:, 1:] = np.maximum(reach, lo_wall[:, None])
-        g_hi[:, :m] = np.minimum(left, hi_wall[:, None])
-        g_hi[:, m] = hi_wall
-        width = g_hi - g_lo
-        fits = width >= 0
-        dist = np.maximum(np.maximum(g_lo, -g_hi), 0.0)  # distance from the ship (0) to the gap
-        best = np.argmin(np.where(fits, dist, np.inf), axis=1)
-        best = np.where(fits.any(axis=1), best, np.argmax(width, axis=1))
-        rows = np.arange(n)
-        return obs.x + 0.5 * (g_lo[rows, best] + g_hi[rows, best])
-
     # ---------------------------------------------------------- situation
     def marker_ahead(self, obs: Observation) -> np.ndarray:
         """Marker code (0 none … 4 purple) of the nearest marked row at or ahead of the ship."""

@@ -14,19 +14,20 @@ per agent :meth:`SCL.step` runs four named steps:
    the compensation bias the CCL chose for the announced disturbance) and the
    **reaction** bottom-up (P⁻: the movement toward the goal that compensates the
    inferred drift). Eq. 4, 3, 2 give F, π and (for the baseline) K; eq. 1 mixes
-   them, P = P⁺ + K (P⁻ − P⁺); the command is the MAP movement. A low K follows
-   the strategy, a high K the reaction (§4.1).
-3. :meth:`SCL.evaluate_control` (eq. 5–6) — p(m′) is the Gaussian likelihood of
-   the perceived movement over the window under the movement intended toward the
-   current goal; LL SoC is updated with the same K.
-4. :meth:`SCL.plan_motor` — the commanded movement becomes immediate left / none /
-   right keys (§4: no inertia): each tick's key is the one that keeps the keys'
-   cumulative movement nearest to the commanded one (pulse-density modulation),
-   then the optional motor delay and jitter.
+   them, P = P⁺ + K (P⁻ − P⁺); the command is the posterior mean movement, so it
+   moves continuously from the strategy (K = 0) to the reaction (K = 1) and K = 0.5
+   weighs both equally (§4.1).
+3. :meth:`SCL.evaluate_control` (eq. 5–6) — once per evaluation window, p(m′) is the
+   Gaussian likelihood of the perceived movement over the window under the movement
+   intended toward the current goal; LL SoC is updated with the same K.
+4. :meth:`SCL.plan_motor` — the commanded movement becomes left / none / right keys
+   (§4: no inertia), pressed and held as a person does (model/motor.py), then the
+   optional motor delay and jitter.
 
-The baseline (SCL only, §4.1) has no strategy: its P⁺ is the SCL's own last
-posterior (the empirical prior), its goal the free gap ahead, and its K the
-dynamic gain of eq. 2.
+The baseline (SCL only, §4.1) has no strategy and no goal of its own but its course:
+it holds the lateral position it has (at the start, and where a crash put it back)
+and compensates the drift around it, as COMPAS's SCL does with intention 0. Its P⁺ is
+its own last posterior (the empirical prior), its K the dynamic gain of eq. 2.
 
 All state is held in (N,) and (N, 61) arrays; the per-tick path has no per-agent
 Python loop and no reduction across agents, so an agent's numbers are the same in a
@@ -47,6 +48,7 @@ from soclab.model import belief
 # modules (one job each); `X as X` re-exports the names from here, where they were defined.
 from soclab.model.drift_filter import R_FLOOR as R_FLOOR
 from soclab.model.drift_filter import DriftFilter as DriftFilter
+from soclab.model.motor import HoldKeys, PulseKeys
 from soclab.model.motor import MotorQueue as MotorQueue
 from soclab.model.movement import BIAS_MEDIUM as BIAS_MEDIUM
 from soclab.model.movement import BIAS_NAMES as BIAS_NAMES
@@ -55,7 +57,6 @@ from soclab.model.movement import BIAS_STOCHASTIC as BIAS_STOCHASTIC
 from soclab.model.movement import BIAS_STRONG as BIAS_STRONG
 from soclab.model.movement import BIAS_WEAK as BIAS_WEAK
 from soclab.model.movement import STOCHASTIC_WIDENING as STOCHASTIC_WIDENING
-from soclab.model.movement import TIE_EPS as TIE_EPS
 from soclab.model.movement import MovementTable as MovementTable
 from soclab.model.movement import compensation_bias as compensation_bias
 from soclab.model.movement import intended_velocity as intended_velocity
@@ -99,10 +100,6 @@ class SCL:
         # without converting a Python float in every numpy call)
         self._c_dt = np.array(self.dt)
         self._c_key_step = np.array(self._key_step)
-        self._c_half_step, self._c_neg_half_step = (
-            np.array(0.5 * self._key_step),
-            np.array(-0.5 * self._key_step),
-        )
         self._c_inv_bin = np.array(self._inv_bin_speed)
         self.move_sigma = p0.move_sigma
         self.soc_sigma = p0.soc_sigma
@@ -122,14 +119,25 @@ class SCL:
         self.perception_sigma = float(p0.perception_noise)
         self.delay = int(p0.motor_delay_ticks)
         self.jitter = float(p0.motor_jitter)
+        self.key_hold = bool(p0.key_hold)
+        self._press = (
+            p0.press_tolerance,
+            max(1, int(round(p0.min_press_s / dt))),
+            int(round(p0.refractory_s / dt)),
+        )
+        self._c_lead_delay = np.array(self.delay * dt)
+        self._c_approach = np.array(self.approach_s)
         self.seeds = seeds
         if (self.perception_sigma > 0 or self.jitter > 0) and (
             seeds is None or len(seeds) != self.n
         ):
             raise ValueError("SCL noise needs one agent SeedSequence per agent")
-        # The eq. 6 kernel: the expected mismatch when all goes as intended, which is the
-        # kernel's own width plus the noise of m' (two perceived positions, NOTES item 32).
-        self._kernel_var = self.soc_sigma**2 + 2.0 * self.perception_sigma**2
+        # The eq. 6 kernel: the mismatch expected when all goes as intended (NOTES.md, "LL
+        # SoC"): the precision of a perceived movement, the noise of m' (two perceived
+        # positions) and, for held keys, the deviation the motor tolerates before it
+        # corrects (about uniform within +-tolerance at each end of the window).
+        tolerated = 2.0 * p0.press_tolerance**2 / 3.0 if self.key_hold else 0.0
+        self._kernel_var = self.soc_sigma**2 + 2.0 * self.perception_sigma**2 + tolerated
         self._kernel_sigma = float(np.sqrt(self._kernel_var))
         self._jitter_var = self.jitter * (self.steer * dt) ** 2
         self._c_kernel_var, self._c_jitter_var = (
@@ -150,18 +158,19 @@ class SCL:
         self.x_hat = x.copy()  # forward model's position estimate
         self.drift_hat = np.zeros(n)  # inferred deviating force, px/s
         self._filter = DriftFilter(self.dt, self.perception_sigma**2, self.drift_q)
-        self.x_ring = np.repeat(x[:, None], self.W, axis=1)  # perceived x of the window
-        self.i_ring = np.zeros((n, self.W))  # intended movement per tick (px)
+        # the evaluation window (eq. 5-6): perceived x at its start, the movement intended
+        # since (px), key changes since (efference), and its age in ticks
+        self.x_start = x.copy()
         self.i_sum = np.zeros(n)
-        self.c_ring = np.zeros((n, self.W), dtype=np.int64)  # key changes per tick (efference)
         self.n_changes = np.zeros(n, dtype=np.int64)
+        self.age = np.zeros(n, dtype=np.int64)
         self._eval_goal = x.copy()
+        #: the baseline's own course: the lateral position it holds (reset after a crash)
+        self.course = x.copy()
         self.post = self._table.p[self._table.index(np.zeros(n))]
         self.p_top = self.post
         self.p_bottom = self.post
-        self.err_sq = np.zeros((n, self.history))
-        self._sq_total = np.zeros(n)
-        self.n_err = 0
+        self._pool = belief.ErrorPool(n, self.history)  # prediction errors for eq. 3
         self.ll_soc = np.full(n, self.initial_soc)
         self.k = np.where(self.dynamic, 0.5, self.k_fixed)
         self._F = np.zeros(n)
@@ -173,7 +182,11 @@ class SCL:
         self.goal = x.copy()
         self.error = np.zeros(n)
         self.p_move = np.ones(n)
-        self._acc = np.zeros(n)  # commanded minus pressed movement (px), the PDM residual
+        self._keys = (
+            HoldKeys(n, self._key_step, *self._press, self.delay, self.dt)
+            if self.key_hold
+            else PulseKeys(n, self._key_step, self._acc_bounded)
+        )
         self.action = np.zeros(n, dtype=np.int64)
         self.command = self.action
         #: the key the SCL believes ran last tick (its efference copy; the forward model's input)
@@ -237,7 +250,8 @@ class SCL:
         if crashed is not None:  # the ship was put back: the jump is not evidence of a force
             err = np.where(crashed, 0.0, err)
             x_pred = np.where(crashed, x, x_pred)
-            self._restart_window(x, crashed)
+            self.course = np.where(crashed, x, self.course)
+            self._keys.restart(crashed)
         k0, k1 = self._filter.gains()
         self.error = err
         x_hat = err * k0
@@ -250,6 +264,8 @@ class SCL:
     def infer(self, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
         """Strategy P⁺ and reaction P⁻ over the movements, F, π, K (eq. 2–4), posterior (eq. 1)."""
         n, tab = self.n, self._table
+        if not self.all_strategy:  # the baseline's goal is its own course
+            goal = np.where(self.has_strategy, goal, self.course)
         self.goal = goal
         if self.any_strategy:
             # the movement toward the goal from the SCL's position estimate (reaction) and
@@ -267,7 +283,6 @@ class SCL:
                 v_strat += compensation_bias(bias, self.drift_hat, self.colour_speeds)
             idx = tab.index(v * self._c_inv_bin)
             i_react, i_strat = idx[:n], idx[n:]
-            i_top = i_strat if self.all_strategy else np.where(self.has_strategy, i_strat, i_react)
             # both distributions in one look-up: reaction rows first, then strategy rows
             p_both = tab.p.take(idx, axis=0)
             p_bottom, p_strategy = p_both[:n], p_both[n:]
@@ -286,12 +301,11 @@ class SCL:
             v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
             v_react = v_int - self.drift_hat  # reaction: compensating the inferred force
             i_react = tab.index(v_react * self._c_inv_bin)
-            i_top = i_react  # (no top-down movement: ties go to the reaction's)
             p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
             p_bottom = tab.p.take(i_react, axis=0)
         self.v_intended, self.v_reaction = v_int, v_react
         self.p_top, self.p_bottom, self._i_react = p_top, p_bottom, i_react
-        self._pool_prediction_error(p_top, p_bottom)
+        self._pool.push(p_top, p_bottom, self.t)
         self._F = self._pi = None
         if self.any_dynamic:
             K = belief.kalman_gain(self.free_energy, self.precision)  # eq. 2 (of eq. 3, 4)
@@ -301,11 +315,8 @@ class SCL:
             K = self.k_fixed
         post = belief.update(p_top, p_bottom, K)  # eq. 1
         self.k, self.post = K, post
-        # the MAP movement; an exact tie (K = 0.5 with two equal peaks, noise-free) goes to
-        # the hypothesis nearest the top-down movement, whatever the direction (NOTES 9)
-        tie = tab.tie.take(i_top, axis=0)
-        tie += post
-        self.v_command = self._bin_speeds.take(tie.argmax(axis=1))
+        # the posterior mean movement: continuous in K, equal weights at K = 0.5 (NOTES 9)
+        self.v_command = np.add.reduce(post * self._bin_speeds, axis=1)
 
     @property
     def free_energy(self) -> np.ndarray:
@@ -316,50 +327,43 @@ class SCL:
 
     @property
     def precision(self) -> np.ndarray:
-        """π of this tick, eq. 3, from the pooled prediction-error variance."""
+        """π of this tick, eq. 3, of the prediction errors pooled over ``history`` ticks."""
         if self._pi is None:  # (a fixed K does not use it either)
-            self._pi = belief.precision_from_variance(self._sq_total * self._pool_scale)
+            self._pi = belief.precision(self._pool.variance())
         return self._pi
 
     @property
     def goal_c(self) -> np.ndarray:
-        """Where the command leads: its equilibrium given the inferred force (logged goal_x)."""
-        return self.x_hat + (self.v_command + self.drift_hat) * self.approach_s
-
-    def _pool_prediction_error(self, p_top: np.ndarray, p_bottom: np.ndarray) -> None:
-        """Pool the prediction error P⁻ − P⁺ over the last ``history`` ticks (eq. 3).
-
-        Both distributions sum to 1, so an error vector has mean 0 and the pooled
-        variance σ² is the mean of the squared entries (COMPAS pools the last 30):
-        ``_sq_total * _pool_scale``, taken by :attr:`precision` when needed. A running
-        sum over the ring of per-tick sums of squares keeps it O(1) per tick.
-        """
-        d = p_bottom - p_top
-        d *= d
-        sq = np.add.reduce(d, axis=1)  # (= d.sum(axis=1), without the method's wrapper)
-        slot = self.t % self.history
-        self._sq_total += sq - self.err_sq[:, slot]
-        self.err_sq[:, slot] = sq
-        if self.n_err < self.history:
-            self.n_err += 1
-            self._pool_scale = 1.0 / (self.n_err * self.n_hyp)
+        """Where the command leads (logged goal_x): the spring's equilibrium, the goal shifted
+        by what the command leaves of the inferred force over the approach time."""
+        c = self.v_command - self.v_intended
+        c += self.drift_hat
+        c *= self._c_approach
+        c += self.goal
+        return c
 
     # 3 --------------------------------------------------- evaluate control
     def evaluate_control(self, crashed: np.ndarray | None) -> None:
-        """LL SoC (eq. 5–6): the perceived movement over the window vs the intended one.
+        """LL SoC (eq. 5–6), once per evaluation window: the perceived vs the intended movement.
 
-        The window holds the movement since the current goal was set (at most W
-        ticks): movement toward an earlier goal is no evidence about reaching this
-        one, so a new goal (a jump of more than one key-tick) restarts the window.
-        ``crashed`` marks the agents just put back after a crash (None: no agent was).
+        A window holds the movement since the current goal was set, W ticks at a time;
+        eq. 5 integrates one window's evidence when it is complete (consecutive windows
+        do not share evidence). Movement toward an earlier goal is no evidence about
+        reaching this one, so a new goal (a jump of more than one key-tick) restarts the
+        window; a crash is evidence at once (p = 0). ``crashed`` marks the agents just
+        put back after a crash (None: no agent was).
         """
         jump = self.goal - self._eval_goal
         new_goal = np.abs(jump, out=jump) > self._c_key_step
         if np.count_nonzero(new_goal):
-            self._restart_window(self.perceived_x, new_goal, keep_motor=True)
+            self._restart_window(self.perceived_x, new_goal)
         self._eval_goal = self.goal
-        slot = self.t % self.W
-        m_perceived = self.perceived_x - self.x_ring[:, slot]
+        due = self.age >= self.W
+        if crashed is not None:
+            due |= crashed
+        if not np.count_nonzero(due):
+            return
+        m_perceived = self.perceived_x - self.x_start
         sigma = self._kernel_sigma
         if self._mnoise is not None:
             # the agent's own motor timing noise: each key change in the window lands a
@@ -370,23 +374,29 @@ class SCL:
         p = ll_soc_likelihood(m_perceived, self.i_sum, sigma)  # eq. 6
         if crashed is not None:
             p = np.where(crashed, 0.0, p)  # a crash is a movement nobody intended
-        self.p_move = p
-        self.ll_soc = ll_soc_update(self.ll_soc, self.k, p)  # eq. 5
-        self.x_ring[:, slot] = self.perceived_x
+        ll = ll_soc_update(self.ll_soc, self.k, p)  # eq. 5
+        if np.count_nonzero(due) == self.n:
+            self.p_move, self.ll_soc = p, ll
+        else:
+            self.p_move = np.where(due, p, self.p_move)
+            self.ll_soc = np.where(due, ll, self.ll_soc)
+        self._restart_window(self.perceived_x, due)
 
     # 4 -------------------------------------------------------- plan motor
     def plan_motor(self) -> np.ndarray:
-        """Immediate keys for the MAP movement; then motor delay and jitter (if on)."""
+        """Keys for the commanded movement (model/motor.py); then motor delay and jitter."""
         step = self._c_key_step  # px per tick of a pressed key
-        acc = self.v_command * self._c_dt
-        acc += self._acc
-        u = np.subtract(acc >= self._c_half_step, acc <= self._c_neg_half_step, dtype=np.int64)
-        pressed = u * step
-        acc -= pressed
-        # (with commands up to one key-tick per tick the residual stays within half a
-        # key-tick; only a level whose steering is slower than the hypotheses needs a clip)
-        self._acc = acc if self._acc_bounded else np.minimum(np.maximum(acc, -step), step)
+        if self.key_hold:
+            # the movement still to make: from where the drift alone puts the ship before a
+            # key pressed now lands, to where the command leads (goal_c)
+            lead = self.goal_c
+            lead -= self.x_hat
+            lead -= self.drift_hat * self._c_lead_delay
+            u = self._keys.plan(self.t, lead, self.drift_hat)
+        else:
+            u = self._keys.plan(self.v_command, self._c_dt)
         self.command = u
+        pressed = u * step
         # the movement this command intends toward the goal, as its keys deliver it: the
         # goal-directed part beyond the command's compensation, plus the pressed key
         intended = self.v_intended - self.v_command
@@ -396,13 +406,10 @@ class SCL:
             executed, expected, intended = self._execute(u, intended)
         else:
             executed = expected = u
-        slot = self.t % self.W
-        self.i_sum += intended - self.i_ring[:, slot]
-        self.i_ring[:, slot] = intended
+        self.i_sum += intended
+        self.age += 1
         if self._mnoise is not None:
-            changed = np.abs(expected - self.efference_key)
-            self.n_changes += changed - self.c_ring[:, slot]
-            self.c_ring[:, slot] = changed
+            self.n_changes += np.abs(expected - self.efference_key)
         self.efference_key = expected
         self.action = executed
         return executed
@@ -425,13 +432,15 @@ class SCL:
         """Motor delay and jitter of this tick's command (see :meth:`MotorQueue.execute`)."""
         return self._motor.execute(self.t, u, intended)
 
-    def _restart_window(self, x: np.ndarray, mask: np.ndarray, keep_motor: bool = False) -> None:
-        """Restart the evaluation window at x (after a crash put the ship back, or a new goal)."""
-        c = mask[:, None]
-        self.x_ring = np.where(c, x[:, None], self.x_ring)
-        self.i_ring = np.where(c, 0.0, self.i_ring)
+    def _restart_window(self, x: np.ndarray, mask: np.ndarray) -> None:
+        """Start a new evaluation window at x for the agents in ``mask``."""
+        if np.count_nonzero(mask) == self.n:
+            self.x_start = x.copy()
+            self.i_sum = np.zeros(self.n)
+            self.n_changes = np.zeros(self.n, dtype=np.int64)
+            self.age = np.zeros(self.n, dtype=np.int64)
+            return
+        self.x_start = np.where(mask, x, self.x_start)
         self.i_sum = np.where(mask, 0.0, self.i_sum)
-        self.c_ring = np.where(c, 0, self.c_ring)
         self.n_changes = np.where(mask, 0, self.n_changes)
-        if not keep_motor:
-            self._acc = np.where(mask, 0.0, self._acc)
+        self.age = np.where(mask, 0, self.age)

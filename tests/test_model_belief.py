@@ -36,8 +36,25 @@ def test_eq3_precision_is_log_inverse_error_variance() -> None:
         e = bottom[i] - top[i]
         mean = sum(e) / len(e)
         var = sum((v - mean) ** 2 for v in e) / len(e)
-        assert belief.precision(top[i], bottom[i]) == pytest.approx(math.log(1 / var), rel=1e-12)
-        assert belief.precision_from_variance(var) == pytest.approx(math.log(1 / var))
+        assert belief.error_variance(top[i], bottom[i]) == pytest.approx(var, rel=1e-12)
+        assert belief.precision(var) == pytest.approx(math.log(1 / var), rel=1e-12)
+
+
+def test_eq3_pooled_as_compas_pools_it() -> None:
+    """The SCL's pool: np.var over every entry of the last 30 error vectors (COMPAS
+    ``deque(maxlen=30)``), written out here, against the running sum of ErrorPool."""
+    rng = np.random.default_rng(7)
+    pool, kept = belief.ErrorPool(3, 30), []
+    for t in range(75):
+        top, bottom = random_dists(3, seed=100 + t)
+        pool.push(top, bottom, t)
+        kept = [*kept[-29:], bottom - top]
+        if t in (0, 1, 29, 30, 74) or rng.random() < 0.1:
+            for i in range(3):
+                entries = [v for e in kept for v in e[i]]
+                mean = sum(entries) / len(entries)
+                var = sum((v - mean) ** 2 for v in entries) / len(entries)
+                assert pool.variance()[i] == pytest.approx(var, rel=1e-9)
 
 
 def test_eq2_kalman_gain_is_f_over_f_plus_pi() -> None:
@@ -81,10 +98,16 @@ def test_free_energy_two_hypotheses_by_hand() -> None:
 def test_precision_by_hand_and_floor() -> None:
     top, bottom = np.array([0.5, 0.5]), np.array([0.9, 0.1])
     # error [0.4, -0.4]: variance 0.16, π = ln(1/0.16).
-    assert belief.precision(top, bottom) == pytest.approx(math.log(6.25))
+    assert belief.precision(belief.error_variance(top, bottom)) == pytest.approx(math.log(6.25))
     u = np.full(4, 0.25)
-    # zero error: the variance is floored at 1e-5.
-    assert belief.precision(u, u) == pytest.approx(math.log(1e5))
+    # zero error: the variance is floored (a guard only, far below the smoothing's 1e-6)
+    assert belief.precision(belief.error_variance(u, u)) == pytest.approx(math.log(1e12))
+    # a posterior that has taken the evidence fully (K = 1) still differs from it by the
+    # smoothing, by far more than the floor: the floor never decides an SCL's pi
+    g = np.exp(-0.5 * ((np.arange(61) - 30) / 4.0) ** 2)
+    g /= g.sum()
+    post = belief.update(g, g, 1.0)
+    assert belief.error_variance(post, g) > 1e4 * belief.VAR_FLOOR
 
 
 def test_kalman_gain_by_hand_and_range() -> None:
@@ -116,10 +139,10 @@ def test_batched_rows_equal_single_calls() -> None:
     top, bottom = random_dists(5, seed=4)
     K = np.random.default_rng(1).random(5)
     F = belief.free_energy(top, bottom)
-    pi = belief.precision(top, bottom)
+    pi = belief.precision(belief.error_variance(top, bottom))
     post = belief.update(top, bottom, K)
     assert F.shape == pi.shape == (5,) and post.shape == (5, 61)
     for i in range(5):
         assert F[i] == pytest.approx(belief.free_energy(top[i], bottom[i]), rel=1e-15)
-        assert pi[i] == belief.precision(top[i], bottom[i])
+        assert pi[i] == belief.precision(belief.error_variance(top[i], bottom[i]))
         np.testing.assert_array_equal(post[i], belief.update(top[i], bottom[i], K[i]))

@@ -159,13 +159,13 @@ def _paper_grid(params: list[ModelParams], n_seeds: int = 20) -> dict[str, np.nd
 @pytest.mark.slow
 def test_threshold_changes_observable_behaviour_under_noise() -> None:
     """With noise a higher CCL threshold gives more strategy changes and more crashes
-    (20 seeds x 6 paper levels; measured 1.9 vs 2.4 changes and more crashes per run,
-    with the eq. 6 kernel including the agent's sensory noise, NOTES item 32).
-    Without noise the threshold hardly shows in the input (1.9 changes either way)."""
+    (20 seeds x 6 paper levels; measured 1.53 vs 1.64 changes and 0.15 vs 0.26 crashes
+    per run with a person's held keys, whose presses the input measure sees as held
+    runs more often than the one-tick keys, which gave 1.9 vs 2.4)."""
     g = _paper_grid(
         [ModelParams.full(k=0.5, threshold=0.3), ModelParams.full(k=0.5, threshold=0.7)]
     )
     lo, hi = g["changes"].mean(axis=1)
-    assert hi - lo > 0.25, (lo, hi)
+    assert hi - lo > 0.05, (lo, hi)
     c_lo, c_hi = g["crashes"].mean(axis=1)
     assert c_hi > c_lo, (c_lo, c_hi)
