@@ -1,0 +1,228 @@
+"""The model plays as a person would: held keys with a minimum duration and a refractory
+period, the key-press measure that scores people and the model alike, the SCL-only
+baseline that holds its course, LL SoC integrated window by window, the dynamic K that
+follows the evidence, and results continuous in K (model/NOTES.md, "Motor output",
+"Baseline", items 9 and 12)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from soclab.analysis.keypress import keypress_stats, keypress_table, press_durations
+from soclab.common.errors import BadInput
+from soclab.levels.registry import load_level, paper_levels
+from soclab.model import belief
+from soclab.model.params import ModelParams
+from soclab.model.simulation import simulate
+
+from tests.test_model_scl import drift_level
+
+DT = 1 / 60
+
+
+def run(level, params, seeds=(0,)):
+    return simulate(level, params, list(seeds), record_internals=True, record_frames=True)
+
+
+# ------------------------------------------------------------ the measure
+def test_press_durations_by_hand() -> None:
+    u = [0, 1, 1, 1, 0, 0, -1, 1, 1, 0, -1]
+    assert press_durations(u).tolist() == [3, 1, 2, 1]
+    assert press_durations([0, 0, 0]).tolist() == []
+    assert press_durations([1, 1]).tolist() == [2]
+
+
+def test_keypress_stats_by_hand() -> None:
+    """Two runs of 60 ticks (2 s): presses of 3, 1, 2, 1 and 12 ticks."""
+    a = np.zeros(60, dtype=np.int8)
+    a[1:4], a[6], a[7:9], a[10] = 1, -1, 1, -1
+    b = np.zeros(60, dtype=np.int8)
+    b[20:32] = 1
+    s = keypress_stats([a, b])
+    assert s.presses == 5 and s.seconds == pytest.approx(2.0)
+    assert s.presses_per_s == pytest.approx(2.5)
+    assert s.median_s == pytest.approx(2 * DT)
+    assert s.short_share == pytest.approx(2 / 5)
+    assert s.down_share == pytest.approx(19 / 120)
+    np.testing.assert_allclose([s.q10_s, s.q90_s], np.quantile([3, 1, 2, 1, 12], [0.1, 0.9]) * DT)
+
+
+def test_keypress_rejects_bad_input() -> None:
+    with pytest.raises(BadInput, match="steering input"):
+        press_durations([0, 2, 1])
+
+
+# ------------------------------------------------------------- held keys
+def _presses_and_gaps(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Press lengths and the key-up gaps between presses (ticks) of a key sequence."""
+    edges = np.flatnonzero(np.diff(u)) + 1
+    starts, ends = np.r_[0, edges], np.r_[edges, u.size]
+    vals = u[starts]
+    down = vals != 0
+    gaps = (ends - starts)[~down][1:-1] if (~down).sum() > 2 else np.zeros(0, dtype=int)
+    return (ends - starts)[down], gaps
+
+
+@pytest.mark.parametrize("strength", [30, 60])
+def test_presses_last_and_wait_as_a_persons(strength: float) -> None:
+    """Noise-free under a steady drift: every press lasts at least min_press_s (6 ticks),
+    every pause between presses at least refractory_s (12 ticks), and the keys change a
+    few times per second at most; doubling the refractory period gives fewer and longer
+    presses (the parameter acts as it says; measured 0.86 -> 0.71 presses/s at 30 px/s,
+    0.81 -> 0.56 at 60)."""
+    lv = drift_level(strength=strength)
+    p = ModelParams.full(k=0.7, threshold=0.5).without_noise()
+    r = run(lv, p)
+    u = r.traces["motor_command"][: r.ticks[0], 0]
+    presses, gaps = _presses_and_gaps(u)
+    assert presses.min() >= round(p.min_press_s * 60)
+    assert gaps.min() >= round(p.refractory_s * 60)
+    s = keypress_stats([u])
+    slow = run(lv, p.replace(refractory_s=2 * p.refractory_s))
+    s_slow = keypress_stats([slow.traces["motor_command"][: slow.ticks[0], 0]])
+    assert s.presses_per_s < 2.0
+    assert s_slow.presses_per_s < 0.9 * s.presses_per_s, (s, s_slow)
+    assert s_slow.median_s > s.median_s, (s, s_slow)
+
+
+def test_one_tick_keys_remain_as_a_variant() -> None:
+    """key_hold = False: the pulse-density keys (most presses one tick long)."""
+    lv = drift_level(strength=60)
+    r = run(lv, ModelParams.full(k=0.7, threshold=0.5, key_hold=False).without_noise())
+    s = keypress_stats([r.traces["motor_command"][: r.ticks[0], 0]])
+    assert s.short_share > 0.5 and s.presses_per_s > 5
+
+
+def test_bad_key_parameters_raise_one_line_badinput() -> None:
+    for kw, field in (
+        ({"press_tolerance": 0.0}, "press_tolerance"),
+        ({"min_press_s": -1.0}, "min_press_s"),
+        ({"refractory_s": float("nan")}, "refractory_s"),
+        ({"key_hold": 1}, "key_hold"),
+    ):
+        with pytest.raises(BadInput, match=field):
+            ModelParams.full(**kw)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("noise", [True, False])
+def test_keypress_table_on_the_paper_levels(noise: bool) -> None:
+    """Every paper level, K = 0.3 / 0.5 / 0.7, 3 seeds: at most 2 presses per second,
+    fewer than 10 % of presses under 2 ticks, median press at least 0.1 s. The median
+    is at most 0.3 s where the keys compensate a drift (a, c, f: measured 0.13-0.29 s);
+    where the presses are the few long moves past an obstacle it is longer (b: 0.42-0.45 s
+    from 2-3 presses per run; d, e: 0.23-0.40 s), and at most 0.5 s."""
+    rows = keypress_table(seeds=(0, 1, 2), noise=noise)
+    assert len(rows) == 18
+    for r in rows:
+        assert r["presses_per_s"] <= 2.0, r
+        assert r["short_share"] < 0.1, r
+        assert 0.1 <= r["median_s"] <= 0.5, r
+        if r["level"][0] in "acf":
+            assert r["median_s"] <= 0.3, r
+
+
+# ------------------------------------------------------------- baseline
+def test_the_baseline_holds_its_course() -> None:
+    """The baseline's only goal is its own course: the x it started from, and after a
+    crash the x the ship was put back at. In level b, whose obstacles lie on that course,
+    it does not steer around them (avoiding them is the CCL's job) and crashes."""
+    lv = load_level("b")
+    r = run(lv, ModelParams.baseline().without_noise())
+    goal, x = r.traces["movement_goal_x"][: r.ticks[0], 0], r.frames["x"][: r.ticks[0], 0]
+    crash = np.flatnonzero(np.diff(r.frames["suspended"][: r.ticks[0], 0].astype(int)) > 0) + 1
+    assert r.crashes[0] >= 1 and crash.size
+    assert np.all(goal[: crash[0]] == x[0])
+    assert np.all(goal[crash[0] :] == x[crash[0]])
+    full = run(lv, ModelParams.full(k=0.5, threshold=0.5).without_noise())
+    assert full.crashes[0] == 0
+
+
+@pytest.mark.slow
+def test_the_baseline_crashes_more_than_the_full_model() -> None:
+    """Default noise, 20 seeds per paper level: averaged over the six levels the
+    baseline crashes more than the full model at each K (threshold 0.5). Measured
+    (seeds SeedSequence(99, (level, seed))): baseline 0.33, K = 0.3 / 0.5 / 0.7
+    0.23 / 0.21 / 0.20 crashes per run; over all nine full-model conditions 0.21."""
+    conds = [ModelParams.baseline()] + [
+        ModelParams.full(k=k, threshold=0.5) for k in (0.3, 0.5, 0.7)
+    ]
+    means = []
+    for p in conds:
+        per_level = []
+        for i, lv in enumerate(paper_levels()):
+            seeds = [np.random.SeedSequence(99, spawn_key=(i, s)) for s in range(20)]
+            per_level.append(simulate(lv, p, seeds).crashes.mean())
+        means.append(np.mean(per_level))
+    assert all(means[0] > m for m in means[1:]), means
+
+
+# ---------------------------------------------------- LL SoC and dynamic K
+def test_ll_soc_integrates_one_window_at_a_time() -> None:
+    """Eq. 5 takes one complete 250 ms window of evidence at a time: LL SoC changes on
+    at most one tick in 15 (plus the window restarts of a new goal or a crash)."""
+    r = run(drift_level(strength=60), ModelParams.full(k=0.5, threshold=0.5).without_noise())
+    ll = r.traces["ll_soc"][: r.ticks[0], 0]
+    changes = np.count_nonzero(np.diff(ll))
+    n_sel = len(r.selections[0])
+    assert 0 < changes <= len(ll) / 15 + n_sel + 1
+
+
+def test_dynamic_k_follows_the_evidence() -> None:
+    """The baseline's K (eq. 2) rests where eq. 1's own smoothing sets pi (not on the
+    variance floor: pi stays well below -ln VAR_FLOOR) and rises when a drift makes the
+    evidence depart from the prediction (noise-free: 0.18 at rest, above 0.28 at the
+    onset of a 60 px/s drift)."""
+    r = run(drift_level(strength=60), ModelParams.baseline().without_noise())
+    y = r.frames["y"][:, 0]
+    k, pi = r.traces["k"][:, 0], r.traces["pi"][:, 0]
+    assert np.all(pi[1:] < -np.log(belief.VAR_FLOOR) - 5)  # (tick 0: P+ = P- exactly)
+    rest = k[(y > 300) & (y < 880)]
+    onset = k[(y > 900) & (y < 1100)]
+    assert np.ptp(rest) < 0.01
+    assert onset.max() > rest.mean() + 0.1, (rest.mean(), onset.max())
+
+
+# --------------------------------------------------------- continuity in K
+def test_the_command_is_continuous_in_k() -> None:
+    """The command is the posterior mean of eq. 1, so for the same strategy and reaction
+    it moves linearly with K: K = 0.49, 0.5, 0.51 give commands 0.01 (v_reaction -
+    v_strategy) apart (up to eq. 1's smoothing), where strategy and reaction are far
+    apart (a two-peaked mix, whose MAP jumped from one to the other at K = 0.5) and near."""
+    from soclab.model.scl import SCL
+
+    params = [ModelParams.full(k=k, threshold=0.5).without_noise() for k in (0.49, 0.5, 0.51)]
+    scl = SCL(params, DT, 120.0)
+    x = np.full(3, 400.0)
+    scl.reset(x)
+    for drift, goal_dx, seen_dx in ((60.0, 0.0, 0.0), (30.0, 5.0, -2.0), (-90.0, -12.0, 3.0)):
+        scl.x_hat, scl.drift_hat = x.copy(), np.full(3, drift)
+        scl.infer(x + goal_dx, np.zeros(3, dtype=np.int64), x + seen_dx)
+        v_s, v_r, v_c = scl.v_strategy, scl.v_reaction, scl.v_command
+        assert np.ptp(v_s) == 0 and np.ptp(v_r) == 0
+        expect = 0.01 * (v_r[0] - v_s[0])
+        np.testing.assert_allclose(np.diff(v_c), [expect, expect], rtol=0.02, atol=0.02)
+        # and the command lies at (1 - K) strategy + K reaction
+        np.testing.assert_allclose(v_c, (1 - scl.k) * v_s + scl.k * v_r, rtol=0.02, atol=1.0)
+
+
+@pytest.mark.slow
+def test_paths_near_k_0_5_are_no_further_apart_than_across_k() -> None:
+    """Noise-free, every paper level: the mean path distance between K = 0.49 and 0.51
+    is at most that between K = 0.3 and 0.7 (no knife edge at 0.5). Measured near / far
+    (px): a 0 / 0, b 1.4 / 1.4, c 3.7 / 8.4, d 3.4 / 4.1, e 1.2 / 3.5, f 0 / 1.9. (Below a
+    quarter only in f: held keys shift a press by a tick for a small change of K, which
+    moves the path by a key-tick or two for the rest of a drift zone; model/NOTES.md.)"""
+
+    def path(lv, k):
+        p = ModelParams.full(k=k, threshold=0.5).without_noise()
+        return simulate(lv, p, [0], record_frames=True).frames["x"][:, 0]
+
+    def dist(a, b):
+        n = min(len(a), len(b))
+        return float(np.mean(np.abs(a[:n] - b[:n])))
+
+    for lv in paper_levels():
+        near = dist(path(lv, 0.49), path(lv, 0.51))
+        far = dist(path(lv, 0.3), path(lv, 0.7))
+        assert near <= far + 1e-9, (lv.id, near, far)
