@@ -34,7 +34,8 @@ Python loop and no reduction across agents, so an agent's numbers are the same i
 batch of 1 and of 1000. Choices and their reasons: ``model/NOTES.md``.
 
 The SCL's equation functions and movement table are in ``model/movement.py``, its
-noise bank in ``model/noise.py``, the motor delay and jitter in ``model/motor.py`` and
+noise bank in ``model/noise.py``, its keys and their delay and jitter in
+``model/motor.py``, its evaluation windows (eq. 5–6) in ``model/control_window.py`` and
 the forward model's drift filter in ``model/drift_filter.py`` (one job per module);
 their names are re-exported here.
 """
@@ -43,6 +44,7 @@ from __future__ import annotations
 
 import numpy as np
 from soclab.model import belief
+from soclab.model.control_window import ControlWindow, kernel_variance
 
 # The equations, the noise bank, the motor queue and the drift filter live in their own
 # modules (one job each); `X as X` re-exports the names from here, where they were defined.
@@ -132,18 +134,11 @@ class SCL:
             seeds is None or len(seeds) != self.n
         ):
             raise ValueError("SCL noise needs one agent SeedSequence per agent")
-        # The eq. 6 kernel: the mismatch expected when all goes as intended (NOTES.md, "LL
-        # SoC"): the precision of a perceived movement, the noise of m' (two perceived
-        # positions) and, for held keys, the deviation the motor tolerates before it
-        # corrects (about uniform within +-tolerance at each end of the window).
-        tolerated = 2.0 * p0.press_tolerance**2 / 3.0 if self.key_hold else 0.0
-        self._kernel_var = self.soc_sigma**2 + 2.0 * self.perception_sigma**2 + tolerated
-        self._kernel_sigma = float(np.sqrt(self._kernel_var))
-        self._jitter_var = self.jitter * (self.steer * dt) ** 2
-        self._c_kernel_var, self._c_jitter_var = (
-            np.array(self._kernel_var),
-            np.array(self._jitter_var),
+        # the eq. 6 kernel (model/control_window.py); each key change adds jitter x key-tick²
+        kernel = kernel_variance(
+            self.soc_sigma, self.perception_sigma, p0.press_tolerance if self.key_hold else None
         )
+        self._window = ControlWindow(self.n, self.W, kernel, self.jitter * self._key_step**2)
         # movement distributions over a range wide enough for any goal pull and drift
         reach = 3.0 * self.n_half
         self._table = MovementTable(self.move_sigma, self.hyp, reach)
@@ -158,20 +153,13 @@ class SCL:
         self.x_hat = x.copy()  # forward model's position estimate
         self.drift_hat = np.zeros(n)  # inferred deviating force, px/s
         self._filter = DriftFilter(self.dt, self.perception_sigma**2, self.drift_q)
-        # the evaluation window (eq. 5-6): perceived x at its start, the movement intended
-        # since (px), key changes since (efference), and its age in ticks
-        self.x_start = x.copy()
-        self.i_sum = np.zeros(n)
-        self.n_changes = np.zeros(n, dtype=np.int64)
-        self.age = np.zeros(n, dtype=np.int64)
-        self._eval_goal = x.copy()
+        self._window.reset(x, self.initial_soc)  # the evaluation windows of eq. 5-6
         #: the baseline's own course: the lateral position it holds (reset after a crash)
         self.course = x.copy()
         self.post = self._table.p[self._table.index(np.zeros(n))]
         self.p_top = self.post
         self.p_bottom = self.post
         self._pool = belief.ErrorPool(n, self.history)  # prediction errors for eq. 3
-        self.ll_soc = np.full(n, self.initial_soc)
         self.k = np.where(self.dynamic, 0.5, self.k_fixed)
         self._F = np.zeros(n)
         self._pi = np.zeros(n)
@@ -181,7 +169,6 @@ class SCL:
         self.v_command = np.zeros(n)
         self.goal = x.copy()
         self.error = np.zeros(n)
-        self.p_move = np.ones(n)
         self._keys = (
             HoldKeys(n, self._key_step, *self._press, self.delay, self.dt)
             if self.key_hold
@@ -202,6 +189,16 @@ class SCL:
         )
         # motor commands in flight (motor delay and jitter, model/motor.py)
         self._motor = MotorQueue(n, self.delay, self._mnoise)
+
+    @property
+    def ll_soc(self) -> np.ndarray:
+        """LL SoC per agent (eq. 5), updated once per complete evaluation window."""
+        return self._window.ll_soc
+
+    @property
+    def p_move(self) -> np.ndarray:
+        """Eq. 6's p(m′) of each agent's last complete window."""
+        return self._window.p_move
 
     @property
     def drift_estimate(self) -> np.ndarray:
@@ -344,43 +341,11 @@ class SCL:
 
     # 3 --------------------------------------------------- evaluate control
     def evaluate_control(self, crashed: np.ndarray | None) -> None:
-        """LL SoC (eq. 5–6), once per evaluation window: the perceived vs the intended movement.
+        """LL SoC (eq. 5–6), once per complete evaluation window (model/control_window.py).
 
-        A window holds the movement since the current goal was set, W ticks at a time;
-        eq. 5 integrates one window's evidence when it is complete (consecutive windows
-        do not share evidence). Movement toward an earlier goal is no evidence about
-        reaching this one, so a new goal (a jump of more than one key-tick) restarts the
-        window; a crash is evidence at once (p = 0). ``crashed`` marks the agents just
-        put back after a crash (None: no agent was).
+        ``crashed`` marks the agents just put back after a crash (None: no agent was).
         """
-        jump = self.goal - self._eval_goal
-        new_goal = np.abs(jump, out=jump) > self._c_key_step
-        if np.count_nonzero(new_goal):
-            self._restart_window(self.perceived_x, new_goal)
-        self._eval_goal = self.goal
-        due = self.age >= self.W
-        if crashed is not None:
-            due |= crashed
-        if not np.count_nonzero(due):
-            return
-        m_perceived = self.perceived_x - self.x_start
-        sigma = self._kernel_sigma
-        if self._mnoise is not None:
-            # the agent's own motor timing noise: each key change in the window lands a
-            # tick early or late with probability `jitter`, one key-tick of movement
-            sigma = self.n_changes * self._c_jitter_var
-            sigma += self._c_kernel_var
-            np.sqrt(sigma, out=sigma)
-        p = ll_soc_likelihood(m_perceived, self.i_sum, sigma)  # eq. 6
-        if crashed is not None:
-            p = np.where(crashed, 0.0, p)  # a crash is a movement nobody intended
-        ll = ll_soc_update(self.ll_soc, self.k, p)  # eq. 5
-        if np.count_nonzero(due) == self.n:
-            self.p_move, self.ll_soc = p, ll
-        else:
-            self.p_move = np.where(due, p, self.p_move)
-            self.ll_soc = np.where(due, ll, self.ll_soc)
-        self._restart_window(self.perceived_x, due)
+        self._window.evaluate(self.perceived_x, self.goal, self.k, self._c_key_step, crashed)
 
     # 4 -------------------------------------------------------- plan motor
     def plan_motor(self) -> np.ndarray:
@@ -406,10 +371,8 @@ class SCL:
             executed, expected, intended = self._execute(u, intended)
         else:
             executed = expected = u
-        self.i_sum += intended
-        self.age += 1
-        if self._mnoise is not None:
-            self.n_changes += np.abs(expected - self.efference_key)
+        changes = np.abs(expected - self.efference_key) if self._mnoise is not None else None
+        self._window.add(intended, changes)
         self.efference_key = expected
         self.action = executed
         return executed
@@ -431,16 +394,3 @@ class SCL:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Motor delay and jitter of this tick's command (see :meth:`MotorQueue.execute`)."""
         return self._motor.execute(self.t, u, intended)
-
-    def _restart_window(self, x: np.ndarray, mask: np.ndarray) -> None:
-        """Start a new evaluation window at x for the agents in ``mask``."""
-        if np.count_nonzero(mask) == self.n:
-            self.x_start = x.copy()
-            self.i_sum = np.zeros(self.n)
-            self.n_changes = np.zeros(self.n, dtype=np.int64)
-            self.age = np.zeros(self.n, dtype=np.int64)
-            return
-        self.x_start = np.where(mask, x, self.x_start)
-        self.i_sum = np.where(mask, 0.0, self.i_sum)
-        self.n_changes = np.where(mask, 0, self.n_changes)
-        self.age = np.where(mask, 0, self.age)
