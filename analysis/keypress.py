@@ -2,7 +2,8 @@
 
 The input is the per-tick key u ∈ {−1, 0, +1} (60 Hz) as recorded in a run's frames
 (``data.read.frames`` / ``data.read.model_frames``: the ``input`` column) or as
-``model.simulation.simulate`` traces it (``traces["input"][:, i]``). A **press** is a
+``model.simulation.simulate`` traces it (``traces["input"][:, i]``;
+:func:`keypress_stats_frames` takes a frames table). A **press** is a
 maximal run of ticks with the same key down; a switch from one key straight to the
 other ends one press and starts another. Per set of runs:
 
@@ -19,9 +20,10 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
-from soclab.analysis.measures import _as_inputs
+from soclab.analysis.measures import _as_inputs, _frame_inputs
 from soclab.levels.engine import DT
 
 #: Presses shorter than this many ticks count as "short" (no person holds a key one tick).
@@ -83,6 +85,16 @@ def keypress_stats(runs: Iterable[Sequence[int] | np.ndarray], dt: float = DT) -
         short_share=short,
         down_share=down / ticks if ticks else float("nan"),
     )
+
+
+def keypress_stats_frames(frames: Any, dt: float = DT) -> KeyStats:
+    """:class:`KeyStats` of the runs in a frames table (``data.read.frames`` or
+    ``data.read.model_frames``: an ``input`` column, per run ``run_id`` and ``tick``)."""
+    if "run_id" in frames.columns:
+        runs = [_frame_inputs(g, dt)[0] for _, g in frames.groupby("run_id", sort=True)]
+    else:
+        runs = [_frame_inputs(frames, dt)[0]]
+    return keypress_stats(runs, dt)
 
 
 def keypress_table(

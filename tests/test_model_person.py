@@ -47,6 +47,18 @@ def test_keypress_stats_by_hand() -> None:
     np.testing.assert_allclose([s.q10_s, s.q90_s], np.quantile([3, 1, 2, 1, 12], [0.1, 0.9]) * DT)
 
 
+def test_keypress_stats_of_a_frames_table() -> None:
+    """The same numbers from a recorded frames table (two runs, ticks out of order)."""
+    import pandas as pd
+    from soclab.analysis.keypress import keypress_stats_frames
+
+    a = np.array([0, 1, 1, 1, 0, 0, -1, 1, 1, 0], dtype=np.int8)
+    b = np.array([0, 0, 1, 1, 1, 1, 0, 0, 0, 0], dtype=np.int8)
+    rows = [(1, t, a[t]) for t in range(10)] + [(2, t, b[t]) for t in range(10)]
+    frames = pd.DataFrame(rows[::-1], columns=["run_id", "tick", "input"])
+    assert keypress_stats_frames(frames) == keypress_stats([a, b])
+
+
 def test_keypress_rejects_bad_input() -> None:
     with pytest.raises(BadInput, match="steering input"):
         press_durations([0, 2, 1])
