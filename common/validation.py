@@ -20,7 +20,7 @@ import typing
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, TypeVar
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, ValidationError
 from pydantic import Strict as NoCoercion
 from pydantic_core import PydanticCustomError
 from soclab.common.errors import BadInput
@@ -60,8 +60,17 @@ def _whole(value: Any) -> int:
 Number = Annotated[float, BeforeValidator(_number)]
 #: A whole number (``3`` or ``3.0`` in the file).
 Whole = Annotated[int, BeforeValidator(_whole)]
-#: A string, never coerced from another type.
-Text = Annotated[str, NoCoercion()]
+
+
+def _no_nul(value: str) -> str:
+    """Text may not hold NUL: PostgreSQL cannot store it, and no file means it."""
+    if "\x00" in value:
+        raise PydanticCustomError("nul", "text may not contain NUL, got {v}", {"v": _show(value)})
+    return value
+
+
+#: A string, never coerced from another type, without NUL characters.
+Text = Annotated[str, NoCoercion(), AfterValidator(_no_nul)]
 #: true or false, never coerced from 0/1 or "yes".
 Flag = Annotated[bool, NoCoercion()]
 
@@ -131,7 +140,7 @@ def _problem(model: type[BaseModel], err: Mapping[str, Any]) -> str:
         if parent is not None and _models_in(parent.model_fields[str(loc[-1])].annotation):
             return f"missing table [{field_path(loc)}]"
         return "missing (required)"
-    if kind in ("number", "finite", "whole"):
+    if kind in ("number", "finite", "whole", "nul"):
         return err["msg"]
     bounds = {
         "greater_than": ">",

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 from soclab.common.errors import BadInput
-from soclab.levels.level import DriftZone, Obstacle, Probe
+from soclab.levels.level import LIMITS, MAX_COUNTS, DriftZone, Obstacle, Probe
 
 Fail = Callable[[str, str], BadInput]
 
@@ -45,11 +45,20 @@ def check_wall(
     return pts
 
 
-def _wall_x_both(wall: np.ndarray, y: np.ndarray, pick: str) -> np.ndarray:
-    """Wall x at y, taking the inner value on steps (min/max over both sides)."""
+def inner_x(wall: np.ndarray, y: np.ndarray, side: str) -> np.ndarray:
+    """The wall's innermost x at each y (``y`` sorted): what a hull spanning y meets.
+
+    On a horizontal step (several vertices at one y) every vertex at that y counts,
+    so a step that reaches across the corridor and back closes it.
+    """
+    pick = np.maximum if side == "left" else np.minimum
     fwd = np.interp(y, wall[:, 1], wall[:, 0])
     rev = np.interp(-y, -wall[::-1, 1], wall[::-1, 0])
-    return np.minimum(fwd, rev) if pick == "min" else np.maximum(fwd, rev)
+    out = pick(fwd, rev)
+    idx = np.searchsorted(y, wall[:, 1])
+    at = (idx < len(y)) & (y[np.minimum(idx, len(y) - 1)] == wall[:, 1])
+    pick.at(out, idx[at], wall[at, 0])
+    return out
 
 
 def check_walls_apart(fail: Fail, left: np.ndarray, right: np.ndarray) -> tuple[float, float]:
@@ -57,14 +66,19 @@ def check_walls_apart(fail: Fail, left: np.ndarray, right: np.ndarray) -> tuple[
     ys = np.union1d(left[:, 1], right[:, 1])
     # Compare at every vertex of either wall and just before it, since between
     # vertices both walls are linear and cannot cross without a sign change there.
-    probe_y = np.concatenate([ys, ys - 1e-6])
-    gap = _wall_x_both(right, probe_y, "max") - _wall_x_both(left, probe_y, "min")
+    before = ys - 1e-6
+    probe_y = np.concatenate([ys, before])
+    gap = np.concatenate(
+        [
+            inner_x(right, ys, "right") - inner_x(left, ys, "left"),
+            inner_x(right, before, "right") - inner_x(left, before, "left"),
+        ]
+    )
     i = int(np.argmin(gap))
     if gap[i] <= 0:
         raise fail(
             "walls.right",
-            f"the right wall meets or crosses the left wall at y={float(probe_y[i]):.6g} "
-            f"(gap {float(gap[i]):g} px)",
+            f"the walls close the corridor at y={float(probe_y[i]):.6g} (gap {float(gap[i]):g} px)",
         )
     return float(probe_y[i]), float(gap[i])
 
@@ -88,6 +102,90 @@ def check_obstacle(fail: Fail, i: int, o: Obstacle, width: float, length: float)
     if o.y < 0 or o.y > length:
         raise fail(f"{where}.y", f"obstacle y={o.y:g} lies outside the level 0..{length:g}")
     return o
+
+
+def _hull_hits(o: Obstacle, x: float, y: float, hull_w: float, hull_h: float) -> bool:
+    """Whether circle ``o`` touches the hull rectangle centred on (x, y)."""
+    dx = max(abs(o.x - x) - hull_w / 2, 0.0)
+    dy = max(abs(o.y - y) - hull_h / 2, 0.0)
+    return dx * dx + dy * dy < o.r * o.r
+
+
+def check_start_clear(
+    fail: Fail,
+    obstacles: Sequence[Obstacle],
+    x: float,
+    y: float,
+    hull_w: float,
+    hull_h: float,
+) -> None:
+    """No obstacle may touch the hull where the ship starts (a crash before any input)."""
+    for i, o in enumerate(obstacles):
+        if _hull_hits(o, x, y, hull_w, hull_h):
+            raise fail(
+                f"obstacles[{i}]",
+                f"obstacle (x={o.x:g}, y={o.y:g}, r={o.r:g}) touches the ship at its start "
+                f"({x:g}, {y:g})",
+            )
+
+
+def check_passable(
+    fail: Fail,
+    obstacles: Sequence[Obstacle],
+    left: np.ndarray,
+    right: np.ndarray,
+    hull_width: float,
+) -> None:
+    """At each obstacle's y, some gap between walls and obstacles must let the hull pass.
+
+    Obstacles whose circles reach that y (alone or together) and the walls leave
+    free intervals; the widest must be wider than the hull, else no run could get by.
+    """
+    if not obstacles:
+        return
+    order = sorted(range(len(obstacles)), key=lambda k: obstacles[k].y)
+    ys = np.array([obstacles[k].y for k in order])
+    xs = np.array([obstacles[k].x for k in order])
+    rs = np.array([obstacles[k].r for k in order])
+    r_max = float(rs.max())
+    lx = inner_x(left, ys, "left")
+    rx = inner_x(right, ys, "right")
+    for n, k in enumerate(order):
+        y = ys[n]
+        lo, hi = np.searchsorted(ys, [y - r_max, y + r_max], side="left")
+        dy = ys[lo : hi + 1] - y
+        reach = rs[lo : hi + 1] ** 2 - dy**2
+        near = reach > 0
+        half = np.sqrt(reach[near])
+        cx = xs[lo : hi + 1][near]
+        blocks = sorted(zip(cx - half, cx + half, strict=True))
+        edge, widest = float(lx[n]), 0.0
+        for a, b in blocks:
+            widest = max(widest, min(a, rx[n]) - edge)
+            edge = max(edge, b)
+        widest = max(widest, float(rx[n]) - edge)
+        if widest <= hull_width:
+            o = obstacles[k]
+            raise fail(
+                f"obstacles[{k}]",
+                f"obstacle (x={o.x:g}, y={o.y:g}, r={o.r:g}) blocks the corridor: the widest "
+                f"gap at y={o.y:g} is {max(widest, 0.0):g} px, not wider than the hull "
+                f"({hull_width:g} px)",
+            )
+
+
+def check_drift_segments(fail: Fail, drift: Sequence[DriftZone]) -> None:
+    """Stochastic zones may not need more segments than a run can draw at reset."""
+    total = 0.0
+    for i, z in enumerate(drift):
+        if z.kind == "stochastic":
+            total += (z.y1 - z.y0) / z.segment_min
+            if total > MAX_COUNTS["drift_segments"]:
+                raise fail(
+                    f"drift[{i}].segment_min",
+                    f"segment_min={z.segment_min:g} px makes up to {total:.0f} drift segments, "
+                    f"more than {MAX_COUNTS['drift_segments']}",
+                )
 
 
 def check_drift_zone(fail: Fail, i: int, z: Any, length: float) -> DriftZone:
@@ -125,8 +223,10 @@ def check_drift_zone(fail: Fail, i: int, z: Any, length: float) -> DriftZone:
                 f"{where}.strength",
                 f"a uniform zone has one strength in px/s, got {list(z.strength)!r}",
             )
-        if z.strength < 0:
-            raise fail(f"{where}.strength", f"must be >= 0, got {z.strength:g}")
+        if not 0 <= z.strength <= LIMITS["speed"]:
+            raise fail(
+                f"{where}.strength", f"must be in 0..{LIMITS['speed']:g} px/s, got {z.strength:g}"
+            )
         s = z.strength
         direction = -1 if z.direction == "left" else 1
         return DriftZone(z.y0, y1, z.kind, direction, s, s, marker, z.segment_min, z.segment_max)
@@ -136,8 +236,11 @@ def check_drift_zone(fail: Fail, i: int, z: Any, length: float) -> DriftZone:
             f"a stochastic zone needs a range [min, max] in px/s, got {z.strength!r}",
         )
     lo, hi = z.strength
-    if lo < 0 or hi < lo:
-        raise fail(f"{where}.strength", f"range must satisfy 0 <= min <= max, got [{lo:g}, {hi:g}]")
+    if lo < 0 or hi < lo or hi > LIMITS["speed"]:
+        raise fail(
+            f"{where}.strength",
+            f"range must satisfy 0 <= min <= max <= {LIMITS['speed']:g} px/s, got [{lo:g}, {hi:g}]",
+        )
     return DriftZone(z.y0, y1, z.kind, 0, lo, hi, marker, z.segment_min, z.segment_max)
 
 
@@ -163,9 +266,13 @@ def check_input_noise(
     arr = np.array(segments, dtype=float).reshape(-1, 2)
     if arr.size and np.any(np.diff(arr[:, 0]) < 0):
         raise fail("input_noise.segments", "y values must be non-decreasing")
-    if arr.size and np.any(arr[:, 1] < 0):
-        i = int(np.argmax(arr[:, 1] < 0))
-        raise fail(f"input_noise.segments[{i}]", f"modifier must be >= 0, got {arr[i, 1]:g}")
+    top = LIMITS["noise_factor"]
+    bad = (arr[:, 1] < 0) | (arr[:, 1] > top)
+    if arr.size and np.any(bad):
+        i = int(np.argmax(bad))
+        raise fail(
+            f"input_noise.segments[{i}]", f"modifier must be in 0..{top:g}, got {arr[i, 1]:g}"
+        )
     if enabled and not arr.size and sd == 0:
         raise fail(
             "input_noise.segments", "input noise is enabled but has no segments and no sd/level"
@@ -174,7 +281,13 @@ def check_input_noise(
     return arr
 
 
-def check_probe(fail: Fail, i: int, p: Probe, length: float) -> Probe:
+def check_probe(fail: Fail, i: int, p: Probe, start_y: float, length: float) -> Probe:
+    """A probe is asked when the ship reaches its y: it must lie between start and end."""
     if p.y > length:
         raise fail(f"probes[{i}].y", f"probe at y={p.y:g} lies past the level end {length:g}")
+    if p.y < start_y:
+        raise fail(
+            f"probes[{i}].y",
+            f"probe at y={p.y:g} lies before the start y={start_y:g}: it would never be asked",
+        )
     return p

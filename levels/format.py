@@ -17,7 +17,6 @@ The parsed types, the marker colours and the content hash live in
 from __future__ import annotations
 
 import re
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -25,24 +24,31 @@ from typing import Annotated, Any, Literal
 from pydantic import BeforeValidator, Field, field_validator
 from pydantic_core import PydanticCustomError
 from soclab.common.errors import BadInput
+from soclab.common.safeload import bounded, load_toml
 from soclab.common.validation import Flag, InputModel, Number, Text, Whole, _number, validate
 from soclab.levels.checks import (
+    check_drift_segments,
     check_drift_zone,
     check_fits,
     check_input_noise,
     check_obstacle,
+    check_passable,
     check_probe,
+    check_start_clear,
     check_wall,
     check_walls_apart,
     check_zones_apart,
 )
 from soclab.levels.level import (
     DEFAULTS,
+    LIMITS,
     MARKER_CODES,
     MARKER_NAMES,
     MARKERS,
+    MAX_COUNTS,
     MAX_DURATION_S,
     MAX_TIME_LIMIT_S,
+    MIN_TIME_LIMIT_S,
     NOISE_PRESETS,
     NOISE_TAU_DEFAULT,
     DriftZone,
@@ -101,10 +107,17 @@ def _strength(value: Any) -> Any:
     return _number(value)
 
 
-Points = Annotated[list[tuple[Number, Number]], BeforeValidator(_points)]
+Points = Annotated[
+    list[tuple[Number, Number]],
+    BeforeValidator(_points),
+    Field(max_length=MAX_COUNTS["wall_points"]),
+]
 Strength = Annotated[float | tuple[float, float], BeforeValidator(_strength)]
 Positive = Annotated[Number, Field(gt=0)]
 NonNegative = Annotated[Number, Field(ge=0)]
+Speed = Annotated[Number, Field(le=LIMITS["speed"])]
+View = Annotated[Number, Field(le=LIMITS["fov"])]
+Hull = Annotated[Number, Field(gt=0, le=LIMITS["hull"])]
 
 
 class MetaDoc(InputModel):
@@ -115,9 +128,9 @@ class MetaDoc(InputModel):
     title: Text | None = None
     description: Text = ""
     aliases: list[Text] = []
-    width: Positive = DEFAULTS["width"]
-    length: Positive
-    time_limit: Annotated[Number, Field(gt=0, le=MAX_TIME_LIMIT_S)] | None = None
+    width: Annotated[Number, Field(gt=0, le=LIMITS["width"])] = DEFAULTS["width"]
+    length: Annotated[Number, Field(gt=0, le=LIMITS["length"])]
+    time_limit: Annotated[Number, Field(ge=MIN_TIME_LIMIT_S, le=MAX_TIME_LIMIT_S)] | None = None
 
     @field_validator("id")
     @classmethod
@@ -130,15 +143,17 @@ class MetaDoc(InputModel):
 class ShipDoc(InputModel):
     """``[ship]``: speeds, view and hull (px, px/s)."""
 
-    descent_speed: Positive = DEFAULTS["descent_speed"]
-    steer_speed: NonNegative = DEFAULTS["steer_speed"]
-    fov: Positive = DEFAULTS["fov"]
-    view_above: NonNegative = DEFAULTS["view_above"]
+    descent_speed: Annotated[Speed, Field(gt=0)] = DEFAULTS["descent_speed"]
+    steer_speed: Annotated[Speed, Field(ge=0)] = DEFAULTS["steer_speed"]
+    fov: Annotated[View, Field(gt=0)] = DEFAULTS["fov"]
+    view_above: Annotated[View, Field(ge=0)] = DEFAULTS["view_above"]
     start_x: Number = DEFAULTS["start_x"]
     start_y: NonNegative = DEFAULTS["start_y"]
-    hull_width: Positive = DEFAULTS["hull_width"]
-    hull_height: Positive = DEFAULTS["hull_height"]
-    suspend_after_crash: NonNegative = DEFAULTS["suspend_after_crash"]
+    hull_width: Hull = DEFAULTS["hull_width"]
+    hull_height: Hull = DEFAULTS["hull_height"]
+    suspend_after_crash: Annotated[Number, Field(ge=0, le=LIMITS["length"])] = DEFAULTS[
+        "suspend_after_crash"
+    ]
 
 
 class WallsDoc(InputModel):
@@ -153,7 +168,7 @@ class ObstacleDoc(InputModel):
 
     x: Number
     y: Number
-    r: Positive
+    r: Annotated[Number, Field(gt=0, le=LIMITS["width"])]
 
 
 class DriftDoc(InputModel):
@@ -166,8 +181,8 @@ class DriftDoc(InputModel):
     direction: Text | None = None
     strength: Strength | None = None
     marker: Text = "none"
-    segment_min: Positive = 40.0
-    segment_max: Positive = 200.0
+    segment_min: Annotated[Number, Field(ge=LIMITS["segment_min"])] = 40.0
+    segment_max: Annotated[Number, Field(ge=LIMITS["segment_min"])] = 200.0
 
     @field_validator("marker")
     @classmethod
@@ -187,10 +202,12 @@ class InputNoiseDoc(InputModel):
     """
 
     enabled: Flag | None = None
-    segments: list[tuple[Number, Number]] = []
+    segments: Annotated[
+        list[tuple[Number, Number]], Field(max_length=MAX_COUNTS["noise_segments"])
+    ] = []
     level: Literal["none", "weak", "strong"] | None = None
-    sd: NonNegative | None = None
-    tau: NonNegative = NOISE_TAU_DEFAULT
+    sd: Annotated[Number, Field(ge=0, le=LIMITS["noise_sd"])] | None = None
+    tau: Annotated[Number, Field(ge=0, le=LIMITS["noise_tau"])] = NOISE_TAU_DEFAULT
 
     @property
     def noise_sd(self) -> float:
@@ -216,10 +233,10 @@ class LevelDocument(InputModel):
     level: MetaDoc
     ship: ShipDoc = ShipDoc()
     walls: WallsDoc
-    obstacles: list[ObstacleDoc] = []
-    drift: list[DriftDoc] = []
+    obstacles: Annotated[list[ObstacleDoc], Field(max_length=MAX_COUNTS["obstacles"])] = []
+    drift: Annotated[list[DriftDoc], Field(max_length=MAX_COUNTS["drift"])] = []
     input_noise: InputNoiseDoc = InputNoiseDoc()
-    probes: list[ProbeDoc] = []
+    probes: Annotated[list[ProbeDoc], Field(max_length=MAX_COUNTS["probes"])] = []
 
 
 def parse_level(data: Mapping[str, Any], source: str = "<level>") -> Level:
@@ -227,7 +244,7 @@ def parse_level(data: Mapping[str, Any], source: str = "<level>") -> Level:
 
     Raises BadInput naming ``source``, the field and the value for the first problem.
     """
-    doc = validate(LevelDocument, data, source)
+    doc = bounded(source, lambda: validate(LevelDocument, data, source))
     meta, ship = doc.level, doc.ship
     length, width = meta.length, meta.width
 
@@ -263,14 +280,20 @@ def parse_level(data: Mapping[str, Any], source: str = "<level>") -> Level:
         check_obstacle(fail, i, Obstacle(o.x, o.y, o.r), width, length)
         for i, o in enumerate(doc.obstacles)
     )
+    check_start_clear(
+        fail, obstacles, ship.start_x, ship.start_y, ship.hull_width, ship.hull_height
+    )
+    check_passable(fail, obstacles, left, right, ship.hull_width)
     drift = tuple(check_drift_zone(fail, i, z, length) for i, z in enumerate(doc.drift))
     zones = check_zones_apart(fail, drift)
+    check_drift_segments(fail, drift)
     nd = doc.input_noise
     if nd.level is not None and nd.sd is not None:
         raise fail("input_noise.sd", "give either level (a preset) or sd, not both")
     noise = check_input_noise(fail, nd.is_enabled, nd.segments, nd.noise_sd)
     probes = tuple(
-        check_probe(fail, i, Probe(p.y, p.name), length) for i, p in enumerate(doc.probes)
+        check_probe(fail, i, Probe(p.y, p.name), ship.start_y, length)
+        for i, p in enumerate(doc.probes)
     )
 
     level = Level(
@@ -309,14 +332,5 @@ def parse_level(data: Mapping[str, Any], source: str = "<level>") -> Level:
 def load_level_file(path: str | Path) -> Level:
     """Read and validate a level file; every failure is a one-line BadInput."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BadInput(f"{p}: level file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{p}: cannot read level file: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise BadInput(f"{p}: TOML syntax error: {exc}") from None
-    return parse_level(data, str(p))
+    data = load_toml(p, "level file")
+    return bounded(str(p), lambda: parse_level(data, str(p)))

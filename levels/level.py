@@ -48,6 +48,32 @@ DEFAULTS: dict[str, float] = {
 #: long) or a level no session could hold. The time limit is bounded to match.
 MAX_DURATION_S = 1200.0
 MAX_TIME_LIMIT_S = 1.5 * MAX_DURATION_S + 5.0
+#: A time limit shorter than this ends a run before anybody could act.
+MIN_TIME_LIMIT_S = 1.0
+
+#: Bounds of what can be played (docs/design.md §1, "Playable levels"). Beyond them a
+#: value is a typo or a unit mistake, and the engine's arithmetic (positions, the
+#: observation rows, the drift tables) would overflow, produce NaN or never finish.
+LIMITS: dict[str, float] = {
+    "width": 10_000.0,  # px, the field
+    "length": 1_000_000.0,  # px
+    "speed": 5_000.0,  # px/s: descent, steering and drift strength
+    "fov": 4_000.0,  # px ahead (and view_above)
+    "hull": 1_000.0,  # px, hull width and height
+    "noise_sd": 2.0,  # SD of the multiplicative steering modifier
+    "noise_factor": 10.0,  # a deterministic steering modifier
+    "noise_tau": 60.0,  # s, correlation time of the stochastic modifier
+    "segment_min": 1.0,  # px, the shortest stochastic drift segment
+}
+#: Counts a level may hold: more is no experiment, and would slow every tick.
+MAX_COUNTS: dict[str, int] = {
+    "wall_points": 10_000,  # per wall
+    "obstacles": 2_000,
+    "drift": 1_000,
+    "drift_segments": 100_000,  # stochastic segments at their shortest, all zones together
+    "noise_segments": 10_000,
+    "probes": 1_000,
+}
 
 
 @dataclass(frozen=True)

@@ -29,8 +29,7 @@ from __future__ import annotations
 
 import copy
 import itertools
-import re
-import tomllib
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +39,7 @@ import numpy as np
 import tomli_w
 from pydantic import ValidationError
 from soclab.common.errors import BadInput
+from soclab.common.safeload import bounded, exists, load_toml
 from soclab.common.seeding import (
     CODE_PATTERN,
     balanced_latin_square,
@@ -48,46 +48,23 @@ from soclab.common.seeding import (
 )
 from soclab.levels.format import NOISE_PRESETS, Level, parse_level
 from soclab.levels.registry import BUNDLED_DIR, resolve_id
-from soclab.levels.study_schema import BUILTIN_FACTORS, Block, StudyFile, one_line, suggest
+from soclab.levels.study_overrides import apply, check_paths
+from soclab.levels.study_schema import (
+    BUILTIN_FACTORS,
+    MAX_PROBES,
+    MAX_PROBES_PER_TRIAL,
+    MAX_TRIALS,
+    Block,
+    StudyFile,
+    one_line,
+    suggest,
+)
 
 STUDIES_DIR = Path(__file__).resolve().parent / "studies"
 #: Extra SeedSequence word of the order streams, so they never equal a run seed.
 ORDER_STREAM = 0x0DE5
 #: Name of the probe that ``after_trial`` places at the level end.
 END_OF_TRIAL = "end_of_trial"
-
-#: Level fields a study may override (dotted paths), by section; ``drift[i]`` etc.
-#: address one zone. Whole sections/arrays (``drift``, ``input_noise``) may be replaced.
-LEVEL_KEYS: dict[str, tuple[str, ...]] = {
-    "level": ("version", "title", "description", "length", "time_limit", "width"),
-    "ship": (
-        "descent_speed",
-        "steer_speed",
-        "fov",
-        "view_above",
-        "start_x",
-        "start_y",
-        "hull_width",
-        "hull_height",
-        "suspend_after_crash",
-    ),
-    "walls": ("left", "right"),
-    "input_noise": ("enabled", "segments", "level", "sd", "tau"),
-    "drift[]": (
-        "y0",
-        "y1",
-        "height",
-        "kind",
-        "direction",
-        "strength",
-        "marker",
-        "segment_min",
-        "segment_max",
-    ),
-    "obstacles[]": ("x", "y", "r"),
-    "probes[]": ("y", "name"),
-}
-_PART = re.compile(r"^([a-z_]+)(?:\[(\d+)\])?$")
 
 
 @dataclass(frozen=True)
@@ -150,18 +127,16 @@ def cell_order(
 def load_study(path: str | Path) -> Study:
     """Read and validate a study file by path or bundled name ('paper', 'factorial')."""
     p = Path(path)
-    if not p.exists() and (STUDIES_DIR / f"{p.name}.toml").exists():
+    if not exists(p) and exists(STUDIES_DIR / f"{p.name}.toml"):
         p = STUDIES_DIR / f"{p.name}.toml"
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+        data = load_toml(p, "study file")
+    except BadInput as exc:
+        if not str(exc).endswith("study file not found"):
+            raise
         known = ", ".join(s.stem for s in sorted(STUDIES_DIR.glob("*.toml")))
-        raise BadInput(f"{p}: study file not found (bundled studies: {known})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise BadInput(f"{p}: cannot read study file: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise BadInput(f"{p}: TOML syntax error: {exc}") from None
-    return parse_study(data, str(p), p.parent)
+        raise BadInput(f"{exc} (bundled studies: {known})") from None
+    return bounded(str(p), lambda: parse_study(data, str(p), p.parent))
 
 
 def parse_study(data: Mapping[str, Any], source: str, base_dir: Path | None = None) -> Study:
@@ -175,13 +150,14 @@ def parse_study(data: Mapping[str, Any], source: str, base_dir: Path | None = No
         if name in BUILTIN_FACTORS:
             raise BadInput(f"{source}: field 'factors.{name}': '{name}' is a built-in factor")
         for value, sets in spec.factors[name].items():
-            _check_paths(source, f"factors.{name}.{value}", sets)
+            check_paths(source, f"factors.{name}.{value}", sets)
+    _check_size(spec, source)
     names = [b.name for b in spec.blocks]
     for bi, block in enumerate(spec.blocks):
         where = f"blocks[{bi}]"
         if names.count(block.name) > 1:
             raise BadInput(f"{source}: field '{where}.name': block {block.name!r} appears twice")
-        _check_paths(source, f"{where}.set", block.overrides)
+        check_paths(source, f"{where}.set", block.overrides)
         for factor, values in block.factors.items():
             known = BUILTIN_FACTORS.get(factor) or tuple(spec.factors.get(factor, {}))
             if not known:
@@ -202,72 +178,6 @@ def parse_study(data: Mapping[str, Any], source: str, base_dir: Path | None = No
     return study
 
 
-def _check_paths(source: str, where: str, sets: Mapping[str, Any]) -> None:
-    for path in sets:
-        _split(source, f'{where}."{path}"', path)
-
-
-_ARRAYS = ("drift", "obstacles", "probes")
-
-
-def _split(source: str, where: str, path: str) -> list[tuple[str, int | None]]:
-    """A dotted override path as (key, index) parts, checked against LEVEL_KEYS.
-
-    Allowed: ``section.key`` (``ship.steer_speed``), ``array[i].key``
-    (``drift[0].strength``), a whole array or one entry (``drift``, ``drift[1]``) and
-    the whole ``input_noise`` table.
-    """
-    parts: list[tuple[str, int | None]] = []
-    for text in path.split("."):
-        m = _PART.match(text)
-        parts.append(("", None) if m is None else (m.group(1), _int(m.group(2))))
-    head, index = parts[0]
-    if len(parts) == 1:
-        ok = head in _ARRAYS or (head == "input_noise" and index is None)
-    elif len(parts) == 2 and parts[1][1] is None:
-        is_array = head in _ARRAYS
-        section = f"{head}[]" if is_array else head
-        ok = section in LEVEL_KEYS and (index is not None) == is_array
-        ok = ok and parts[1][0] in LEVEL_KEYS[section]
-    else:
-        ok = False
-    if not ok:
-        every = [f"{s}.{k}" for s, ks in LEVEL_KEYS.items() for k in ks] + list(_ARRAYS)
-        bare = re.sub(r"\[\d+\]", "[]", path)
-        raise BadInput(
-            f"{source}: field '{where}': {path!r} is not an overridable level field"
-            f"{suggest(bare, every)}"
-        )
-    return parts
-
-
-def _int(text: str | None) -> int | None:
-    return None if text is None else int(text)
-
-
-def _apply(table: dict[str, Any], source: str, where: str, path: str, value: Any) -> None:
-    """Set one dotted path in a level table (in place)."""
-    parts = _split(source, where, path)
-    head, index = parts[0]
-    if len(parts) == 1 and index is None:
-        table[head] = copy.deepcopy(value)
-        return
-    if index is None:
-        node = table.setdefault(head, {})
-    else:
-        items = table.get(head, [])
-        if index >= len(items):
-            raise BadInput(
-                f"{source}: field '{where}': {head}[{index}] does not exist; "
-                f"the level has {len(items)} {head} entries"
-            )
-        if len(parts) == 1:
-            items[index] = copy.deepcopy(value)
-            return
-        node = items[index]
-    node[parts[1][0]] = copy.deepcopy(value)
-
-
 @dataclass(frozen=True)
 class _Base:
     id: str
@@ -278,20 +188,34 @@ def _base_table(study: Study, name: str, where: str) -> _Base:
     """The raw TOML table of a level named by bundled id, alias or path."""
     level_id = resolve_id(name)
     path = BUNDLED_DIR / f"{level_id}.toml" if level_id else study.base_dir / name
-    if level_id is None and not path.exists():
+    if level_id is None and not exists(path):
         raise BadInput(
             f"{study.source}: field '{where}': level {name!r} is neither a bundled level "
             f"nor a file (looked for {path})"
         )
     try:
-        table = tomllib.loads(path.read_text(encoding="utf-8"))
-        level = parse_level(table, str(path))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise BadInput(f"{study.source}: field '{where}': cannot read {path}: {exc}") from None
+        table = load_toml(path, "level file")
+    except BadInput as exc:
+        raise BadInput(f"{study.source}: field '{where}': {exc}") from None
+    level = parse_level(table, str(path))
     return _Base(level.id, table)
 
 
 # ----------------------------------------------------------------------- trials
+def _check_size(spec: StudyFile, source: str) -> None:
+    """A participant's plan may hold at most MAX_TRIALS trials (counted, not built)."""
+    total = 0
+    for bi, block in enumerate(spec.blocks):
+        n_cells = len(block.levels) * math.prod(len(v) for v in block.factors.values())
+        total += n_cells * block.repetitions
+        if total > MAX_TRIALS:
+            raise BadInput(
+                f"{source}: field 'blocks[{bi}].repetitions': the study would have more than "
+                f"{MAX_TRIALS} trials per participant ({n_cells} cells x {block.repetitions} "
+                "repetitions in this block)"
+            )
+
+
 def _condition_sets(study: Study, factor: str, value: str) -> dict[str, Any]:
     """The level-field overrides of one factor value."""
     if factor == "drift":
@@ -322,6 +246,16 @@ def _probes(level: Level, block: Block, source: str, where: str) -> list[dict[st
                 f"{source}: field '{where}.probes.at_y': probe at y={p['y']:g} lies past "
                 f"the end of level {level.id} ({level.length:g})"
             )
+        if p["y"] < level.start_y:
+            raise BadInput(
+                f"{source}: field '{where}.probes.at_y': probe at y={p['y']:g} lies before "
+                f"the start of level {level.id} (start_y {level.start_y:g}): never asked"
+            )
+    if len(out) > MAX_PROBES_PER_TRIAL:
+        raise BadInput(
+            f"{source}: field '{where}.probes': {len(out)} probes in one trial of level "
+            f"{level.id}, more than {MAX_PROBES_PER_TRIAL}"
+        )
     return sorted(out, key=lambda p: p["y"])
 
 
@@ -333,10 +267,10 @@ def build_level(
     where = f"blocks[{block_index}]"
     table = copy.deepcopy(base.table)
     for path, value in block.overrides.items():
-        _apply(table, study.source, f'{where}.set."{path}"', path, value)
+        apply(table, study.source, f'{where}.set."{path}"', path, value)
     for factor, value in conditions.items():
         for path, v in _condition_sets(study, factor, value).items():
-            _apply(table, study.source, f"{where}.factors.{factor}", path, v)
+            apply(table, study.source, f"{where}.factors.{factor}", path, v)
     label = ", ".join(f"{k}={v}" for k, v in conditions.items())
     source = f"{study.source} (block {block.name}, level {base.id}{', ' + label if label else ''})"
     level = parse_level(table, source)
@@ -381,9 +315,16 @@ def expand(
         )
     pnum = participant_number(participant)
     trials: list[Trial] = []
+    n_probes = 0
     for bi, block in enumerate(study.spec.blocks):
         block_cells = cells(study, bi)
         built = [build_level(study, bi, base, cond) for base, cond in block_cells]
+        n_probes += block.repetitions * sum(len(level.probes) for level, _ in built)
+        if n_probes > MAX_PROBES:
+            raise BadInput(
+                f"{study.source}: field 'blocks[{bi}].probes': the study would ask more than "
+                f"{MAX_PROBES} probes per participant"
+            )
         for rep in range(block.repetitions):
             for ci in cell_order(block, len(block_cells), bi, rep, pnum, session, master):
                 base, cond = block_cells[ci]

@@ -13,9 +13,10 @@ import difflib
 import re
 import types
 import typing
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from soclab.common.validation import Flag, Number, Text, Whole
 
 #: Built-in factors and their values. ``drift = "off"`` removes every drift zone;
 #: ``input_noise`` sets the level's stochastic input noise to a preset of
@@ -25,6 +26,16 @@ BUILTIN_FACTORS: dict[str, tuple[str, ...]] = {
     "input_noise": ("none", "weak", "strong"),
 }
 ORDERS = ("fixed", "random", "counterbalanced")
+#: Caps that keep a study a study: a session of more trials or probes is a typo
+#: (``repetitions = 1e9``) and would never end; planning it would not either.
+MAX_REPETITIONS = 1_000
+MAX_TRIALS = 5_000
+MAX_PROBES_PER_TRIAL = 500
+MAX_PROBES = 20_000
+#: The shortest period of ``every_s``: a probe pauses the game, and its answer plus
+#: the 1 s countdown take longer than this.
+MIN_EVERY_S = 2.0
+MAX_SEED = 2**63 - 1
 _ID = r"^[a-z0-9][a-z0-9_\-]{0,63}$"
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]{0,63}$")
 
@@ -36,11 +47,11 @@ class _Strict(BaseModel):
 class StudyMeta(_Strict):
     """``[study]``: what the study is, and the master seed its run seeds derive from."""
 
-    id: str = Field(pattern=_ID)
-    title: str = ""
-    description: str = ""
-    version: int = Field(default=1, ge=1)
-    master_seed: int = Field(default=0, ge=0)
+    id: Annotated[Text, Field(pattern=_ID)]
+    title: Annotated[Text, Field(max_length=200)] = ""
+    description: Annotated[Text, Field(max_length=10_000)] = ""
+    version: Annotated[Whole, Field(ge=1)] = 1
+    master_seed: Annotated[Whole, Field(ge=0, le=MAX_SEED)] = 0
     scale: Literal["1-7", "0-100"] = "1-7"
 
 
@@ -52,10 +63,12 @@ class ProbeSpec(_Strict):
     the level end, asking about the whole trial.
     """
 
-    level: bool = True
-    at_y: list[float] = Field(default_factory=list)
-    every_s: float | None = Field(default=None, gt=0)
-    after_trial: bool = False
+    level: Flag = True
+    at_y: Annotated[list[Number], Field(max_length=MAX_PROBES_PER_TRIAL)] = Field(
+        default_factory=list
+    )
+    every_s: Annotated[Number, Field(ge=MIN_EVERY_S)] | None = None
+    after_trial: Flag = False
 
     @field_validator("at_y")
     @classmethod
@@ -73,11 +86,11 @@ class Block(_Strict):
     (``"ship.steer_speed" = 100``, ``"drift[0].strength" = 90``).
     """
 
-    name: str
-    levels: list[str] = Field(min_length=1)
-    factors: dict[str, list[str]] = Field(default_factory=dict)
+    name: Text
+    levels: list[Text] = Field(min_length=1, max_length=MAX_TRIALS)
+    factors: dict[str, list[Text]] = Field(default_factory=dict)
     overrides: dict[str, Any] = Field(default_factory=dict, alias="set")
-    repetitions: int = Field(default=1, ge=1)
+    repetitions: Annotated[Whole, Field(ge=1, le=MAX_REPETITIONS)] = 1
     order: Literal["fixed", "random", "counterbalanced"] = "fixed"
     probes: ProbeSpec = Field(default_factory=ProbeSpec)
 
@@ -108,7 +121,7 @@ class StudyFile(_Strict):
 
     study: StudyMeta
     factors: dict[str, dict[str, dict[str, Any]]] = Field(default_factory=dict)
-    blocks: list[Block] = Field(min_length=1)
+    blocks: list[Block] = Field(min_length=1, max_length=MAX_TRIALS)
 
 
 # ------------------------------------------------------------------ error lines
@@ -158,6 +171,8 @@ def one_line(source: str, exc: ValidationError) -> str:
     if err["type"] == "missing":
         return f"{source}: field '{where}': missing (required)"
     msg = str(err["msg"]).removeprefix("Value error, ")
+    if "got " in msg:  # the shared validators (common.validation) name the value
+        return f"{source}: field '{where}': {msg}"
     return f"{source}: field '{where}': {msg}, got {err.get('input')!r:.80}"
 
 

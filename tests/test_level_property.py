@@ -156,3 +156,89 @@ def test_levels_check_exits_0_or_2_with_one_line(tmp_path_factory, doc):
         assert len(lines) == 1 and lines[0].startswith(f"soclab: error: {path}: "), lines
     else:
         assert out.getvalue().startswith(f"{path}: ok")
+
+
+# ------------------------------------------------ what levels check accepts, the engine plays
+@st.composite
+def extreme_levels(draw: st.DrawFn) -> dict:
+    """Valid-looking levels with every value anywhere in its accepted range, edges included.
+
+    Lengths and descent speeds keep each run to a few hundred ticks.
+    """
+    from soclab.levels.level import LIMITS
+
+    def num(lo: float, hi: float) -> float:
+        return draw(st.one_of(st.sampled_from([lo, hi]), st.floats(lo, hi)))
+
+    width = num(200.0, LIMITS["width"])
+    length = num(300.0, 3000.0)
+    lx, rx = num(0.0, 0.4 * width), num(0.6 * width, width)
+    mid = draw(st.floats(0.1, 0.9)) * length
+    shift = draw(st.floats(-0.1, 0.1)) * width
+    left = [[lx, 0.0], [min(max(lx + shift, 0.0), width), mid], [lx, length]]
+    right = [[rx, 0.0], [min(max(rx + shift, 0.0), width), mid], [rx, length]]
+    kind = draw(st.sampled_from(["uniform", "stochastic"]))
+    s_hi = num(0.0, LIMITS["speed"])
+    zone = {"y0": 0.2 * length, "y1": 0.8 * length, "kind": kind}
+    if kind == "uniform":
+        zone |= {"direction": draw(st.sampled_from(["left", "right"])), "strength": s_hi}
+    else:
+        seg = num(1.0, 200.0)
+        zone |= {"strength": [0.0, s_hi], "segment_min": seg, "segment_max": seg * 2}
+    table = {
+        "level": {"id": "x", "length": length, "width": width},
+        "ship": {
+            "descent_speed": num(500.0, LIMITS["speed"]),
+            "steer_speed": num(0.0, LIMITS["speed"]),
+            "fov": num(1.0, LIMITS["fov"]),
+            "view_above": num(0.0, LIMITS["fov"]),
+            "start_x": (lx + rx) / 2,
+            "start_y": num(0.0, 0.1 * length),
+            "hull_width": num(1.0, 60.0),
+            "hull_height": num(1.0, LIMITS["hull"]),
+            "suspend_after_crash": num(0.0, LIMITS["length"]),
+        },
+        "walls": {"left": left, "right": right},
+        "drift": [zone],
+        "input_noise": {
+            "sd": num(0.0, LIMITS["noise_sd"]),
+            "tau": num(0.0, LIMITS["noise_tau"]),
+            "segments": [[0.0, num(0.0, LIMITS["noise_factor"])]],
+            "enabled": True,
+        },
+        "obstacles": [
+            {"x": draw(st.floats(lx, rx)), "y": draw(st.floats(0.0, length)), "r": num(1.0, 80.0)}
+            for _ in range(draw(st.integers(0, 3)))
+        ],
+        "probes": [{"y": draw(st.floats(0.1 * length, length))}],
+    }
+    if draw(st.booleans()):
+        table["level"]["time_limit"] = num(1.0, 5.0)
+    return table
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(extreme_levels(), st.integers(0, 2**32 - 1))
+def test_every_accepted_level_runs_to_its_end_without_nan(doc, seed):
+    """Whatever `levels check` accepts, the engine plays to the end, finite at every tick."""
+    import numpy as np
+    from soclab.levels.engine import DT, Engine
+
+    try:
+        level = parse_level(doc, "extreme.toml")
+    except BadInput:
+        return
+    eng = Engine(level, n_ships=2)
+    obs = eng.reset([seed, seed + 1])
+    rng = np.random.default_rng(seed)
+    limit = int(np.ceil(level.time_limit / DT)) + 1
+    for _ in range(limit):
+        res = eng.step(rng.integers(-1, 2, size=2))
+        for arr in (res.x, res.y, res.drift):
+            assert np.all(np.isfinite(arr)), (arr, level.canonical())
+        if eng.done.all():
+            break
+    obs = eng.observe()
+    for arr in (obs.wall_left, obs.wall_right, obs.obstacles):
+        assert np.all(np.isfinite(arr))
+    assert eng.done.all(), "a run neither terminated nor was truncated at its time limit"
