@@ -34,30 +34,23 @@ calling code (ticks going backwards, unknown run ids) raises ``ValueError``.
 
 from __future__ import annotations
 
-import atexit
-import contextlib
-import socket
-import threading
-from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from soclab.common.errors import BadInput
 from soclab.data import lifecycle, store
 from soclab.data.columns import text
-from soclab.data.db import describe_error, display_url
-from soclab.data.faults import RecordingError, StorageFault, rescue_on_close
+from soclab.data.faults import FAULT_GRACE_S, RecordingError, StorageFault
 from soclab.data.lifecycle import ResumeInfo
-from soclab.data.migrate import ensure_schema
-from soclab.data.preflight import MIN_FREE_BYTES, open_for_recording, probe_write
+from soclab.data.recorder_base import RecorderBase, SessionState, check
+from soclab.data.rescue_file import run_identity
 from soclab.data.schema import RUN_STATUSES, Participant, Run, Session, utcnow
 from soclab.data.store import validate_participant_code
-from soclab.data.ticks import RunState, TickRecording
-from soclab.data.writer import Writer
-from sqlalchemy import Connection, insert, select, update
-from sqlalchemy.exc import DBAPIError
+from soclab.data.ticks import RunState
+from sqlalchemy import insert, select, update
 
 __all__ = [
+    "FAULT_GRACE_S",
     "Recorder",
     "RecordingError",
     "ResumeInfo",
@@ -66,28 +59,8 @@ __all__ = [
     "validate_participant_code",
 ]
 
-#: How long ``end_run``/``end_session`` wait for the writer through a transient fault.
-END_FLUSH_S = 15.0
-#: How long the writer keeps retrying once a storage fault is declared.
-FAULT_GRACE_S = 2.0
 
-
-def check(url: str | None = None) -> str:
-    """Check that ``url`` can be recorded into (see :class:`Recorder`); returns it for display."""
-    parsed, engine = open_for_recording(url)
-    engine.dispose()
-    return display_url(parsed)
-
-
-@dataclass
-class _SessionState:
-    participant_code: str
-    kind: str
-    summaries_only: bool
-    level_order: list[str]
-
-
-class Recorder(TickRecording):
+class Recorder(RecorderBase):
     """Records sessions, runs, frames, model frames, events, probes and fits.
 
     ``url``: database URL (``None`` → ``$SOCLAB_DB`` → ``data/soclab.sqlite`` in the
@@ -98,153 +71,6 @@ class Recorder(TickRecording):
     ``heartbeat_interval`` and ``stale_after`` govern dead-session detection,
     which runs once here, on construction, and again in :meth:`find_resumable`.
     """
-
-    def __init__(
-        self,
-        url: str | None = None,
-        *,
-        station: str | None = None,
-        flush_interval: float = 0.5,
-        heartbeat_interval: float = 2.0,
-        stale_after: float = 10.0,
-        min_free_bytes: int = MIN_FREE_BYTES,
-        fail_after: float = 120.0,
-        end_flush_s: float = END_FLUSH_S,
-    ) -> None:
-        if flush_interval <= 0 or flush_interval > 1.0:
-            raise ValueError(
-                "flush_interval must be in (0, 1] s: at most 1 s of data may be at risk"
-            )
-        self.url, self.engine = open_for_recording(url, min_free_bytes=min_free_bytes)
-        self.where = display_url(self.url)
-        self.station = (station or socket.gethostname())[:64]
-        self.stale_after = stale_after
-        self.end_flush_s = end_flush_s
-        self._sessions: dict[int, _SessionState] = {}
-        self._runs: dict[int, RunState] = {}
-        self._lock = threading.RLock()
-        self._closed = False
-        self._fault: StorageFault | None = None
-        self.aborted_on_start = self.mark_dead_sessions()
-        self._writer = Writer(
-            self.engine,
-            flush_interval=flush_interval,
-            heartbeat_interval=heartbeat_interval,
-            fail_after=fail_after,
-        )
-        self._writer.start()
-        atexit.register(self.close)
-
-    # -- housekeeping --------------------------------------------------------------
-    def __enter__(self) -> Recorder:
-        return self
-
-    def __exit__(self, exc_type: Any, *_: Any) -> None:
-        try:
-            self.close(abort_open=True)
-        except RecordingError:
-            if exc_type is None:  # do not mask the exception that ended the block
-                raise
-
-    def _raise_writer_error(self) -> None:
-        """Raise if writing has failed for good; the first time, rescue and mark first."""
-        if self._fault is not None:
-            raise self._fault
-        err = self._writer.error
-        if err is not None:
-            cause = RecordingError(
-                f"database {self.where}: recording failed: {describe_error(err)}"
-            )
-            cause.__cause__ = err
-            if self._closed:
-                raise cause
-            raise self._storage_fault(cause, "the recorded data", None) from err
-
-    @contextlib.contextmanager
-    def _tx(self) -> Iterator[Connection]:
-        """One write transaction (immediate on SQLite); driver errors → :class:`RecordingError`."""
-        try:
-            with self._lock, self.engine.connect() as conn:
-                conn.execution_options(sqlite_immediate=True)
-                with conn.begin():
-                    yield conn
-        except DBAPIError as exc:
-            raise RecordingError(f"database {self.where}: {describe_error(exc)}") from exc
-
-    def check(self) -> None:
-        """Re-check schema version and writability now (``BadInput`` on a problem)."""
-        ensure_schema(self.engine, upgrade_empty=False)
-        probe_write(self.engine)
-        self._raise_writer_error()
-
-    def flush(self, timeout: float = 30.0) -> None:
-        """Block until everything recorded so far is committed."""
-        if self._closed:
-            return
-        self._raise_writer_error()
-        try:
-            self._writer.barrier(timeout)
-        except (DBAPIError, OSError, TimeoutError) as exc:
-            raise RecordingError(
-                f"database {self.where}: recording failed: {describe_error(exc)}"
-            ) from exc
-
-    @property
-    def rows_written(self) -> int:
-        """Frames, model frames, events and probes committed by the writer so far."""
-        return self._writer.rows_written
-
-    def close(self, abort_open: bool = True) -> None:
-        """Flush, stop the writer, and mark sessions this recorder left open as aborted.
-
-        Raises :class:`RecordingError` (after cleaning up, with the unwritten rows
-        in a rescue file) if buffered rows could not be written.
-        """
-        if self._closed:
-            return
-        self._closed = True
-        atexit.unregister(self.close)
-        if self._fault is not None:  # rescued and marked already
-            self.engine.dispose()
-            return
-        failure: BaseException | None = None
-        try:
-            self._writer.barrier(60.0, stop=True)
-        except Exception as exc:  # noqa: BLE001 - reported below, after cleanup
-            failure = exc
-        self._writer.join(timeout=5.0)
-        if abort_open:
-            for sid in list(self._sessions):
-                try:
-                    self._finish_session(sid, "aborted", reason="closed without end_session")
-                except Exception as exc:  # noqa: BLE001 - the database may be gone
-                    failure = failure or exc
-        self.engine.dispose()
-        if failure is not None:
-            raise rescue_on_close(self, failure) from failure
-
-    def mark_dead_sessions(self) -> list[int]:
-        """Mark sessions whose process died as aborted (see :mod:`data.lifecycle`)."""
-        with self._tx() as conn:
-            return lifecycle.mark_dead_sessions(
-                conn, station=self.station, stale_after=self.stale_after
-            )
-
-    # -- storage faults --------------------------------------------------------------
-    def _storage_fault(self, cause: BaseException, what: str, run_end: dict | None) -> StorageFault:
-        """Stop writing, save everything not stored to a rescue file, mark what still works."""
-        from soclab.data.faults import rescue_and_mark
-
-        self._fault = rescue_and_mark(self, cause, what, run_end)
-        self._sessions.clear()
-        for st in self._runs.values():
-            st.open = False
-        return self._fault
-
-    def _run_end_values(self, st: RunState) -> dict[str, Any]:
-        if st.summaries_only:
-            return {}
-        return {"n_frames": st.n_frames, "frames_checksum": st.digest.hexdigest()}
 
     # -- sessions ----------------------------------------------------------------
     def start_session(
@@ -285,10 +111,13 @@ class Recorder(TickRecording):
             pid = store.participant_id(conn, code, kind)
             if kind == "human":
                 store.refuse_parallel_session(conn, pid, code)
-            sid = conn.execute(
-                insert(Session).values(participant_id=pid, **row).returning(Session.id)
-            ).scalar_one()
-        self._sessions[sid] = _SessionState(code, kind, bool(summaries_only), row["level_order"])
+            sid, uuid = conn.execute(
+                insert(Session)
+                .values(participant_id=pid, **row)
+                .returning(Session.id, Session.uuid)
+            ).one()
+        self._uuids[sid] = uuid
+        self._sessions[sid] = SessionState(code, kind, bool(summaries_only), row["level_order"])
         self._writer.watch_session(sid)
         return sid
 
@@ -305,29 +134,6 @@ class Recorder(TickRecording):
         except RecordingError as exc:
             raise self._storage_fault(exc, f"session {session_id}", None) from exc
 
-    def _finish_session(self, session_id: int, status: str, reason: str | None = None) -> None:
-        ends = {
-            rid: self._run_end_values(st)
-            for rid, st in self._runs.items()
-            if st.session_id == session_id and st.open
-        }
-        with self._tx() as conn:
-            store.finish_session(conn, session_id, status, reason=reason, run_ends=ends)
-        self._writer.unwatch_session(session_id)
-        self._sessions.pop(session_id, None)
-        for st in self._runs.values():
-            if st.session_id == session_id:
-                st.open = False
-
-    def _known_session(self, session_id: int) -> _SessionState:
-        state = self._sessions.get(session_id)
-        if state is None:
-            self._raise_writer_error()
-            raise ValueError(
-                f"session {session_id} is not open in this recorder (start or resume it first)"
-            )
-        return state
-
     # -- resume ------------------------------------------------------------------
     def find_resumable(self, participant_code: str) -> ResumeInfo | None:
         """The participant's interrupted session, if its last session stopped mid-way."""
@@ -341,7 +147,13 @@ class Recorder(TickRecording):
         self._raise_writer_error()
         with self._tx() as conn:
             row = conn.execute(
-                select(Session.status, Session.summaries_only, Participant.code, Participant.kind)
+                select(
+                    Session.status,
+                    Session.uuid,
+                    Session.summaries_only,
+                    Participant.code,
+                    Participant.kind,
+                )
                 .join(Participant, Participant.id == Session.participant_id)
                 .where(Session.id == session_id)
             ).first()
@@ -355,9 +167,10 @@ class Recorder(TickRecording):
                 )
             if not lifecycle.reopen_session(conn, session_id, station=self.station):
                 raise BadInput(f"session {session_id} was resumed elsewhere meanwhile")
-        self._sessions[session_id] = _SessionState(
+        self._sessions[session_id] = SessionState(
             row.code, row.kind, bool(row.summaries_only), list(info.level_order)
         )
+        self._uuids[session_id] = row.uuid
         self._writer.watch_session(session_id)
         return info
 
@@ -386,7 +199,11 @@ class Recorder(TickRecording):
                 )
         with self._tx() as conn:
             rid = store.insert_run(conn, session_id, level_id, level_hash, seed, order)
+            attempt = conn.execute(select(Run.attempt).where(Run.id == rid)).scalar_one()
         self._runs[rid] = RunState(session_id, sess.summaries_only)
+        self._identities[rid] = run_identity(
+            rid, session_id, self._uuids[session_id], order, attempt, level_hash, seed
+        )
         return rid
 
     def end_run(

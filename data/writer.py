@@ -28,7 +28,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -75,9 +75,13 @@ class Writer(threading.Thread):
         heartbeat_interval: float = 2.0,
         max_rows: int = 100_000,
         fail_after: float = 120.0,
+        check: Callable[[], None] | None = None,
     ) -> None:
         super().__init__(name="soclab-db-writer", daemon=True)
         self.engine = engine
+        #: Raises when the database is no longer the one opened (data.place.Place.check);
+        #: called before every write, so nothing goes into a file nobody can reach.
+        self.check = check
         self.flush_interval = flush_interval
         self.heartbeat_interval = heartbeat_interval
         self.max_rows = max_rows
@@ -135,6 +139,13 @@ class Writer(threading.Thread):
             if item[0] not in ("barrier", "stop"):
                 self._accept(item)
         return self._buf
+
+    def stop(self, timeout: float, grace: float) -> None:
+        """Flush what can be flushed within ``grace`` s, end the thread; raise its error."""
+        try:
+            self.barrier(timeout, stop=True, grace=grace)
+        finally:
+            self.join(timeout=5.0)
 
     def watch_session(self, session_id: int) -> None:
         """Keep stamping this session's heartbeat."""
@@ -246,10 +257,18 @@ class Writer(threading.Thread):
         A transient error keeps the rows for a retry (no sooner than ``RETRY_S``
         unless forced); it becomes :attr:`error` once it has lasted ``fail_after``.
         """
-        if self._buf.count() == 0:
+        if self._buf.count() == 0 and not force:
             return self.error
         if not force and time.monotonic() < self._retry_at:
             return None
+        if self.check is not None and self.error is None:
+            try:
+                self.check()
+            except Exception as exc:  # noqa: BLE001 - the database is gone: never transient
+                self.error = self.last_error = exc
+                return exc
+        if self._buf.count() == 0:
+            return self.error
         try:
             with self.engine.connect() as conn:
                 conn.execution_options(sqlite_immediate=True)
@@ -289,9 +308,11 @@ class Writer(threading.Thread):
     def _heartbeat(self) -> None:
         with self._sessions_lock:
             ids = sorted(self._sessions)
-        if not ids:
+        if not ids or self.error is not None:
             return
         try:
+            if self.check is not None:
+                self.check()
             with self.engine.connect() as conn:
                 conn.execution_options(sqlite_immediate=True)
                 with conn.begin():
