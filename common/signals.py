@@ -6,15 +6,27 @@ and ``with`` block runs (the recorder flushes and marks the run and session
 ``aborted``, worker pools and clusters close), then the command line prints one line
 and exits with 128 + the signal's number, as a shell reports a process killed by it.
 
-:func:`handling_signals` installs the handler. It raises :class:`Terminated` (a
-``KeyboardInterrupt``, so code that already cleans up after Ctrl-C cleans up after a
-SIGTERM too) in the main thread. Before raising, it runs the registered
-*cleanups* (:func:`on_signal`), which must be quick, and then terminates every live
-``multiprocessing`` child (:func:`terminate_children`): a pool's ``with`` block then
-finds its workers gone and closes at once instead of waiting for minutes of running
-tasks, whichever module made the pool. Children that their owner must end itself
-(a Dask cluster's nannies would restart killed workers) are kept out of that with
-:func:`children_managed`.
+:func:`handling_signals` installs the handler. The handler records the signal (a
+flag) and, outside a :func:`deferred` block, delivers it: it raises
+:class:`Terminated` (a ``KeyboardInterrupt``, so code that already cleans up after
+Ctrl-C cleans up after a SIGTERM too) in the main thread. Inside a :func:`deferred`
+block (creating the schema, a write transaction) it only sets the flag; the block's
+end is the safe point that raises. Long loops call :func:`checkpoint` (the app's
+tick loop, waits on the database writer) to raise a pending signal there.
+
+A raise can still be swallowed when the signal lands inside a weakref callback or a
+finaliser (Python prints "Exception ignored" and goes on). A hook on
+``sys.unraisablehook`` notices that and delivers the signal again a moment later, so
+a signal is never lost. A **second** signal after the first was delivered (or while
+it waits at a deferred block) always stops the process at once: one line, exit
+status 128 + signal, whatever the cleanup was doing.
+
+Before raising, the registered *cleanups* (:func:`on_signal`), which must be quick,
+run, and then every live ``multiprocessing`` child is terminated
+(:func:`terminate_children`): a pool's ``with`` block then finds its workers gone
+and closes at once instead of waiting for minutes of running tasks, whichever module
+made the pool. Children that their owner must end itself (a Dask cluster's nannies
+would restart killed workers) are kept out of that with :func:`children_managed`.
 
 SDL (pygame's window layer) installs its own SIGINT/SIGTERM handlers when the
 display opens unless a handler is already set, and turns the signal into a window
@@ -29,9 +41,11 @@ import contextlib
 import multiprocessing as mp
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from types import FrameType
+from typing import Any
 
 #: The signals that end a command cleanly (SIGKILL cannot be caught).
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -41,6 +55,8 @@ _received: list[int] = []
 _installed = False
 _managed = [0]  # > 0 while some owner ends its own children (see children_managed)
 _owner = [0]  # the process that installed the handler (a forked worker inherits it)
+_delivered = [False]  # Terminated was raised for the signal in _received
+_deferring = [0]  # > 0 inside deferred(): the signal waits for the block's end
 
 
 class Terminated(KeyboardInterrupt):
@@ -75,16 +91,72 @@ def _handler(signum: int, frame: FrameType | None) -> None:
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
         return
-    if _received:
-        # Already stopping: a second signal must not interrupt the cleanup it started.
-        return
-    _received.append(signum)
+    if _received and (_delivered[0] or _deferring[0]):
+        _force_exit(signum)
+    if not _received:
+        _received.append(signum)
+    if _deferring[0]:
+        return  # raised where the deferred block ends
+    _deliver()
+
+
+def _deliver() -> None:
+    signum = _received[0]
+    _delivered[0] = True
     for fn in list(reversed(_cleanups)):
         with contextlib.suppress(Exception):
             fn()
     if not _managed[0]:
         terminate_children()
     raise Terminated(signum)
+
+
+def _force_exit(signum: int) -> None:
+    """A second signal: stop now, whatever the cleanup of the first was doing."""
+    with contextlib.suppress(Exception):
+        if not _managed[0]:
+            terminate_children()
+        name = signal.Signals(signum).name
+        sys.stderr.write(f"soclab: stopped by a second {name}; cleanup cut short\n")
+        sys.stderr.flush()
+    os._exit(128 + signum)
+
+
+def checkpoint() -> None:
+    """A safe point: raise :class:`Terminated` if a signal arrived and was not raised yet."""
+    if _received and not _delivered[0] and not _deferring[0] and _installed:
+        if threading.current_thread() is threading.main_thread():
+            _deliver()
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """A block a signal must not interrupt (schema creation, a write); raised at its end."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _deferring[0] += 1
+    try:
+        yield
+    finally:
+        _deferring[0] -= 1
+        checkpoint()  # the signal, if one came, is why the command stops: it goes first
+
+
+def _unraisable(hook: Callable[[Any], None]) -> Callable[[Any], None]:
+    """Wrap ``sys.unraisablehook``: a swallowed :class:`Terminated` is delivered again."""
+
+    def wrapped(unraisable: Any) -> None:
+        if isinstance(unraisable.exc_value, Terminated) and _installed:
+            _delivered[0] = False
+            signum = unraisable.exc_value.signum
+            # From a thread, a moment later: the main thread is then back in plain code.
+            threading.Timer(0.02, os.kill, (os.getpid(), signum)).start()
+            return
+        hook(unraisable)
+
+    wrapped.soclab = True  # type: ignore[attr-defined]
+    return wrapped
 
 
 def install() -> None:
@@ -95,6 +167,8 @@ def install() -> None:
     _owner[0] = os.getpid()
     for sig in SIGNALS:
         signal.signal(sig, _handler)
+    if not getattr(sys.unraisablehook, "soclab", False):
+        sys.unraisablehook = _unraisable(sys.unraisablehook)
     _installed = True
 
 
@@ -115,14 +189,17 @@ def handling_signals() -> Iterator[None]:
         yield
         return
     previous = {sig: signal.getsignal(sig) for sig in SIGNALS}
+    hook = sys.unraisablehook
     was_installed = _installed
     _received.clear()
+    _delivered[0] = False
     install()
     try:
         yield
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old if old is not None else signal.SIG_DFL)
+        sys.unraisablehook = hook
         _installed = was_installed
 
 

@@ -14,6 +14,7 @@ import shutil
 import tempfile
 import uuid
 
+from soclab.common import signals
 from soclab.common.errors import BadInput
 from soclab.data.db import (
     describe_error,
@@ -48,8 +49,11 @@ def open_for_recording(
         _check_free_space(parsed, min_free_bytes)
     engine = make_engine(parsed)
     try:
-        ensure_schema(engine, upgrade_empty=upgrade_empty)
-        probe_write(engine)
+        # A signal while the schema is built waits for it (common/signals.py): raised
+        # inside SQLAlchemy's or Alembic's callbacks it could be swallowed.
+        with signals.deferred():
+            ensure_schema(engine, upgrade_empty=upgrade_empty)
+            probe_write(engine)
     except BaseException:
         engine.dispose()
         raise

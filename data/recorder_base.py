@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from soclab.common import signals
 from soclab.common.errors import BadInput
 from soclab.data import lifecycle, store
 from soclab.data.db import describe_error, display_url
@@ -128,7 +129,7 @@ class RecorderBase(TickRecording):
     def _tx(self) -> Iterator[Connection]:
         """One write transaction (immediate on SQLite); driver errors → :class:`RecordingError`."""
         try:
-            with self._lock, self.engine.connect() as conn:
+            with signals.deferred(), self._lock, self.engine.connect() as conn:
                 conn.execution_options(sqlite_immediate=True)
                 with conn.begin():
                     yield conn

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import pygame
+from soclab.common import signals
 from soclab.experiment.display import ACCENT, BG, TEXT, AppConfig, Display
 from soclab.experiment.screens import QuitSession, Screens
 from soclab.experiment.study_plan import LEVEL_END
@@ -133,6 +134,7 @@ class App(Screens):
         game_frame = renderer.draw(float(engine.x[0]), float(engine.y[0]), tick=0)
         done = False
         while not done:
+            signals.checkpoint()  # a signal is raised here if it could not be at once
             self.handle_events(in_level=True)
             now = time.perf_counter()
             # Unpaced (--fast): one tick per frame, whatever the time it took.

@@ -40,19 +40,6 @@ def test_sigterm_and_sighup_raise_terminated_with_the_shell_exit_status():
     assert signal.getsignal(signal.SIGTERM) is before  # restored after the block
 
 
-def test_a_second_signal_does_not_interrupt_the_cleanup_of_the_first():
-    cleaned = []
-    with pytest.raises(signals.Terminated), signals.handling_signals():
-        try:
-            os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(5)
-        finally:
-            os.kill(os.getpid(), signal.SIGTERM)  # e.g. `timeout` and a shutdown together
-            time.sleep(0.05)
-            cleaned.append(True)
-    assert cleaned == [True]
-
-
 def test_cleanups_run_before_the_exception_and_only_inside_their_block():
     calls = []
     with pytest.raises(signals.Terminated), signals.handling_signals():
