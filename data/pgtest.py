@@ -6,6 +6,13 @@ shuts it down and deletes the directory. ``initdb`` refuses to run as root, so
 as root the directory is given to the ``postgres`` system user and the server
 binaries run through ``runuser -u postgres``.
 
+A server must not outlive the process that started it, however that process ends
+(a test run killed by SIGTERM or SIGKILL runs no ``finally``). So :meth:`start`
+also starts a *guard*: a small process in a session of its own that holds the read
+end of a pipe whose write end only the owner holds. When the owner exits, for any
+reason, the pipe closes; the guard then stops the server (``pg_ctl -m immediate``)
+and deletes its directory.
+
 The binaries are looked up in ``$SOCLAB_PG_BIN``, then the newest
 ``/usr/lib/postgresql/*/bin``, then ``pg_ctl`` on ``PATH``.
 """
@@ -17,6 +24,7 @@ import pwd
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import uuid
 from pathlib import Path
@@ -24,6 +32,15 @@ from pathlib import Path
 from sqlalchemy import create_engine, text
 
 SERVER_USER = "postgres"
+
+#: The guard's program: wait for EOF on stdin (the owner is gone), then clean up.
+_GUARD = """
+import shutil, subprocess, sys
+sys.stdin.buffer.read()
+cmd = sys.argv[1:-1]
+subprocess.run(cmd, capture_output=True, timeout=60, check=False)
+shutil.rmtree(sys.argv[-1], ignore_errors=True)
+"""
 
 
 def find_pg_bin() -> Path | None:
@@ -65,16 +82,18 @@ class PgServer:
         self.port: int | None = None
         self.dir: Path | None = None
         self._as_root = os.geteuid() == 0
+        self._guard: subprocess.Popen[bytes] | None = None
 
     @property
     def admin_url(self) -> str:
         """URL of the ``postgres`` database as the ``postgres`` superuser."""
         return f"postgresql+psycopg://postgres@127.0.0.1:{self.port}/postgres"
 
+    def _as_server(self, cmd: list[str]) -> list[str]:
+        return ["runuser", "-u", SERVER_USER, "--", *cmd] if self._as_root else cmd
+
     def _run(self, *args: str) -> subprocess.CompletedProcess[str]:
-        cmd = list(args)
-        if self._as_root:
-            cmd = ["runuser", "-u", SERVER_USER, "--", *cmd]
+        cmd = self._as_server(list(args))
         return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
 
     def start(self, attempts: int = 3) -> str:
@@ -121,17 +140,44 @@ class PgServer:
                 "start",
             )
             if res.returncode == 0:
+                self._start_guard()
                 return self.admin_url
             last = res.stderr.strip() or res.stdout.strip()
         self._cleanup()
         raise RuntimeError(f"pg_ctl start failed: {last}")
 
+    def _stop_command(self, mode: str) -> list[str]:
+        assert self.dir is not None
+        return [str(self.bin_dir / "pg_ctl"), "-D", str(self.dir / "data"), "-m", mode, "stop"]
+
+    def _start_guard(self) -> None:
+        """The process that stops the server once this one exits (see module docstring)."""
+        assert self.dir is not None
+        self._guard = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                _GUARD,
+                *self._as_server(self._stop_command("immediate")),
+                str(self.dir),
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,  # a signal to the test run's process group spares it
+        )
+
     def stop(self) -> None:
         """Stop the server and delete its directory."""
         if self.dir is None:
             return
-        self._run(str(self.bin_dir / "pg_ctl"), "-D", str(self.dir / "data"), "-m", "fast", "stop")
+        self._run(*self._stop_command("fast"))
         self._cleanup()
+        if self._guard is not None:
+            assert self._guard.stdin is not None
+            self._guard.stdin.close()  # nothing left to do: it finds the server stopped
+            self._guard.wait(timeout=60)
+            self._guard = None
 
     def _cleanup(self) -> None:
         if self.dir is not None:
