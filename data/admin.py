@@ -18,6 +18,7 @@ from soclab.data.db import (
     sqlite_path,
 )
 from soclab.data.migrate import prepare_target, upgrade
+from soclab.data.preflight import check_writable
 from sqlalchemy import text
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
@@ -40,6 +41,8 @@ def upgrade_database(url: str | None = None) -> tuple[str, str | None, str | Non
 
 
 def _upgrade(parsed: URL) -> tuple[str, str | None, str | None]:
+    if is_sqlite(parsed):
+        check_writable(parsed)  # a read-only file is not a corrupt one
     if is_sqlite(parsed) and sqlite_path(parsed).exists():
         from soclab.data.overview import sqlite_integrity
 

@@ -158,6 +158,8 @@ def text(value: Any, what: str, max_len: int) -> str:
     out = str(value)
     if not out or len(out) > max_len:
         raise BadInput(f"{what} {out!r} must be 1-{max_len} characters")
+    if "\x00" in out:  # PostgreSQL cannot store it; SQLite would, so refuse it everywhere
+        raise BadInput(f"{what} {out!r} contains a NUL character")
     return out
 
 

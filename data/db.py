@@ -19,12 +19,19 @@ last commits). pysqlite's own transaction handling is switched off so that
 SQLAlchemy's BEGIN/COMMIT are real, DDL included; a connection whose execution
 options carry ``sqlite_immediate=True`` begins with ``BEGIN IMMEDIATE`` and so
 holds the write lock from its first statement (the writer and migrations use it).
+
+A SQLite file that cannot be written (a read-only file system, a write-protected
+file or folder: :func:`sqlite_read_only`) is opened read-only and immutable, so
+reading commands work on it and writing ones fail with "not writable", never with
+"unable to open database file" read as a corrupt file.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import sqlite3
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -126,8 +133,33 @@ def sqlite_path(url: URL) -> Path:
     return Path(str(url.database))
 
 
+def sqlite_read_only(path: Path) -> bool:
+    """Whether an existing SQLite file, or its folder (journal, WAL), cannot be written."""
+    if not path.exists():
+        return False
+    try:
+        os.close(os.open(path, os.O_RDWR))
+        with tempfile.TemporaryFile(dir=path.parent):
+            pass
+    except OSError:
+        return True
+    return False
+
+
+def sqlite_ro_uri(path: Path) -> str:
+    """The URI that opens a SQLite file read-only, without touching its folder."""
+    return f"file:{path}?mode=ro&immutable=1"
+
+
 def make_engine(url: URL, *, pool_size: int = 5) -> Engine:
     """An engine for ``url`` with soclab's connection settings (see module docstring)."""
+    if is_sqlite(url) and sqlite_read_only(sqlite_path(url)):
+        uri = sqlite_ro_uri(sqlite_path(url))
+        return create_engine(
+            url,
+            creator=lambda: sqlite3.connect(uri, uri=True, check_same_thread=False, timeout=30),
+            json_serializer=dumps_json,
+        )
     if is_sqlite(url):
         engine = create_engine(
             url,
@@ -202,4 +234,6 @@ __all__ = [
     "parse_url",
     "resolve_url",
     "sqlite_path",
+    "sqlite_read_only",
+    "sqlite_ro_uri",
 ]

@@ -4,8 +4,9 @@
 a session ends (completed, aborted, or found dead), :func:`store_digest` stores a
 digest of everything else a participant produced in it: the runs (with those
 counts and checksums), every event and every probe answer. ``soclab db verify
-SESSION`` (:func:`verify_session`) recomputes both from the database and names
-what disagrees (docs/design.md §7).
+SESSION`` (:func:`verify_session`) recomputes both from the database, and the
+session's config hash from its stored config, and names what disagrees
+(docs/design.md §7).
 
 Digest scheme ``soclab-session-v1``: SHA-256 over the scheme name and one line of
 canonical JSON (sorted keys, no spaces, :func:`data.jsonutil.dumps_canonical`) per
@@ -27,11 +28,14 @@ from typing import Any
 from soclab.common.errors import BadInput
 from soclab.data.columns import FRAME_DATA_COLUMNS, FrameDigest
 from soclab.data.jsonutil import dumps_canonical
+from soclab.data.provenance import config_hash
 from soclab.data.schema import Event, Frame, Participant, ProbeResponse, Run, Session
 from sqlalchemy import Connection, Engine, func, select, update
 from sqlalchemy.exc import DBAPIError
 
 DIGEST_SCHEME = "soclab-session-v1"
+#: The largest id a row can have (a signed 64-bit integer on both backends).
+MAX_ID = 2**63 - 1
 
 _SESSION_COLS = (
     Session.uuid,
@@ -166,6 +170,8 @@ def verify_session(engine: Engine, session: str, where: str) -> SessionCheck:
     try:
         with engine.connect() as conn:
             return _verify(conn, session, where)
+    except BadInput:
+        raise
     except DBAPIError as exc:
         from soclab.data.db import describe_error
 
@@ -177,16 +183,33 @@ def verify_session(engine: Engine, session: str, where: str) -> SessionCheck:
 
 
 def _verify(conn: Connection, session: str, where: str) -> SessionCheck:
+    shown = session if len(session) <= 40 else session[:37] + "..."
+    if session.isdigit() and not 0 < int(session) <= MAX_ID:
+        raise BadInput(f"database {where}: session {shown} does not exist (ids are 1..{MAX_ID})")
     cond = Session.id == int(session) if session.isdigit() else Session.uuid == session
     row = conn.execute(
-        select(Session.id, Session.status, Session.digest, Participant.code)
+        select(
+            Session.id,
+            Session.status,
+            Session.digest,
+            Session.config,
+            Session.config_hash,
+            Participant.code,
+        )
         .join(Participant, Participant.id == Session.participant_id)
         .where(cond)
     ).first()
     if row is None:
-        raise BadInput(f"database {where}: session {session} does not exist")
+        raise BadInput(f"database {where}: session {shown} does not exist")
     sid = int(row.id)
     problems: list[str] = []
+    found_config = config_hash(row.config if row.config is not None else {})
+    if found_config != row.config_hash:
+        problems.append(
+            f"session {sid}: its config (agent, seeds, conditions, master seed) differs from "
+            f"what was recorded (config hash {str(row.config_hash)[:12]}…, now "
+            f"{found_config[:12]}…)"
+        )
     found = session_digest(conn, sid)
     if row.digest is None:
         if row.status == "running":

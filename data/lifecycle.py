@@ -71,8 +71,10 @@ def _naive_utc(dt: datetime | None) -> datetime | None:
     return dt.replace(tzinfo=None)
 
 
-def mark_dead_sessions(conn: Connection, *, station: str, stale_after: float) -> list[int]:
-    """Mark running sessions whose process is gone as aborted; returns their ids."""
+def dead_sessions(
+    conn: Connection, *, station: str, stale_after: float
+) -> list[tuple[int, str, datetime | None]]:
+    """Sessions marked running whose process is gone: (id, reason, last sign of life)."""
     now = utcnow()
     cutoff = _naive_utc(now - timedelta(seconds=stale_after))
     rows = conn.execute(
@@ -87,6 +89,13 @@ def mark_dead_sessions(conn: Connection, *, station: str, stale_after: float) ->
             dead.append((sid, "stale heartbeat", last))
         elif st == station and pid is not None and pid != os.getpid() and not pid_alive(pid):
             dead.append((sid, "process gone", last))
+    return dead
+
+
+def mark_dead_sessions(conn: Connection, *, station: str, stale_after: float) -> list[int]:
+    """Mark running sessions whose process is gone as aborted; returns their ids."""
+    now = utcnow()
+    dead = dead_sessions(conn, station=station, stale_after=stale_after)
     for sid, reason, last in dead:
         changed = conn.execute(
             update(Session)

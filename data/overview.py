@@ -14,7 +14,9 @@ other commands, as rows of plain values (printed as a table or as JSON).
 
 from __future__ import annotations
 
+import socket
 import sqlite3
+from pathlib import Path
 from typing import Any
 
 from soclab.common.errors import BadInput
@@ -26,18 +28,26 @@ from soclab.data.db import (
     parse_url,
     resolve_url,
     sqlite_path,
+    sqlite_read_only,
+    sqlite_ro_uri,
 )
+from soclab.data.lifecycle import dead_sessions
 from soclab.data.migrate import current_revision, head_revision
 from soclab.data.schema import TABLES, Frame, Participant, Run, Session
 from sqlalchemy import Engine, case, func, select, text
 from sqlalchemy.exc import DBAPIError
+
+#: A running session whose heartbeat is older than this is dead (the recorder's default).
+STALE_AFTER_S = 10.0
 
 
 def sqlite_integrity(path: str, *, quick: bool = False, limit: int = 20) -> list[str]:
     """SQLite's own check of the file: ``[]`` when it is sound, else its findings."""
     pragma = "quick_check" if quick else "integrity_check"
     try:
-        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=30)
+        ro = sqlite_read_only(Path(path))  # then its folder cannot take a -shm file either
+        uri = sqlite_ro_uri(Path(path)) if ro else f"file:{path}?mode=ro"
+        con = sqlite3.connect(uri, uri=True, timeout=30)
         try:
             rows = [r[0] for r in con.execute(f"PRAGMA {pragma}({int(limit)})")]
         finally:
@@ -92,6 +102,14 @@ def check_database(url: str | None = None) -> dict[str, Any]:
             checked.append("schema revision")
             problems += _frame_counts(conn)
             checked.append("frame counts of finished runs")
+            for sid, reason, last in dead_sessions(
+                conn, station=socket.gethostname()[:64], stale_after=STALE_AFTER_S
+            ):
+                problems.append(
+                    f"session {sid} is marked running but nothing records it ({reason}, last "
+                    f"sign of life {_time(last)}); the next soclab play marks it aborted"
+                )
+            checked.append("running sessions alive")
     except DBAPIError as exc:
         problems.append(describe_error(exc))
     backend = "sqlite" if is_sqlite(parsed) else "postgresql"

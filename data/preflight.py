@@ -45,7 +45,7 @@ def open_for_recording(
     parsed = parse_url(resolve_url(url))
     prepare_target(parsed)
     if is_sqlite(parsed):
-        _check_writable(parsed)
+        check_writable(parsed)
         _check_free_space(parsed, min_free_bytes)
     engine = make_engine(parsed)
     try:
@@ -97,7 +97,7 @@ def probe_write(engine: Engine) -> None:
         raise BadInput(f"database {where}: cannot write: {describe_error(exc)}") from None
 
 
-def _check_writable(url: URL) -> None:
+def check_writable(url: URL) -> None:
     """SQLite says only "unable to open database file"; find out what is wrong."""
     path = sqlite_path(url)
     try:

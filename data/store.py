@@ -18,6 +18,7 @@ from soclab.common.errors import BadInput
 from soclab.data.columns import opt_float, text
 from soclab.data.db import describe_error
 from soclab.data.integrity import store_digest
+from soclab.data.jsonutil import refuse_nul
 from soclab.data.provenance import config_hash as hash_config
 from soclab.data.provenance import git_commit, software_version
 from soclab.data.schema import (
@@ -90,6 +91,13 @@ def session_row(
         )
     disp = dict(display) if display else None
     cfg = dict(config) if config is not None else {}
+    for what, value in (
+        ("session config", cfg),
+        ("level order", list(level_order)),
+        ("display", disp),
+        ("model parameters", model_params),
+    ):
+        refuse_nul(value, what)
     now = utcnow()
     return {
         "uuid": str(uuid.uuid4()),
