@@ -13,6 +13,7 @@ import contextlib
 import io
 import os
 import time
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -125,3 +126,25 @@ def test_hundred_thousand_obstacles_are_refused_quickly(tmp_path: Path):
         "right = [[550, 0], [550, 2000]]\n" + rows
     )
     assert_refused(["levels", "check", str(path)], "expected at most 2000 entries")
+
+
+BAD_RESCUE = DATA / "bad_rescue"
+RESCUE_EXPECTED = tomllib.loads((BAD_RESCUE / "expected.toml").read_text())
+
+
+@pytest.mark.parametrize("name", sorted(RESCUE_EXPECTED))
+def test_bad_rescue_file_is_refused_in_one_line(name: str, tmp_path: Path):
+    db = f"sqlite:///{tmp_path / 'r.sqlite'}"
+    assert_refused(["--db", db, "db", "rescue", str(BAD_RESCUE / name)], RESCUE_EXPECTED[name])
+
+
+def test_every_bad_rescue_file_has_an_expectation():
+    assert {p.name for p in BAD_RESCUE.glob("*.json")} == set(RESCUE_EXPECTED)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dev_zero", "directory", "long_path"])
+def test_rescue_path_that_is_no_regular_file(kind: str, tmp_path: Path):
+    path, fragment = special_paths(tmp_path)[kind]
+    assert_refused(
+        ["--db", f"sqlite:///{tmp_path / 'r.sqlite'}", "db", "rescue", str(path)], fragment
+    )
