@@ -60,28 +60,44 @@ class StorageFault(RecordingError):
 
 def rescue_on_close(
     writer: Writer,
+    place: Place,
     url: URL,
     failure: BaseException,
     identities: Mapping[int, Mapping[str, Any]],
     session_uuids: Mapping[int, str],
 ) -> StorageFault:
-    """``close()`` could not write everything: rows still held go to a rescue file."""
-    from soclab.data import rescue_file
+    """``close()`` could not write everything: rows still held go to a rescue file.
 
+    If the database file vanished, the sessions' stored rows go with them (step 2).
+    """
+    from soclab.data import rescue_file
+    from soclab.data.place import DatabaseGone
+
+    gone = isinstance(writer.error, DatabaseGone) or any(
+        isinstance(e, DatabaseGone) for e in (failure, failure.__cause__)
+    )
+    reason = describe_error(failure)
+    whole: dict[str, Any] = {}
+    if gone:
+        try:
+            whole = place.snapshot(sorted(session_uuids))
+        except Exception as exc:  # noqa: BLE001 - reported in the line below
+            reason += f"; the rows already stored could not be read back ({exc})"
     saved, path = "", None
-    if writer.pending_rows():
+    if writer.pending_rows() or whole:
         try:
             path = rescue_file.dump(
-                writer.buffers, url, identities=identities, session_uuids=session_uuids
+                writer.buffers,
+                url,
+                identities=identities,
+                session_uuids=session_uuids,
+                whole=whole,
+                reason=f"close: {reason}",
             )
             saved = f"; unwritten rows saved to {path}"
         except OSError as exc:
             saved = f"; unwritten rows LOST: {exc}"
-    return StorageFault(
-        f"database {display_url(url)}: recording failed: {describe_error(failure)}{saved}",
-        path,
-        [],
-    )
+    return StorageFault(f"database {display_url(url)}: recording failed: {reason}{saved}", path, [])
 
 
 def rescue_and_mark(

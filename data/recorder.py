@@ -107,7 +107,7 @@ class Recorder(RecorderBase):
             summaries_only=summaries_only,
             station=self.station,
         )
-        with self._tx() as conn:
+        with self._or_fault("a new session"), self._tx() as conn:
             pid = store.participant_id(conn, code, kind)
             if kind == "human":
                 store.refuse_parallel_session(conn, pid, code)
@@ -145,7 +145,7 @@ class Recorder(RecorderBase):
     def resume_session(self, session_id: int) -> ResumeInfo:
         """Continue recording into an aborted participant session; returns where to go on."""
         self._raise_writer_error()
-        with self._tx() as conn:
+        with self._or_fault(f"the resume of session {session_id}"), self._tx() as conn:
             row = conn.execute(
                 select(
                     Session.status,
@@ -197,7 +197,7 @@ class Recorder(RecorderBase):
                     f"run order {order} of session {session_id} is level "
                     f"{sess.level_order[order]!r} in the session's level order, not {level_id!r}"
                 )
-        with self._tx() as conn:
+        with self._or_fault(f"a new run of session {session_id}"), self._tx() as conn:
             rid = store.insert_run(conn, session_id, level_id, level_hash, seed, order)
             attempt = conn.execute(select(Run.attempt).where(Run.id == rid)).scalar_one()
         self._runs[rid] = RunState(session_id, sess.summaries_only)
@@ -244,7 +244,7 @@ class Recorder(RecorderBase):
         """
         self._raise_writer_error()
         self._known_session(session_id)
-        with self._tx() as conn:
+        with self._or_fault(f"runs of session {session_id}"), self._tx() as conn:
             return store.insert_runs(conn, session_id, runs, status)
 
     def _run(self, run_id: int) -> RunState:

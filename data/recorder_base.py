@@ -133,8 +133,21 @@ class RecorderBase(TickRecording):
                 conn.execution_options(sqlite_immediate=True)
                 with conn.begin():
                     yield conn
+                    self.place.check()  # commit only into the file this recorder opened
         except DBAPIError as exc:
             raise RecordingError(f"database {self.where}: {describe_error(exc)}") from exc
+        except DatabaseGone as exc:
+            raise RecordingError(f"database {self.where}: {exc}") from exc
+
+    @contextlib.contextmanager
+    def _or_fault(self, what: str) -> Iterator[None]:
+        """A write that fails for good is a storage fault: rescue and mark (data/faults.py)."""
+        try:
+            yield
+        except StorageFault:
+            raise
+        except RecordingError as exc:
+            raise self._storage_fault(exc, what, None) from exc
 
     def check(self) -> None:
         """Re-check schema version and writability now (``BadInput`` on a problem)."""
@@ -186,11 +199,13 @@ class RecorderBase(TickRecording):
                 except Exception as exc:  # noqa: BLE001 - the database may be gone
                     failure = failure or exc
         self.engine.dispose()
-        self.place.close()
-        if failure is not None:
-            raise rescue_on_close(
-                self._writer, self.url, failure, self._identities, self._uuids
-            ) from failure
+        try:
+            if failure is not None:
+                raise rescue_on_close(
+                    self._writer, self.place, self.url, failure, self._identities, self._uuids
+                ) from failure
+        finally:
+            self.place.close()
 
     def mark_dead_sessions(self) -> list[int]:
         """Mark sessions whose process died as aborted (see :mod:`data.lifecycle`)."""

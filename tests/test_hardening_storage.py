@@ -247,3 +247,29 @@ def test_rescue_for_its_own_database_restores(sqlite_url, monkeypatch):
     run = read.runs(sqlite_url).query(f"id == {rid}").iloc[0]
     assert run["status"] == "completed" and run["n_frames"] == 120
     assert cli(["--db", sqlite_url, "db", "verify", str(sid)])[0] == 0
+
+
+def test_deleted_database_found_at_close_still_rescues_every_tick(sqlite_url):
+    """No level end came (the caller closes the recorder): close() rescues it all."""
+    rec = Recorder(sqlite_url)
+    sid = rec.start_session("D03", "human", "run", 7, level_order=["a"])
+    rid = rec.start_run(sid, "a", "h" * 64, 11, 0)
+    frames(rec, rid, 1, 90)
+    rec.flush()
+    delete_database(sqlite_url)
+    frames(rec, rid, 91, 120)
+    with pytest.raises(StorageFault, match="was deleted") as info:
+        rec.close()
+    assert info.value.rescue_file is not None
+    restore(info.value.rescue_file, sqlite_url)
+    assert read.frames(rid, sqlite_url)["tick"].tolist() == list(range(1, 121))
+    assert read.sessions(sqlite_url).iloc[0]["participant_code"] == "D03"
+
+
+def test_a_transaction_never_commits_into_a_vanished_file(sqlite_url):
+    rec = Recorder(sqlite_url, end_flush_s=2.0)
+    sid = rec.start_session("D04", "human", "run", 7, level_order=["a", "b"])
+    delete_database(sqlite_url)
+    with pytest.raises(StorageFault, match="was deleted"):
+        rec.start_run(sid, "a", "h" * 64, 11, 0)
+    rec.close()
