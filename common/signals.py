@@ -57,6 +57,7 @@ _managed = [0]  # > 0 while some owner ends its own children (see children_manag
 _owner = [0]  # the process that installed the handler (a forked worker inherits it)
 _delivered = [False]  # Terminated was raised for the signal in _received
 _deferring = [0]  # > 0 inside deferred(): the signal waits for the block's end
+_again = [False]  # the next signal is our own re-delivery of a swallowed one
 
 
 class Terminated(KeyboardInterrupt):
@@ -91,7 +92,9 @@ def _handler(signum: int, frame: FrameType | None) -> None:
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
         return
-    if _received and (_delivered[0] or _deferring[0]):
+    if _again[0] and _received and signum == _received[0]:
+        _again[0] = False  # our own re-delivery (see _unraisable), not a second signal
+    elif _received and (_delivered[0] or _deferring[0]):
         _force_exit(signum)
     if not _received:
         _received.append(signum)
@@ -149,6 +152,7 @@ def _unraisable(hook: Callable[[Any], None]) -> Callable[[Any], None]:
     def wrapped(unraisable: Any) -> None:
         if isinstance(unraisable.exc_value, Terminated) and _installed:
             _delivered[0] = False
+            _again[0] = True
             signum = unraisable.exc_value.signum
             # From a thread, a moment later: the main thread is then back in plain code.
             threading.Timer(0.02, os.kill, (os.getpid(), signum)).start()
@@ -192,7 +196,7 @@ def handling_signals() -> Iterator[None]:
     hook = sys.unraisablehook
     was_installed = _installed
     _received.clear()
-    _delivered[0] = False
+    _delivered[0] = _again[0] = False
     install()
     try:
         yield

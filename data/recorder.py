@@ -37,6 +37,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+from soclab.common import signals
 from soclab.common.errors import BadInput
 from soclab.data import lifecycle, store
 from soclab.data.columns import text
@@ -125,6 +126,8 @@ class Recorder(RecorderBase):
         """Flush and close a session (*completed* or *aborted*); its open runs are aborted."""
         if status not in ("completed", "aborted"):
             raise ValueError(f"session status must be completed or aborted, not {status!r}")
+        if status == "aborted" and session_id in self._uuids and session_id not in self._sessions:
+            return  # it ended already (a signal came just after): that end stands
         self._known_session(session_id)
         try:
             self.flush(self.end_flush_s)
@@ -218,6 +221,10 @@ class Recorder(RecorderBase):
         if status not in RUN_STATUSES or status == "running":
             raise ValueError(f"run status must be completed or aborted, not {status!r}")
         st = self._run(run_id)
+        if not st.open:
+            if status == "aborted":
+                return  # it ended already (a signal came just after): that end stands
+            raise ValueError(f"run {run_id} has ended already")
         summ = dict(summary or {})
         if not st.summaries_only:
             summ.setdefault("n_frames", st.n_frames)
@@ -226,13 +233,15 @@ class Recorder(RecorderBase):
         values |= self._run_end_values(st)
         try:
             self.flush(self.end_flush_s)
-            with self._tx() as conn:
-                conn.execute(update(Run).where(Run.id == run_id).values(**values))
+            # A signal waits until the end is stored and known here (common/signals.py).
+            with signals.deferred():
+                with self._tx() as conn:
+                    conn.execute(update(Run).where(Run.id == run_id).values(**values))
+                st.open = False
         except StorageFault:
             raise
         except RecordingError as exc:
             raise self._storage_fault(exc, f"run {run_id}", {"run_id": run_id, **values}) from exc
-        st.open = False
 
     def add_runs(
         self, session_id: int, runs: Iterable[Mapping[str, Any]], status: str = "completed"

@@ -258,13 +258,14 @@ class RecorderBase(TickRecording):
             for rid, st in self._runs.items()
             if st.session_id == session_id and st.open
         }
-        with self._tx() as conn:
-            store.finish_session(conn, session_id, status, reason=reason, run_ends=ends)
-        self._writer.unwatch_session(session_id)
-        self._sessions.pop(session_id, None)
-        for st in self._runs.values():
-            if st.session_id == session_id:
-                st.open = False
+        with signals.deferred():  # a signal waits until the end is stored and known here
+            with self._tx() as conn:
+                store.finish_session(conn, session_id, status, reason=reason, run_ends=ends)
+            self._writer.unwatch_session(session_id)
+            self._sessions.pop(session_id, None)
+            for st in self._runs.values():
+                if st.session_id == session_id:
+                    st.open = False
 
     def _known_session(self, session_id: int) -> SessionState:
         state = self._sessions.get(session_id)
