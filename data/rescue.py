@@ -21,6 +21,7 @@ stored; the digests of the sessions touched are recomputed (:mod:`data.integrity
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Mapping
 from datetime import datetime
 from pathlib import Path
@@ -63,6 +64,8 @@ class _Restore:
         self.sid: dict[int, int] = {}  # file's session id -> this database's
         self.rid: dict[int, int] = {}  # file's run id -> this database's
         self.created: set[int] = set()  # sessions (this database's ids) made from `whole`
+        self.added: set[int] = set()  # runs (this database's ids) added from `whole`
+        self.whole_runs: set[int] = set()  # the file's runs whose `whole` rows are restored
 
     def refuse(self, problem: str) -> BadInput:
         return BadInput(
@@ -72,7 +75,7 @@ class _Restore:
 
     def run(self) -> dict[str, Any]:
         doc = self.doc
-        mark_dead_sessions(self.conn, station="soclab db rescue", stale_after=10.0)
+        mark_dead_sessions(self.conn, station=socket.gethostname()[:64], stale_after=10.0)
         if doc["identities"] or doc["whole"]:
             self._match()
         else:
@@ -93,13 +96,18 @@ class _Restore:
             rows += [
                 self._frame_row(r)
                 for r in (whole.get(table) or {}).get("rows", [])
-                if self.sid_of_run(int(r[0])) in self.created
+                if int(r[0]) in self.whole_runs
             ]
             counts[table] = insert_missing(self.conn, table, doc[table]["columns"], rows)
         for table, model in (("event", Event), ("probe_response", ProbeResponse)):
-            rows = list(doc[table])
-            rows += [r for r in whole.get(table, []) if self._row_session(r) in self.created]
-            fresh = [self._remap(model, r) for r in rows]
+            fresh = [self._remap(model, r) for r in doc[table]]
+            kept = [
+                self._remap(model, r)
+                for r in whole.get(table, [])
+                if (r.get("run_id") is None and self._row_session(r) in touched)
+                or (r.get("run_id") is not None and int(r["run_id"]) in self.whole_runs)
+            ]
+            fresh += self._not_stored(model, kept)
             if fresh:
                 self.conn.execute(insert(model), fresh)
             counts[table] = len(fresh)
@@ -153,11 +161,19 @@ class _Restore:
                 self.sid[old] = self._create_session(whole_sessions[old], whole)
             else:
                 raise self.refuse(f"session {uid} is not in this database")
+        whole_runs = {int(r["id"]): r for r in whole.get("run", [])}
         for ident in doc["identities"]:
-            self._match_run(ident)
+            self._match_run(ident, whole_row=whole_runs.get(int(ident["run_id"])))
         for r in whole.get("run", []):
             if int(r["id"]) not in self.rid:
-                self._match_run({**r, "run_id": r["id"], "session_uuid": uuids[r["session_id"]]})
+                ident = {**r, "run_id": r["id"], "session_uuid": uuids[r["session_id"]]}
+                self._match_run(ident, whole_row=r)
+        for r in whole.get("run", []):
+            rid = self.rid[int(r["id"])]
+            status = self.conn.execute(select(Run.status).where(Run.id == rid)).scalar_one()
+            sid = self.sid[int(r["session_id"])]
+            if sid in self.created or rid in self.added or status != "completed":
+                self.whole_runs.add(int(r["id"]))  # a completed run here keeps what it has
         referenced = {int(r[0]) for t in ("frame", "model_frame") for r in doc[t]["rows"]}
         referenced |= {int(r["run_id"]) for r in [*doc["probe_response"], *doc["runs"]]}
         referenced |= {int(e["run_id"]) for e in doc["event"] if e.get("run_id") is not None}
@@ -168,7 +184,9 @@ class _Restore:
             if int(e["session_id"]) not in self.sid:
                 raise self.refuse(f"an event names session {e['session_id']}, unknown to the file")
 
-    def _match_run(self, ident: Mapping[str, Any]) -> None:
+    def _match_run(
+        self, ident: Mapping[str, Any], whole_row: Mapping[str, Any] | None = None
+    ) -> None:
         old = int(ident["run_id"])
         sid = self.sid.get(int(ident["session_id"]))
         if sid is None:
@@ -181,6 +199,15 @@ class _Restore:
             )
         ).first()
         where = f"position {ident['order']}, attempt {ident['attempt']} of session {sid}"
+        if row is None and whole_row is not None and sid not in self.created:
+            # a database restored from a backup taken before this run: add it
+            values = {k: v for k, v in whole_row.items() if k not in ("id", "session_id")}
+            rid = self.conn.execute(
+                insert(Run).values(session_id=sid, **_times(Run, values)).returning(Run.id)
+            ).scalar_one()
+            self.added.add(int(rid))
+            self.rid[old] = int(rid)
+            return
         if row is None:
             if sid in self.created:
                 raise self.refuse(f"run {old} ({where}) is missing from the file's session rows")
@@ -240,13 +267,18 @@ class _Restore:
             row = self.conn.execute(
                 select(Run.status, Run.order, Run.session_id).where(Run.id == rid)
             ).one()
-            if row.session_id in self.created:
+            if row.session_id in self.created or rid in self.added:
                 continue
             if row.status == "completed":
                 raise self.refuse(f"run {rid} is already completed; a rescue never changes it")
-        for r in self.doc["runs"]:
-            if r.get("status") != "completed":
-                continue
+        whole_runs = (self.doc["whole"] or {}).get("run", [])
+        ending = [r for r in self.doc["runs"] if r.get("status") == "completed"]
+        ending += [
+            {"run_id": r["id"]}
+            for r in whole_runs
+            if r.get("status") == "completed" and self.rid[int(r["id"])] in self.added
+        ]
+        for r in ending:
             rid = self.rid[int(r["run_id"])]
             row = self.conn.execute(select(Run.order, Run.session_id).where(Run.id == rid)).one()
             other = self.conn.execute(
@@ -264,10 +296,25 @@ class _Restore:
                 )
         return sorted(touched | self.created)
 
+    def _not_stored(self, model: Any, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """The `whole` rows this database does not hold yet (a backup may hold some)."""
+        if not rows:
+            return []
+        if model is Event:
+            key = ("session_id", "run_id", "tick", "kind", "t_ns")
+            where = Event.session_id.in_({r["session_id"] for r in rows})
+        else:
+            key = ("run_id", "tick", "probe")
+            where = ProbeResponse.run_id.in_({r["run_id"] for r in rows})
+        cols = [getattr(model, k) for k in key]
+        have = {tuple(r) for r in self.conn.execute(select(*cols).where(where))}
+        return [r for r in rows if tuple(r.get(k) for k in key) not in have]
+
     def _touched(self) -> set[int]:
         """This database's ids of the runs the file adds rows to or ends."""
         doc = self.doc
-        old = {int(r[0]) for t in ("frame", "model_frame") for r in doc[t]["rows"]}
+        old = set(self.whole_runs)
+        old |= {int(r[0]) for t in ("frame", "model_frame") for r in doc[t]["rows"]}
         old |= {int(r["run_id"]) for r in [*doc["probe_response"], *doc["runs"]]}
         old |= {int(e["run_id"]) for e in doc["event"] if e.get("run_id") is not None}
         return {self.rid[r] for r in old}

@@ -273,3 +273,48 @@ def test_a_transaction_never_commits_into_a_vanished_file(sqlite_url):
     with pytest.raises(StorageFault, match="was deleted"):
         rec.start_run(sid, "a", "h" * 64, 11, 0)
     rec.close()
+
+
+def test_a_backup_restored_over_the_live_file_gets_the_rest_from_the_rescue(sqlite_url, tmp_path):
+    """The file is replaced by a backup taken after level 1: the rescue adds level 2."""
+    import sqlite3
+
+    rec = Recorder(sqlite_url, end_flush_s=2.0)
+    sid = rec.start_session("D05", "human", "run", 7, level_order=["a", "b"])
+    first = rec.start_run(sid, "a", "h" * 64, 11, 0)
+    frames(rec, first, 1, 100)
+    rec.end_run(first)
+    db = Path(parse_url(sqlite_url).database)
+    backup = tmp_path / "backup.sqlite"
+    src, dst = sqlite3.connect(db), sqlite3.connect(backup)
+    src.backup(dst)
+    src.close()
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    # as it would be restored once the recording process had ended
+    dst.execute("UPDATE session SET pid = ?", (int(gone.stdout),))
+    dst.commit()
+    dst.close()  # the last connection: its WAL is folded into the file
+    second = rec.start_run(sid, "b", "g" * 64, 12, 1)
+    frames(rec, second, 1, 80)
+    rec.record_probe(second, tick=50, probe="p", question="q", scale="1-7", rating=2)
+    rec.flush()
+    frames(rec, second, 81, 160)
+    delete_database(sqlite_url)  # the live file's WAL must not be read into the backup
+    os.replace(backup, db)
+    with pytest.raises(StorageFault, match="replaced by another file") as info:
+        rec.end_run(second)
+    rec.close()
+    counts = restore(info.value.rescue_file, sqlite_url)
+    assert counts["probe_response"] == 1
+    runs = read.runs(sqlite_url).sort_values("order")
+    assert runs["status"].tolist() == ["completed", "completed"]
+    added = int(runs["id"].iloc[1])
+    assert read.frames(added, sqlite_url)["tick"].tolist() == list(range(1, 161))
+    assert read.frames(first, sqlite_url)["tick"].tolist() == list(range(1, 101))
+    assert cli(["--db", sqlite_url, "db", "verify", str(sid)])[0] == 0
+    assert restore(info.value.rescue_file, sqlite_url)["already_restored"]
