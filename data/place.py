@@ -48,6 +48,9 @@ class Place:
         self._identity: tuple[int, int] | None = None
         self._anchor: sqlite3.Connection | None = None
         self._lock = threading.Lock()
+        #: Sessions recorded through this place; read back at once when the file vanishes.
+        self.sessions: set[int] = set()
+        self._early: dict[str, Any] | None = None
         if self.path is not None:
             anchor = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
             anchor.execute("SELECT count(*) FROM session").fetchone()  # opens the WAL too
@@ -62,11 +65,22 @@ class Place:
         try:
             st = os.stat(self.path)
         except FileNotFoundError:
+            self._read_early()
             raise DatabaseGone(f"the database file {self.path} was deleted") from None
         except OSError as exc:
             raise DatabaseGone(f"the database file {self.path} cannot be reached: {exc}") from None
         if (st.st_dev, st.st_ino) != self._identity:
+            self._read_early()
             raise DatabaseGone(f"the database file {self.path} was replaced by another file")
+
+    def _read_early(self) -> None:
+        """Read the sessions back as soon as the file is found gone, before anything else
+        (another process checkpointing a WAL left at the path) can take rows away."""
+        if self._early is None and self.sessions:
+            try:
+                self._early = self._read(sorted(self.sessions))
+            except Exception:  # noqa: BLE001 - snapshot() tries again and reports it
+                self._early = None
 
     @property
     def can_snapshot(self) -> bool:
@@ -80,6 +94,13 @@ class Place:
         """
         if self._anchor is None or not session_ids:
             return {}
+        early = self._early
+        if early is not None and set(session_ids) <= {s["id"] for s in early["session"]}:
+            return early
+        return self._read(session_ids)
+
+    def _read(self, session_ids: Sequence[int]) -> dict[str, Any]:
+        assert self._anchor is not None
         anchor = self._anchor
         engine = create_engine("sqlite://", creator=lambda: anchor, poolclass=StaticPool)
         ids = list(session_ids)

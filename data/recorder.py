@@ -118,6 +118,7 @@ class Recorder(RecorderBase):
                 .returning(Session.id, Session.uuid)
             ).one()
         self._uuids[sid] = uuid
+        self.place.sessions.add(sid)
         self._sessions[sid] = SessionState(code, kind, bool(summaries_only), row["level_order"])
         self._writer.watch_session(sid)
         return sid
@@ -174,6 +175,7 @@ class Recorder(RecorderBase):
             row.code, row.kind, bool(row.summaries_only), list(info.level_order)
         )
         self._uuids[session_id] = row.uuid
+        self.place.sessions.add(session_id)
         self._writer.watch_session(session_id)
         return info
 

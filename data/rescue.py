@@ -31,9 +31,8 @@ from soclab.common.errors import BadInput
 from soclab.data.integrity import store_digest
 from soclab.data.lifecycle import mark_dead_sessions
 from soclab.data.preflight import open_for_recording
-from soclab.data.rescue_file import load
+from soclab.data.rescue_file import insert_missing, load
 from soclab.data.schema import Event, Participant, ProbeResponse, Run, Session
-from soclab.data.writer import insert_missing
 from sqlalchemy import Connection, DateTime, insert, select, update
 
 

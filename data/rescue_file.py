@@ -27,7 +27,7 @@ import json
 import os
 import time
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Protocol
@@ -37,6 +37,7 @@ from soclab.common.safeload import MAX_RESCUE_BYTES, load_json
 from soclab.data.columns import FRAME_COLUMNS, MODEL_FRAME_COLUMNS
 from soclab.data.db import display_url, is_sqlite, sqlite_path
 from soclab.data.jsonutil import to_jsonable
+from sqlalchemy import Connection
 from sqlalchemy.engine import URL
 
 RESCUE_DIR = "soclab-rescue"
@@ -168,3 +169,33 @@ def load(path: str | Path) -> dict[str, Any]:
     doc.setdefault("model_frame", {"columns": list(MODEL_FRAME_COLUMNS), "rows": []})
     doc.setdefault("probe_response", [])
     return doc
+
+
+def insert_missing(
+    conn: Connection, table: str, columns: Sequence[str], rows: Iterable[tuple[Any, ...]]
+) -> int:
+    """Insert tuples, skipping those whose primary key is already stored; returns rows added.
+
+    Slower than :func:`bulk_insert`; for restoring rescue files, which must be idempotent.
+    """
+    cols = ", ".join(f'"{c}"' for c in columns)
+    marks = ", ".join(("%s" if conn.dialect.name == "postgresql" else "?") for _ in columns)
+    tail = " ON CONFLICT DO NOTHING"
+    verb = "INSERT" if conn.dialect.name == "postgresql" else "INSERT OR IGNORE"
+    if conn.dialect.name != "postgresql":
+        tail = ""
+    data = list(rows)
+    if not data:
+        return 0
+    raw = conn.connection.dbapi_connection
+    assert raw is not None
+    cur = raw.cursor()
+    try:
+        added = 0
+        sql = f'{verb} INTO "{table}" ({cols}) VALUES ({marks}){tail}'
+        for row in data:
+            cur.execute(sql, tuple(row))
+            added += max(cur.rowcount, 0)
+    finally:
+        cur.close()
+    return added

@@ -82,6 +82,8 @@ class Writer(threading.Thread):
         #: Raises when the database is no longer the one opened (data.place.Place.check);
         #: called before every write, so nothing goes into a file nobody can reach.
         self.check = check
+        #: The check failed: nothing is written any more (the rows stay for a rescue file).
+        self.check_failed = False
         self.flush_interval = flush_interval
         self.heartbeat_interval = heartbeat_interval
         self.max_rows = max_rows
@@ -257,6 +259,8 @@ class Writer(threading.Thread):
         A transient error keeps the rows for a retry (no sooner than ``RETRY_S``
         unless forced); it becomes :attr:`error` once it has lasted ``fail_after``.
         """
+        if self.check_failed:
+            return self.error
         if self._buf.count() == 0 and not force:
             return self.error
         if not force and time.monotonic() < self._retry_at:
@@ -266,6 +270,7 @@ class Writer(threading.Thread):
                 self.check()
             except Exception as exc:  # noqa: BLE001 - the database is gone: never transient
                 self.error = self.last_error = exc
+                self.check_failed = True
                 return exc
         if self._buf.count() == 0:
             return self.error
@@ -310,9 +315,16 @@ class Writer(threading.Thread):
             ids = sorted(self._sessions)
         if not ids or self.error is not None:
             return
-        try:
-            if self.check is not None:
+        if self.check_failed:
+            return
+        if self.check is not None:
+            try:
                 self.check()
+            except Exception as exc:  # noqa: BLE001 - the database is gone: never transient
+                self.error = self.error or exc
+                self.check_failed = True
+                return
+        try:
             with self.engine.connect() as conn:
                 conn.execution_options(sqlite_immediate=True)
                 with conn.begin():
@@ -341,36 +353,6 @@ def bulk_insert(
         return
     marks = ", ".join("?" * len(columns))
     conn.exec_driver_sql(f'INSERT INTO "{table}" ({cols}) VALUES ({marks})', list(rows))
-
-
-def insert_missing(
-    conn: Connection, table: str, columns: Sequence[str], rows: Iterable[tuple[Any, ...]]
-) -> int:
-    """Insert tuples, skipping those whose primary key is already stored; returns rows added.
-
-    Slower than :func:`bulk_insert`; for restoring rescue files, which must be idempotent.
-    """
-    cols = ", ".join(f'"{c}"' for c in columns)
-    marks = ", ".join(("%s" if conn.dialect.name == "postgresql" else "?") for _ in columns)
-    tail = " ON CONFLICT DO NOTHING"
-    verb = "INSERT" if conn.dialect.name == "postgresql" else "INSERT OR IGNORE"
-    if conn.dialect.name != "postgresql":
-        tail = ""
-    data = list(rows)
-    if not data:
-        return 0
-    raw = conn.connection.dbapi_connection
-    assert raw is not None
-    cur = raw.cursor()
-    try:
-        added = 0
-        sql = f'{verb} INTO "{table}" ({cols}) VALUES ({marks}){tail}'
-        for row in data:
-            cur.execute(sql, tuple(row))
-            added += max(cur.rowcount, 0)
-    finally:
-        cur.close()
-    return added
 
 
 #: SQLSTATE classes worth retrying: connection lost (08), out of resources such as a
