@@ -18,6 +18,7 @@ uuid, position in the session, attempt, level hash and seed; :func:`run_identity
 If the database file itself vanished, ``whole`` holds every row of the sessions
 read back from the vanished file (participant, session and run rows, frames, model
 frames, events, probe answers), so that a new database can receive them all.
+:func:`insert_missing` puts a file's frame rows in without doubling those already there.
 """
 
 from __future__ import annotations
@@ -176,7 +177,8 @@ def insert_missing(
 ) -> int:
     """Insert tuples, skipping those whose primary key is already stored; returns rows added.
 
-    Slower than :func:`bulk_insert`; for restoring rescue files, which must be idempotent.
+    Slower than :func:`data.writer.bulk_insert`; for restoring rescue files, which must be
+    idempotent.
     """
     cols = ", ".join(f'"{c}"' for c in columns)
     marks = ", ".join(("%s" if conn.dialect.name == "postgresql" else "?") for _ in columns)
