@@ -214,7 +214,7 @@ def study_handler(args: argparse.Namespace) -> int:
     master = args.master_seed if args.master_seed is not None else study.spec.study.master_seed
     trials = expand(study, args.participant, session=args.session, master=master)
     if db is not None:
-        from soclab.data.recorder import check as check_db
+        from soclab.data.recorder_base import check as check_db
 
         check_db(db)  # a bad address fails before minutes of simulation
     runs = simulate_trials(

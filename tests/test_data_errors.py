@@ -15,7 +15,8 @@ from soclab.data import read
 from soclab.data.admin import init_database, upgrade_database
 from soclab.data.db import make_engine, parse_url
 from soclab.data.pgtest import free_port
-from soclab.data.recorder import Recorder, check
+from soclab.data.recorder import Recorder
+from soclab.data.recorder_base import check
 from sqlalchemy import text
 
 
