@@ -5,7 +5,9 @@ returns an exit status and lets ``common.errors.BadInput`` propagate, which the
 top-level CLI turns into one line on stderr and exit status 2.
 
 Every subcommand accepts ``--db URL``; it overrides a ``--db`` given before the
-command (``soclab --db URL db init``), which in turn overrides ``$SOCLAB_DB``.
+command (``soclab --db URL db init``), which in turn overrides ``$SOCLAB_DB`` and the
+project file (``soclab.toml``). ``--simulations`` acts on the simulations' database
+instead of the participants' one. Each prints the database it uses on stderr first.
 """
 
 from __future__ import annotations
@@ -13,9 +15,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-from soclab.common.cliutil import OneLineParser, output_dir
+from soclab.common.cliutil import OneLineParser, output_dir, positive_int
 from soclab.common.errors import BadInput
+
+if TYPE_CHECKING:
+    from soclab.data.database import Database
 
 
 def _add_db_option(parser: argparse.ArgumentParser) -> None:
@@ -23,8 +29,29 @@ def _add_db_option(parser: argparse.ArgumentParser) -> None:
         "--db",
         metavar="URL",
         default=argparse.SUPPRESS,  # keep a --db given to the top-level parser
-        help="database URL (default: $SOCLAB_DB, else data/soclab.sqlite in the working dir)",
+        help="database URL (default: $SOCLAB_DB, else soclab.toml found upward, else "
+        "data/soclab.sqlite in the working dir)",
     )
+    parser.add_argument(
+        "--simulations",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="the simulations' database (paper, simulate, replay --model) instead",
+    )
+
+
+def _database(args: argparse.Namespace, *, write: bool = False, check: bool = True) -> Database:
+    """The database this subcommand acts on, announced on stderr; ``check=False``:
+    located and parsed only (init, upgrade and check look at it themselves)."""
+    from soclab.cli.database import announce, open_db
+    from soclab.data.database import PARTICIPANTS, SIMULATIONS, Database, locate
+
+    purpose = SIMULATIONS if getattr(args, "simulations", False) else PARTICIPANTS
+    if check:
+        return open_db(args, purpose=purpose, write=write)
+    database = Database.at(locate(getattr(args, "db", None), purpose=purpose))
+    announce(database)
+    return database
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -41,6 +68,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("init", help="create the database (if needed) and build the schema")
     _add_db_option(p)
+    p.add_argument(
+        "--project",
+        action="store_true",
+        help="also write soclab.toml here naming this database (and the simulations' one), "
+        "so every command started in this folder or below it uses them; written anyway "
+        "when no database was chosen and there is no project file",
+    )
     p.set_defaults(func=cmd_init)
 
     p = sub.add_parser("upgrade", help="upgrade the schema to this soclab's version")
@@ -85,7 +119,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("runs", help="list the runs (their ids are what replay takes)")
     _add_db_option(p)
+    p.add_argument(
+        "--session", metavar="N", type=positive_int("--session"), default=None,
+        help="only this session's runs",
+    )  # fmt: skip
     p.add_argument("--participant", metavar="P", default=None, help="only this participant's")
+    p.add_argument(
+        "--kind", choices=("human", "bot", "model"), default=None,
+        help="only runs of this participant kind",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=cmd_runs)
 
@@ -94,17 +136,44 @@ def cmd_init(args: argparse.Namespace) -> int:
     """``soclab db init``: create the database if it is missing and build the schema."""
     from soclab.data.admin import init_database
 
-    where, before, after = init_database(getattr(args, "db", None))
+    database = _database(args, check=False)
+    where, before, after = init_database(database)
     state = "created schema" if before is None else "schema already present"
     print(f"{where}: {state}, revision {after}")
+    if args.project or database.implicit:
+        path = _write_project(database)
+        if path is not None:
+            print(f"{path}: this folder's study uses {where}")
     return 0
+
+
+def _write_project(database: Database) -> object:
+    """Write soclab.toml in the working directory unless one governs it already."""
+    from pathlib import Path
+
+    from soclab.data import project
+    from soclab.data.database import DEFAULT_SIM_RELATIVE, PARTICIPANTS, SIMULATIONS, beside, locate
+
+    if project.find() is not None and database.implicit:
+        return None
+    if database.url.password is not None:
+        raise BadInput(
+            f"--project: soclab.toml would hold the password of {database.display_url}; "
+            "give the password through PGPASSWORD or ~/.pgpass and the URL without it"
+        )
+    url = database.url.render_as_string(hide_password=False)
+    if database.purpose == PARTICIPANTS:
+        sims = beside(url) or f"sqlite:///{(Path.cwd() / DEFAULT_SIM_RELATIVE).resolve()}"
+        return project.write(Path.cwd(), url, sims)
+    assert database.purpose == SIMULATIONS
+    return project.write(Path.cwd(), locate(None, purpose=PARTICIPANTS).url, url)
 
 
 def cmd_upgrade(args: argparse.Namespace) -> int:
     """``soclab db upgrade``: migrate the schema to the newest revision."""
     from soclab.data.admin import upgrade_database
 
-    where, before, after = upgrade_database(getattr(args, "db", None))
+    where, before, after = upgrade_database(_database(args, check=False))
     if before == after:
         print(f"{where}: already at revision {after}")
     else:
@@ -116,7 +185,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     """``soclab db export``: write every table and a per-run summary to ``--out``."""
     from soclab.data.export import export
 
-    written = export(getattr(args, "db", None), args.out, args.format)
+    written = export(_database(args), args.out, args.format)
     for name, path in written.items():
         print(f"{name}: {path}")
     return 0
@@ -132,7 +201,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     """``soclab db check``: 0 sound, 1 problems found (listed), 2 cannot be opened."""
     from soclab.data.overview import check_database
 
-    doc = check_database(getattr(args, "db", None))
+    doc = check_database(_database(args, check=False))
     if args.json:
         _json(doc | {"ok": not doc["problems"]})
     elif doc["problems"]:
@@ -145,12 +214,10 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     """``soclab db verify SESSION``: 0 intact, 1 something differs (named), 2 bad input."""
-    from soclab.data import read
-    from soclab.data.db import display_url
     from soclab.data.integrity import verify_session
 
-    engine = read.engine_for(getattr(args, "db", None))
-    check = verify_session(engine, str(args.session).strip(), display_url(engine.url))
+    database = _database(args)
+    check = verify_session(database.engine, str(args.session).strip(), database.display_url)
     if args.json:
         _json(check.as_dict())
     elif check.ok:
@@ -170,7 +237,7 @@ def cmd_rescue(args: argparse.Namespace) -> int:
     """``soclab db rescue FILE``: put a rescue file's rows into the database, once."""
     from soclab.data.rescue import restore
 
-    counts = restore(args.file, getattr(args, "db", None))
+    counts = restore(args.file, _database(args, write=True))
     if counts["already_restored"]:
         print(f"{args.file}: already restored (event {counts['event_id']}); nothing to do")
     else:
@@ -185,7 +252,7 @@ def cmd_sessions(args: argparse.Namespace) -> int:
     """``soclab db sessions``: one line per session."""
     from soclab.data.overview import format_table, session_rows
 
-    rows = session_rows(getattr(args, "db", None))
+    rows = session_rows(_database(args))
     if args.json:
         _json(rows)
     else:
@@ -194,10 +261,10 @@ def cmd_sessions(args: argparse.Namespace) -> int:
 
 
 def cmd_runs(args: argparse.Namespace) -> int:
-    """``soclab db runs [--participant P]``: one line per run."""
+    """``soclab db runs [--session N] [--participant P] [--kind K]``: one line per run."""
     from soclab.data.overview import format_table, run_rows
 
-    rows = run_rows(getattr(args, "db", None), args.participant)
+    rows = run_rows(_database(args), args.participant, session=args.session, kind=args.kind)
     if args.json:
         _json(rows)
     else:

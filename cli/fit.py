@@ -141,12 +141,14 @@ def fit_settings(args: argparse.Namespace):
 def fit_handler(args: argparse.Namespace) -> int:
     from soclab.analysis.fit.io import fit_participant
     from soclab.analysis.scaleout import show_progress
+    from soclab.cli.database import open_db
     from soclab.common import progress
 
+    database = open_db(args)  # read, and the fit stored beside the participant's data
     with show_progress("fit: simulations" if progress.wanted(args.json) else None):
         doc = fit_participant(
             args.participant,
-            getattr(args, "db", None),
+            database,
             fit_settings(args),
             scheduler=scheduler_address(args),
             workers=args.workers,

@@ -27,7 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--db",
         default=None,
-        help="database URL (default: $SOCLAB_DB or sqlite:///data/soclab.sqlite under the working directory)",
+        help="database URL (default: $SOCLAB_DB, else the project file soclab.toml found "
+        "upward, else data/soclab.sqlite here; simulations: their own database)",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     sub.required = True

@@ -1,26 +1,30 @@
 """``soclab simulate``: run the model on a level and report per-run outcomes (design §8).
 
-    soclab simulate --level ID [--baseline | --k K --threshold T] [--seeds N] [--json] [--db URL]
-    soclab simulate --study FILE --params K,T [--participant CODE] [--session N] [--json] [--db URL]
+    soclab simulate --level ID [--baseline | --k K --threshold T] [--seeds N] [--json]
+                    [--record [--into-participants-db] | --db URL]
+    soclab simulate --study FILE --params K,T [--participant CODE] [--session N] [--json]
+                    [--record [--into-participants-db] | --db URL]
 
 Prints per run: crashes, strategy selections and mean LL / HL SoC (one JSON
-document with ``--json``). When a database is named (``--db URL`` before or after
-the command, or ``$SOCLAB_DB``), every run is recorded through
+document with ``--json``). With ``--record`` (or a database named by ``--db URL``
+before or after the command), every run is recorded through
 :class:`data.recorder.Recorder`: a model session per parameter set, frames, model
-internals, events and probe answers.
+internals, events and probe answers. ``--record`` goes to the simulations' database
+(:mod:`data.database`), the participants' one only with ``--into-participants-db``.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from soclab.cli.database import add_into_participants_option, open_db, simulation_purpose
 from soclab.common.cliutil import kt_pair, positive_int, seed_int, unit_interval, whole_number
 from soclab.common.errors import BadInput
 
 if TYPE_CHECKING:
+    from soclab.data.database import Database
     from soclab.model.params import ModelParams
 
 #: Most runs one ``simulate`` makes: they are simulated as one batch in memory.
@@ -102,13 +106,34 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument(
         "--db", metavar="URL", default=argparse.SUPPRESS, help="record the runs in this database"
     )
+    p.add_argument(
+        "--record",
+        action="store_true",
+        help="record the runs in the simulations' database (see soclab db --simulations)",
+    )
+    add_into_participants_option(p)
     p.set_defaults(func=handler, checks=(check_options,))
+
+
+def recording(args: argparse.Namespace) -> bool:
+    """Whether the runs are recorded: ``--record``, ``--into-participants-db`` or ``--db``."""
+    return bool(
+        getattr(args, "db", None)
+        or getattr(args, "record", False)
+        or getattr(args, "into_participants_db", False)
+    )
+
+
+def open_target(args: argparse.Namespace) -> Database | None:
+    """The database the runs go to (opened and announced now), or None when not recording."""
+    if not recording(args):
+        return None
+    return open_db(args, purpose=simulation_purpose(args), write=True)
 
 
 def check_options(args: argparse.Namespace) -> None:
     """Checks of options together, run before any work (cli/main.py calls them)."""
-    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
-    if db is not None and args.seeds > MAX_RECORDED_SEEDS:
+    if recording(args) and args.seeds > MAX_RECORDED_SEEDS:
         raise BadInput(
             f"--seeds {args.seeds}: at most {MAX_RECORDED_SEEDS} runs are recorded at once "
             "(run several commands with different --master-seed)"
@@ -144,9 +169,9 @@ def handler(args: argparse.Namespace) -> int:
     from soclab.levels.registry import load_level
     from soclab.model.simulation import simulate
 
-    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
     params = params_from_args(args)
     level = load_level(args.level)
+    db = open_target(args)  # a bad address fails before the simulation
     if args.master_seed is None:
         args.master_seed = 0
     seeds = run_seeds(args.master_seed, args.seeds)
@@ -208,15 +233,11 @@ def study_handler(args: argparse.Namespace) -> int:
     from soclab.levels.study import expand, load_study
     from soclab.model.study_run import simulate_trials
 
-    db = getattr(args, "db", None) or os.environ.get("SOCLAB_DB")
     params = params_from_args(args)
     study = load_study(args.study)
     master = args.master_seed if args.master_seed is not None else study.spec.study.master_seed
     trials = expand(study, args.participant, session=args.session, master=master)
-    if db is not None:
-        from soclab.data.recorder import check as check_db
-
-        check_db(db)  # a bad address fails before minutes of simulation
+    db = open_target(args)  # a bad address fails before minutes of simulation
     runs = simulate_trials(
         trials,
         params,
@@ -263,7 +284,9 @@ def study_handler(args: argparse.Namespace) -> int:
     return 0
 
 
-def record_study(db: str, study, args: argparse.Namespace, master: int, params, runs) -> list[int]:
+def record_study(
+    db: Database, study, args: argparse.Namespace, master: int, params, runs
+) -> list[int]:
     """Record the study's trials as one model session, stored as the app stores a session.
 
     The session config holds the study, its trials and every trial level's text (so
@@ -282,8 +305,8 @@ def record_study(db: str, study, args: argparse.Namespace, master: int, params, 
         return store(rec, runs, params, config=config, master_seed=master, run_meta=meta)
 
 
-def record(db: str, level, result, master_seed: int) -> list[int]:
-    """Record a simulation's runs in the database at ``db`` (see experiment.model_recording)."""
+def record(db: Database, level, result, master_seed: int) -> list[int]:
+    """Record a simulation's runs in ``db`` (see experiment.model_recording)."""
     from soclab.data.recorder import Recorder
     from soclab.experiment.model_recording import record_simulation
 

@@ -1,13 +1,15 @@
 """``soclab paper``: the paper's simulation grid, figures and report (docs/design.md §8).
 
     soclab paper [--seeds N] [--out DIR] [--workers N] [--seed MASTER]
-                 [--noise both|off|on | --no-noise] [--db URL] [--json]
+                 [--noise both|off|on | --no-noise] [--db URL | --into-participants-db] [--json]
 
 Runs the baseline and the nine K × CCL-threshold setups on the six paper levels,
 N seeds each, noise-free and with the model's default noise (``--noise both``, the
 default: a researcher sees at once which verdicts depend on the noise; ``--noise off``
 or ``--no-noise`` runs only the noise-free model, ``--noise on`` only the noisy one).
-Records every run's summary (and the example runs in full) in the database, and
+Records every run's summary (and the example runs in full) in the simulations'
+database (``data/soclab-sim.sqlite`` beside the participants' one, or the project
+file's ``simulations``; see :mod:`data.database`), and
 writes into DIR (default ``paper-out``): ``report.md`` (each claim ruled on per noise
 setting, side by side), ``cells.csv``, ``k_effect.csv``, ``runs.csv`` (all with a
 ``noise`` column), and per setting ``results.png/svg`` and ``dynamics.png/svg``
@@ -33,6 +35,7 @@ MAX_SEEDS = 10_000
 
 def add_parser(subparsers: Any) -> None:
     """Register ``paper`` on the soclab command line."""
+    from soclab.cli.database import add_into_participants_option
     from soclab.common.cliutil import add_db_argument, output_dir, positive_int, seed_int
 
     p = subparsers.add_parser(
@@ -89,12 +92,18 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
+    add_into_participants_option(p)
     p.set_defaults(func=handler)
 
 
 def handler(args: argparse.Namespace) -> int:
     """Run the study and print where everything went, with the claims' verdicts."""
     from soclab.analysis.paper.run import run_paper
+    from soclab.cli.database import open_db, simulation_purpose
+
+    # The simulations' database unless --db or --into-participants-db says otherwise;
+    # opened (and named on stderr) before the grid, so a bad one costs no simulation.
+    database = open_db(args, purpose=simulation_purpose(args), write=True)
 
     def log(msg: str) -> None:
         if not args.json:
@@ -104,7 +113,7 @@ def handler(args: argparse.Namespace) -> int:
         args.seeds,
         args.out,
         workers=args.workers,
-        db=getattr(args, "db", None),
+        db=database,
         master_seed=args.seed,
         progress=not args.no_progress,
         log=log,

@@ -123,13 +123,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_play(args: argparse.Namespace) -> int:
+    from soclab.cli.database import open_db
     from soclab.experiment.session import run_session, summary_line
-    from soclab.experiment.session_setup import PlayOptions
+    from soclab.experiment.session_setup import PlayOptions, check_options
 
     k, t = args.model  # checked by kt_pair while parsing
     opts = PlayOptions(
         participant=args.participant,
-        db=getattr(args, "db", None),
         pilot=args.pilot,
         levels=[s for s in args.levels.split(",") if s] if args.levels else None,
         agent=args.agent,
@@ -146,6 +146,10 @@ def cmd_play(args: argparse.Namespace) -> int:
         study=args.study,
         paced=args.paced,
     )
+    check_options(opts)  # a wrong option is one line before any database is touched
+    # The study's database, or one line naming the file it would create: never a
+    # second pilot database because the command was started in another folder.
+    opts.db = open_db(args, write=True, create_implicit=False)
     if opts.agent != "keyboard" and not os.environ.get("DISPLAY"):
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")

@@ -15,7 +15,6 @@ from typing import Any
 
 from soclab.cli.fit import MAX_REPS, backend_args, fit_args, fit_settings, scheduler_address
 from soclab.common.cliutil import (
-    add_db_argument,
     output_dir,
     positive_int,
     print_json,
@@ -125,7 +124,6 @@ def add_parser(subparsers: Any) -> None:
     fit_args(r)
     r.add_argument("--json", action="store_true", help="print one JSON document")
     backend_args(r, 2)
-    add_db_argument(r)
     r.set_defaults(func=recover_handler)
 
 

@@ -1,7 +1,8 @@
 """``soclab replay``: re-simulate a recorded run, let the model play it, or shadow it (docs/design.md §7, §8).
 
     soclab replay RUN_ID [--level FILE] [--render DIR [--every K]]
-                  [--model K,T | --shadow [--params K,T]] [--json] [--db URL]
+                  [--model K,T | --shadow [--params K,T]] [--into-participants-db]
+                  [--json] [--db URL]
 
 * default — exact re-simulation from the run's level, seed and logged inputs,
   verified against the stored frames by checksum (see :mod:`analysis.replay.verify`);
@@ -17,6 +18,10 @@
   installed (``pip install "soclab[video]"``) or ffmpeg is on the PATH; otherwise
   it says how to get one.
 
+The run is read from the participants' database; model and shadow runs are recorded
+in the simulations' database (:mod:`data.database`), in the participants' one only
+with ``--db URL`` (both are that database) or ``--into-participants-db``.
+
 Exit status: 0 verified, 1 the run is not whole or the replay differs from the
 recording (the message names the missing frames, or the first differing tick and
 column), 2 bad input (also a database that is corrupt or was altered by hand).
@@ -26,9 +31,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from soclab.cli.database import add_into_participants_option
 from soclab.common.cliutil import (
     MAX_ROW_ID,
     add_db_argument,
@@ -38,6 +44,9 @@ from soclab.common.cliutil import (
     print_json,
 )
 from soclab.common.errors import BadInput
+
+if TYPE_CHECKING:
+    from soclab.data.database import Database
 
 
 def add_parser(subparsers: Any) -> None:
@@ -82,6 +91,7 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
+    add_into_participants_option(p)
     p.set_defaults(func=handler)
 
 
@@ -113,7 +123,9 @@ def handler(args: argparse.Namespace) -> int:
         raise BadInput(
             "replay: --params K,T applies to --shadow only (use --model K,T to let the model play)"
         )
-    db = getattr(args, "db", None)
+    from soclab.cli.database import open_db
+
+    db = open_db(args)  # the participants' database (or --db): the run replayed is there
     run = recorded.load_run(args.run_id, db)
     level = recorded.resolve_level(run, args.level)
     check = replay.verify_run(run, level, raise_on_mismatch=False)
@@ -135,10 +147,11 @@ def handler(args: argparse.Namespace) -> int:
             "ll_soc": run.model_frames["ll_soc"].to_numpy(dtype=float),
             "hl_soc": run.model_frames["hl_soc"].to_numpy(dtype=float),
         }
+    target = _target(args, db) if args.model is not None or args.shadow else None
     if args.model is not None:
-        doc["model"] = _model_mode(args, run, level, db)
+        doc["model"] = _model_mode(args, run, level, target, _source(db, target))
     if args.shadow:
-        doc["shadow"], traces_for_render = _shadow_mode(args, run, level, db)
+        doc["shadow"], traces_for_render = _shadow_mode(args, run, level, db, target)
     if args.render:
         from soclab.analysis.replay.render import render_run
 
@@ -159,7 +172,22 @@ def handler(args: argparse.Namespace) -> int:
     return 0
 
 
-def _model_mode(args, run, level, db) -> dict[str, Any]:
+def _target(args: argparse.Namespace, db: Database) -> Database:
+    """Where model and shadow runs are recorded: the simulations' database, unless an
+    explicit ``--db`` or ``--into-participants-db`` says the participants' one."""
+    from soclab.cli.database import SIMULATIONS, open_db
+
+    if getattr(args, "db", None) or args.into_participants_db:
+        return db
+    return open_db(args, purpose=SIMULATIONS, write=True)
+
+
+def _source(db: Database, target: Database | None) -> str | None:
+    """The replayed run's database, stored with a model/shadow run recorded elsewhere."""
+    return None if target is None or target is db else db.display_url
+
+
+def _model_mode(args, run, level, db, source) -> dict[str, Any]:
     from soclab.analysis.replay import render as replay_render
     from soclab.analysis.replay import shadow as replay_shadow
     from soclab.analysis.replay import verify as replay
@@ -170,7 +198,7 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
     params = ModelParams.full(k=k, threshold=t)
     result = replay_shadow.model_on_run(level, run.seed, params)
     with Recorder(db) as rec:
-        model_run_id = replay_shadow.record_model_on_run(rec, level, run, result)
+        model_run_id = replay_shadow.record_model_on_run(rec, level, run, result, source)
     n = int(result.ticks[0])
     model_side = replay.run_measures(
         result.frames["action"][:n, 0], result.frames["crashed"][:n, 0]
@@ -217,7 +245,7 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
     }
 
 
-def _shadow_mode(args, run, level, db):
+def _shadow_mode(args, run, level, db, target):
     from soclab.analysis.replay import shadow as replay_shadow
     from soclab.data.columns import frames_checksum
     from soclab.data.recorder import Recorder
@@ -235,8 +263,8 @@ def _shadow_mode(args, run, level, db):
     )
     if frames_checksum(result.frames) != frames_checksum(run.frames):
         raise RuntimeError("shadow replay left the recorded trajectory (engine nondeterminism?)")
-    with Recorder(db) as rec:
-        shadow_run_id = replay_shadow.record_shadow(rec, level, run, result)
+    with Recorder(target) as rec:
+        shadow_run_id = replay_shadow.record_shadow(rec, level, run, result, _source(db, target))
     doc = {
         "params": {"variant": params.variant, "k": params.k, "threshold": params.threshold},
         "params_source": source,

@@ -66,7 +66,10 @@ def handler(args: argparse.Namespace) -> int:
     from soclab.analysis.report.recorded import build_report
 
     include = [k for k in args.include.split(",") if k.strip()]
-    doc = build_report(getattr(args, "db", None), args.out, args.participant, include)
+    from soclab.cli.database import open_db, open_simulations_if_any
+
+    db = open_db(args)
+    doc = build_report(db, args.out, args.participant, include, open_simulations_if_any(args))
     if args.json:
         print_json(doc)
         return 0

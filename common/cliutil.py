@@ -46,7 +46,8 @@ def add_db_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--db",
         default=argparse.SUPPRESS,
-        help="database URL (default: $SOCLAB_DB or sqlite:///data/soclab.sqlite)",
+        help="database URL (default: $SOCLAB_DB, else the project file soclab.toml found "
+        "upward, else data/soclab.sqlite here; simulations: their own database)",
     )
 
 

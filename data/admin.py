@@ -8,33 +8,31 @@ a fresh server at soclab and go. Both map every problem to ``BadInput``.
 from __future__ import annotations
 
 from soclab.common.errors import BadInput
-from soclab.data.db import (
-    describe_error,
-    display_url,
-    is_sqlite,
-    make_engine,
-    parse_url,
-    resolve_url,
-    sqlite_path,
-)
+from soclab.data.database import Database, locate
+from soclab.data.db import describe_error, display_url, is_sqlite, make_engine, sqlite_path
 from soclab.data.migrate import prepare_target, upgrade
 from sqlalchemy import text
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
 
 
-def init_database(url: str | None = None) -> tuple[str, str | None, str | None]:
+def _located(db: Database | str | None) -> URL:
+    """The address of ``db`` (a URL or None is located, not opened: it may not exist yet)."""
+    return (db if isinstance(db, Database) else Database.at(locate(db))).url
+
+
+def init_database(db: Database | str | None = None) -> tuple[str, str | None, str | None]:
     """Create the database if needed and upgrade it to head: (url, before, after)."""
-    parsed = parse_url(resolve_url(url))
+    parsed = _located(db)
     prepare_target(parsed)
     if not is_sqlite(parsed):
         _create_pg_database_if_missing(parsed)
     return _upgrade(parsed)
 
 
-def upgrade_database(url: str | None = None) -> tuple[str, str | None, str | None]:
+def upgrade_database(db: Database | str | None = None) -> tuple[str, str | None, str | None]:
     """Upgrade an existing (or empty) database to head: (url, before, after)."""
-    parsed = parse_url(resolve_url(url))
+    parsed = _located(db)
     prepare_target(parsed)
     return _upgrade(parsed)
 

@@ -1,11 +1,8 @@
-"""Which database, and how to connect to it.
+"""Database addresses and connection settings.
 
-Resolution order for the database address (docs/design.md §6, §8):
-
-1. an explicit URL (``--db URL`` or ``Recorder(url=...)``);
-2. the environment variable ``SOCLAB_DB``;
-3. the embedded default, ``data/soclab.sqlite`` under the *current working
-   directory*, created on first use.
+Which database a command uses (``--db``, ``$SOCLAB_DB``, the project file
+``soclab.toml``, the default ``data/soclab.sqlite``) is decided by
+:func:`data.database.locate`; this module parses an address and makes engines.
 
 Accepted forms: ``sqlite:///relative.sqlite``, ``sqlite:////abs/path.sqlite``, a
 bare path ending in ``.sqlite``/``.sqlite3``/``.db``, and PostgreSQL as
@@ -23,7 +20,6 @@ holds the write lock from its first statement (the writer and migrations use it)
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 from typing import Any
@@ -47,14 +43,14 @@ def default_url() -> str:
 
 
 def resolve_url(url: str | None = None) -> str:
-    """The database address to use: ``url``, else ``$SOCLAB_DB``, else the default."""
-    if url is None or url == "":
-        url = os.environ.get(ENV_VAR) or default_url()
-    return str(url)
+    """The participants' database address (``--db``, ``$SOCLAB_DB``, project file, default)."""
+    from soclab.data.database import locate
+
+    return locate(url).url
 
 
 def parse_url(url: str) -> URL:
-    """Parse and normalise ``url`` (after :func:`resolve_url`) or raise ``BadInput``."""
+    """Parse and normalise ``url`` or raise ``BadInput`` (:class:`data.database.Database` calls it)."""
     text = url.strip()
     if "://" not in text:
         if text.lower().endswith(SQLITE_SUFFIXES):

@@ -36,7 +36,7 @@ CHUNK_ROWS = 200_000
 
 
 def export(
-    db: str | Engine | None = None, out: str | Path = "out/export", fmt: str = "csv"
+    db: read.DbLike = None, out: str | Path = "out/export", fmt: str = "csv"
 ) -> dict[str, Path]:
     """Write every table and the run summary to ``out``; returns table name → file."""
     if fmt not in FORMATS:

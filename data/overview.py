@@ -7,7 +7,7 @@ read) and a look for indexes left invalid by an interrupted build. On both, the
 schema revision, and every finished run whose stored frames do not number what
 ``end_run`` stored (frames deleted afterwards).
 
-``soclab db sessions`` and ``soclab db runs [--participant P]``
+``soclab db sessions`` and ``soclab db runs [--session N] [--participant P] [--kind K]``
 (:func:`session_rows`, :func:`run_rows`) list what a RUN_ID or SESSION is for the
 other commands, as rows of plain values (printed as a table or as JSON).
 """
@@ -19,17 +19,11 @@ from typing import Any
 
 from soclab.common.errors import BadInput
 from soclab.data import read
-from soclab.data.db import (
-    describe_error,
-    display_url,
-    is_sqlite,
-    parse_url,
-    resolve_url,
-    sqlite_path,
-)
+from soclab.data.database import Database, locate
+from soclab.data.db import describe_error, is_sqlite, sqlite_path
 from soclab.data.migrate import current_revision, head_revision
 from soclab.data.schema import TABLES, Frame, Participant, Run, Session
-from sqlalchemy import Engine, case, func, select, text
+from sqlalchemy import case, func, select, text
 from sqlalchemy.exc import DBAPIError
 
 
@@ -51,10 +45,14 @@ def sqlite_integrity(path: str, *, quick: bool = False, limit: int = 20) -> list
     return [line for line in lines if line and not line.startswith("***")]
 
 
-def check_database(url: str | None = None) -> dict[str, Any]:
-    """Check the database at ``url``; ``{"database", "backend", "problems", "checked"}``."""
-    parsed = parse_url(resolve_url(url))
-    where = display_url(parsed)
+def check_database(db: Database | str | None = None) -> dict[str, Any]:
+    """Check the database ``db``; ``{"database", "backend", "problems", "checked"}``.
+
+    A URL or None is located (not opened: a damaged file is checked before any read).
+    """
+    database = db if isinstance(db, Database) else Database.at(locate(db))
+    parsed = database.url
+    where = database.display_url
     problems: list[str] = []
     checked: list[str] = []
     if is_sqlite(parsed):
@@ -71,7 +69,7 @@ def check_database(url: str | None = None) -> dict[str, Any]:
                 "problems": problems,
                 "checked": checked,
             }
-    engine = read.engine_for(url)
+    engine = read.engine_for(database)
     try:
         with engine.connect() as conn:
             if not is_sqlite(parsed):
@@ -113,7 +111,7 @@ def _frame_counts(conn: Any) -> list[str]:
 
 
 # ------------------------------------------------------------------------ listings
-def session_rows(db: str | Engine | None = None) -> list[dict[str, Any]]:
+def session_rows(db: read.DbLike = None) -> list[dict[str, Any]]:
     """One row per session: id, participant, kind, mode, status, started, runs, levels."""
     runs = (
         select(
@@ -165,9 +163,14 @@ def session_rows(db: str | Engine | None = None) -> list[dict[str, Any]]:
 
 
 def run_rows(
-    db: str | Engine | None = None, participant: str | None = None
+    db: read.DbLike = None,
+    participant: str | None = None,
+    *,
+    session: int | None = None,
+    kind: str | None = None,
 ) -> list[dict[str, Any]]:
-    """One row per run (optionally of one participant), with frames stored and recorded."""
+    """One row per run, with frames stored and recorded; only those of ``session``,
+    ``participant`` and participant ``kind`` when given (``BadInput`` if one names nothing)."""
     counted = select(Frame.run_id, func.count().label("n")).group_by(Frame.run_id).subquery()
     stmt = (
         select(
@@ -193,11 +196,25 @@ def run_rows(
         from soclab.data.store import validate_participant_code
 
         stmt = stmt.where(Participant.code == validate_participant_code(participant))
+    if session is not None:
+        stmt = stmt.where(Run.session_id == int(session))
+    if kind is not None:
+        from soclab.data.schema import PARTICIPANT_KINDS
+
+        if kind not in PARTICIPANT_KINDS:
+            raise BadInput(
+                f"--kind {kind!r}: unknown participant kind (kinds: {', '.join(PARTICIPANT_KINDS)})"
+            )
+        stmt = stmt.where(Participant.kind == kind)
     df = read.fetch(stmt, db, "runs")
     if participant is not None and df.empty:
         known = read.fetch(select(Participant.id).where(Participant.code == participant), db)
         if known.empty:
             raise BadInput(f"--participant {participant}: no such participant in the database")
+    if session is not None and df.empty:
+        known = read.fetch(select(Session.id).where(Session.id == int(session)), db)
+        if known.empty:
+            raise BadInput(f"--session {session}: no such session in the database")
     return [
         {
             "run": int(r[0]),

@@ -1,7 +1,9 @@
-"""Open a database for recording, or fail with one clear line *before* anyone plays.
+"""Check a database for recording, or fail with one clear line *before* anyone plays.
 
-:func:`open_for_recording` resolves the address, connects, checks (or builds) the
-schema and proves that a write works. Every problem a user can cause becomes
+:func:`open_for_recording` takes a :class:`data.database.Database` (its address
+parsed once, by :func:`data.database.open_database`), connects, checks (or builds)
+the schema and proves that a write works; :func:`open_for_reading` checks it for
+analysis. Every problem a user can cause becomes
 ``common.errors.BadInput`` naming the database and the problem: a malformed or
 unsupported URL, an unreachable server, a missing database, a schema from a
 newer soclab, a read-only file or directory, a (nearly) full disk.
@@ -13,56 +15,52 @@ import os
 import shutil
 import tempfile
 import uuid
+from typing import TYPE_CHECKING
 
 from soclab.common.errors import BadInput
-from soclab.data.db import (
-    describe_error,
-    display_url,
-    is_sqlite,
-    make_engine,
-    parse_url,
-    resolve_url,
-    sqlite_path,
-)
+from soclab.data.db import describe_error, display_url, is_sqlite, sqlite_path
 from soclab.data.migrate import check_state, ensure_schema, prepare_target, schema_state
 from soclab.data.schema import Participant
 from sqlalchemy import Engine, insert
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
 
+if TYPE_CHECKING:
+    from soclab.data.database import Database
+
 #: Refuse to start recording with less free space than this next to a SQLite file.
 MIN_FREE_BYTES = 50 * 1024 * 1024
 
 
 def open_for_recording(
-    url: str | None = None,
+    db: Database,
     *,
     upgrade_empty: bool = True,
     min_free_bytes: int = MIN_FREE_BYTES,
-) -> tuple[URL, Engine]:
-    """Resolve, connect, check the schema and try a write; ``BadInput`` on any problem."""
-    parsed = parse_url(resolve_url(url))
+) -> Engine:
+    """Connect, check the schema and try a write; ``BadInput`` on any problem."""
+    parsed = db.url
     prepare_target(parsed)
     if is_sqlite(parsed):
         _check_writable(parsed)
         _check_free_space(parsed, min_free_bytes)
-    engine = make_engine(parsed)
+    engine = db.engine
     try:
         ensure_schema(engine, upgrade_empty=upgrade_empty)
         probe_write(engine)
     except BaseException:
         engine.dispose()
         raise
-    return parsed, engine
+    return engine
 
 
-def open_for_reading(url: str | None = None) -> tuple[URL, Engine]:
-    """Resolve and connect for analysis: never creates or migrates anything."""
-    parsed = parse_url(resolve_url(url))
+def open_for_reading(db: Database) -> Engine:
+    """Connect for analysis: never creates or migrates anything."""
+    parsed = db.url
     where = display_url(parsed)
     if is_sqlite(parsed) and not sqlite_path(parsed).exists():
         raise BadInput(f"database {where}: no such file")
-    engine = make_engine(parsed)
+    engine = db.engine
     try:
         with engine.connect() as conn:
             state = schema_state(conn)
@@ -75,7 +73,7 @@ def open_for_reading(url: str | None = None) -> tuple[URL, Engine]:
     except BaseException:
         engine.dispose()
         raise
-    return parsed, engine
+    return engine
 
 
 def probe_write(engine: Engine) -> None:

@@ -1,9 +1,11 @@
 """Read recorded data as pandas DataFrames, the same way on SQLite and PostgreSQL.
 
-Every function takes ``db``: a URL, ``None`` (``$SOCLAB_DB`` or the default
-file) or an existing SQLAlchemy ``Engine``. Reading never creates or migrates a
-database, and on SQLite (WAL) it does not block a recorder writing at the same
-time.
+Every function takes ``db``: the command's :class:`data.database.Database`
+(opened once by :func:`data.database.open_database`), or an existing SQLAlchemy
+``Engine``; a URL or ``None`` (the participants' database, located as
+:func:`data.database.locate` says) is opened once and cached. Reading never
+creates or migrates a database, and on SQLite (WAL) it does not block a recorder
+writing at the same time.
 
 Column types are fixed by the schema, not by what the driver happens to return,
 so that results compare equal across backends and after an export round trip:
@@ -21,8 +23,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from soclab.common.errors import BadInput
-from soclab.data.db import describe_error, display_url, parse_url, resolve_url
-from soclab.data.preflight import open_for_reading
+from soclab.data.database import Database, as_database, locate
+from soclab.data.db import describe_error, display_url
 from soclab.data.schema import (
     Base,
     Event,
@@ -52,29 +54,35 @@ from sqlalchemy import (
 from sqlalchemy.exc import DBAPIError
 from sqlalchemy.sql.type_api import TypeEngine
 
-_engines: dict[str, Engine] = {}
-_engines_lock = threading.Lock()
+#: What readers take: the command's Database, an Engine, or a URL / None opened here.
+DbLike = Database | Engine | str | None
+
+_opened: dict[str, Database] = {}
+_opened_lock = threading.Lock()
 
 
-def engine_for(db: str | Engine | None = None) -> Engine:
-    """An engine for reading ``db`` (cached per URL for the life of the process)."""
+def engine_for(db: DbLike = None) -> Engine:
+    """An engine for reading ``db``; a URL or None is opened once per process and cached."""
     if isinstance(db, Engine):
         return db
-    key = parse_url(resolve_url(db)).render_as_string(hide_password=False)
-    with _engines_lock:
-        engine = _engines.get(key)
-        if engine is None:
-            _, engine = open_for_reading(key)
-            _engines[key] = engine
-        return engine
+    if isinstance(db, Database):
+        db.check_readable()
+        return db.engine
+    key = locate(db).url
+    with _opened_lock:
+        database = _opened.get(key)
+        if database is None:
+            database = as_database(db)
+            _opened[key] = database
+        return database.engine
 
 
 def dispose() -> None:
     """Close every cached reader connection."""
-    with _engines_lock:
-        for engine in _engines.values():
-            engine.dispose()
-        _engines.clear()
+    with _opened_lock:
+        for database in _opened.values():
+            database.dispose()
+        _opened.clear()
 
 
 # -- typing of columns ---------------------------------------------------------------
@@ -164,7 +172,7 @@ def table_kinds(name: str) -> dict[str, str]:
     return column_kinds(Base.metadata.tables[name])
 
 
-def fetch(stmt: Select[Any], db: str | Engine | None, what: str = "query") -> pd.DataFrame:
+def fetch(stmt: Select[Any], db: DbLike, what: str = "query") -> pd.DataFrame:
     """Run ``stmt`` as it comes from the driver; every database fault is one ``BadInput`` line.
 
     A corrupt SQLite file, a vanished table or a JSON column whose text no longer
@@ -185,7 +193,7 @@ def fetch(stmt: Select[Any], db: str | Engine | None, what: str = "query") -> pd
 
 
 def query(
-    stmt: Select[Any], db: str | Engine | None, kinds: dict[str, str], what: str = "query"
+    stmt: Select[Any], db: DbLike, kinds: dict[str, str], what: str = "query"
 ) -> pd.DataFrame:
     """Run ``stmt`` and return a DataFrame with canonical dtypes (``BadInput`` on bad data)."""
     df = fetch(stmt, db, what)
@@ -213,13 +221,13 @@ def _table_query(model: Any, order: list[Any], **filters: list[int] | None) -> S
 
 
 # -- public readers ------------------------------------------------------------------
-def participants(db: str | Engine | None = None) -> pd.DataFrame:
+def participants(db: DbLike = None) -> pd.DataFrame:
     """All participants (codes and kinds; no names exist anywhere)."""
     stmt = _table_query(Participant, [Participant.id])
     return query(stmt, db, table_kinds("participant"), "table participant")
 
 
-def sessions(db: str | Engine | None = None) -> pd.DataFrame:
+def sessions(db: DbLike = None) -> pd.DataFrame:
     """All sessions with their provenance, plus ``participant_code`` and ``participant_kind``."""
     stmt = (
         select(
@@ -234,9 +242,7 @@ def sessions(db: str | Engine | None = None) -> pd.DataFrame:
     return query(stmt, db, kinds, "table session")
 
 
-def runs(
-    db: str | Engine | None = None, session_id: int | Iterable[int] | None = None
-) -> pd.DataFrame:
+def runs(db: DbLike = None, session_id: int | Iterable[int] | None = None) -> pd.DataFrame:
     """Runs (optionally of some sessions), ordered by session, order and attempt."""
     stmt = _table_query(
         Run, [Run.session_id, Run.order, Run.attempt, Run.id], session_id=_ids(session_id)
@@ -244,17 +250,13 @@ def runs(
     return query(stmt, db, table_kinds("run"), "table run")
 
 
-def frames(
-    run_id: int | Iterable[int] | None = None, db: str | Engine | None = None
-) -> pd.DataFrame:
+def frames(run_id: int | Iterable[int] | None = None, db: DbLike = None) -> pd.DataFrame:
     """Engine frames of one run, several runs, or all runs, ordered by run and tick."""
     stmt = _table_query(Frame, [Frame.run_id, Frame.tick], run_id=_ids(run_id))
     return query(stmt, db, table_kinds("frame"), "table frame")
 
 
-def model_frames(
-    run_id: int | Iterable[int] | None = None, db: str | Engine | None = None
-) -> pd.DataFrame:
+def model_frames(run_id: int | Iterable[int] | None = None, db: DbLike = None) -> pd.DataFrame:
     """Model internals per tick, ordered by run and tick."""
     stmt = _table_query(ModelFrame, [ModelFrame.run_id, ModelFrame.tick], run_id=_ids(run_id))
     return query(stmt, db, table_kinds("model_frame"), "table model_frame")
@@ -262,7 +264,7 @@ def model_frames(
 
 def events(
     run_id: int | Iterable[int] | None = None,
-    db: str | Engine | None = None,
+    db: DbLike = None,
     session_id: int | Iterable[int] | None = None,
 ) -> pd.DataFrame:
     """Events, optionally of some runs and/or sessions, in recording order."""
@@ -270,15 +272,13 @@ def events(
     return query(stmt, db, table_kinds("event"), "table event")
 
 
-def probes(
-    run_id: int | Iterable[int] | None = None, db: str | Engine | None = None
-) -> pd.DataFrame:
+def probes(run_id: int | Iterable[int] | None = None, db: DbLike = None) -> pd.DataFrame:
     """Probe responses (participants' and models'), in recording order."""
     stmt = _table_query(ProbeResponse, [ProbeResponse.id], run_id=_ids(run_id))
     return query(stmt, db, table_kinds("probe_response"), "table probe_response")
 
 
-def fits(db: str | Engine | None = None) -> pd.DataFrame:
+def fits(db: DbLike = None) -> pd.DataFrame:
     """Model fits, with ``participant_code``."""
     stmt = (
         select(*Fit.__table__.columns, Participant.code.label("participant_code"))
@@ -288,7 +288,7 @@ def fits(db: str | Engine | None = None) -> pd.DataFrame:
     return query(stmt, db, table_kinds("fit") | {"participant_code": "str"}, "table fit")
 
 
-def table(name: str, db: str | Engine | None = None) -> pd.DataFrame:
+def table(name: str, db: DbLike = None) -> pd.DataFrame:
     """A whole schema table by name, ordered by its primary key."""
     tbl = Base.metadata.tables[name]
     stmt = select(*tbl.columns).order_by(*tbl.primary_key.columns)
@@ -319,7 +319,7 @@ RUN_SUMMARY_KINDS = {
 }
 
 
-def run_summary(db: str | Engine | None = None) -> pd.DataFrame:
+def run_summary(db: DbLike = None) -> pd.DataFrame:
     """One tidy row per run: identity, counts from the tables, and ``summary.*`` columns.
 
     ``n_frames`` etc. are counted in the database; ``summary.n_frames`` is what the
@@ -393,13 +393,13 @@ def run_summary(db: str | Engine | None = None) -> pd.DataFrame:
 
 
 # -- small queries -------------------------------------------------------------------
-def session_status(session_id: int, db: str | Engine | None = None) -> str | None:
+def session_status(session_id: int, db: DbLike = None) -> str | None:
     """The stored status of a session (``None`` if it does not exist)."""
     df = fetch(select(Session.status).where(Session.id == int(session_id)), db, "session status")
     return None if df.empty else str(df.iloc[0, 0])
 
 
-def count_sessions(db: str | Engine | None = None) -> int:
+def count_sessions(db: DbLike = None) -> int:
     """How many sessions the database holds."""
     return int(fetch(select(func.count()).select_from(Session), db, "session count").iloc[0, 0])
 

@@ -2,7 +2,7 @@
 
 Usage::
 
-    with Recorder(url=None) as rec:       # --db URL, else $SOCLAB_DB, else ./data/soclab.sqlite
+    with Recorder(db) as rec:   # the command's Database (data.database.open_database), or a URL
         sid = rec.start_session(participant_code="P001", kind="human", mode="run",
                                 master_seed=1, config={...}, level_order=[...], display={...})
         rid = rec.start_run(sid, level_id="a_cone_marked_light", level_hash="…", seed=123, order=0)
@@ -45,11 +45,12 @@ from typing import Any
 from soclab.common.errors import BadInput
 from soclab.data import lifecycle, store
 from soclab.data.columns import text
-from soclab.data.db import describe_error, display_url
+from soclab.data.database import Database, as_database
+from soclab.data.db import describe_error
 from soclab.data.faults import RecordingError, StorageFault, rescue_on_close
 from soclab.data.lifecycle import ResumeInfo
 from soclab.data.migrate import ensure_schema
-from soclab.data.preflight import MIN_FREE_BYTES, open_for_recording, probe_write
+from soclab.data.preflight import MIN_FREE_BYTES, probe_write
 from soclab.data.schema import RUN_STATUSES, Participant, Run, Session, utcnow
 from soclab.data.store import validate_participant_code
 from soclab.data.ticks import RunState, TickRecording
@@ -72,11 +73,11 @@ END_FLUSH_S = 15.0
 FAULT_GRACE_S = 2.0
 
 
-def check(url: str | None = None) -> str:
-    """Check that ``url`` can be recorded into (see :class:`Recorder`); returns it for display."""
-    parsed, engine = open_for_recording(url)
-    engine.dispose()
-    return display_url(parsed)
+def check(db: Database | str | None = None) -> str:
+    """Check that ``db`` can be recorded into (see :class:`Recorder`); returns it for display."""
+    database = as_database(db, write=True)
+    database.dispose()
+    return database.display_url
 
 
 @dataclass
@@ -90,8 +91,9 @@ class _SessionState:
 class Recorder(TickRecording):
     """Records sessions, runs, frames, model frames, events, probes and fits.
 
-    ``url``: database URL (``None`` → ``$SOCLAB_DB`` → ``data/soclab.sqlite`` in the
-    working directory). An empty database is built to the newest schema; an
+    ``db``: the command's :class:`data.database.Database`, checked for recording once;
+    a URL or ``None`` is opened here (the participants' database, located as
+    :func:`data.database.locate` says). An empty database is built to the newest schema; an
     older or newer schema, or an unusable database, raises ``BadInput``.
     ``station`` names this testing station (default: the host name).
     ``flush_interval`` bounds how much recorded data a killed process can lose.
@@ -101,7 +103,7 @@ class Recorder(TickRecording):
 
     def __init__(
         self,
-        url: str | None = None,
+        db: Database | str | None = None,
         *,
         station: str | None = None,
         flush_interval: float = 0.5,
@@ -115,8 +117,9 @@ class Recorder(TickRecording):
             raise ValueError(
                 "flush_interval must be in (0, 1] s: at most 1 s of data may be at risk"
             )
-        self.url, self.engine = open_for_recording(url, min_free_bytes=min_free_bytes)
-        self.where = display_url(self.url)
+        self.db = as_database(db, write=True, min_free_bytes=min_free_bytes)
+        self.url, self.engine = self.db.url, self.db.engine
+        self.where = self.db.display_url
         self.station = (station or socket.gethostname())[:64]
         self.stale_after = stale_after
         self.end_flush_s = end_flush_s

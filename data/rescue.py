@@ -32,10 +32,10 @@ from typing import Any, Protocol
 
 from soclab.common.errors import BadInput
 from soclab.data.columns import FRAME_COLUMNS, MODEL_FRAME_COLUMNS
+from soclab.data.database import Database, as_database
 from soclab.data.db import display_url, is_sqlite, sqlite_path
 from soclab.data.integrity import store_digest
 from soclab.data.jsonutil import to_jsonable
-from soclab.data.preflight import open_for_recording
 from soclab.data.schema import Event, ProbeResponse, Run, Session
 from soclab.data.writer import insert_missing
 from sqlalchemy import Connection, insert, select, update
@@ -140,10 +140,10 @@ def load(path: str | Path) -> dict[str, Any]:
     return doc
 
 
-def restore(path: str | Path, url: str | None = None) -> dict[str, Any]:
-    """Insert a rescue file into ``url`` once; returns counts (``already_restored`` if so)."""
+def restore(path: str | Path, db: Database | str | None = None) -> dict[str, Any]:
+    """Insert a rescue file into ``db`` once; returns counts (``already_restored`` if so)."""
     doc = load(path)
-    _, engine = open_for_recording(url)
+    engine = as_database(db, write=True).engine
     try:
         with engine.connect() as conn:
             conn.execution_options(sqlite_immediate=True)

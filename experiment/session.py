@@ -9,7 +9,6 @@ order and the same disturbances.
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -44,12 +43,15 @@ def run_session(opts: PlayOptions) -> int:
     run and the session aborted and propagates, so the command exits 128 + signal
     with one line; the same command then resumes the session at that level.
     """
+    from soclab.data.database import as_database
     from soclab.data.read import sessions
     from soclab.data.recorder import Recorder
 
     code, study, practice, texts = check_options(opts)
     study_file = study_file_of(opts)
-    rec = Recorder(opts.db)  # an unreachable or bad database stops us here, before any window
+    # An unreachable or bad database stops us here, before any window; so does one
+    # nobody chose that does not exist yet (no second pilot database by accident).
+    rec = Recorder(as_database(opts.db, write=True, create_implicit=False))
     resume = rec.find_resumable(code)
     past = sessions(rec.engine)
     past = past[past["participant_code"] == code] if len(past) else past
@@ -259,10 +261,12 @@ def _trial_label(level: Level, meta: dict) -> str:
 
 
 def summary_line(result: int, opts: PlayOptions) -> str:
+    from soclab.data.database import Database, locate
     from soclab.data.db import display_url
 
     # Masked: the line is printed, and logs keep what a terminal shows.
-    where = display_url(opts.db or os.environ.get("SOCLAB_DB") or "data/soclab.sqlite")
+    db = opts.db
+    where = db.display_url if isinstance(db, Database) else display_url(locate(db).url)
     return {
         0: f"session of {opts.participant} completed; recorded in {where}",
         3: f"session of {opts.participant} stopped early; data kept in {where}",

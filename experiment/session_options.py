@@ -8,7 +8,7 @@ the value, exit status 2, and nothing is recorded.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import fields, is_dataclass
 from typing import Annotated, Any, Literal
 
 from pydantic import Field
@@ -53,5 +53,11 @@ OPTION_NAMES = {name: "--" + name.replace("_", "-") for name in PlayOptionsInput
 
 def check_play_options(options: Any) -> PlayOptionsInput:
     """Validate session options; a problem is a one-line BadInput naming the option."""
-    data = asdict(options) if not isinstance(options, dict) else options
+    if isinstance(options, dict):
+        data = dict(options)
+    else:  # field by field: the database is an open object, checked when it was opened
+        assert is_dataclass(options)
+        data = {f.name: getattr(options, f.name) for f in fields(options)}
+    if data.get("db") is not None and not isinstance(data["db"], str):
+        data["db"] = str(data["db"].display_url)
     return validate(PlayOptionsInput, data, "soclab play", names=OPTION_NAMES)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from soclab.common.errors import BadInput
 from soclab.common.seeding import participant_number, run_seed, validate_code
@@ -17,13 +18,17 @@ from soclab.experiment.texts import ParticipantTexts
 from soclab.levels.level import Level
 from soclab.levels.registry import PAPER_LEVELS, PRACTICE_LEVEL, load_level
 
+if TYPE_CHECKING:
+    from soclab.data.database import Database
+
 DEFAULT_MASTER_SEED = 2021
 
 
 @dataclass
 class PlayOptions:
     participant: str
-    db: str | None = None
+    #: The participants' database (opened by the command), or its URL; None: located.
+    db: Database | str | None = None
     pilot: bool = False
     levels: list[str] | None = None
     agent: str = "keyboard"

@@ -274,8 +274,10 @@ def test_report_for_an_unknown_participant_exits_2(tmp_path, capsys):
         rec.end_session(sid)
     out = tmp_path / "rep"
     assert main(["--db", db, "report", "--participant", "NOBODY", "--out", str(out)]) == 2
+    # the database line the command starts with, then the one error line
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "'NOBODY'" in err[0] and "no session" in err[0]
+    assert len(err) == 2 and err[0].startswith("soclab: database: "), err
+    assert "'NOBODY'" in err[1] and "no session" in err[1]
     assert not out.exists(), "nothing written for a typo"
     assert main(["--db", db, "report", "--participant", "P001\n", "--out", str(out)]) == 2
     assert main(["--db", db, "report", "--participant", "P001", "--out", str(out)]) == 0

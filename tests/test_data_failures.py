@@ -13,6 +13,8 @@ from soclab.data.faults import RecordingError
 from soclab.data.recorder import Recorder
 from sqlalchemy import create_engine, text
 
+from tests.cliout import problem_text
+
 
 @pytest.mark.postgres
 @pytest.mark.slow
@@ -221,12 +223,16 @@ def test_corrupt_sqlite_file_gives_one_line_and_exit_2_everywhere(sqlite_url, tm
     for cmd in commands:
         code = main(["--db", sqlite_url, *cmd])
         err = capsys.readouterr().err
-        assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, (cmd, code, err)
+        assert code == 2 and problem_text(err).count("\n") == 1 and "Traceback" not in err, (
+            cmd,
+            code,
+            err,
+        )
         read.dispose()
     for cmd in (["db", "sessions"], ["db", "runs"]):  # these may not touch a damaged page
         code = main(["--db", sqlite_url, *cmd])
         err = capsys.readouterr().err
-        assert code in (0, 2) and "Traceback" not in err and err.count("\n") <= 1
+        assert code in (0, 2) and "Traceback" not in err and problem_text(err).count("\n") <= 1
     assert main(["--db", sqlite_url, "db", "check"]) == 1
     assert "integrity check" in capsys.readouterr().err
 
@@ -256,7 +262,7 @@ def test_app_storage_fault_says_so_and_keeps_the_data(sqlite_url, tmp_path, monk
     )  # fmt: skip
     err = capsys.readouterr().err
     monkeypatch.undo()
-    assert code == 1 and err.count("\n") == 1 and "Traceback" not in err
+    assert code == 1 and problem_text(err).count("\n") == 1 and "Traceback" not in err
     assert "the participant's data is saved in" in err and "session 1 aborted" in err
     path = err.split("saved in ")[1].split(" (restore")[0]
     assert path.startswith(str(tmp_path / "db" / "soclab-rescue"))

@@ -12,6 +12,8 @@ from soclab.data.db import make_engine, parse_url
 from soclab.data.recorder import Recorder
 from sqlalchemy import text
 
+from tests.cliout import problem_text
+
 
 def _session(db: str, n: int = 300) -> tuple[int, int]:
     with Recorder(db) as rec:
@@ -83,7 +85,7 @@ def test_db_verify_intact_then_names_each_tampering(db_url, capsys):
     _sql(db_url, "UPDATE probe_response SET rating = 6")
     assert main(["--db", db_url, "db", "verify", str(sid)]) == 1
     err = capsys.readouterr().err
-    assert "runs, events or probe answers differ" in err and err.count("\n") == 1
+    assert "runs, events or probe answers differ" in err and problem_text(err).count("\n") == 1
     _sql(db_url, f"DELETE FROM frame WHERE run_id = {rid} AND tick > 200")
     assert main(["--db", db_url, "db", "verify", str(sid), "--json"]) == 1
     doc = json.loads(capsys.readouterr().out)
@@ -111,14 +113,17 @@ def test_tampered_values_give_one_line_not_a_traceback(sqlite_url, capsys, tmp_p
     ):
         code = main(["--db", sqlite_url, *cmd])
         err = capsys.readouterr().err
-        assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, (cmd, err)
+        assert code == 2 and problem_text(err).count("\n") == 1 and "Traceback" not in err, (
+            cmd,
+            err,
+        )
     assert "abc" in err
     assert main(["--db", sqlite_url, "db", "verify", str(sid)]) == 1  # the checksum catches it
     capsys.readouterr()
     _sql(sqlite_url, "UPDATE run SET seed = 'xyz'")
     assert main(["--db", sqlite_url, "report", "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err
-    assert "column seed holds 'xyz'" in err and err.count("\n") == 1
+    assert "column seed holds 'xyz'" in err and problem_text(err).count("\n") == 1
     _sql(sqlite_url, "UPDATE run SET seed = 1")
     _sql(sqlite_url, "UPDATE frame SET x = 1.0 WHERE tick = 17")
     _sql(sqlite_url, "UPDATE session SET config = '{not json'")
@@ -129,7 +134,10 @@ def test_tampered_values_give_one_line_not_a_traceback(sqlite_url, capsys, tmp_p
     ):
         code = main(["--db", sqlite_url, *cmd])
         err = capsys.readouterr().err
-        assert code in (1, 2) and err.count("\n") == 1 and "Traceback" not in err, (cmd, err)
+        assert code in (1, 2) and problem_text(err).count("\n") == 1 and "Traceback" not in err, (
+            cmd,
+            err,
+        )
     _sql(sqlite_url, 'UPDATE session SET config = \'{"level_files": {"a": "[[[ no toml"}}\'')
     assert main(["--db", sqlite_url, "replay", str(rid)]) == 2
     assert "not valid TOML" in capsys.readouterr().err

@@ -26,6 +26,7 @@ from soclab.levels.registry import load_level
 from soclab.model.params import ModelParams
 from soclab.model.simulation import simulate
 
+from tests.cliout import problem_text
 from tests.test_app import env, play_cmd, write_levels
 
 REPO = Path(__file__).resolve().parents[1]
@@ -253,7 +254,7 @@ def test_last_100_frames_deleted_fails_replay_naming_them(bot_run, capsys):
     _sql(db, f"DELETE FROM frame WHERE run_id = {rid} AND tick > {n - 100}")
     code = main(["--db", db, "replay", str(rid), "--level", level_path])
     err = capsys.readouterr().err
-    assert code == 1 and err.count("\n") == 1
+    assert code == 1 and problem_text(err).count("\n") == 1
     assert f"100 of its {n} recorded frames are missing" in err
     assert f"ticks {n - 99}..{n} are missing at the end" in err
 

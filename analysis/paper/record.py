@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 from soclab.analysis.paper.conditions import Condition, Example
 from soclab.analysis.paper.constants import MEASURES
+
+if TYPE_CHECKING:
+    from soclab.data.database import Database
 
 #: Measures stored as whole numbers.
 _COUNTS = {"crashes", "strategy_changes", "strategy_selections", "ticks"}
@@ -32,7 +35,7 @@ def _summary(row: pd.Series) -> dict[str, Any]:
 
 
 def record_grid(
-    db: str | None,
+    db: Database | str | None,
     runs: pd.DataFrame,
     conditions: list[Condition],
     *,
@@ -42,9 +45,12 @@ def record_grid(
     """Store the grid: a summaries-only model session per condition and noise setting
     (``add_runs``), and the example runs in full via ``experiment.model_recording``.
 
-    Returns the database (display form), session ids per noise setting and condition,
-    and example run ids per noise setting and panel.
+    ``db``: the command's database; a URL, or None for the simulations' database
+    (:mod:`data.database`), is opened here. Returns the database (display form),
+    session ids per noise setting and condition, and example run ids per noise
+    setting and panel.
     """
+    from soclab.data.database import SIMULATIONS, as_database
     from soclab.data.recorder import Recorder
     from soclab.experiment.model_recording import participant_code, record_simulation
 
@@ -55,7 +61,7 @@ def record_grid(
     }
     sessions: dict[str, dict[str, int]] = {}
     example_ids: dict[str, dict[str, int | None]] = {}
-    with Recorder(db) as rec:
+    with Recorder(as_database(db, write=True, purpose=SIMULATIONS)) as rec:
         where = rec.where
         for cond in conditions:
             sub = runs[(runs["noise"] == cond.noise) & (runs["condition"] == cond.name)]

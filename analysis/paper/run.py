@@ -42,7 +42,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -62,6 +62,9 @@ from soclab.analysis.paper.constants import (
 )
 from soclab.common.errors import BadInput
 from soclab.model.params import ModelParams
+
+if TYPE_CHECKING:
+    from soclab.data.database import Database
 
 
 # ----------------------------------------------------------------- per-run work
@@ -247,7 +250,7 @@ def run_paper(
     out: str | Path = "paper-out",
     *,
     workers: int | None = None,
-    db: str | None = None,
+    db: Database | str | None = None,
     master_seed: int = DEFAULT_MASTER_SEED,
     progress: bool = True,
     record: bool = True,
@@ -258,6 +261,7 @@ def run_paper(
 
     ``noise`` is a key of :data:`NOISE_CHOICES`: ``"both"`` (default) runs the grid
     noise-free and with the default noise and rules on every claim under each.
+    ``db``: where the grid is recorded (None: the simulations' database).
     Returns a JSON-ready summary (timings, paths, verdicts per noise setting).
     """
     from soclab.analysis.paper import figures as paper_figures

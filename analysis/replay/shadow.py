@@ -191,8 +191,18 @@ def shadow_code(params: ModelParams) -> str:
     return "shadow-" + participant_code(params).removeprefix("model-")
 
 
-def record_shadow(rec: Recorder, level: Level, run: RecordedRun, result: ShadowResult) -> int:
-    """Store a shadow replay as a model session linked to the source run; returns the run id."""
+def record_shadow(
+    rec: Recorder,
+    level: Level,
+    run: RecordedRun,
+    result: ShadowResult,
+    source_database: str | None = None,
+) -> int:
+    """Store a shadow replay as a model session linked to the source run; returns the run id.
+
+    ``source_database``: the source run's database (display form) when ``rec`` records
+    into another one, so that the link names both the run and where it is.
+    """
     probe_names: dict[int, str] = {}
     for _, p in run.probes.iterrows():
         probe_names.setdefault(int(p["tick"]), str(p["probe"]))
@@ -205,7 +215,8 @@ def record_shadow(rec: Recorder, level: Level, run: RecordedRun, result: ShadowR
             "source_run_id": run.run_id,
             "source_participant": run.participant_code,
             "level": level.id,
-        },
+        }
+        | ({"source_database": source_database} if source_database else {}),
     )
     shadow = ModelRun(
         session=session,
@@ -257,9 +268,14 @@ def model_on_run(level: Level, seed: int, params: ModelParams) -> SimulationResu
 
 
 def record_model_on_run(
-    rec: Recorder, level: Level, run: RecordedRun, result: SimulationResult
+    rec: Recorder,
+    level: Level,
+    run: RecordedRun,
+    result: SimulationResult,
+    source_database: str | None = None,
 ) -> int:
-    """Store a model-on-run simulation as a model session linked to the source run."""
+    """Store a model-on-run simulation as a model session linked to the source run
+    (and its database, ``source_database``, when ``rec`` records into another one)."""
     ids = record_simulation(
         rec,
         level,
@@ -270,6 +286,7 @@ def record_model_on_run(
             "replay": "model",
             "source_run_id": run.run_id,
             "source_participant": run.participant_code,
-        },
+        }
+        | ({"source_database": source_database} if source_database else {}),
     )
     return ids[0]

@@ -80,21 +80,36 @@ def crash_table(
 
 
 def probe_shadow_table(
-    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+    db: Any = None,
+    participant: str | None = None,
+    kinds: tuple[str, ...] = ("human",),
+    shadows: Any = None,
 ) -> pd.DataFrame:
-    """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick."""
+    """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick.
+
+    Shadow replays are looked for in ``db`` and, when given, in ``shadows`` (the
+    simulations' database, where ``replay --shadow`` records by default); there only
+    those whose ``source_database`` is ``db`` count, as run ids are per database.
+    """
     from soclab.data import read
 
     sess = read.sessions(db)
     if sess.empty:
         return pd.DataFrame()
-    shadow_sessions = sess[
-        sess["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
-    ]
-    if shadow_sessions.empty:
-        return pd.DataFrame()
     runs = read.runs(db)
     probes = read.probes(db=db)
+    found = [_shadows_in(sess, runs, probes, None)]
+    if shadows is not None:
+        s_sess = read.sessions(shadows)
+        if len(s_sess):
+            found.append(
+                _shadows_in(s_sess, read.runs(shadows), read.probes(db=shadows), _shown(db))
+            )
+    shadow_sessions = pd.concat([f[0] for f in found], ignore_index=True)
+    if shadow_sessions.empty:
+        return pd.DataFrame()
+    s_runs = pd.concat([f[1] for f in found], ignore_index=True)
+    s_probes = pd.concat([f[2] for f in found], ignore_index=True)
     kind_of = dict(zip(sess["id"], sess["participant_kind"], strict=True))
     session_of = dict(zip(runs["id"], runs["session_id"], strict=True))
     rows = []
@@ -102,8 +117,10 @@ def probe_shadow_table(
         src = int(s["config"]["source_run_id"])
         if kind_of.get(session_of.get(src)) not in kinds:
             continue
-        for _, sr in runs[runs["session_id"] == s["id"]].iterrows():
-            mp = probes[probes["run_id"] == sr["id"]][["tick", "ll_soc", "hl_soc", "rating"]]
+        for _, sr in s_runs[s_runs["session_key"] == s["session_key"]].iterrows():
+            mp = s_probes[s_probes["run_key"] == sr["run_key"]][
+                ["tick", "ll_soc", "hl_soc", "rating"]
+            ]
             hp = probes[(probes["run_id"] == src) & (probes["respondent"] == "human")]
             if mp.empty or hp.empty:
                 continue
@@ -132,6 +149,38 @@ def probe_shadow_table(
     if participant is not None and len(out):
         out = out[out["participant"] == participant]
     return out.reset_index(drop=True)
+
+
+def _shown(db: Any) -> str:
+    """How a database is named in a shadow session's ``source_database``."""
+    from soclab.data import read
+    from soclab.data.db import display_url
+
+    return display_url(read.engine_for(db).url)
+
+
+def _shadows_in(
+    sess: pd.DataFrame, runs: pd.DataFrame, probes: pd.DataFrame, source: str | None
+) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Shadow sessions of one database with their runs and probes, keyed apart from
+    another database's ids; ``source``: only shadows of runs of that database."""
+
+    def is_shadow(c: Any) -> bool:
+        return (
+            isinstance(c, dict)
+            and c.get("replay") == "shadow"
+            and (source is None or c.get("source_database") == source)
+        )
+
+    where = "own" if source is None else "sim"
+    shadow = sess[sess["config"].map(is_shadow)].copy()
+    shadow["session_key"] = [f"{where}:{i}" for i in shadow["id"]]
+    runs = runs[runs["session_id"].isin(shadow["id"])].copy()
+    runs["session_key"] = [f"{where}:{i}" for i in runs["session_id"]]
+    runs["run_key"] = [f"{where}:{i}" for i in runs["id"]]
+    probes = probes[probes["run_id"].isin(runs["id"])].copy()
+    probes["run_key"] = [f"{where}:{i}" for i in probes["run_id"]]
+    return shadow, runs, probes
 
 
 def _write_table(df: pd.DataFrame, path: Path) -> list[str]:
@@ -302,10 +351,13 @@ def build_report(
     out_dir: str | Path = "report",
     participant: str | None = None,
     include: tuple[str, ...] | list[str] | None = None,
+    shadows: Any = None,
 ) -> dict[str, Any]:
     """Tables, models and plots into ``out_dir``; returns the ``report.json`` document.
 
     ``include``: participant kinds analysed besides ``human`` (``bot``, ``model``).
+    ``shadows``: the simulations' database, where shadow replays of ``db``'s runs
+    may be recorded (:func:`probe_shadow_table`).
     """
     from soclab.data import read
 
@@ -341,7 +393,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "crashes_by_level_kind.png"))
     doc["crashes"] = crash_models(crashes)
-    pairs = probe_shadow_table(db, participant, kinds)
+    pairs = probe_shadow_table(db, participant, kinds, shadows)
     if len(pairs):
         files += _write_table(pairs, out / "ratings_vs_shadow_soc")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
