@@ -2,7 +2,7 @@
 (:mod:`soclab.cli.recover`).
 
     soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
-               [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
+               [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--include-pilot] [--json] [--db URL]
     soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--replications N]
                [--n-baseline M] [--study FILE] [--sim-reps R] [--out DIR] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
                [--workers N | --dask | --scheduler ADDRESS] [--json]
@@ -70,6 +70,11 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("participant", metavar="PARTICIPANT", help="participant code")
     fit_args(p)
     p.add_argument("--no-record", action="store_true", help="do not store the fit in the database")
+    p.add_argument(
+        "--include-pilot",
+        action="store_true",
+        help="also fit the participant's pilot sessions (play --pilot), left out by default",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document")
     backend_args(p, 2)
     add_db_argument(p)
@@ -153,6 +158,7 @@ def fit_handler(args: argparse.Namespace) -> int:
             scheduler=scheduler_address(args),
             workers=args.workers,
             record=not args.no_record,
+            include_pilot=args.include_pilot,
         )
     if args.json:
         print_json(doc)

@@ -1,8 +1,9 @@
-"""``soclab report [--participant CODE] [--include bot,model] [--out DIR] [--json] [--db URL]``.
+"""``soclab report [--participant CODE] [--include bot,model] [--include-pilot] [--out DIR] [--json] [--db URL]``.
 
 Only people's data (participant kind ``human``) is analysed unless ``--include``
 names more kinds: ``model`` for the human-vs-model comparison, ``bot`` for the
-app's scripted player (docs/design.md §7, §8).
+app's scripted player (docs/design.md §7, §8). Pilot sessions (``play --pilot``)
+are left out unless ``--include-pilot``.
 
 Crashes by level × agent kind (Poisson GLM, GEE by participant), probe ratings
 against shadow-model SoC (MixedLM by participant) and the end-of-trial ratings of
@@ -29,6 +30,11 @@ def add_parser(subparsers: Any) -> None:
         metavar="KINDS",
         default="",
         help="participant kinds analysed besides human, comma-separated: bot,model",
+    )
+    p.add_argument(
+        "--include-pilot",
+        action="store_true",
+        help="also analyse pilot sessions (play --pilot), which are left out by default",
     )
     p.add_argument(
         "--out",
@@ -69,7 +75,14 @@ def handler(args: argparse.Namespace) -> int:
     from soclab.cli.database import open_db, open_simulations_if_any
 
     db = open_db(args)
-    doc = build_report(db, args.out, args.participant, include, open_simulations_if_any(args))
+    doc = build_report(
+        db,
+        args.out,
+        args.participant,
+        include,
+        open_simulations_if_any(args),
+        include_pilot=args.include_pilot,
+    )
     if args.json:
         print_json(doc)
         return 0

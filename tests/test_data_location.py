@@ -294,3 +294,41 @@ def test_db_runs_filters_by_session_participant_and_kind(tmp_path, monkeypatch, 
     with pytest.raises(SystemExit) as stop:
         main(["--db", url, "db", "runs", "--kind", "robot"])
     assert stop.value.code == 2 and "invalid choice: 'robot'" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ pilots left out
+def _session(rec: Recorder, code: str, mode: str, crashes: int) -> None:
+    import numpy as np
+
+    sid = rec.start_session(code, "human", mode, 1, level_order=["a_x"])
+    rid = rec.start_run(sid, level_id="a_x", level_hash="h", seed=0, order=0)
+    t = np.arange(1, 11)
+    crash = np.zeros(10, dtype=bool)
+    crash[:crashes] = True
+    rec.record_frames(
+        rid, tick=t, t=t / 60, x=np.full(10, 400.0), y=t * 3.0, input=np.zeros(10, int),
+        drift=np.zeros(10), crash=crash, suspended=False,
+    )  # fmt: skip
+    rec.end_run(rid, status="completed", summary={"crashes": crashes})
+    rec.end_session(sid, status="completed")
+
+
+def test_pilot_sessions_are_left_out_of_report_and_fit_unless_asked(tmp_path, capsys):
+    from soclab.analysis.report.recorded import crash_table
+
+    url = f"sqlite:///{tmp_path / 'pilot.sqlite'}"
+    with Recorder(url) as rec:
+        _session(rec, "P001", "run", 2)
+        _session(rec, "P002", "pilot", 5)
+        _session(rec, "P003", "pilot", 1)
+    assert list(crash_table(url)["participant"]) == ["P001"]
+    assert list(crash_table(url, include_pilot=True)["participant"]) == ["P001", "P002", "P003"]
+    capsys.readouterr()
+    for extra, n in (([], 1), (["--include-pilot"], 3)):
+        out = str(tmp_path / f"rep{len(extra)}")
+        assert main(["--db", url, "report", "--out", out, "--json", *extra]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["crashes"]["n_runs"] == n and doc["include_pilot"] == bool(extra)
+    assert main(["--db", url, "fit", "P002", "--no-record"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "'P002' has only pilot sessions" in err[-1] and "--include-pilot" in err[-1]

@@ -50,8 +50,9 @@ def _stored_level(run: Any, configs: dict[int, dict], cache: dict) -> tuple[Any,
     return None if cache[text] is None else (cache[text], text)
 
 
-def observed_from_db(participant: str, db: Any = None) -> Observed:
-    """A participant's per-level counts and ratings from the database (module docstring)."""
+def observed_from_db(participant: str, db: Any = None, include_pilot: bool = False) -> Observed:
+    """A participant's per-level counts and ratings from the database (module docstring);
+    pilot sessions (``session.mode = pilot``) only with ``include_pilot``."""
     from soclab.analysis.drift_response import drift_response_frames
     from soclab.analysis.measures_runs import run_measures
     from soclab.data import read
@@ -63,6 +64,13 @@ def observed_from_db(participant: str, db: Any = None) -> Observed:
     mine = sess[sess["participant_code"] == code] if len(sess) else sess
     if mine.empty:
         raise BadInput(f"participant {code!r} has no sessions in the database")
+    if not include_pilot:
+        mine = mine[mine["mode"] != "pilot"]
+        if mine.empty:
+            raise BadInput(
+                f"participant {code!r} has only pilot sessions, which are not fitted "
+                "unless --include-pilot"
+            )
     configs = {int(r["id"]): r["config"] or {} for _, r in mine.iterrows()}
     runs = read.runs(db, session_id=[int(i) for i in mine["id"]])
     runs = runs[runs["status"] == "completed"]
@@ -142,12 +150,16 @@ def fit_participant(
     scheduler: str | None = None,
     workers: int | None = None,
     record: bool = True,
+    include_pilot: bool = False,
 ) -> dict[str, Any]:
-    """Fit one participant from the database; store both models in the ``fit`` table."""
+    """Fit one participant from the database; store both models in the ``fit`` table.
+
+    Pilot sessions are left out unless ``include_pilot``.
+    """
     from soclab.analysis.scaleout import TaskRunner
 
     s = (settings or FitSettings()).validated()
-    observed = observed_from_db(participant, db)
+    observed = observed_from_db(participant, db, include_pilot)
     if not observed.counts:
         raise BadInput(
             f"participant {participant!r}: no completed runs of known levels to fit"

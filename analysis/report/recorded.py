@@ -43,9 +43,13 @@ from soclab.common.errors import BadInput
 
 
 def crash_table(
-    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+    db: Any = None,
+    participant: str | None = None,
+    kinds: tuple[str, ...] = ("human",),
+    include_pilot: bool = False,
 ) -> pd.DataFrame:
-    """One row per completed non-practice, non-shadow run of ``kinds``: participant, kind, level, crashes."""
+    """One row per completed non-practice, non-shadow run of ``kinds`` (pilot sessions only
+    with ``include_pilot``): participant, kind, level, crashes."""
     from soclab.data import read
     from soclab.levels.registry import PRACTICE_LEVEL
 
@@ -56,7 +60,7 @@ def crash_table(
     runs = runs.merge(sess, on="session_id", how="left")
     shadow = runs["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
     keep = (runs["status"] == "completed") & (runs["level_id"] != PRACTICE_LEVEL) & ~shadow
-    keep &= runs["participant_kind"].isin(kinds)
+    keep &= runs["participant_kind"].isin(kinds) & analysed_mode(runs["mode"], include_pilot)
     runs = runs[keep]
     summ = (
         runs["summary.crashes"]
@@ -79,11 +83,17 @@ def crash_table(
     return out.reset_index(drop=True)
 
 
+def analysed_mode(mode: pd.Series, include_pilot: bool) -> pd.Series:
+    """True where a session's mode is analysed: pilot sessions only when asked."""
+    return mode.astype(str).ne("pilot") | include_pilot
+
+
 def probe_shadow_table(
     db: Any = None,
     participant: str | None = None,
     kinds: tuple[str, ...] = ("human",),
     shadows: Any = None,
+    include_pilot: bool = False,
 ) -> pd.DataFrame:
     """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick.
 
@@ -110,7 +120,8 @@ def probe_shadow_table(
         return pd.DataFrame()
     s_runs = pd.concat([f[1] for f in found], ignore_index=True)
     s_probes = pd.concat([f[2] for f in found], ignore_index=True)
-    kind_of = dict(zip(sess["id"], sess["participant_kind"], strict=True))
+    analysed = sess[analysed_mode(sess["mode"], include_pilot)]
+    kind_of = dict(zip(analysed["id"], analysed["participant_kind"], strict=True))
     session_of = dict(zip(runs["id"], runs["session_id"], strict=True))
     rows = []
     for _, s in shadow_sessions.iterrows():
@@ -322,11 +333,13 @@ def _check_participant_known(db: Any, participant: str) -> None:
         )
 
 
-def _study_ratings(db: Any, participant: str | None, kinds, out: Path, doc: dict) -> list[str]:
+def _study_ratings(
+    db: Any, participant: str | None, kinds, out: Path, doc: dict, include_pilot: bool = False
+) -> list[str]:
     """Analysis 3: end-of-trial ratings of study runs, people next to the model."""
     from soclab.analysis.report import study as report_study
 
-    tab = report_study.study_rating_table(db, participant, kinds)
+    tab = report_study.study_rating_table(db, participant, kinds, include_pilot)
     res = report_study.side_by_side(tab, kinds)
     files: list[str] = []
     if len(tab):
@@ -352,8 +365,11 @@ def build_report(
     participant: str | None = None,
     include: tuple[str, ...] | list[str] | None = None,
     shadows: Any = None,
+    include_pilot: bool = False,
 ) -> dict[str, Any]:
     """Tables, models and plots into ``out_dir``; returns the ``report.json`` document.
+
+    Pilot sessions (``session.mode = pilot``) are left out unless ``include_pilot``.
 
     ``include``: participant kinds analysed besides ``human`` (``bot``, ``model``).
     ``shadows``: the simulations' database, where shadow replays of ``db``'s runs
@@ -375,8 +391,13 @@ def build_report(
     except OSError as exc:
         raise BadInput(f"--out {out}: cannot create the directory: {exc}") from None
     files: list[str] = []
-    crashes = crash_table(db, participant, kinds)
-    doc: dict[str, Any] = {"participant": participant, "kinds": list(kinds), "out": str(out)}
+    crashes = crash_table(db, participant, kinds, include_pilot)
+    doc: dict[str, Any] = {
+        "participant": participant,
+        "kinds": list(kinds),
+        "include_pilot": include_pilot,
+        "out": str(out),
+    }
     if len(crashes):
         desc = (
             crashes.groupby(["level", "kind"])["crashes"]
@@ -393,7 +414,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "crashes_by_level_kind.png"))
     doc["crashes"] = crash_models(crashes)
-    pairs = probe_shadow_table(db, participant, kinds, shadows)
+    pairs = probe_shadow_table(db, participant, kinds, shadows, include_pilot)
     if len(pairs):
         files += _write_table(pairs, out / "ratings_vs_shadow_soc")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
@@ -406,7 +427,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "ratings_vs_shadow_soc.png"))
     doc["ratings"] = rating_models(pairs)
-    files += _study_ratings(db, participant, kinds, out, doc)
+    files += _study_ratings(db, participant, kinds, out, doc, include_pilot)
     doc["files"] = files
     (out / "report.json").write_text(json.dumps(doc, indent=2, default=str))
     doc["files"].append(str(out / "report.json"))

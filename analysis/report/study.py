@@ -42,9 +42,13 @@ COLUMNS = [
 
 
 def study_rating_table(
-    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+    db: Any = None,
+    participant: str | None = None,
+    kinds: tuple[str, ...] = ("human",),
+    include_pilot: bool = False,
 ) -> pd.DataFrame:
-    """One row per end-of-trial rating of a completed study run of ``kinds`` (see module)."""
+    """One row per end-of-trial rating of a completed study run of ``kinds`` (see module);
+    runs of pilot sessions only with ``include_pilot``."""
     from soclab.data import read
     from soclab.levels.study import END_OF_TRIAL
 
@@ -54,6 +58,7 @@ def study_rating_table(
     practice = runs.get("summary.study.practice", pd.Series(False, index=runs.index))
     keep = runs["summary.study.id"].notna() & (runs["status"] == "completed")
     keep &= ~practice.fillna(False).astype(bool) & runs["participant_kind"].isin(kinds)
+    keep &= runs["mode"].astype(str).ne("pilot") | include_pilot
     runs = runs[keep]
     probes = read.probes(db=db)
     if runs.empty or probes.empty:
