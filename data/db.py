@@ -42,13 +42,6 @@ def default_url() -> str:
     return f"sqlite:///{(Path.cwd() / DEFAULT_RELATIVE).resolve()}"
 
 
-def resolve_url(url: str | None = None) -> str:
-    """The participants' database address (``--db``, ``$SOCLAB_DB``, project file, default)."""
-    from soclab.data.database import locate
-
-    return locate(url).url
-
-
 def parse_url(url: str) -> URL:
     """Parse and normalise ``url`` or raise ``BadInput`` (:class:`data.database.Database` calls it)."""
     text = url.strip()
@@ -196,6 +189,5 @@ __all__ = [
     "is_sqlite",
     "make_engine",
     "parse_url",
-    "resolve_url",
     "sqlite_path",
 ]

@@ -15,7 +15,7 @@ import os
 import shutil
 import tempfile
 import uuid
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from soclab.common.errors import BadInput
 from soclab.data.db import describe_error, display_url, is_sqlite, sqlite_path
@@ -25,8 +25,16 @@ from sqlalchemy import Engine, insert
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError
 
-if TYPE_CHECKING:
-    from soclab.data.database import Database
+
+class Database(Protocol):
+    """What the checks need of a :class:`data.database.Database`: its parsed address and engine."""
+
+    @property
+    def url(self) -> URL: ...
+
+    @property
+    def engine(self) -> Engine: ...
+
 
 #: Refuse to start recording with less free space than this next to a SQLite file.
 MIN_FREE_BYTES = 50 * 1024 * 1024

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 from soclab.cli.data import add_parser, main
 from soclab.data import read
-from soclab.data.db import ENV_VAR, default_url, resolve_url
+from soclab.data.database import locate
+from soclab.data.db import ENV_VAR, default_url
 from soclab.data.migrate import head_revision
 from soclab.data.recorder import Recorder
 
@@ -20,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_default_database_lives_under_the_working_directory(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv(ENV_VAR, raising=False)
-    assert resolve_url(None) == default_url() == f"sqlite:///{tmp_path}/data/soclab.sqlite"
+    assert locate(None).url == default_url() == f"sqlite:///{tmp_path}/data/soclab.sqlite"
     assert main(["db", "init"]) == 0
     assert (tmp_path / "data" / "soclab.sqlite").exists()
     assert head_revision() in capsys.readouterr().out
@@ -34,7 +35,7 @@ def test_env_var_and_db_options_choose_the_database(tmp_path, monkeypatch):
     top_db = tmp_path / "top.sqlite"
     sub_db = tmp_path / "sub.sqlite"
     monkeypatch.setenv(ENV_VAR, f"sqlite:///{env_db}")
-    assert resolve_url(None) == f"sqlite:///{env_db}"
+    assert locate(None).url == f"sqlite:///{env_db}"
     assert main(["db", "init"]) == 0 and env_db.exists()
     assert main(["--db", str(top_db), "db", "init"]) == 0 and top_db.exists()
     assert main(["--db", str(top_db), "db", "upgrade", "--db", str(sub_db)]) == 0

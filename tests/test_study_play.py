@@ -11,6 +11,8 @@ from soclab.experiment.session import run_session
 from soclab.experiment.session_setup import PlayOptions
 from soclab.levels.study import END_OF_TRIAL, expand, load_study
 
+from tests.cliout import problem_text
+
 LEVEL = """
 [level]
 id = "{id}"
@@ -217,7 +219,7 @@ def test_study_options_that_conflict_exit_2_with_one_line(tmp_path, capsys, extr
     argv = ["--db", db, "play", "--participant", "P001", "--agent", "bot", "--study", "factorial"]
     assert main([*argv, *extra]) == 2
     err = capsys.readouterr().err
-    assert expect in err and err.count("\n") == 1
+    assert expect in err and problem_text(err).count("\n") == 1
     assert not (tmp_path / "x.sqlite").exists() or len(read.sessions(db)) == 0
     read.dispose()
 

@@ -7,7 +7,8 @@ Two ways in:
   ``config.attributes["connection"]``;
 * from the command line, ``alembic -c data/alembic.ini upgrade head``. The
   database is then ``-x db=URL``, else ``sqlalchemy.url`` from the ini file, else
-  ``$SOCLAB_DB``, else ``data/soclab.sqlite`` under the working directory.
+  ``$SOCLAB_DB``, else the project file ``soclab.toml``, else ``data/soclab.sqlite``
+  under the working directory (``data.database.locate``).
 
 Either way every migration of one invocation runs in one transaction (DDL is
 transactional on both SQLite and PostgreSQL), so a failed upgrade leaves the
@@ -20,7 +21,8 @@ from logging.config import fileConfig
 
 from alembic import context
 from soclab.data import migrate
-from soclab.data.db import make_engine, parse_url, resolve_url
+from soclab.data.database import locate
+from soclab.data.db import make_engine, parse_url
 from soclab.data.schema import Base
 from sqlalchemy.engine import Connection
 
@@ -34,7 +36,7 @@ if config.config_file_name is not None and config.attributes.get("connection") i
 def _url_from_config() -> str:
     x_args = context.get_x_argument(as_dictionary=True)
     explicit = x_args.get("db") or config.get_main_option("sqlalchemy.url") or None
-    return resolve_url(explicit)
+    return locate(explicit).url
 
 
 def _run(connection: Connection) -> None:
