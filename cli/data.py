@@ -133,29 +133,40 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def cmd_init(args: argparse.Namespace) -> int:
-    """``soclab db init``: create the database if it is missing and build the schema."""
-    from soclab.data.admin import init_database
-
-    database = _database(args, check=False)
-    where, before, after = init_database(database)
-    state = "created schema" if before is None else "schema already present"
-    print(f"{where}: {state}, revision {after}")
-    if args.project or database.implicit:
-        path = _write_project(database)
-        if path is not None:
-            print(f"{path}: this folder's study uses {where}")
-    return 0
-
-
-def _write_project(database: Database) -> object:
-    """Write soclab.toml in the working directory unless one governs it already."""
+    """``soclab db init``: create the database if it is missing and build the schema;
+    write ``soclab.toml`` with ``--project``, or when no database was chosen at all."""
     from pathlib import Path
 
     from soclab.data import project
-    from soclab.data.database import DEFAULT_SIM_RELATIVE, PARTICIPANTS, SIMULATIONS, beside, locate
+    from soclab.data.admin import init_database
+
+    database = _database(args, check=False)
+    names = _project_names(database) if args.project or database.implicit else None
+    where, before, after = init_database(database)
+    state = "created schema" if before is None else "schema already present"
+    print(f"{where}: {state}, revision {after}")
+    if names is not None:
+        path = project.write(Path.cwd(), *names)
+        print(f"{path}: this folder's study uses {where}")
+    return 0
+
+
+def _project_names(database: Database) -> tuple[str, str] | None:
+    """The participants' and simulations' addresses a new soclab.toml here would name;
+    None when a project file governs this folder already and nothing was chosen.
+    Checked before anything is built: a file there already, or a password, is BadInput."""
+    from pathlib import Path
+
+    from soclab.data import project
+    from soclab.data.database import DEFAULT_SIM_RELATIVE, PARTICIPANTS, beside, locate
 
     if project.find() is not None and database.implicit:
         return None
+    if (Path.cwd() / project.FILE_NAME).exists():
+        raise BadInput(
+            f"--project: {Path.cwd() / project.FILE_NAME} exists already; edit it to change "
+            "the databases"
+        )
     if database.url.password is not None:
         raise BadInput(
             f"--project: soclab.toml would hold the password of {database.display_url}; "
@@ -164,9 +175,8 @@ def _write_project(database: Database) -> object:
     url = database.url.render_as_string(hide_password=False)
     if database.purpose == PARTICIPANTS:
         sims = beside(url) or f"sqlite:///{(Path.cwd() / DEFAULT_SIM_RELATIVE).resolve()}"
-        return project.write(Path.cwd(), url, sims)
-    assert database.purpose == SIMULATIONS
-    return project.write(Path.cwd(), locate(None, purpose=PARTICIPANTS).url, url)
+        return url, sims
+    return locate(None, purpose=PARTICIPANTS).url, url
 
 
 def cmd_upgrade(args: argparse.Namespace) -> int:

@@ -332,3 +332,34 @@ def test_pilot_sessions_are_left_out_of_report_and_fit_unless_asked(tmp_path, ca
     assert main(["--db", url, "fit", "P002", "--no-record"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "'P002' has only pilot sessions" in err[-1] and "--include-pilot" in err[-1]
+
+
+def test_db_init_project_names_a_chosen_database_and_refuses_to_overwrite(
+    tmp_path, monkeypatch, capsys
+):
+    from soclab.data import project
+
+    root = _study(tmp_path)
+    store = tmp_path / "store" / "lab.sqlite"
+    monkeypatch.chdir(root)
+    assert main(["db", "init", "--project", "--db", f"sqlite:///{store}"]) == 0
+    found = project.load(root / "soclab.toml")
+    assert found.url == f"sqlite:///{store}"
+    assert found.simulations == f"sqlite:///{store.with_name('lab-sim.sqlite')}"
+    monkeypatch.chdir(root / "scripts")
+    capsys.readouterr()
+    assert main(["db", "sessions"]) == 0
+    assert f"soclab: database: sqlite:///{store} (participants' database, from project" in (
+        capsys.readouterr().err
+    )
+    monkeypatch.chdir(root)
+    other = tmp_path / "other.sqlite"
+    assert main(["db", "init", "--project", "--db", f"sqlite:///{other}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "soclab.toml exists already" in err[-1] and not other.exists()
+    pw = "postgresql://lab:s3cr3t@127.0.0.1:1/soclab"
+    (root / "soclab.toml").unlink()
+    assert main(["db", "init", "--project", "--db", pw]) == 2
+    err = capsys.readouterr().err
+    assert "would hold the password" in err and "s3cr3t" not in err
+    assert not (root / "soclab.toml").exists()
