@@ -363,3 +363,25 @@ def test_db_init_project_names_a_chosen_database_and_refuses_to_overwrite(
     err = capsys.readouterr().err
     assert "would hold the password" in err and "s3cr3t" not in err
     assert not (root / "soclab.toml").exists()
+
+
+@pytest.mark.slow
+def test_a_shadow_replay_goes_to_the_simulations_and_report_still_pairs_it(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    assert main(["db", "init"]) == 0
+    people = tmp_path / "data" / "soclab.sqlite"
+    assert main(["play", "--participant", "B001", "--pilot", "--agent", "bot", "--fast",
+                 "--levels", "a", "--no-practice", "--break-seconds", "0"]) == 0  # fmt: skip
+    before = _digest(people)
+    assert main(["replay", "1", "--shadow", "--json"]) == 0
+    assert _digest(people) == before
+    sims = f"sqlite:///{tmp_path / 'data' / 'soclab-sim.sqlite'}"
+    shadow = read.sessions(sims)
+    assert shadow["config"].iloc[0]["source_database"] == f"sqlite:///{people}"
+    capsys.readouterr()
+    argv = ["report", "--include", "bot", "--include-pilot", "--out", "rep", "--json"]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ratings"]["n_pairs"] > 0
