@@ -66,18 +66,19 @@ def open_db(
     )
 
 
-def open_simulations_if_any(args: argparse.Namespace) -> Database | None:
-    """The simulations' database for reading beside the participants' one, if it exists.
+def open_simulations_if_any(args: argparse.Namespace, people: Database) -> Database | None:
+    """The simulations' database for reading beside ``people``, if it exists and differs.
 
     None with an explicit ``--db`` (then that one database holds everything the
-    command reads) or when no simulation was recorded yet.
+    command reads), when no simulation was recorded yet, or when the project file
+    names one database for both.
     """
     from soclab.data.database import Database, locate
 
     if getattr(args, "db", None):
         return None
     where = Database.at(locate(None, purpose=SIMULATIONS))
-    if not where.exists():
+    if where.url == people.url or not where.exists():
         return None
     where.check_readable()
     announce(where)

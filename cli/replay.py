@@ -179,7 +179,8 @@ def _target(args: argparse.Namespace, db: Database) -> Database:
 
     if getattr(args, "db", None) or args.into_participants_db:
         return db
-    return open_db(args, purpose=SIMULATIONS, write=True)
+    target = open_db(args, purpose=SIMULATIONS, write=True)
+    return db if target.url == db.url else target  # a project file may name one for both
 
 
 def _source(db: Database, target: Database | None) -> str | None:

@@ -80,7 +80,7 @@ def handler(args: argparse.Namespace) -> int:
         args.out,
         args.participant,
         include,
-        open_simulations_if_any(args),
+        open_simulations_if_any(args, db),
         include_pilot=args.include_pilot,
     )
     if args.json:
