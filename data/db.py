@@ -1,11 +1,8 @@
-"""Which database, and how to connect to it.
+"""Database addresses and connection settings.
 
-Resolution order for the database address (docs/design.md §6, §8):
-
-1. an explicit URL (``--db URL`` or ``Recorder(url=...)``);
-2. the environment variable ``SOCLAB_DB``;
-3. the embedded default, ``data/soclab.sqlite`` under the *current working
-   directory*, created on first use.
+Which database a command uses (``--db``, ``$SOCLAB_DB``, the project file
+``soclab.toml``, the default ``data/soclab.sqlite``) is decided by
+:func:`data.database.locate`; this module parses an address and makes engines.
 
 Accepted forms: ``sqlite:///relative.sqlite``, ``sqlite:////abs/path.sqlite``, a
 bare path ending in ``.sqlite``/``.sqlite3``/``.db``, and PostgreSQL as
@@ -53,15 +50,8 @@ def default_url() -> str:
     return f"sqlite:///{(Path.cwd() / DEFAULT_RELATIVE).resolve()}"
 
 
-def resolve_url(url: str | None = None) -> str:
-    """The database address to use: ``url``, else ``$SOCLAB_DB``, else the default."""
-    if url is None or url == "":
-        url = os.environ.get(ENV_VAR) or default_url()
-    return str(url)
-
-
 def parse_url(url: str) -> URL:
-    """Parse and normalise ``url`` (after :func:`resolve_url`) or raise ``BadInput``."""
+    """Parse and normalise ``url`` or raise ``BadInput`` (:class:`data.database.Database` calls it)."""
     text = url.strip()
     if "://" not in text:
         if text.lower().endswith(SQLITE_SUFFIXES):
@@ -232,7 +222,6 @@ __all__ = [
     "is_sqlite",
     "make_engine",
     "parse_url",
-    "resolve_url",
     "sqlite_path",
     "sqlite_read_only",
     "sqlite_ro_uri",

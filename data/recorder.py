@@ -2,7 +2,7 @@
 
 Usage::
 
-    with Recorder(url=None) as rec:       # --db URL, else $SOCLAB_DB, else ./data/soclab.sqlite
+    with Recorder(db) as rec:   # the command's Database (data.database.open_database), or a URL
         sid = rec.start_session(participant_code="P001", kind="human", mode="run",
                                 master_seed=1, config={...}, level_order=[...], display={...})
         rid = rec.start_run(sid, level_id="a_cone_marked_light", level_hash="…", seed=123, order=0)
@@ -56,8 +56,9 @@ __all__ = ["Recorder"]
 class Recorder(RecorderBase):
     """Records sessions, runs, frames, model frames, events, probes and fits.
 
-    ``url``: database URL (``None`` → ``$SOCLAB_DB`` → ``data/soclab.sqlite`` in the
-    working directory). An empty database is built to the newest schema; an
+    ``db``: the command's :class:`data.database.Database`, checked for recording once;
+    a URL or ``None`` is opened here (the participants' database, located as
+    :func:`data.database.locate` says). An empty database is built to the newest schema; an
     older or newer schema, or an unusable database, raises ``BadInput``.
     ``station`` names this testing station (default: the host name).
     ``flush_interval`` bounds how much recorded data a killed process can lose.

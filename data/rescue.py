@@ -28,19 +28,19 @@ from pathlib import Path
 from typing import Any
 
 from soclab.common.errors import BadInput
+from soclab.data.database import Database, as_database
 from soclab.data.integrity import store_digest
 from soclab.data.lifecycle import mark_dead_sessions
-from soclab.data.preflight import open_for_recording
 from soclab.data.rescue_file import insert_missing, load
 from soclab.data.schema import Event, Participant, ProbeResponse, Run, Session
 from sqlalchemy import Connection, DateTime, insert, select, update
 
 
-def restore(path: str | Path, url: str | None = None) -> dict[str, Any]:
-    """Insert a rescue file into ``url`` once; returns counts (``already_restored`` if so)."""
+def restore(path: str | Path, db: Database | str | None = None) -> dict[str, Any]:
+    """Insert a rescue file into ``db`` once; returns counts (``already_restored`` if so)."""
     p = Path(path)
     doc = load(p)
-    _, engine = open_for_recording(url)
+    engine = as_database(db, write=True).engine
     try:
         with engine.connect() as conn:
             conn.execution_options(sqlite_immediate=True)
