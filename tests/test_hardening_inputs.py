@@ -19,6 +19,8 @@ from pathlib import Path
 import pytest
 from soclab.cli.main import main
 
+from tests.cliout import problem_text
+
 DATA = Path(__file__).resolve().parent / "data"
 BAD_LEVELS = sorted((DATA / "bad_levels").glob("*.toml"))
 BAD_STUDIES = sorted((DATA / "bad_studies").glob("*.toml"))
@@ -35,7 +37,7 @@ def run(argv: list[str]) -> tuple[int, str, float]:
     t0 = time.perf_counter()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(argv)
-    return code, err.getvalue(), time.perf_counter() - t0
+    return code, problem_text(err.getvalue()), time.perf_counter() - t0
 
 
 def assert_refused(argv: list[str], fragment: str) -> str:

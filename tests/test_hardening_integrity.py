@@ -19,13 +19,15 @@ from soclab.data.recorder import Recorder
 from soclab.data.schema import Session, utcnow
 from sqlalchemy import update
 
+from tests.cliout import problem_text
+
 
 def cli(argv: list[str]) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(argv)
     read.dispose()
-    return code, out.getvalue(), err.getvalue()
+    return code, out.getvalue(), problem_text(err.getvalue())
 
 
 def finished_session(url: str, code: str = "V01") -> int:

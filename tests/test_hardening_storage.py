@@ -28,6 +28,8 @@ from soclab.data.recorder import Recorder
 from soclab.data.rescue import restore
 from sqlalchemy.exc import OperationalError
 
+from tests.cliout import problem_text
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -48,7 +50,7 @@ def cli(argv: list[str]) -> tuple[int, str, str]:
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(argv)
     read.dispose()
-    return code, out.getvalue(), err.getvalue()
+    return code, out.getvalue(), problem_text(err.getvalue())
 
 
 # ------------------------------------------------------------- a vanished database
