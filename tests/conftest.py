@@ -10,6 +10,12 @@ import pytest
 # pygame must never try to open a real display or audio device in tests.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+# One BLAS/OpenMP thread per process: pytest-xdist already runs one worker per core,
+# and OpenBLAS's spinning threads on the small matrices of the fits' L-BFGS-B steps
+# (analysis/fit/ratings.py) make them several times slower on a busy machine.
+# Set before numpy is first imported (here or in a subprocess a test starts).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
