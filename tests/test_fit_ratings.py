@@ -100,6 +100,8 @@ factors = { input_noise = ["none", "strong"] }
 repetitions = 3
 order = "random"
 probes = { level = false, after_trial = true }
+# the first 4 s of each level: a rating per trial all the same, at a tenth of the cost
+set = { "level.time_limit" = 8.0 }
 """
 
 

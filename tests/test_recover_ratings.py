@@ -37,11 +37,13 @@ def test_recovery_with_ratings_reports_r_for_k_threshold_and_the_mapping(tmp_pat
     study.write_text(
         '[study]\nid = "tiny"\n[[blocks]]\nname = "m"\nlevels = ["b"]\n'
         'factors = { input_noise = ["none", "strong"] }\n'
+        # the first 4 s of level b: a rating per trial all the same, at a tenth of the cost
+        'set = { "level.time_limit" = 4.0 }\n'
         "probes = { level = false, after_trial = true }\n"
     )
     s = FitSettings(sim_reps=2, starts=1, popsize=2, maxiter=2, stats="counts+ratings")
     doc = run_recovery(
-        3, [4], n_baseline=1, settings=s, study=str(study), precompute=False, out_dir=tmp_path
+        3, [4], n_baseline=0, settings=s, study=str(study), precompute=False, out_dir=tmp_path
     )
     e = doc["by_reps"][0]
     assert doc["study"] == str(study) and len(doc["levels"]) == 2

@@ -247,14 +247,30 @@ def test_fast_play_records_the_same_ticks_as_paced_play(tmp_path):
 
 @pytest.mark.slow
 def test_the_bot_completes_the_bundled_factorial_study_and_every_trial_replays(tmp_path, capsys):
+    """All 36 trials of the bundled study, each cut to its first second (60 ticks).
+
+    The cut copy differs from the bundled file only by the block's time limit, so it has
+    the same trials (levels, conditions, order and seeds) as the bundled study.
+    """
+    from soclab.levels.study import STUDIES_DIR
+
+    text = (STUDIES_DIR / "factorial.toml").read_text(encoding="utf-8")
+    cut = tmp_path / "factorial.toml"
+    cut.write_text(
+        text.replace("repetitions = 1\n", 'repetitions = 1\nset = { "level.time_limit" = 1.0 }\n')
+    )
+    bundled, trials = expand(load_study("factorial"), "B021"), expand(load_study(cut), "B021")
+    assert [(t.base_level, t.conditions, t.seed) for t in trials] == [
+        (t.base_level, t.conditions, t.seed) for t in bundled
+    ]
     db = f"sqlite:///{tmp_path / 'factorial.sqlite'}"
     argv = ["--db", db, "play", "--participant", "B021", "--pilot", "--agent", "bot"]
-    argv += ["--study", "factorial", "--fast", "--no-practice", "--break-seconds", "0"]
+    argv += ["--study", str(cut), "--fast", "--no-practice", "--break-seconds", "0"]
     assert main(argv) == 0
-    trials = expand(load_study("factorial"), "B021")
     runs = read.runs(db)
     assert len(runs) == 36 and set(runs["status"]) == {"completed"}
     assert list(runs["seed"]) == [t.seed for t in trials]
+    assert all(s["time_limit"] and s["ticks"] == 60 for s in runs["summary"])
     cells = {tuple(sorted(s["study"]["conditions"].items())) + (s["study"]["base_level"],)
              for s in runs["summary"]}  # fmt: skip
     assert len(cells) == 36
