@@ -22,10 +22,19 @@ import json, os, sys, time
 import numpy as np
 from soclab.data.recorder import Recorder
 a = json.loads(sys.argv[1])
-while not os.path.exists(a["go"]):
-    time.sleep(0.005)
+def wait_for(path):
+    deadline = time.monotonic() + 120
+    while not os.path.exists(path):
+        assert time.monotonic() < deadline, f"{path} never appeared"
+        time.sleep(0.005)
+open(f"{a['go']}.ready-{a['k']}", "w").close()
+wait_for(a["go"])
 rec = Recorder(a["url"], station=f"station-{a['k']}")
 sid = rec.start_session(f"P{a['k']:03d}", "human", "run", master_seed=a["k"], level_order=a["levels"])
+if a["meet"]:  # both sessions open before either records: they surely overlap
+    open(f"{a['go']}.open-{a['k']}", "w").close()
+    for other in a["meet"]:
+        wait_for(f"{a['go']}.open-{other}")
 for order, level in enumerate(a["levels"]):
     rid = rec.start_run(sid, level, "h", seed=order, order=order)
     for start in range(0, a["ticks"], 60):
@@ -40,8 +49,12 @@ print(sid, flush=True)
 """
 
 
-def launch(url: str, k: int, go: Path, ticks: int, pause: float) -> subprocess.Popen[str]:
+def launch(
+    url: str, k: int, go: Path, ticks: int, pause: float, meet: tuple[int, ...] = ()
+) -> subprocess.Popen[str]:
+    """A station process; with ``meet`` it records only once those stations' sessions are open."""
     args = {"url": url, "k": k, "go": str(go), "levels": LEVELS, "ticks": ticks, "pause": pause}
+    args["meet"] = list(meet)
     return subprocess.Popen(
         [sys.executable, "-c", STATION, json.dumps(args)],
         cwd=REPO,
@@ -56,8 +69,11 @@ def test_two_stations_record_into_one_database_at_once(db_url, tmp_path):
     """Both start on an empty database (racing to build the schema) and write in parallel."""
     go = tmp_path / "go"
     ticks = 1800  # 30 s of play per level
-    procs = [launch(db_url, k, go, ticks, pause=0.01) for k in (1, 2)]
-    time.sleep(1.0)  # let both import and wait at the start line
+    procs = [launch(db_url, k, go, ticks, pause=0.01, meet=(3 - k,)) for k in (1, 2)]
+    deadline = time.monotonic() + 120  # both imported and waiting at the start line
+    while not all(Path(f"{go}.ready-{k}").exists() for k in (1, 2)):
+        assert time.monotonic() < deadline and all(p.poll() is None for p in procs)
+        time.sleep(0.02)
     go.touch()
     results = [p.communicate(timeout=120) for p in procs]
     for p, (_, err) in zip(procs, results, strict=True):

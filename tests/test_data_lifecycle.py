@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
@@ -128,31 +129,51 @@ def test_killed_station_loses_at_most_a_second_and_resumes(db_url, tmp_path):
     assert kinds == ["session_aborted", "session_resumed"]
 
 
+def session_time(url: str, column: str) -> datetime:
+    """A time column of the only session, as an aware UTC datetime (SQLite stores naive UTC)."""
+    value = read.sessions(url)[column].iloc[0].to_pydatetime()
+    return value if value.tzinfo else value.replace(tzinfo=UTC)
+
+
+def station_clock(monkeypatch: pytest.MonkeyPatch, now: datetime) -> None:
+    """The clock dead-session detection reads: fixed at ``now`` (a busy machine cannot race it)."""
+    monkeypatch.setattr("soclab.data.lifecycle.utcnow", lambda: now)
+
+
 @pytest.mark.slow
-def test_other_station_detects_death_by_stale_heartbeat(db_url, tmp_path):
+def test_other_station_detects_death_by_stale_heartbeat(db_url, tmp_path, monkeypatch):
     log = tmp_path / "station.log"
     proc = start_station(db_url, "P008", "station-A", log)
     kill_during_level_1(proc, after_ticks=10, log=log)
+    beat = session_time(db_url, "heartbeat_at")  # the dead station's last heartbeat
+    station_clock(monkeypatch, beat + timedelta(seconds=1.0))
     with Recorder(db_url, station="station-B", stale_after=1.5) as rec:
         # A different station cannot look at the process: it must wait for the heartbeat.
         assert rec.aborted_on_start == []
         assert read.sessions(db_url)["status"].tolist() == ["running"]
         assert rec.find_resumable("P008") is None
-        time.sleep(1.7)
+        station_clock(monkeypatch, beat + timedelta(seconds=1.7))
         info = rec.find_resumable("P008")
         assert info is not None and info.next_order == 1
         assert read.sessions(db_url)["status"].tolist() == ["aborted"]
 
 
-def test_live_sessions_keep_their_heartbeat(db_url):
+def test_live_sessions_keep_their_heartbeat(db_url, monkeypatch):
     with Recorder(db_url, station="station-A", heartbeat_interval=0.2) as alive:
         sid = alive.start_session("P009", "human", "run", 1, level_order=LEVELS)
-        before = read.sessions(db_url)["heartbeat_at"].iloc[0]
-        time.sleep(1.0)
-        with Recorder(db_url, station="station-B", stale_after=0.6) as other:
-            assert other.aborted_on_start == []
-            assert read.session_status(sid, db_url) == "running"
-        assert read.sessions(db_url)["heartbeat_at"].iloc[0] > before
+        started = session_time(db_url, "started_at")
+        # the writer thread stamps the heartbeat: wait (generously) for one 0.5 s after the start
+        deadline = time.monotonic() + 60
+        while (beat := session_time(db_url, "heartbeat_at")) < started + timedelta(seconds=0.5):
+            assert time.monotonic() < deadline, "no heartbeat within 60 s"
+            time.sleep(0.05)
+        # Another station's clock reads 0.3 s after that beat: by its start alone the session
+        # would be stale (> 0.6 s), its heartbeat keeps it alive.
+        with monkeypatch.context() as m:
+            station_clock(m, beat + timedelta(seconds=0.3))
+            with Recorder(db_url, station="station-B", stale_after=0.6) as other:
+                assert other.aborted_on_start == []
+                assert read.session_status(sid, db_url) == "running"
         alive.end_session(sid)
     assert read.sessions(db_url)["status"].tolist() == ["completed"]
 
