@@ -1,11 +1,15 @@
 """Fingerprint the model's output, to check that a speed change changes no result.
 
-Not a test (its reference is this machine's floating point): run it before a change
+A developer tool, not a test: its reference is this machine's floating point, so it is
+kept out of the test suite (pytest collects ``tests/`` only). Run it before a change
 with ``--write FILE`` and after it with ``--check FILE``::
 
-    .venv/bin/python tests/trace_hashes.py --write /tmp/ref.json
+    .venv/bin/python tools/trace_hashes.py --write /tmp/ref.json
     ... change the code ...
-    .venv/bin/python tests/trace_hashes.py --check /tmp/ref.json
+    .venv/bin/python tools/trace_hashes.py --check /tmp/ref.json
+
+``--check`` prints each differing fingerprint (at most 40) and exits 1 if any differs,
+0 if all agree.
 
 Per paper level and parameter set it runs :func:`model.simulation.simulate` with internals
 and frames on a batch of three and of one, and hashes every frame column, every internal trace, the
