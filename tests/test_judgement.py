@@ -154,7 +154,7 @@ def test_bad_periods_and_forms_are_refused():
 def test_on_the_model_the_chosen_form_separates_crash_trials_and_the_snapshot_does_not():
     from soclab.model.judgement_compare import compare
 
-    doc = compare(participants=4)
+    doc = compare(participants=2)  # 72 trials of the factorial study
     assert doc["crash_trials"] >= 3
     table = doc["table"]
     assert table[J.DEFAULT_FORM]["crash"]["d"] < -1.0

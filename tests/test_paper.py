@@ -23,6 +23,17 @@ from soclab.common.errors import BadInput
 REPO = Path(__file__).resolve().parents[1]
 
 
+def main_status(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """Exit status and stderr of ``soclab ARGV`` run in this process (argparse exits too)."""
+    from soclab.cli.main import main
+
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    return code, capsys.readouterr().err
+
+
 def soclab(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "soclab.cli.main", *args],
@@ -37,6 +48,7 @@ def soclab(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 MACHINE_PATH = re.compile(r"(?<![\w.:/])/(?:[\w.-]+/)+[\w.-]*|\b[A-Za-z]:\\")
 
 
+@pytest.mark.slow
 def test_paper_seeds_2_smoke(tmp_path):
     """The CI smoke test: the whole pipeline on 2 seeds per cell, both noise settings."""
     db = f"sqlite:///{tmp_path / 'paper.sqlite'}"
@@ -299,18 +311,20 @@ def test_wilcoxon_handles_ties_and_no_difference():
         (["--no-noise", "--noise", "on"], "--noise"),
     ],
 )
-def test_bad_arguments_exit_2_with_one_line(tmp_path, args, expect):
-    proc = soclab("paper", *args, "--out", str(tmp_path / "o"), cwd=tmp_path)
-    assert proc.returncode == 2 and expect in proc.stderr and "Traceback" not in proc.stderr
+def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, args, expect):
+    code, err = main_status(["paper", *args, "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and expect in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
 
 
-def test_out_that_is_a_file_is_bad_input(tmp_path):
+def test_out_that_is_a_file_is_bad_input(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
     db = f"sqlite:///{tmp_path / 'x.sqlite'}"
-    proc = soclab("--db", db, "paper", "--seeds", "1", "--out", str(f), cwd=tmp_path)
-    lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2 and len(lines) == 1 and "--out" in lines[0]
+    code, err = main_status(["--db", db, "paper", "--seeds", "1", "--out", str(f)], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "--out" in lines[0]
+    assert f.read_text() == "x" and not (tmp_path / "x.sqlite").exists()
 
 
 def test_no_noise_is_noise_off_and_both_is_the_default():
