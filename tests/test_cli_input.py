@@ -13,9 +13,6 @@ import contextlib
 import io
 import json
 import math
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -23,6 +20,8 @@ import pytest
 from soclab.cli.main import build_parser, main
 from soclab.common import cliutil
 from soclab.common.errors import BadInput
+
+from tests.clirun import soclab_here
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -215,16 +214,10 @@ def test_unwritable_output_is_refused_while_parsing(argv, afile):
 def test_recover_with_unwritable_out_fails_at_once(afile, tmp_path):
     """Before: it computed for minutes and failed when writing the results."""
     t0 = time.monotonic()
-    proc = subprocess.run(
-        [sys.executable, "-m", "soclab.cli.main", "recover", "--out", str(afile)],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        timeout=120,
-    )
+    proc = soclab_here("recover", "--out", str(afile))
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "--out" in lines[0], proc.stderr
-    assert time.monotonic() - t0 < 60  # interpreter start only; the work takes minutes
+    assert time.monotonic() - t0 < 60  # parsing only; the work takes minutes
 
 
 def test_screenshot_at_beyond_the_level_is_refused_before_any_picture(tmp_path, capsys):
@@ -351,14 +344,9 @@ def test_passwords_are_masked_in_the_play_summary_and_in_errors(monkeypatch):
 
 
 def test_password_is_masked_when_the_server_is_unreachable():
-    proc = subprocess.run(
-        [
-            sys.executable, "-m", "soclab.cli.main",
-            "--db", "postgresql://lab:s3cr3t-pw@127.0.0.1:1/none",
-            "play", "--participant", "P001", "--agent", "bot",
-        ],
-        capture_output=True, text=True, cwd=REPO, timeout=60,
-        env={**os.environ, "SDL_VIDEODRIVER": "dummy"},
+    proc = soclab_here(
+        "--db", "postgresql://lab:s3cr3t-pw@127.0.0.1:1/none",
+        "play", "--participant", "P001", "--agent", "bot",
     )  # fmt: skip
     assert proc.returncode == 2 and "s3cr3t" not in proc.stderr + proc.stdout
     assert len(proc.stderr.strip().splitlines()) == 1
@@ -395,12 +383,9 @@ def test_a_level_file_cannot_take_a_bundled_id(tmp_path, capsys):
 def test_play_refuses_a_level_file_with_a_bundled_id(tmp_path):
     changed = _bundled_copy(tmp_path, change=True)
     db = f"sqlite:///{tmp_path / 'p.sqlite'}"
-    proc = subprocess.run(
-        [sys.executable, "-m", "soclab.cli.main", "--db", db, "play",
-         "--participant", "P001", "--agent", "bot", "--levels", str(changed)],
-        capture_output=True, text=True, cwd=REPO, timeout=60,
-        env={**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"},
-    )  # fmt: skip
+    proc = soclab_here(
+        "--db", db, "play", "--participant", "P001", "--agent", "bot", "--levels", str(changed)
+    )
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "bundled level" in lines[0]
 

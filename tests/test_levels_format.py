@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -11,6 +10,7 @@ from soclab.common.errors import BadInput
 from soclab.levels.format import load_level_file, parse_level
 from soclab.levels.registry import PAPER_LEVELS, bundled_levels, load_level
 
+from tests.clirun import soclab_here
 from tests.levelkit import level_table, make_level
 
 REPO = Path(__file__).resolve().parents[1]
@@ -176,12 +176,7 @@ def test_toml_syntax_error_names_the_line(tmp_path):
 
 
 def _soclab(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "soclab.cli.main", *args],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-    )
+    return soclab_here(*args)
 
 
 def test_levels_check_cli_exit_2_one_line_no_traceback(tmp_path):
