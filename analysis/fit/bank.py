@@ -150,12 +150,15 @@ def point_of(index: tuple[int, int] | None) -> tuple[float, float] | None:
 
 
 class SimBank:
-    """Cache of simulated statistics per lattice point under fixed CRN seeds.
+    """Simulated statistics per lattice point under fixed CRN seeds, per level.
 
     ``stats(indices)`` returns (M, L, R, S) counts for lattice indices (or ``None`` for
     the baseline), ``drift(indices)`` the (M, L, R) drift excursions of the same runs,
-    simulating the missing points as one batch per level (split into ``chunk`` points
-    per task) on ``runner``.
+    ``parts(indices)`` their probe-answer parts, simulating the points a level lacks as
+    one batch per level (split into ``chunk`` points per task) on ``runner``. With a
+    ``store`` (:class:`analysis.fit.bank_store.BankStore`) each level's points are read
+    from disk first and :meth:`save` writes the new ones back, so a level is simulated
+    once per model version, seeds and lattice, whichever participant needs it.
     """
 
     def __init__(
@@ -166,20 +169,36 @@ class SimBank:
         runner: Any = None,
         chunk: int = 96,
         level_texts: dict[str, str] | None = None,
+        store: Any = None,
     ) -> None:
         if reps < 1:
             raise BadInput(f"--sim-reps {reps}: must be >= 1")
         self.level_ids = list(level_ids)
         #: TOML text of levels that are not bundled (study trials), by id
         self.level_texts = dict(level_texts or {})
-        self.n_probes = max(
-            max(len(task_level(lv, self.level_texts.get(lv)).probes), 1) for lv in self.level_ids
-        )
+        levels = {lv: task_level(lv, self.level_texts.get(lv)) for lv in self.level_ids}
+        self.n_probes = max(max(len(levels[lv].probes), 1) for lv in self.level_ids)
         self.reps = int(reps)
         self.seed = int(seed)
         self.seeds = {lv: crn_seeds(lv, reps, seed) for lv in self.level_ids}
         self.runner = runner
         self.chunk = chunk
+        self.store = store
+        self._keys = (
+            {
+                lv: store.key(lv, levels[lv].content_hash, self.seeds[lv], LATTICE)
+                for lv in self.level_ids
+            }
+            if store is not None
+            else {}
+        )
+        #: per level: lattice point -> ((R, S) counts, (R,) drift, (R, Q_level, 2) parts)
+        self._by_level: dict[str, dict[Any, tuple[np.ndarray, ...]]] = {
+            lv: (store.load(self._keys[lv]) if store is not None else {}) for lv in self.level_ids
+        }
+        self._new: dict[str, dict[Any, tuple[np.ndarray, ...]]] = {lv: {} for lv in self.level_ids}
+        #: points read from the store, summed over levels
+        self.n_loaded_points = sum(len(v) for v in self._by_level.values())
         self._cache: dict[tuple[int, int] | None, np.ndarray] = {}
         self._drift: dict[tuple[int, int] | None, np.ndarray] = {}
         self._parts: dict[tuple[int, int] | None, np.ndarray] = {}
@@ -190,35 +209,52 @@ class SimBank:
         return len(self._cache)
 
     def ensure(self, indices: Sequence[tuple[int, int] | None]) -> None:
-        missing = list(dict.fromkeys(i for i in indices if i not in self._cache))
-        if not missing:
+        wanted = list(dict.fromkeys(i for i in indices if i not in self._cache))
+        if not wanted:
             return
         t0 = time.perf_counter()
         tasks, where = [], []
-        for li, lv in enumerate(self.level_ids):
+        for lv in self.level_ids:
+            have = self._by_level[lv]
+            missing = [i for i in wanted if i not in have]
             for a in range(0, len(missing), self.chunk):
                 part = missing[a : a + self.chunk]
                 tasks.append(
                     (lv, [point_of(i) for i in part], self.seeds[lv], self.level_texts.get(lv))
                 )
-                where.append((li, a, len(part)))
-        if self.runner is None:
-            results = [simulate_stats_task(t) for t in tasks]
-        else:
-            results = self.runner.map(simulate_stats_task, tasks)
-        out = np.zeros((len(missing), len(self.level_ids), self.reps, len(STATS)), dtype=np.int64)
-        drift = np.full((len(missing), len(self.level_ids), self.reps), np.nan)
-        parts = np.full((len(missing), len(self.level_ids), self.reps, self.n_probes, 2), np.nan)
-        for (li, a, n), (st, dr, pp) in zip(where, results, strict=True):
-            out[a : a + n, li] = st
-            drift[a : a + n, li] = dr
-            parts[a : a + n, li, :, : pp.shape[2]] = pp
-        for j, idx in enumerate(missing):
-            self._cache[idx] = out[j]
-            self._drift[idx] = drift[j]
-            self._parts[idx] = parts[j]
-        self.n_simulated_runs += len(missing) * len(self.level_ids) * self.reps
-        self.sim_seconds += time.perf_counter() - t0
+                where.append((lv, part))
+        if tasks:
+            if self.runner is None:
+                results = [simulate_stats_task(t) for t in tasks]
+            else:
+                results = self.runner.map(simulate_stats_task, tasks)
+            for (lv, part), (st, dr, pp) in zip(where, results, strict=True):
+                for j, idx in enumerate(part):
+                    entry = (st[j], dr[j], pp[j])
+                    self._by_level[lv][idx] = entry
+                    self._new[lv][idx] = entry
+                self.n_simulated_runs += len(part) * self.reps
+            self.sim_seconds += time.perf_counter() - t0
+        for idx in wanted:
+            per = [self._by_level[lv][idx] for lv in self.level_ids]
+            self._cache[idx] = np.stack([e[0] for e in per])
+            self._drift[idx] = np.stack([e[1] for e in per])
+            parts = np.full((len(per), self.reps, self.n_probes, 2), np.nan)
+            for li, e in enumerate(per):
+                parts[li, :, : e[2].shape[1]] = e[2]
+            self._parts[idx] = parts
+
+    def save(self) -> int:
+        """Write the points simulated since the last save to the store; returns how many."""
+        if self.store is None:
+            return 0
+        n = 0
+        for lv in self.level_ids:
+            if self._new[lv]:
+                self.store.save(self._keys[lv], self._new[lv])
+                n += len(self._new[lv])
+                self._new[lv] = {}
+        return n
 
     def precompute_lattice(self) -> None:
         """Simulate every lattice point (and the baseline) in large batches.
@@ -264,6 +300,12 @@ class Observed:
     level_texts: dict[str, str] = field(default_factory=dict)
     #: synthetic participants only: (n_runs, Q, 2) peak-end parts of their own answers
     parts: dict[str, np.ndarray] = field(default_factory=dict)
+    #: readable names of study trial levels (``a_cone_marked_light · drift=on · input_noise=weak``)
+    labels: dict[str, str] = field(default_factory=dict)
+
+    def label(self, level_id: str) -> str:
+        """The level's readable name: its trial label, else its id."""
+        return self.labels.get(level_id, level_id)
 
     @property
     def n_ratings(self) -> int:
