@@ -1,7 +1,8 @@
 """``soclab fit`` (docs/design.md §7, §8), and the options it shares with ``soclab recover``
 (:mod:`soclab.cli.recover`).
 
-    soclab fit PARTICIPANT [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
+    soclab fit PARTICIPANT [PARTICIPANT ...] | --all [--out FILE.csv] [--bank-dir DIR | --no-bank-cache]
+               [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
     soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--replications N]
                [--n-baseline M] [--study FILE] [--sim-reps R] [--out DIR] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
@@ -15,6 +16,13 @@ differential evolution on a 0.025 lattice from several starts; see
 ``fit`` table. ``recover`` runs the same pipeline on synthetic participants with
 known parameters (see :mod:`analysis.recover`).
 
+The simulation bank of a fit depends only on the protocol and the model version, so it
+is kept on disk (:mod:`analysis.fit.bank_store`; ``fit-bank/`` beside the SQLite file,
+``--bank-dir`` elsewhere, ``--no-bank-cache`` not at all): a second fit on the same
+levels reads it instead of simulating. Several codes or ``--all`` (every human
+participant) fit one after the other with that bank and write one table
+(:mod:`analysis.fit.batch`) to stdout, ``--out FILE.csv`` and ``--json``.
+
 ``--dask`` starts a ``distributed.LocalCluster``; ``--scheduler ADDRESS`` uses a
 running cluster; otherwise ``--workers N`` local processes (default 2 for fit,
 serial with 1). Same seeds give the same numbers on every backend.
@@ -27,6 +35,7 @@ from typing import Any
 
 from soclab.common.cliutil import (
     add_db_argument,
+    output_file,
     positive_int,
     print_json,
     seed_int,
@@ -63,11 +72,32 @@ def add_parser(subparsers: Any) -> None:
     """Register ``fit``."""
     p = subparsers.add_parser(
         "fit",
-        help="fit K and the CCL threshold to one participant (baseline as competitor)",
-        description="Simulation-based fit of the SoC model to one participant's crash and "
+        help="fit K and the CCL threshold to participants (baseline as competitor)",
+        description="Simulation-based fit of the SoC model to a participant's crash and "
         "strategy-change counts per level.",
     )
-    p.add_argument("participant", metavar="PARTICIPANT", help="participant code")
+    p.add_argument("participant", metavar="PARTICIPANT", nargs="*", help="participant code(s)")
+    p.add_argument("--all", action="store_true", help="fit every human participant of the database")
+    p.add_argument(
+        "--out",
+        type=output_file("--out"),
+        default=None,
+        metavar="FILE.csv",
+        help="also write the table of fits (one row per participant) as CSV",
+    )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--bank-dir",
+        default=None,
+        metavar="DIR",
+        help="where the simulation bank is kept (default: $SOCLAB_BANK_DIR, else fit-bank/ "
+        "beside the SQLite file)",
+    )
+    g.add_argument(
+        "--no-bank-cache",
+        action="store_true",
+        help="simulate the bank afresh and keep it only for this command",
+    )
     fit_args(p)
     p.add_argument("--no-record", action="store_true", help="do not store the fit in the database")
     p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -138,29 +168,125 @@ def fit_settings(args: argparse.Namespace):
     )
 
 
+def bank_store(args: argparse.Namespace) -> Any:
+    """The bank store ``fit`` uses (see the options ``--bank-dir`` and ``--no-bank-cache``)."""
+    from soclab.analysis.fit.bank_store import BankStore, default_dir
+
+    if args.no_bank_cache:
+        return BankStore(None)
+    return BankStore(args.bank_dir or default_dir(getattr(args, "db", None)))
+
+
 def fit_handler(args: argparse.Namespace) -> int:
     from soclab.analysis.fit.io import fit_participant
     from soclab.analysis.scaleout import show_progress
     from soclab.common import progress
+    from soclab.common.errors import BadInput
 
+    if args.all and args.participant:
+        raise BadInput("fit: give participant codes or --all, not both")
+    if not args.all and not args.participant:
+        raise BadInput("fit: give a participant code (or several), or --all")
+    if args.all or len(args.participant) > 1 or args.out:
+        return _fit_many(args)
     with show_progress("fit: simulations" if progress.wanted(args.json) else None):
         doc = fit_participant(
-            args.participant,
+            args.participant[0],
             getattr(args, "db", None),
             fit_settings(args),
             scheduler=scheduler_address(args),
             workers=args.workers,
             record=not args.no_record,
+            store=bank_store(args),
         )
     if args.json:
         print_json(doc)
         return 0
+    _print_fit(doc)
+    return 0
+
+
+def _fit_many(args: argparse.Namespace) -> int:
+    from soclab.analysis.fit.batch import fit_many, human_codes
+    from soclab.common import progress
+    from soclab.common.errors import BadInput
+
+    db = getattr(args, "db", None)
+    codes = human_codes(db) if args.all else list(dict.fromkeys(args.participant))
+    if not codes:
+        raise BadInput("fit --all: the database has no human participant with a session")
+    out = fit_many(
+        codes,
+        db,
+        fit_settings(args),
+        scheduler=scheduler_address(args),
+        workers=args.workers,
+        record=not args.no_record,
+        store=bank_store(args),
+        progress=progress.wanted(args.json),
+    )
+    if args.out:
+        _write_csv(args.out, out["columns"], out["table"])
+    if args.json:
+        print_json(out)
+        return 0
+    _print_table(out)
+    if args.out:
+        print(f"table written to {args.out}")
+    return 0
+
+
+def _write_csv(path: str, columns: list[str], rows: list[dict[str, Any]]) -> None:
+    """The table as CSV, written whole to a temporary file and renamed into place."""
+    import csv
+    import os
+    import tempfile
+    from pathlib import Path
+
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, fieldnames=columns)
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _print_table(out: dict[str, Any]) -> None:
+    print(
+        f"fit of {out['fitted']} of {out['participants']} participants "
+        f"({out['seconds']:.1f} s, {out['simulated_runs']} simulated runs; bank "
+        f"{out['bank_dir'] or 'in memory'})"
+    )
+    head = (
+        f"{'code':<16} {'runs':>4}  {'K':>5} {'K mean':>6} {'95%':>9}  {'T':>5} {'T mean':>6} "
+        f"{'95%':>9}  {'AIC':>8} {'base AIC':>8} {'BIC':>8} {'base BIC':>8} {'pref':<8} flags"
+    )
+    print(head)
+    for r in out["table"]:
+        if r["k"] is None:
+            print(f"{r['code']:<16} {'':>4}  {r['flags']}")
+            continue
+        print(
+            f"{r['code']:<16} {r['runs']:>4}  {r['k']:>5.3f} {r['k_mean']:>6.3f} "
+            f"{r['k_lo95']:>4.2f}-{r['k_hi95']:<4.2f}  {r['threshold']:>5.3f} "
+            f"{r['threshold_mean']:>6.3f} {r['threshold_lo95']:>4.2f}-{r['threshold_hi95']:<4.2f}  "
+            f"{r['aic']:>8.2f} {r['baseline_aic']:>8.2f} {r['bic']:>8.2f} {r['baseline_bic']:>8.2f} "
+            f"{r['preferred']:<8} {r['flags']}"
+        )
+
+
+def _print_fit(doc: dict[str, Any]) -> None:
     u = doc["uncertainty"]
     print(
         f"fit of {doc['participant']} ({doc['method']}, {doc['backend']}, {doc['seconds']:.1f} s)"
     )
     print(
-        f"  levels: {', '.join(doc['level_ids'])}; {doc['n_counts']} counts from {len(doc['run_ids'])} runs"
+        f"  levels: {', '.join(doc['level_names'])}; {doc['n_counts']} counts from {len(doc['run_ids'])} runs"
     )
     for name in ("k", "threshold"):
         e = u[name]
@@ -168,12 +294,16 @@ def fit_handler(args: argparse.Namespace) -> int:
             f"  {name:<9} posterior mean {e['posterior_mean']:.3f} (SD {e['sd']:.3f}, "
             f"95% {e['ci95'][0]:.2f}..{e['ci95'][1]:.2f}); best lattice point {doc[name]:.3f}"
         )
+    if doc["identifiability"]["message"]:
+        print(f"  {doc['identifiability']['message']}")
     print(f"  full model: logL {doc['loglik']:.2f}, AIC {doc['aic']:.2f}, BIC {doc['bic']:.2f}")
     print(
         f"  baseline:   logL {doc['baseline_loglik']:.2f}, AIC {doc['baseline_aic']:.2f}, BIC {doc['baseline_bic']:.2f}"
     )
+    b = doc["bank"]
     print(
         f"  preferred by AIC: {doc['preferred_by_aic']}; {doc['n_simulated_runs']} simulated runs"
+        f" ({b['points_read']} level points read from the bank{' in ' + b['dir'] if b['dir'] else ''})"
     )
     if doc.get("ratings"):
         _print_ratings(doc)
@@ -183,7 +313,6 @@ def fit_handler(args: argparse.Namespace) -> int:
         print(
             f"  stored as fit {doc['fit_ids']['full']} (full) and {doc['fit_ids']['baseline']} (baseline)"
         )
-    return 0
 
 
 def _print_ratings(doc: dict[str, Any]) -> None:

@@ -108,7 +108,10 @@ def observed_from_db(participant: str, db: Any = None) -> Observed:
         drift.setdefault(lid, []).append(float(zone_mean(dr[None, :])[0]))
         ratings.setdefault(lid, []).append(_run_ratings(pr_all[pr_all["run_id"] == rid], level))
         used.append(rid)
-    order = [lv for lv in levels if lv in counts] + sorted(lv for lv in counts if lv not in levels)
+    labels = {lv: t for lv, t in trial_labels(configs).items() if lv in counts}
+    order = [lv for lv in levels if lv in counts] + sorted(
+        (lv for lv in counts if lv not in levels), key=lambda lv: (labels.get(lv, lv), lv)
+    )
     return Observed(
         participant=code,
         counts={lv: np.stack(counts[lv]) for lv in order},
@@ -117,7 +120,36 @@ def observed_from_db(participant: str, db: Any = None) -> Observed:
         drift={lv: np.array(drift[lv], dtype=float) for lv in order},
         ratings={lv: np.stack(ratings[lv]) for lv in order},
         level_texts=texts,
+        labels=labels,
     )
+
+
+def trial_labels(configs: dict[int, dict]) -> dict[str, str]:
+    """Readable names of the study trial levels of some sessions, by level id.
+
+    ``base · factor=value · …`` from the trials each study session stored; cells that
+    play the very same level (e.g. drift off on a level without drift) share a level
+    and list every value in the study file's order (``drift=on|off``). Two levels with one name (a study file
+    changed between sessions) get their id's hash suffix.
+    """
+    cells: dict[str, list[tuple[tuple[int, int], str, dict]]] = {}
+    for cfg in configs.values():
+        for t in (cfg.get("study") or {}).get("trials") or []:
+            if isinstance(t, dict) and "level_id" in t:
+                where = (int(t.get("block_index", 0)), int(t.get("cell", 0)))
+                cond = dict(t.get("conditions") or {})
+                base = str(t.get("base_level", t["level_id"]))
+                cells.setdefault(str(t["level_id"]), []).append((where, base, cond))
+    out: dict[str, str] = {}
+    for lid, found in cells.items():
+        cs = [(base, cond) for _, base, cond in sorted(found, key=lambda c: c[0])]  # file order
+        factors = list(dict.fromkeys(f for _, c in cs for f in c))
+        values = [
+            f"{f}={'|'.join(dict.fromkeys(str(c[f]) for _, c in cs if f in c))}" for f in factors
+        ]
+        out[lid] = " · ".join([cs[0][0], *values])
+    names = list(out.values())
+    return {lid: f"{t} [{lid[-8:]}]" if names.count(t) > 1 else t for lid, t in out.items()}
 
 
 def _run_ratings(probes: Any, level: Any) -> np.ndarray:
@@ -134,6 +166,62 @@ def _run_ratings(probes: Any, level: Any) -> np.ndarray:
     return out
 
 
+def usable_observed(participant: str, db: Any = None) -> Observed:
+    """:func:`observed_from_db`, or BadInput when nothing of it can be fitted."""
+    observed = observed_from_db(participant, db)
+    if not observed.counts:
+        raise BadInput(
+            f"participant {participant!r}: no completed runs of known levels to fit"
+            + (f" ({'; '.join(observed.skipped)})" if observed.skipped else "")
+        )
+    return observed
+
+
+def open_bank(observed: Observed, s: FitSettings, runner: Any, store: Any) -> SimBank:
+    """The simulation bank of one participant's levels, read from ``store`` where it has them."""
+    return SimBank(
+        observed.level_ids,
+        s.sim_reps,
+        s.seed,
+        runner,
+        level_texts=observed.level_texts,
+        store=store,
+    )
+
+
+def fit_with_bank(
+    observed: Observed, s: FitSettings, runner: Any, store: Any
+) -> tuple[FitResult, SimBank]:
+    """Fit one participant; the points simulated for it go to ``store`` (also when stopped)."""
+    bank = open_bank(observed, s, runner, store)
+    try:
+        return fit_observed(observed, bank, s), bank
+    finally:
+        bank.save()
+
+
+def result_doc(
+    result: FitResult, observed: Observed, bank: SimBank, backend: str, store: Any
+) -> dict[str, Any]:
+    """The ``--json`` document of one fit: the result, its bank, its identifiability."""
+    from soclab.analysis.fit.identify import identifiability
+    from soclab.data.provenance import software_version
+
+    doc = result.as_dict()
+    doc["backend"] = backend
+    doc["method"] = METHOD
+    doc["level_names"] = [observed.label(lv) for lv in result.level_ids]
+    doc["bank"] = {
+        "dir": str(store.root) if store is not None and store.root is not None else None,
+        "points_read": bank.n_loaded_points,
+        "simulated_runs": bank.n_simulated_runs,
+        "simulation_seconds": round(bank.sim_seconds, 2),
+    }
+    doc["identifiability"] = identifiability(result, observed)
+    doc["software_version"] = software_version()
+    return doc
+
+
 def fit_participant(
     participant: str,
     db: Any = None,
@@ -142,31 +230,23 @@ def fit_participant(
     scheduler: str | None = None,
     workers: int | None = None,
     record: bool = True,
+    store: Any = None,
 ) -> dict[str, Any]:
-    """Fit one participant from the database; store both models in the ``fit`` table."""
+    """Fit one participant from the database; store both models in the ``fit`` table.
+
+    ``store``: where the simulation bank is kept between fits
+    (:class:`analysis.fit.bank_store.BankStore`; ``None``: built afresh, in memory).
+    """
     from soclab.analysis.scaleout import TaskRunner
 
     s = (settings or FitSettings()).validated()
-    observed = observed_from_db(participant, db)
-    if not observed.counts:
-        raise BadInput(
-            f"participant {participant!r}: no completed runs of known levels to fit"
-            + (f" ({'; '.join(observed.skipped)})" if observed.skipped else "")
-        )
+    observed = usable_observed(participant, db)
     with TaskRunner(scheduler, workers) as runner:
-        bank = SimBank(
-            observed.level_ids, s.sim_reps, s.seed, runner, level_texts=observed.level_texts
-        )
-        result = fit_observed(observed, bank, s)
+        result, bank = fit_with_bank(observed, s, runner, store)
         backend = runner.backend
-    doc = result.as_dict()
-    doc["backend"] = backend
-    doc["method"] = METHOD
+    doc = result_doc(result, observed, bank, backend, store)
     if record:
         doc["fit_ids"] = record_fit_result(result, db)
-    from soclab.data.provenance import software_version
-
-    doc["software_version"] = software_version()
     return doc
 
 
