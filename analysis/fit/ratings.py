@@ -180,16 +180,53 @@ def _start(data: RatingData, inputs: tuple[np.ndarray, ...]) -> np.ndarray:
     return np.concatenate([[0.5, 10.0, c[0]], steps])
 
 
+def ratings_neg_and_grad(
+    x: np.ndarray, data: RatingData, inputs: tuple[np.ndarray, ...]
+) -> tuple[float, np.ndarray]:
+    """Negative ratings log-likelihood at packed parameters ``x`` and its exact gradient.
+
+    ``x`` = (w_peak, slope, first cut point, log steps between cut points); the value
+    is :func:`ratings_loglik_of`'s. With p_is = σ(c_{y+1} - b·j_is) - σ(c_y - b·j_is)
+    and σ' = σ(1 - σ): ∂p/∂c_{y+1} = σ'_hi, ∂p/∂c_y = -σ'_lo, ∂p/∂b = -j·(σ'_hi - σ'_lo),
+    ∂p/∂w = -b·(worst - final)·(σ'_hi - σ'_lo); the steps enter through the chain rule
+    of c_k = c_1 + Σ_{m<k} exp(step_m). A rating whose likelihood is floored (1e-300)
+    contributes no gradient.
+    """
+    worst, final, weight = inputs
+    w, b, cuts = _unpack(x)
+    j = w * worst + (1.0 - w) * final
+    cext = np.concatenate([[-np.inf], cuts, [np.inf]])
+    hi = expit(cext[data.y + 1][:, None] - b * j)
+    lo = expit(cext[data.y][:, None] - b * j)
+    den = np.maximum(weight.sum(axis=1), 1.0)
+    wt = weight / den[:, None]
+    like = ((hi - lo) * wt).sum(axis=1)
+    live = like > 1e-300
+    f = float(np.log(np.where(live, like, 1e-300)).sum())
+    inv = np.where(live, 1.0 / np.where(live, like, 1.0), 0.0)[:, None] * wt
+    dh, dl = hi * (1.0 - hi), lo * (1.0 - lo)
+    g_w = float((inv * (-b) * (worst - final) * (dh - dl)).sum())
+    g_b = float((inv * (-j) * (dh - dl)).sum())
+    n_cuts = cuts.size
+    g_c = np.zeros(n_cuts + 2)  # by index into cext; the infinite ends are dropped
+    np.add.at(g_c, data.y + 1, (inv * dh).sum(axis=1))
+    np.add.at(g_c, data.y, -(inv * dl).sum(axis=1))
+    g_c = g_c[1 : n_cuts + 1]
+    tail = np.cumsum(g_c[::-1])[::-1]  # Σ_{k >= m} ∂/∂c_k
+    g_steps = np.exp(x[3:]) * tail[1:]
+    grad = np.concatenate([[g_w, g_b, tail[0]], g_steps])
+    return -f, -grad
+
+
 def profile_mapping(
     data: RatingData, inputs: tuple[np.ndarray, ...], x0: np.ndarray | None = None
 ) -> tuple[float, RatingMapping, np.ndarray]:
-    """The best mapping and ``w_peak`` at one candidate: (log-likelihood, mapping, x)."""
+    """The best mapping and ``w_peak`` at one candidate: (log-likelihood, mapping, x).
+
+    L-BFGS-B with the exact gradient (:func:`ratings_neg_and_grad`), from the data's
+    own starting point and from ``x0`` (the previous candidate's optimum) when given.
+    """
     cats = data.categories
-
-    def neg(x: np.ndarray) -> float:
-        w, b, cuts = _unpack(x)
-        return -ratings_loglik_of(RatingMapping(w, b, cuts, cats), data, inputs)
-
     bounds = [(0.0, 1.0), (-MAX_SLOPE, MAX_SLOPE), (-100.0, 100.0)] + [(-8.0, 5.0)] * (
         cats.size - 2
     )
@@ -198,8 +235,14 @@ def profile_mapping(
     for x in starts:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = optimize.minimize(neg, np.clip(x, *np.array(bounds).T), method="L-BFGS-B",
-                                    bounds=bounds)  # fmt: skip
+            res = optimize.minimize(
+                ratings_neg_and_grad,
+                np.clip(x, *np.array(bounds).T),
+                args=(data, inputs),
+                jac=True,
+                method="L-BFGS-B",
+                bounds=bounds,
+            )
         if best is None or res.fun < best.fun:
             best = res
     w, b, cuts = _unpack(best.x)
