@@ -1,7 +1,7 @@
 """``soclab fit`` (docs/design.md §7, §8), and the options it shares with ``soclab recover``
 (:mod:`soclab.cli.recover`).
 
-    soclab fit PARTICIPANT [PARTICIPANT ...] | --all [--out FILE.csv] [--bank-dir DIR | --no-bank-cache]
+    soclab fit PARTICIPANT [PARTICIPANT ...] | --all [--out FILE.csv] [--bank-dir DIR | --no-bank-cache] [--precompute]
                [--sim-reps R] [--starts N] [--seed S] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--json] [--db URL]
     soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--replications N]
@@ -97,6 +97,13 @@ def add_parser(subparsers: Any) -> None:
         "--no-bank-cache",
         action="store_true",
         help="simulate the bank afresh and keep it only for this command",
+    )
+    p.add_argument(
+        "--precompute",
+        action="store_true",
+        help="first simulate the whole 41x41 lattice of the levels into the bank (large "
+        "batches, run at full speed); every later fit on those levels is then a lookup. "
+        "Worth it from about ten participants on one protocol",
     )
     fit_args(p)
     p.add_argument("--no-record", action="store_true", help="do not store the fit in the database")
@@ -198,6 +205,7 @@ def fit_handler(args: argparse.Namespace) -> int:
             workers=args.workers,
             record=not args.no_record,
             store=bank_store(args),
+            precompute=args.precompute,
         )
     if args.json:
         print_json(doc)
@@ -224,6 +232,7 @@ def _fit_many(args: argparse.Namespace) -> int:
         record=not args.no_record,
         store=bank_store(args),
         progress=progress.wanted(args.json),
+        precompute=args.precompute,
     )
     if args.out:
         _write_csv(args.out, out["columns"], out["table"])

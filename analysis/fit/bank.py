@@ -217,8 +217,11 @@ class SimBank:
         for lv in self.level_ids:
             have = self._by_level[lv]
             missing = [i for i in wanted if i not in have]
-            for a in range(0, len(missing), self.chunk):
-                part = missing[a : a + self.chunk]
+            # tasks of equal size, at most ``chunk`` points (no small remainder batch:
+            # a batch's cost per run falls with its size)
+            size = -(-len(missing) // max(1, -(-len(missing) // self.chunk))) if missing else 1
+            for a in range(0, len(missing), size):
+                part = missing[a : a + size]
                 tasks.append(
                     (lv, [point_of(i) for i in part], self.seeds[lv], self.level_texts.get(lv))
                 )

@@ -100,11 +100,14 @@ def fit_many(
     record: bool = True,
     store: Any = None,
     progress: bool = False,
+    precompute: bool = False,
 ) -> dict[str, Any]:
     """Fit ``codes`` one after the other with one bank store; the table and every fit.
 
     A participant without usable runs gets a row that says so (``not fitted: …``);
     the others are fitted and, with ``record``, stored as ``soclab fit`` stores them.
+    ``precompute``: the whole lattice of each participant's levels is simulated before
+    their fit where the store lacks it (analysis/fit/io.py :func:`fit_with_bank`).
     """
     import time
 
@@ -130,7 +133,7 @@ def fit_many(
                 rows.append(failed_row(code, str(exc)))
                 bar.update(1)
                 continue
-            result, bank = fit_with_bank(observed, s, runner, store)
+            result, bank = fit_with_bank(observed, s, runner, store, precompute)
             doc = result_doc(result, observed, bank, runner.backend, store)
             if record:
                 doc["fit_ids"] = record_fit_result(result, db)

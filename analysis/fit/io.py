@@ -190,11 +190,18 @@ def open_bank(observed: Observed, s: FitSettings, runner: Any, store: Any) -> Si
 
 
 def fit_with_bank(
-    observed: Observed, s: FitSettings, runner: Any, store: Any
+    observed: Observed, s: FitSettings, runner: Any, store: Any, precompute: bool = False
 ) -> tuple[FitResult, SimBank]:
-    """Fit one participant; the points simulated for it go to ``store`` (also when stopped)."""
+    """Fit one participant; the points simulated for it go to ``store`` (also when stopped).
+
+    ``precompute``: first simulate every lattice point the store lacks (one large batch
+    per level), after which this and every later fit on these levels is a lookup.
+    """
     bank = open_bank(observed, s, runner, store)
     try:
+        if precompute:
+            bank.precompute_lattice()
+            bank.save()
         return fit_observed(observed, bank, s), bank
     finally:
         bank.save()
@@ -231,18 +238,20 @@ def fit_participant(
     workers: int | None = None,
     record: bool = True,
     store: Any = None,
+    precompute: bool = False,
 ) -> dict[str, Any]:
     """Fit one participant from the database; store both models in the ``fit`` table.
 
     ``store``: where the simulation bank is kept between fits
-    (:class:`analysis.fit.bank_store.BankStore`; ``None``: built afresh, in memory).
+    (:class:`analysis.fit.bank_store.BankStore`; ``None``: built afresh, in memory);
+    ``precompute``: see :func:`fit_with_bank`.
     """
     from soclab.analysis.scaleout import TaskRunner
 
     s = (settings or FitSettings()).validated()
     observed = usable_observed(participant, db)
     with TaskRunner(scheduler, workers) as runner:
-        result, bank = fit_with_bank(observed, s, runner, store)
+        result, bank = fit_with_bank(observed, s, runner, store, precompute)
         backend = runner.backend
     doc = result_doc(result, observed, bank, backend, store)
     if record:
