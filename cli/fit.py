@@ -294,9 +294,15 @@ def _print_fit(doc: dict[str, Any]) -> None:
     print(
         f"fit of {doc['participant']} ({doc['method']}, {doc['backend']}, {doc['seconds']:.1f} s)"
     )
-    print(
-        f"  levels: {', '.join(doc['level_names'])}; {doc['n_counts']} counts from {len(doc['run_ids'])} runs"
-    )
+    names = doc["level_names"]
+    if len(names) <= 6:
+        print(
+            f"  levels: {', '.join(names)}; {doc['n_counts']} counts from {len(doc['run_ids'])} runs"
+        )
+    else:
+        print(f"  {len(names)} levels, {doc['n_counts']} counts from {len(doc['run_ids'])} runs:")
+        for name, n in zip(names, doc["level_runs"], strict=True):
+            print(f"    {name}: {n} run{'s' if n != 1 else ''}")
     for name in ("k", "threshold"):
         e = u[name]
         print(

@@ -74,6 +74,6 @@ def message(result: Any, names: list[str], runs: int, paper: bool) -> str:
     )
     return (
         f"not identified by these data: {what}; recovery needs about "
-        f"{RUNS_PER_LEVEL_FOR_R08} runs per level for r >= 0.8{where}, this participant has "
-        f"{runs} (fewest per level; {SOURCE})"
+        f"{RUNS_PER_LEVEL_FOR_R08} runs per level for r >= 0.8{where}; this participant has "
+        f"{runs} on their least-played level ({SOURCE})"
     )

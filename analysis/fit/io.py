@@ -218,6 +218,7 @@ def result_doc(
     doc["backend"] = backend
     doc["method"] = METHOD
     doc["level_names"] = [observed.label(lv) for lv in result.level_ids]
+    doc["level_runs"] = [int(observed.counts[lv].shape[0]) for lv in result.level_ids]
     doc["bank"] = {
         "dir": str(store.root) if store is not None and store.root is not None else None,
         "points_read": bank.n_loaded_points,
