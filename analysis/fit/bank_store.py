@@ -5,10 +5,11 @@ crash and strategy-change counts, drift excursions and probe-answer parts of the
 common-random-number runs of each point. What is in it depends only on
 
 * the **model version**: a hash over the source of everything that computes a
-  simulated run and its statistics (:func:`model_key`: the model package, the level
-  engine, the shared measures, the bank's own statistic functions, numpy's version)
-  and the parameter sets the bank simulates (the baseline and a full-model point,
-  by their fields). The package version is not enough while the model changes;
+  simulated run and its statistics (:func:`model_key`: the model package with its
+  strategy table, the level engine, the shared measures, the bank's own statistic
+  functions), the parameter sets the bank simulates (the baseline and a full-model
+  point, by their fields) and numpy's version. The package version is not
+  enough while the model changes;
 * the **level**: its id (which seeds its CRN streams) and content hash;
 * the **CRN seeds** (from the fit's ``--seed`` and ``--sim-reps``) and the lattice.
 
@@ -53,16 +54,17 @@ Entry = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def _source_files() -> list[Path]:
-    import soclab.analysis.drift_response as drift_response
-    import soclab.analysis.measures as measures
-    import soclab.levels as levels
-    import soclab.model as model
+    """The files :func:`model_key` hashes, found without importing them (a fit whose
+    bank is complete never loads the model)."""
+    from importlib.util import find_spec
 
-    files = []
-    for pkg in (model, levels):
-        root = Path(pkg.__file__).parent
+    files: list[Path] = []
+    for pkg in ("soclab.model", "soclab.levels"):
+        root = Path(next(iter(find_spec(pkg).submodule_search_locations)))
         files += sorted(root.glob("*.py")) + sorted(root.glob("*.toml"))
-    return files + [Path(measures.__file__), Path(drift_response.__file__)]
+    for mod in ("soclab.analysis.measures", "soclab.analysis.drift_response"):
+        files.append(Path(find_spec(mod).origin))
+    return files
 
 
 @lru_cache(maxsize=1)
