@@ -271,17 +271,18 @@ def _print_table(out: dict[str, Any]) -> None:
         f"({out['seconds']:.1f} s, {out['simulated_runs']} simulated runs; bank "
         f"{out['bank_dir'] or 'in memory'})"
     )
+    w = max([4, *(len(r["code"]) for r in out["table"])])
     head = (
-        f"{'code':<16} {'runs':>4}  {'K':>5} {'K mean':>6} {'95%':>9}  {'T':>5} {'T mean':>6} "
+        f"{'code':<{w}} {'runs':>4}  {'K':>5} {'K mean':>6} {'95%':>9}  {'T':>5} {'T mean':>6} "
         f"{'95%':>9}  {'AIC':>8} {'base AIC':>8} {'BIC':>8} {'base BIC':>8} {'pref':<8} flags"
     )
     print(head)
     for r in out["table"]:
         if r["k"] is None:
-            print(f"{r['code']:<16} {'':>4}  {r['flags']}")
+            print(f"{r['code']:<{w}} {'':>4}  {r['flags']}")
             continue
         print(
-            f"{r['code']:<16} {r['runs']:>4}  {r['k']:>5.3f} {r['k_mean']:>6.3f} "
+            f"{r['code']:<{w}} {r['runs']:>4}  {r['k']:>5.3f} {r['k_mean']:>6.3f} "
             f"{r['k_lo95']:>4.2f}-{r['k_hi95']:<4.2f}  {r['threshold']:>5.3f} "
             f"{r['threshold_mean']:>6.3f} {r['threshold_lo95']:>4.2f}-{r['threshold_hi95']:<4.2f}  "
             f"{r['aic']:>8.2f} {r['baseline_aic']:>8.2f} {r['bic']:>8.2f} {r['baseline_bic']:>8.2f} "
