@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
-from soclab.levels.engine import DT
 
 #: Window after a drift zone's onset over which :func:`drift_response` takes the peak (s).
 DRIFT_WINDOW_S = 0.75

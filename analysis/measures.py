@@ -56,10 +56,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
 
-#: The engine's tick (s); duplicated from ``levels.engine.DT`` as a default only.
-DT = 1.0 / 60.0
 #: The paper's simulation step (one ACT-R cycle).
 STEP_S = 0.05
 #: Steps a new direction must be kept to count as a strategy change.

@@ -15,6 +15,7 @@ from collections.abc import Callable
 import numpy as np
 from soclab.common import progress
 from soclab.common.cliutil import print_json
+from soclab.common.clock import TICK_HZ
 from soclab.common.errors import BadInput
 
 
@@ -31,7 +32,7 @@ def bench_engine(
     for _ in range(repeats):
         engine = Engine(level, n_ships)
         engine.reset(list(range(n_ships)))
-        actions = rng.integers(-1, 2, size=(int(level.duration * 60) + 10, n_ships))
+        actions = rng.integers(-1, 2, size=(int(level.duration * TICK_HZ) + 10, n_ships))
         t0 = time.perf_counter()
         ticks = 0
         while not engine.done.all():

@@ -20,12 +20,8 @@ import argparse
 import sys
 from typing import Any
 
-from soclab.analysis.paper.constants import (
-    DEFAULT_MASTER_SEED,
-    DEFAULT_SEEDS,
-    NOISE_CHOICES,
-    NOISE_LABELS,
-)
+from soclab.analysis.paper.constants import DEFAULT_SEEDS, NOISE_CHOICES, NOISE_LABELS
+from soclab.common.seeding import DEFAULT_MASTER_SEED
 
 #: Most seeds per cell: the paper used 20; 10 cells x 6 levels x 10 000 is 600 000 runs.
 MAX_SEEDS = 10_000

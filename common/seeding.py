@@ -1,4 +1,4 @@
-"""Participant codes and run seeds, shared by every layer that plans runs.
+"""Participant codes, run seeds and seed streams, shared by every layer that draws at random.
 
 A participant session (``soclab.experiment.plan``) and a study file's trials
 (``soclab.levels.study``) must meet the same seeds and orders for the same code, so
@@ -22,6 +22,20 @@ import numpy as np
 from soclab.common.errors import BadInput
 
 CODE_PATTERN = re.compile(r"^[A-Za-z0-9_-]{2,32}$")
+#: Master seed of participant sessions and of the paper study unless one is given.
+DEFAULT_MASTER_SEED = 2021
+
+
+def stream_seed(seed: np.random.SeedSequence, stream: int) -> np.random.SeedSequence:
+    """A fixed child of ``seed`` for one random stream (the engine's drift and noise, the agent's).
+
+    Built from entropy, spawn key and pool size rather than ``seed.spawn()``, whose
+    result depends on how often the sequence was spawned before: resetting twice with
+    the same SeedSequence object must meet the same draws.
+    """
+    return np.random.SeedSequence(
+        seed.entropy, spawn_key=(*seed.spawn_key, stream), pool_size=seed.pool_size
+    )
 
 
 def validate_code(code: str) -> str:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from soclab.common.clock import DT, TICK_HZ
 from soclab.data.columns import FRAME_COLUMNS
 from soclab.data.recorder import Recorder
 from soclab.data.writer import bulk_insert
@@ -72,7 +73,7 @@ def _per_tick(rec: Recorder, sid: int, ticks: int) -> list[int]:
         rec.record_frames(
             rid,
             tick=tick,
-            t=tick / 60.0,
+            t=tick / TICK_HZ,
             x=float(xs[tick]),
             y=3.0 * tick,
             input=tick % 3 - 1,
@@ -96,7 +97,7 @@ def _per_tick(rec: Recorder, sid: int, ticks: int) -> list[int]:
         if tick % 10 == 0:
             rec.record_event(rid, tick, "key_down", payload={"key": "left"}, t_ns=t0)
         costs.append(time.perf_counter_ns() - t0)
-        due += 1.0 / 60.0
+        due += DT
         time.sleep(max(0.0, due - time.perf_counter()))
     rec.end_run(rid)
     return costs
@@ -109,7 +110,7 @@ def _bulk(rec: Recorder, sid: int, n: int) -> float:
     tick = np.arange(per_run)
     cols = dict(
         tick=tick,
-        t=tick / 60.0,
+        t=tick / TICK_HZ,
         x=np.full(per_run, 400.0),
         y=tick * 3.0,
         input=(tick % 3 - 1),
@@ -131,7 +132,7 @@ def _bulk(rec: Recorder, sid: int, n: int) -> float:
 def _raw(rec: Recorder, sid: int, n: int) -> float:
     """Frames/s of the backend's bulk insert itself, from ready-made tuples."""
     rid = rec.start_run(sid, "bench", "0" * 64, 3, 100)
-    rows = [(rid, i, i / 60.0, 400.0, 3.0 * i, 0, 0.0, False, False) for i in range(n)]
+    rows = [(rid, i, i / TICK_HZ, 400.0, 3.0 * i, 0, 0.0, False, False) for i in range(n)]
     t0 = time.perf_counter()
     with rec.engine.connect() as conn:
         conn.execution_options(sqlite_immediate=True)

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import pygame
+from soclab.common.clock import TICK_HZ
 from soclab.common.errors import BadInput
 from soclab.common.signals import Terminated
 from soclab.data.faults import StorageFault
@@ -234,7 +235,7 @@ def _play_levels(
         state.run_id = None
         say(
             f"{where} ({name}) completed: {stats.crashes} crashes, "
-            f"{stats.ticks / 60:.1f} s, {100 * summary['dropped_fraction']:.2f} % frames dropped"
+            f"{stats.ticks / TICK_HZ:.1f} s, {100 * summary['dropped_fraction']:.2f} % frames dropped"
         )
     rec.end_session(sid, status="completed")
     state.completed = True

@@ -15,24 +15,13 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.signal import lfilter
+from soclab.common.seeding import stream_seed
 from soclab.levels.level import Level
 
 #: Spawn-key suffixes of a run seed's engine streams: drift segments (the first
 #: spawned child, as before) and stochastic input noise. The agent uses 0x50C.
 DRIFT_STREAM = 0
 NOISE_STREAM = 0x1A0
-
-
-def stream_seed(seed: np.random.SeedSequence, stream: int) -> np.random.SeedSequence:
-    """A fixed child of ``seed`` for one engine stream.
-
-    Built from entropy and spawn key rather than ``seed.spawn()``, whose result
-    depends on how often the sequence was spawned before: resetting twice with the
-    same SeedSequence object must meet the same disturbance.
-    """
-    return np.random.SeedSequence(
-        seed.entropy, spawn_key=(*seed.spawn_key, stream), pool_size=seed.pool_size
-    )
 
 
 def noise_modifiers(

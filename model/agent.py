@@ -22,8 +22,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
-from soclab.levels.engine import DT, Observation
+from soclab.common.seeding import stream_seed
+from soclab.levels.engine import Observation
 from soclab.levels.level import Level
 from soclab.levels.study import END_OF_TRIAL
 from soclab.model import judgement, perception
@@ -56,7 +58,7 @@ def rating_from_judgement(j: np.ndarray, scale: str) -> np.ndarray:
 def agent_seed(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:
     """The agent's own SeedSequence for a run seed (distinct from the engine's children)."""
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(int(seed))
-    return np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, AGENT_STREAM))
+    return stream_seed(ss, AGENT_STREAM)
 
 
 def _params_list(params: ModelParams | Sequence[ModelParams], n: int) -> list[ModelParams]:

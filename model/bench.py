@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 
-from soclab.levels.engine import DT
+from soclab.common.clock import DT
 
 
 def bench_model(

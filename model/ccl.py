@@ -30,6 +30,7 @@ per-agent Python runs only to format the (rare) events.
 from __future__ import annotations
 
 import numpy as np
+from soclab.common.clock import TICK_HZ
 from soclab.levels.level import Level
 from soclab.model import perception
 from soclab.model.memory import (
@@ -109,7 +110,7 @@ class CCL:
         p0 = params[0]
         self.n = len(params)
         self.cycle = p0.cycle_ticks
-        self.cycle_s = p0.cycle_ticks / 60.0
+        self.cycle_s = p0.cycle_ticks / TICK_HZ
         self.window = p0.monitor_window_s
         self.offset = p0.strategy_offset
         self.field_cap = p0.field_size
@@ -187,7 +188,7 @@ class CCL:
             self._ev_tick = False
         fire = self.t % self.cycle == 0
         self.t += 1
-        self.time = self.t / 60.0
+        self.time = self.t / TICK_HZ
         if fire:
             self._cycle(obs, ll_soc)
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from soclab.common.clock import DT
 
 #: Length of one "moment" in seconds: the window a momentary value is averaged over,
 #: and how long an event colours the experience. Half a second is the scale of the
@@ -65,7 +66,7 @@ def momentary(
     w_hl: float = 0.5,
     crash_level: float = 0.0,
     switch_drop: float = 0.1,
-    dt: float = 1.0 / 60.0,
+    dt: float = DT,
 ) -> np.ndarray:
     """Moment-by-moment experienced control, (N, T) in [0, 1].
 
@@ -106,7 +107,7 @@ def peak_end_parts(
     end: np.ndarray,
     *,
     moment_s: float = MOMENT_S,
-    dt: float = 1.0 / 60.0,
+    dt: float = DT,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The two moments the peak-end rule uses: (worst moment, final moment) of each period.
 
@@ -135,7 +136,7 @@ def peak_end(
     *,
     w_peak: float = 0.5,
     moment_s: float = MOMENT_S,
-    dt: float = 1.0 / 60.0,
+    dt: float = DT,
 ) -> np.ndarray:
     """Peak-end rule: ``w_peak·(worst moment) + (1 - w_peak)·(final moment)``.
 
@@ -157,7 +158,7 @@ def recency_weighted(
     end: np.ndarray,
     *,
     half_life_s: float = 5.0,
-    dt: float = 1.0 / 60.0,
+    dt: float = DT,
 ) -> np.ndarray:
     """Belief adjustment with a constant weight: an exponentially recency-weighted mean.
 
@@ -186,7 +187,7 @@ def trough(
     *,
     q: float = 0.0,
     moment_s: float = MOMENT_S,
-    dt: float = 1.0 / 60.0,
+    dt: float = DT,
 ) -> np.ndarray:
     """The worst moment alone: the ``q`` quantile of the moments (q = 0: the minimum).
 

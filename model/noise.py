@@ -10,6 +10,7 @@ re-exported from ``soclab.model.scl``.
 from __future__ import annotations
 
 import numpy as np
+from soclab.common.seeding import stream_seed
 
 #: Sub-streams of an agent's SeedSequence for the SCL's noise (the CCL uses the stream itself).
 PERCEPTION_STREAM, MOTOR_STREAM = 1, 2
@@ -30,12 +31,7 @@ class NoiseBank:
     def __init__(
         self, seeds: list[np.random.SeedSequence], stream: int, kind: str, scale: float
     ) -> None:
-        self.gens = [
-            np.random.Generator(
-                np.random.PCG64(np.random.SeedSequence(s.entropy, spawn_key=(*s.spawn_key, stream)))
-            )
-            for s in seeds
-        ]
+        self.gens = [np.random.Generator(np.random.PCG64(stream_seed(s, stream))) for s in seeds]
         self.kind, self.scale = kind, scale
         n = len(seeds)
         # (tick in block, agent): the rows of one tick are contiguous

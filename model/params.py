@@ -7,17 +7,15 @@ the ones a per-participant fit estimates. Everything else here is a structural
 choice of this implementation, documented in ``model/NOTES.md``; it has a default
 and may be changed, but is not meant to be fitted.
 
-Bad values raise :class:`levels.errors.BadInput` with one line that names the
-parameter and the value, which the command line turns into exit status 2.
+Bad values raise :class:`common.errors.BadInput` with one line that names the
+parameter and the value, which the command line turns into exit status 2
+(:mod:`model.params_input` holds the checks).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
-
-from soclab.common.errors import BadInput
 
 #: Parameters that may differ between the agents of one batch (per-agent arrays).
 PER_AGENT = ("variant", "k", "threshold")
@@ -122,78 +120,11 @@ class ModelParams:
 
     # --------------------------------------------------------------- validate
     def validated(self) -> ModelParams:
-        """Return self if every value is usable, else raise a one-line BadInput."""
-        if self.variant not in ("full", "baseline"):
-            raise BadInput(
-                f"model parameter 'variant': must be 'full' or 'baseline', got {self.variant!r}"
-            )
-        if self.variant == "full":
-            _unit("k", self.k, allow_none=True)
-            _unit("threshold", self.threshold, allow_none=False)
-        else:
-            _unit("k", self.k, allow_none=True)
-            if self.threshold is not None:
-                raise BadInput(
-                    f"model parameter 'threshold': the baseline has no CCL, got {self.threshold!r}"
-                )
-        for name in ("move_sigma", "soc_sigma", "approach_s", "drift_q"):
-            _positive(name, getattr(self, name))
-        for name in ("goal_margin", "lookahead_s", "monitor_window_s"):
-            _nonnegative(name, getattr(self, name))
-        speeds = self.colour_speeds
-        if not isinstance(speeds, tuple | list) or len(speeds) != 3:
-            raise BadInput(
-                f"model parameter 'colour_speeds': needs 3 speeds (weak, medium, strong), got {speeds!r}"
-            )
-        for v in speeds:
-            _positive("colour_speeds", v)
-        _unit("initial_soc", self.initial_soc, allow_none=False)
-        _nonnegative("strategy_offset", self.strategy_offset)
-        _nonnegative("retrieval_noise", self.retrieval_noise)
-        _nonnegative("perception_noise", self.perception_noise)
-        _unit("motor_jitter", self.motor_jitter, allow_none=False)
-        for name, lo in (
-            ("window_ticks", 1),
-            ("n_half", 1),
-            ("history", 1),
-            ("cycle_ticks", 1),
-            ("field_size", 1),
-            ("motor_delay_ticks", 0),
-        ):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
-                raise BadInput(
-                    f"model parameter '{name}': must be a whole number >= {lo}, got {v!r}"
-                )
-        if self.motor_jitter > 0 and self.motor_delay_ticks < 1:
-            raise BadInput(
-                "model parameter 'motor_jitter': a key change can land a tick early only "
-                f"after a delay; needs motor_delay_ticks >= 1, got {self.motor_delay_ticks!r}"
-            )
-        return self
+        """These parameters with every value checked, else a one-line BadInput.
 
+        The checks are the declarative ones of :func:`model.params_input.check_params`,
+        the same for parameters built in code and for parameters read from input.
+        """
+        from soclab.model.params_input import check_params
 
-def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise BadInput(f"model parameter '{name}': must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _unit(name: str, value: Any, *, allow_none: bool) -> None:
-    if value is None:
-        if allow_none:
-            return
-        raise BadInput(f"model parameter '{name}': a value in [0, 1] is required")
-    v = _number(name, value)
-    if not 0.0 <= v <= 1.0:
-        raise BadInput(f"model parameter '{name}': must lie in [0, 1], got {value!r}")
-
-
-def _positive(name: str, value: Any) -> None:
-    if _number(name, value) <= 0:
-        raise BadInput(f"model parameter '{name}': must be > 0, got {value!r}")
-
-
-def _nonnegative(name: str, value: Any) -> None:
-    if _number(name, value) < 0:
-        raise BadInput(f"model parameter '{name}': must be >= 0, got {value!r}")
+        return check_params(self)

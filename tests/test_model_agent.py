@@ -18,8 +18,8 @@ from soclab.model.simulation import simulate
         ({"k": 1.5}, "'k': must lie in \\[0, 1\\], got 1.5"),
         ({"k": -0.1}, "'k'"),
         ({"threshold": 2}, "'threshold': must lie in \\[0, 1\\]"),
-        ({"threshold": float("nan")}, "'threshold': must be a finite number"),
-        ({"k": "0.5"}, "'k': must be a finite number"),
+        ({"threshold": float("nan")}, "'threshold': must be finite, got nan"),
+        ({"k": "0.5"}, "'k': expected a number, got '0.5'"),
     ],
 )
 def test_bad_parameters_raise_one_line_badinput(kw: dict, match: str) -> None:

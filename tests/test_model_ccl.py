@@ -6,8 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
-from soclab.levels.engine import DT, Engine
+from soclab.levels.engine import Engine
 from soclab.levels.format import parse_level
 from soclab.levels.registry import load_level
 from soclab.model.agent import SoCAgent

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
-from soclab.levels.engine import DT, Engine
+from soclab.levels.engine import Engine
 from soclab.levels.registry import load_level
 from soclab.levels.study import END_OF_TRIAL
 from soclab.model import judgement as J

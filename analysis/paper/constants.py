@@ -6,8 +6,6 @@ A leaf: every module of the study reads these, and this module reads none of the
 
 from __future__ import annotations
 
-#: Master seed of the study unless ``--seed`` says otherwise.
-DEFAULT_MASTER_SEED = 2021
 DEFAULT_SEEDS = 20
 KS = (0.3, 0.5, 0.7)
 THRESHOLDS = (0.3, 0.5, 0.7)

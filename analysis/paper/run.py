@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from soclab.analysis.measures import DT, mean_soc_around_changes, strategy_changes_batch
+from soclab.analysis.measures import mean_soc_around_changes, strategy_changes_batch
 from soclab.analysis.paper.conditions import (
     Condition,
     Example,
@@ -55,12 +55,13 @@ from soclab.analysis.paper.conditions import (
     study_conditions,
 )
 from soclab.analysis.paper.constants import (
-    DEFAULT_MASTER_SEED,
     DEFAULT_SEEDS,
     EXAMPLES,
     MEASURES,
 )
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
+from soclab.common.seeding import DEFAULT_MASTER_SEED
 from soclab.model.params import ModelParams
 
 

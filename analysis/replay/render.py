@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from soclab.common.clock import TICK_HZ
 from soclab.common.errors import BadInput
 from soclab.levels.level import Level
 
@@ -146,7 +147,7 @@ def render_run(
         "video": None,
     }
     writer = find_video_writer() if video else None
-    fps = max(1, round(60 / every))
+    fps = max(1, round(TICK_HZ / every))
     if not video:
         info["video_note"] = "video not requested"
     elif writer is None:
