@@ -1,7 +1,8 @@
 """``soclab simulate``: run the model on a level and report per-run outcomes (design §8).
 
     soclab simulate --level ID [--baseline | --k K --threshold T] [--seeds N] [--json] [--db URL]
-    soclab simulate --study FILE --params K,T [--participant CODE] [--session N] [--json] [--db URL]
+    soclab simulate --study FILE [--baseline | --k K --threshold T] [--participant CODE] [--session N]
+                    [--json] [--db URL]
 
 Prints per run: crashes, strategy selections and mean LL / HL SoC (one JSON
 document with ``--json``). When a database is named (``--db URL`` before or after
@@ -17,7 +18,7 @@ import os
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from soclab.common.cliutil import kt_pair, positive_int, seed_int, unit_interval, whole_number
+from soclab.common.cliutil import add_model_options, positive_int, seed_int, whole_number
 from soclab.common.errors import BadInput
 
 if TYPE_CHECKING:
@@ -54,13 +55,6 @@ def add_parser(subparsers: Any) -> None:
         help="play a study file (or a bundled one: paper, factorial) with a participant's seeds",
     )
     p.add_argument(
-        "--params",
-        type=kt_pair("--params"),
-        default=None,
-        metavar="K,T",
-        help="full model with Kalman gain K and CCL threshold T, e.g. 0.5,0.5",
-    )
-    p.add_argument(
         "--participant",
         default="P001",
         metavar="CODE",
@@ -73,19 +67,7 @@ def add_parser(subparsers: Any) -> None:
         metavar="N",
         help="with --study: the participant's session number, from 0 (default 0)",
     )
-    p.add_argument("--baseline", action="store_true", help="SCL only with dynamic K (no CCL)")
-    p.add_argument(
-        "--k",
-        type=unit_interval("--k"),
-        default=None,
-        help="fixed Kalman gain K in [0, 1] (default 0.5)",
-    )
-    p.add_argument(
-        "--threshold",
-        type=unit_interval("--threshold"),
-        default=None,
-        help="CCL threshold in [0, 1] (default 0.5)",
-    )
+    add_model_options(p)
     p.add_argument(
         "--seeds",
         type=positive_int("--seeds", MAX_SEEDS),
@@ -113,32 +95,20 @@ def check_options(args: argparse.Namespace) -> None:
             f"--seeds {args.seeds}: at most {MAX_RECORDED_SEEDS} runs are recorded at once "
             "(run several commands with different --master-seed)"
         )
-    if args.baseline and (args.k is not None or args.threshold is not None):
-        raise BadInput(
-            "simulate: --baseline has no K or threshold; give either --baseline or --k/--threshold"
-        )
+    params_from_args(args)  # --baseline with --k or --threshold is one line, before any work
 
 
 def params_from_args(args: argparse.Namespace) -> ModelParams:
     """The baseline, or the full model with --k/--threshold (0.5 each when not given)."""
-    from soclab.model.params import ModelParams
+    from soclab.model.params_input import params_from_options
 
-    if args.baseline:
-        return ModelParams.baseline()
-    return ModelParams.full(
-        k=0.5 if args.k is None else args.k,
-        threshold=0.5 if args.threshold is None else args.threshold,
-    )
+    return params_from_options(args.k, args.threshold, args.baseline)
 
 
 def handler(args: argparse.Namespace) -> int:
     """Run the simulation, print the outcome, record it when a database is named."""
     if (args.study is None) == (args.level is None):
         raise BadInput("simulate: give exactly one of --level ID or --study FILE")
-    if args.params is not None:
-        if args.baseline or args.k is not None or args.threshold is not None:
-            raise BadInput("simulate: --params K,T replaces --k/--threshold/--baseline; give one")
-        args.k, args.threshold = args.params
     if args.study is not None:
         return study_handler(args)
     from soclab.levels.registry import load_level

@@ -6,7 +6,13 @@ import argparse
 import os
 import sys
 
-from soclab.common.cliutil import add_db_argument, kt_pair, output_dir, real_number, seed_int
+from soclab.common.cliutil import (
+    add_db_argument,
+    add_model_options,
+    output_dir,
+    real_number,
+    seed_int,
+)
 
 #: Shortest interval of ``--probe-every``: each probe waits for an answer, so a
 #: shorter one would leave no play between probes.
@@ -95,13 +101,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="--agent bot/model only: play as fast as the machine allows instead of at 60 Hz "
         "(the recorded ticks are the same; frame timing is not measured)",
     )
-    p.add_argument(
-        "--model",
-        type=kt_pair("--model"),
-        default=(0.5, 0.5),
-        metavar="K,T",
-        help="K and CCL threshold for --agent model, each in [0, 1] (default 0.5,0.5)",
-    )
+    add_model_options(p, renamed=("--model",), applies="with --agent model")
     p.add_argument(
         "--protocol",
         default=None,
@@ -126,7 +126,6 @@ def cmd_play(args: argparse.Namespace) -> int:
     from soclab.experiment.session import run_session, summary_line
     from soclab.experiment.session_setup import PlayOptions
 
-    k, t = args.model  # checked by kt_pair while parsing
     opts = PlayOptions(
         participant=args.participant,
         db=getattr(args, "db", None),
@@ -138,8 +137,9 @@ def cmd_play(args: argparse.Namespace) -> int:
         probe_every=args.probe_every,
         break_seconds=args.break_seconds,
         master_seed=args.seed,  # None: 2021, or the study's own master_seed
-        model_k=k,
-        model_threshold=t,
+        model_k=args.k,
+        model_threshold=args.threshold,
+        model_baseline=args.baseline,
         protocol=args.protocol,
         screenshot_dir=args.screenshot_dir,
         auto_screenshots=args.auto_screenshots,

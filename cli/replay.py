@@ -1,17 +1,18 @@
 """``soclab replay``: re-simulate a recorded run, let the model play it, or shadow it (docs/design.md §7, §8).
 
     soclab replay RUN_ID [--level FILE] [--render DIR [--every K]]
-                  [--model K,T | --shadow [--params K,T]] [--json] [--db URL]
+                  [--model | --shadow] [--baseline | --k K --threshold T] [--json] [--db URL]
 
 * default — exact re-simulation from the run's level, seed and logged inputs,
   verified against the stored frames by checksum (see :mod:`analysis.replay.verify`);
-* ``--model K,T`` — the full model with fixed K and CCL threshold T plays the same
-  level with the same seed; recorded as a model session linked to the run, and
+* ``--model`` — the model (``--k``/``--threshold``, 0.5 each when not given, or
+  ``--baseline``) plays the same level with the same seed; recorded as a model session linked to the run, and
   compared side by side (crashes, strategy changes, mean SoC);
 * ``--shadow`` — the run's inputs go through the model's SCL/CCL as its own; LL/HL
   SoC along the trajectory are recorded as a shadow model session and set against
-  the probe ratings. Parameters: ``--params K,T``, else the run's own model
-  parameters (model runs), else the participant's latest fit, else K = T = 0.5;
+  the probe ratings. Parameters: ``--k``/``--threshold`` or ``--baseline``, else the
+  run's own model parameters (model runs), else the participant's latest fit, else
+  K = T = 0.5;
 * ``--render DIR`` — PNG frames every ``--every`` ticks with the inputs and, where
   there are any, SoC traces, and a video when the optional extra ``video`` is
   installed (``pip install "soclab[video]"``) or ffmpeg is on the PATH; otherwise
@@ -32,10 +33,12 @@ import numpy as np
 from soclab.common.cliutil import (
     MAX_ROW_ID,
     add_db_argument,
-    kt_pair,
+    add_model_options,
+    model_options_given,
     output_dir,
     positive_int,
     print_json,
+    renamed_value,
 )
 from soclab.common.errors import BadInput
 
@@ -72,14 +75,17 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--no-video", action="store_true", help="PNG frames only")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
-        "--model", metavar="K,T", type=kt_pair("--model"), default=None, help="model plays the run"
+        "--model",
+        nargs="?",
+        const=True,
+        default=False,
+        type=renamed_value("--model", "--model --k K --threshold T"),
+        help="the model plays the run's level with its seed",
     )
     mode.add_argument(
         "--shadow", action="store_true", help="feed the run's inputs through the model"
     )
-    p.add_argument(
-        "--params", metavar="K,T", type=kt_pair("--params"), default=None, help="shadow parameters"
-    )
+    add_model_options(p, applies="with --model or --shadow")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
     p.set_defaults(func=handler)
@@ -109,10 +115,8 @@ def handler(args: argparse.Namespace) -> int:
     from soclab.analysis.replay import recorded
     from soclab.analysis.replay import verify as replay
 
-    if args.params is not None and not args.shadow:
-        raise BadInput(
-            "replay: --params K,T applies to --shadow only (use --model K,T to let the model play)"
-        )
+    if model_options_given(args) and not (args.model or args.shadow):
+        raise BadInput("replay: --k, --threshold and --baseline apply to --model or --shadow")
     db = getattr(args, "db", None)
     run = recorded.load_run(args.run_id, db)
     level = recorded.resolve_level(run, args.level)
@@ -135,7 +139,7 @@ def handler(args: argparse.Namespace) -> int:
             "ll_soc": run.model_frames["ll_soc"].to_numpy(dtype=float),
             "hl_soc": run.model_frames["hl_soc"].to_numpy(dtype=float),
         }
-    if args.model is not None:
+    if args.model:
         doc["model"] = _model_mode(args, run, level, db)
     if args.shadow:
         doc["shadow"], traces_for_render = _shadow_mode(args, run, level, db)
@@ -159,22 +163,27 @@ def handler(args: argparse.Namespace) -> int:
     return 0
 
 
+def model_label(params) -> str:
+    """How a run's model is named on its rendered frames."""
+    if not params.uses_ccl:
+        return "baseline model"
+    k = "dynamic" if params.dynamic_k else f"{params.k:g}"
+    return f"model K={k} T={params.threshold:g}"
+
+
 def _model_mode(args, run, level, db) -> dict[str, Any]:
     from soclab.analysis.replay import render as replay_render
     from soclab.analysis.replay import shadow as replay_shadow
     from soclab.analysis.replay import verify as replay
     from soclab.data.recorder import Recorder
-    from soclab.model.params import ModelParams
+    from soclab.model.params_input import params_from_options
 
-    k, t = args.model
-    params = ModelParams.full(k=k, threshold=t)
+    params = params_from_options(args.k, args.threshold, args.baseline)
     result = replay_shadow.model_on_run(level, run.seed, params)
     with Recorder(db) as rec:
         model_run_id = replay_shadow.record_model_on_run(rec, level, run, result)
     n = int(result.ticks[0])
-    model_side = replay.run_measures(
-        result.frames["action"][:n, 0], result.frames["crashed"][:n, 0]
-    )
+    model_side = replay.run_measures(result.frames["input"][:n, 0], result.frames["crash"][:n, 0])
     model_side.update(
         {
             "ticks": n,
@@ -189,16 +198,9 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
     if args.render:
         from pathlib import Path
 
-        fr = result.frames
-        frames = {
-            "tick": np.arange(1, n + 1),
-            "t": np.arange(1, n + 1) * (1 / 60),
-            "x": fr["x"][:n, 0],
-            "y": fr["y"][:n, 0],
-            "input": fr["action"][:n, 0],
-            "crash": fr["crashed"][:n, 0],
-            "suspended": fr["suspended"][:n, 0],
-        }
+        from soclab.experiment.rows import stacked_frame_columns
+
+        frames = stacked_frame_columns(result.frames, n, 0)
         traces = {k2: result.traces[k2][:n, 0] for k2 in ("ll_soc", "hl_soc")}
         replay_render.render_run(
             level,
@@ -206,11 +208,11 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
             Path(args.render) / "model",
             every=args.every,
             traces=traces,
-            label=f"model K={k:g} T={t:g}",
+            label=model_label(params),
             video=not args.no_video,
         )
     return {
-        "params": {"k": k, "threshold": t},
+        "params": {"variant": params.variant, "k": params.k, "threshold": params.threshold},
         "model_run_id": model_run_id,
         "same_seed": run.seed,
         "side_by_side": {"participant": _participant_side(run), "model": model_side},
@@ -221,17 +223,16 @@ def _shadow_mode(args, run, level, db):
     from soclab.analysis.replay import shadow as replay_shadow
     from soclab.data.columns import frames_checksum
     from soclab.data.recorder import Recorder
-    from soclab.model.params import ModelParams
+    from soclab.model.params_input import params_from_options
 
-    if args.params is not None:
-        params = ModelParams.full(k=args.params[0], threshold=args.params[1])
-        source = "--params"
+    if model_options_given(args):
+        params = params_from_options(args.k, args.threshold, args.baseline)
+        source = "the command line"
     else:
         params, source = replay_shadow.shadow_params_for(run, db)
     scale = str(run.probes["scale"].iloc[0]) if len(run.probes) else "1-7"
-    ticks = sorted({int(t) for t in run.probes["tick"]}) if len(run.probes) else []
     result = replay_shadow.shadow_run(
-        level, run.seed, run.inputs, params, probe_ticks=ticks, probe_scale=scale
+        level, run.seed, run.inputs, params, probes=replay_shadow.run_probes(run), probe_scale=scale
     )
     if frames_checksum(result.frames) != frames_checksum(run.frames):
         raise RuntimeError("shadow replay left the recorded trajectory (engine nondeterminism?)")

@@ -1,7 +1,7 @@
 """Small helpers every subcommand shares, so options behave the same everywhere.
 
 The argparse *types* below are the one place where a command-line value is
-checked: a whole number, a finite real number in a range, a seed, a ``K,T`` pair,
+checked: a whole number, a finite real number in a range, a seed,
 or an output location that can be written. argparse applies them while it parses,
 so a bad value stops the command with one line and exit status 2 before any work
 starts (see ``cli/main.py``). Each type rejects NaN, infinities, numbers
@@ -170,26 +170,6 @@ def unit_interval(what: str):
     return real_number(what, 0.0, 1.0)
 
 
-def kt_pair(what: str):
-    """An argparse type: ``K,T``, the Kalman gain and the CCL threshold, each in [0, 1]."""
-
-    def parse(text: str) -> tuple[float, float]:
-        parts = text.split(",")
-        if len(parts) != 2:
-            raise argparse.ArgumentTypeError(
-                f"{what} expects K,T (two numbers in [0, 1]) such as 0.5,0.3, got {_shown(text)}"
-            )
-        out = []
-        for name, part in zip(("K", "T"), parts, strict=True):
-            try:
-                out.append(unit_interval(name)(part))
-            except argparse.ArgumentTypeError as exc:
-                raise argparse.ArgumentTypeError(f"{what} {_shown(text)}: {exc}") from None
-        return out[0], out[1]
-
-    return parse
-
-
 # ------------------------------------------------------------------ output locations
 def unwritable_reason(path: Path, *, directory: bool) -> str | None:
     """Why ``path`` cannot be written (as a directory, or as a file), or None if it can.
@@ -261,3 +241,73 @@ def output_file_or_dir(what: str) -> Callable[[str], str]:
         return as_dir(text) if is_dir else as_file(text)
 
     return parse
+
+
+# ------------------------------------------------------------------ model parameters
+#: Spellings of the model's parameters that commands no longer take, and what replaces them.
+RENAMED_MODEL_OPTIONS = {"--params": "--k K --threshold T", "--model": "--k K --threshold T"}
+
+
+def renamed_value(option: str, use: str) -> Callable[[str], Any]:
+    """An argparse type that takes no value: ``option VALUE`` is one line naming ``use``."""
+
+    def parse(text: str) -> Any:
+        raise argparse.ArgumentTypeError(f"{option} {_shown(text)}: use {use}")
+
+    return parse
+
+
+def add_model_options(
+    parser: argparse.ArgumentParser,
+    *,
+    baseline: bool = True,
+    renamed: tuple[str, ...] = ("--params",),
+    applies: str = "",
+) -> None:
+    """The model's parameters on a command, spelt the same everywhere.
+
+    ``--k K`` (Kalman gain) and ``--threshold T`` (CCL threshold), each in [0, 1] and
+    0.5 when not given, and with ``baseline`` ``--baseline`` (SCL only, dynamic K).
+    A spelling in ``renamed`` stops the command with one line that names the new one
+    (``--params 0.5,0.3: use --k K --threshold T``). ``applies``: when the options
+    apply, for the help text (e.g. "with --agent model").
+    """
+    when = f" {applies}" if applies else ""
+    group = parser.add_argument_group("model parameters")
+    group.add_argument(
+        "--k",
+        type=unit_interval("--k"),
+        default=None,
+        metavar="K",
+        help=f"Kalman gain K of the full model in [0, 1]{when} (default 0.5)",
+    )
+    group.add_argument(
+        "--threshold",
+        type=unit_interval("--threshold"),
+        default=None,
+        metavar="T",
+        help=f"CCL threshold T of the full model in [0, 1]{when} (default 0.5)",
+    )
+    if baseline:
+        group.add_argument(
+            "--baseline",
+            action="store_true",
+            help=f"the baseline model{when}: SCL only, dynamic K, no CCL",
+        )
+    for option in renamed:
+        group.add_argument(
+            option,
+            dest=f"renamed_{option.lstrip('-')}",
+            type=renamed_value(option, RENAMED_MODEL_OPTIONS[option]),
+            default=None,
+            help=argparse.SUPPRESS,
+        )
+
+
+def model_options_given(args: argparse.Namespace) -> bool:
+    """Whether any of the model's parameters was given on the command line."""
+    return (
+        getattr(args, "k", None) is not None
+        or getattr(args, "threshold", None) is not None
+        or bool(getattr(args, "baseline", False))
+    )

@@ -21,9 +21,6 @@ import numpy as np
 from soclab.data.columns import FRAME_DATA_COLUMNS, MODEL_DATA_COLUMNS
 from soclab.data.recorder import Recorder
 
-#: The question a model "answers" at a probe (as shown to participants, docs/design.md §5).
-PROBE_QUESTION = "How much control did you feel over the spaceship just now?"
-
 
 @dataclass(frozen=True)
 class ModelSession:
@@ -46,7 +43,8 @@ class ModelRun:
     ``internals``: arrays of the model-frame columns but ``tick`` (strategy as names or
     None), aligned with ``frames["tick"]``; ``None`` to store no model frames.
     ``events``: dicts with ``kind``, ``tick`` and payload keys. ``probes``: dicts with
-    ``tick``, ``probe``, ``scale``, ``rating``, ``ll_soc``, ``hl_soc``.
+    ``tick``, ``probe``, ``question``, ``scale``, ``rating``, ``ll_soc``, ``hl_soc``
+    (``experiment.rows.probe_record``).
     """
 
     session: ModelSession
@@ -107,7 +105,7 @@ def _record_rows(rec: Recorder, rid: int, run: ModelRun) -> None:
             rid,
             tick=int(p["tick"]),
             probe=str(p["probe"]),
-            question=PROBE_QUESTION,
+            question=str(p["question"]),
             scale=str(p["scale"]),
             rating=float(p["rating"]),
             respondent="model",

@@ -11,7 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 import pygame
+from soclab.common.clock import TICK_HZ
+from soclab.common.seeding import stream_seed
 from soclab.levels.engine import Observation
+from soclab.levels.level import Level
+from soclab.model.agent import SoCAgent
+from soclab.model.params import ModelParams
+from soclab.model.run_loop import LevelRun, answer_probes
 
 LEFT_KEYS = (pygame.K_LEFT, pygame.K_a)
 RIGHT_KEYS = (pygame.K_RIGHT, pygame.K_d)
@@ -30,21 +36,20 @@ class KeyboardAgent:
 
     name = "keyboard"
     automatic = False
+    #: The model's last probe answer (:func:`model.run_loop.answer_probes`); None for a person.
     last_probe: dict | None = None
 
-    def internals(self) -> dict | None:
+    def model(self, level: Level, seed: int) -> SoCAgent | None:
+        """The model that steps with the engine in this level's run (None: no model)."""
         return None
 
-    def model_events(self) -> list[dict]:
-        return []
+    def level_started(self, run: LevelRun, seed: int) -> None:
+        return None
 
     def steer(self, obs: Observation, held: set[int]) -> None:
         return None
 
     def probe_answer(self, scale: str, probe: str | None = None) -> float | None:
-        return None
-
-    def level_started(self, level, seed: int) -> None:
         return None
 
 
@@ -54,11 +59,8 @@ class _InjectingAgent:
     automatic = True
     last_probe: dict | None = None
 
-    def internals(self) -> dict | None:
+    def model(self, level: Level, seed: int) -> SoCAgent | None:
         return None
-
-    def model_events(self) -> list[dict]:
-        return []
 
     def steer(self, obs: Observation, held: set[int]) -> None:
         u = self.decide(obs)
@@ -88,12 +90,12 @@ class BotAgent(_InjectingAgent):
 
         self._seed = np.random.SeedSequence([seed, 1])
         self._make = lambda s: LookAheadBot(
-            1, reaction_ticks=round(reaction_ms / 1000 * 60), noise=noise, seed=s
+            1, reaction_ticks=round(reaction_ms / 1000 * TICK_HZ), noise=noise, seed=s
         )
         self._bot = self._make(self._seed)
-        self._rng = np.random.Generator(np.random.PCG64(self._seed.spawn(1)[0]))
+        self._rng = np.random.Generator(np.random.PCG64(stream_seed(self._seed, 0)))
 
-    def level_started(self, level, seed: int) -> None:
+    def level_started(self, run: LevelRun, seed: int) -> None:
         self._bot = self._make(np.random.SeedSequence([seed, 2]))
 
     def decide(self, obs: Observation) -> int:
@@ -109,55 +111,32 @@ class BotAgent(_InjectingAgent):
 
 
 class ModelAgent(_InjectingAgent):
-    """The SoC model (model.agent) playing through the app, answering probes from HL SoC."""
+    """The SoC model (model.agent) playing through the app.
+
+    Its :class:`SoCAgent` steps in the app's :class:`~soclab.model.run_loop.LevelRun`, so
+    the app stores its internals, events and probe answers as ``simulate`` does; its
+    keys reach the engine through the app's keyboard state, as a person's do.
+    """
 
     name = "model"
 
-    def __init__(self, params, seed: int) -> None:
+    def __init__(self, params: ModelParams, seed: int) -> None:
         self.params = params
-        self._agent = None
-        self._seed = seed
+        self._run: LevelRun | None = None
 
-    def level_started(self, level, seed: int) -> None:
-        from soclab.model.agent import SoCAgent
+    def model(self, level: Level, seed: int) -> SoCAgent:
+        return SoCAgent(level, self.params, [seed])
 
-        self._agent = SoCAgent(level, self.params, [seed])
+    def level_started(self, run: LevelRun, seed: int) -> None:
+        self._run = run
 
     def decide(self, obs: Observation) -> int:
-        return int(self._agent.act(obs)[0])
+        return int(self._run.decide()[0])
 
     def probe_answer(self, scale: str, probe: str | None = None) -> float:
         """The model's retrospective judgement of the period the probe asks about, on the
-        scale (docs/design.md §4.6): the whole trial for an end-of-trial or end-of-level
-        question, else the time since the previous probe; the raw LL/HL SoC and the
-        judgement go with the answer."""
-        from soclab.model.agent import TRIAL_PROBES
-
-        scope = "trial" if probe in TRIAL_PROBES else "since_last"
-        answer = self._agent.answer_probe(scale=scale, scope=scope)
-        first = {k: np.asarray(v).ravel()[0] for k, v in answer.items() if k != "scale"}
-        self.last_probe = {
-            k: (None if np.isnan(first[k]) else float(first[k]))
-            for k in ("ll_soc", "hl_soc", "judgement")
-        }
-        return float(first["rating"])
-
-    def model_events(self) -> list[dict]:
-        """This tick's CCL events (strategy selected, action field rebuilt)."""
-        return [
-            {k: v for k, v in ev.items() if k not in ("tick", "agent")}
-            for ev in self._agent.events()
-        ]
-
-    def internals(self) -> dict:
-        """The model's state this tick (docs/design.md §4.5), for the model_frame rows."""
-        from soclab.model.agent import SoCAgent
-
-        raw = self._agent.internals()
-        out = {
-            k: np.asarray(raw[k]).ravel()[0]
-            for k in ("ll_soc", "hl_soc", "k", "f", "pi", "drift_estimate", "goal_x", "field_size")
-        }
-        code = int(np.asarray(raw["strategy"]).ravel()[0])
-        out["strategy"] = SoCAgent.strategy_name(code) if code >= 0 else None
-        return out
+        scale (docs/design.md §4.6); the whole answer is kept in ``last_probe``."""
+        run = self._run
+        ((_, answer),) = answer_probes(run.agent, [(0, str(probe))], run.engine.tick, scale)
+        self.last_probe = answer
+        return answer["rating"]

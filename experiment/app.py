@@ -28,20 +28,39 @@ from typing import Any
 
 import numpy as np
 import pygame
+from soclab.common.clock import DT
 from soclab.experiment.display import ACCENT, BG, TEXT, AppConfig, Display
+from soclab.experiment.rows import (
+    LEVEL_QUESTION,
+    QUESTION,
+    frame_row,
+    model_frame_row,
+    probe_record,
+)
 from soclab.experiment.screens import QuitSession, Screens
 from soclab.experiment.study_plan import LEVEL_END
-from soclab.levels.engine import DT, Engine
 from soclab.levels.level import Level
 from soclab.levels.render import Renderer
 from soclab.levels.study import END_OF_TRIAL
+from soclab.model.run_loop import LevelRun, judgement_event
 
-__all__ = ["ACCENT", "BG", "TEXT", "App", "AppConfig", "Display", "QuitSession", "RunStats"]
+__all__ = [
+    "ACCENT",
+    "BG",
+    "LEVEL_QUESTION",
+    "QUESTION",
+    "TEXT",
+    "App",
+    "AppConfig",
+    "Display",
+    "QuitSession",
+    "RunStats",
+]
 
-QUESTION = "How much control did you feel over the spaceship just now?"
-LEVEL_QUESTION = "How much control did you feel over the spaceship in this level?"
 DROP_FACTOR = 1.2
 MAX_CATCH_UP_TICKS = 6
+#: Event keys stored in the event row's own columns, not in its payload.
+_NOT_PAYLOAD = ("kind", "tick")
 
 
 @dataclass
@@ -118,9 +137,9 @@ class App(Screens):
         self._stats = stats = RunStats(paced=self.cfg.paced)
         self.run_probes = self.run_pauses = 0
         renderer = Renderer(level, hud=True)
-        engine = Engine(level, 1)
-        obs = engine.reset([seed])
-        self.agent.level_started(level, seed)
+        run = LevelRun(level, [seed], self.agent.model(level, seed))
+        engine = run.engine
+        self.agent.level_started(run, seed)
         self.held.clear()
         pygame.event.clear()
         self.log("level_start", {"level": level.id, "seed": seed}, time.perf_counter_ns())
@@ -149,33 +168,21 @@ class App(Screens):
                 if self.agent.automatic:
                     # A simulated participant decides once per tick, from this tick's
                     # view, and its key events pass through the queue like real ones.
-                    self.agent.steer(obs, self.held)
+                    self.agent.steer(run.obs, self.held)
                     self.handle_events(in_level=True)
-                u = self.steering_input()
-                res = engine.step([u])
+                res = run.step([self.steering_input()])
                 self.tick = res.tick
-                obs = engine.observe()
-                self.rec.record_frames(
-                    run_id,
-                    tick=res.tick,
-                    t=res.t,
-                    x=float(res.x[0]),
-                    y=float(res.y[0]),
-                    input=u,
-                    drift=float(res.drift[0]),
-                    crash=bool(res.crashed[0]),
-                    suspended=bool(res.suspended[0]),
-                )
-                model_state = self.agent.internals()
-                if model_state is not None:
-                    self.rec.record_model_frames(run_id, tick=res.tick, **model_state)
-                for ev in self.agent.model_events():
-                    self.log(ev.pop("kind"), ev)
+                self.rec.record_frames(run_id, **frame_row(res))
+                if run.agent is not None:
+                    internals = model_frame_row(run.agent.internals())
+                    self.rec.record_model_frames(run_id, tick=res.tick, **internals)
+                    for _, ev in run.model_events():
+                        self.log(ev["kind"], {k: v for k, v in ev.items() if k not in _NOT_PAYLOAD})
                 for ev in res.events(0):
                     kind = ev.pop("kind")
                     if kind != "probe_due":
                         self.log(kind, ev)
-                if res.crashed[0]:
+                if res.crash[0]:
                     flash_until = res.tick + 12
                 stats.ticks = res.tick
                 done = bool(res.terminated[0] or res.truncated[0])
@@ -206,7 +213,7 @@ class App(Screens):
                 float(engine.y[0]),
                 crashes=int(engine.crashes[0]),
                 crash_flash=self.tick < flash_until,
-                suspended=bool(obs.suspended[0]),
+                suspended=bool(run.obs.suspended[0]),
                 tick=self.tick,
                 text=label,
             )
@@ -220,6 +227,7 @@ class App(Screens):
                     stats.dropped += 1
                     self.log("dropped_frame", {"interval_ms": round(interval, 3)})
             if self.cfg.auto_screenshots:
+                obs = run.obs
                 marker_in_view = bool((obs.marker[0][obs.rows_dy <= 200] > 0).any())
                 for tag, cond in (("gameplay", self.tick >= 150), ("marked_zone", marker_in_view)):
                     if cond and tag not in shot_taken:
@@ -234,19 +242,13 @@ class App(Screens):
         return stats
 
     def _record_probe(self, run_id: int, tick: int, probe: str, answer: dict[str, Any]) -> None:
-        soc = (
-            self.agent.last_probe or {}
-        )  # the model's raw LL/HL SoC with its answer (docs/design.md §4.6)
-        self.rec.record_probe(
-            run_id,
-            tick=tick,
-            probe=probe,
-            question=answer["question"],
-            scale=answer["scale"],
-            rating=answer["rating"],
-            rt_ms=answer["rt_ms"],
-            respondent="human" if self.agent.name != "model" else "model",
-            marker_path=answer["marker_path"],
-            ll_soc=soc.get("ll_soc"),
-            hl_soc=soc.get("hl_soc"),
-        )
+        """Store a probe's rating; a model's also with its raw SoC and its judgement event."""
+        shown = {k: answer[k] for k in ("question", "scale", "rating", "rt_ms", "marker_path")}
+        model = self.agent.last_probe
+        if model is None:
+            self.rec.record_probe(run_id, tick=tick, probe=probe, respondent="human", **shown)
+            return
+        self.agent.last_probe = None
+        self.rec.record_probe(run_id, **(probe_record(model) | shown))
+        ev = judgement_event(model)
+        self.log(ev["kind"], {k: v for k, v in ev.items() if k not in _NOT_PAYLOAD})

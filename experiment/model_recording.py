@@ -1,9 +1,10 @@
 """Model results as plain runs for the data layer, and storing them (docs/design.md §6).
 
 :func:`model_runs` turns a :class:`model.simulation.SimulationResult` (which must hold
-frames and internals) into :class:`data.model_runs.ModelRun` values: engine frames
-by schema column, model internals with strategy codes as names, crash events, the
-model's own events and its probe answers. :func:`record_simulation` stores them
+frames and internals) into :class:`data.model_runs.ModelRun` values with the row
+conversions of :mod:`experiment.rows`: engine frames and model internals by schema
+column, crash events, the model's own events (its ``probe_judgement`` events
+included) and its probe answers. :func:`record_simulation` stores them
 through the one persistence path, :func:`data.model_runs.record_model_runs`;
 :func:`record_study` stores a study's trials (``soclab simulate --study --db``).
 """
@@ -14,12 +15,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from soclab.data.columns import MODEL_DATA_COLUMNS
 from soclab.data.model_runs import ModelRun, ModelSession, record_model_runs
 from soclab.data.recorder import Recorder
-from soclab.levels.engine import DT
+from soclab.experiment.rows import model_frame_columns, probe_record, stacked_frame_columns
 from soclab.levels.level import Level
-from soclab.model.memory import STRATEGY_NAMES
 from soclab.model.params import ModelParams
 from soclab.model.simulation import SimulationResult
 
@@ -30,13 +29,6 @@ def participant_code(params: ModelParams) -> str:
         return "model-baseline" if params.dynamic_k else f"model-scl-k{round(params.k * 100)}"
     k = "dyn" if params.dynamic_k else f"{round(params.k * 100)}"
     return f"model-full-k{k}-t{round(params.threshold * 100)}"
-
-
-def internals_columns(traces: Mapping[str, Any]) -> dict[str, Any]:
-    """One agent's per-tick traces as model-frame columns (strategy codes → names)."""
-    out = {n: traces[n] for n in MODEL_DATA_COLUMNS[1:] if n != "strategy"}
-    out["strategy"] = [None if c < 0 else STRATEGY_NAMES[int(c)] for c in traces["strategy"]]
-    return out
 
 
 def model_runs(
@@ -75,27 +67,16 @@ def model_run(
         raise ValueError(
             "storing a simulation needs simulate(..., record_frames=True, record_internals=True)"
         )
-    active = result.traces["active"]
-    n = int(active[:, i].sum())
-    ticks = np.arange(1, n + 1)
-    fr = {k: v[:n, i] for k, v in result.frames.items()}
-    frames = {
-        "tick": ticks,
-        "t": ticks * DT,
-        "x": fr["x"],
-        "y": fr["y"],
-        "input": fr["action"],
-        "drift": fr["drift"],
-        "crash": fr["crashed"],
-        "suspended": fr["suspended"],
-    }
+    n = int(result.traces["active"][:, i].sum())
+    frames = stacked_frame_columns(result.frames, n, i)
     crashes = [
-        {"kind": "crash", "tick": int(ticks[t]), "x": float(fr["x"][t]), "y": float(fr["y"][t])}
-        for t in np.flatnonzero(fr["crashed"])
-    ]
-    probes = [
-        {k: pr[k] for k in ("tick", "scale", "rating", "ll_soc", "hl_soc")} | {"probe": pr["name"]}
-        for pr in result.probes[i]
+        {
+            "kind": "crash",
+            "tick": int(t + 1),
+            "x": float(frames["x"][t]),
+            "y": float(frames["y"][t]),
+        }
+        for t in np.flatnonzero(frames["crash"])
     ]
     return ModelRun(
         session=session,
@@ -103,9 +84,9 @@ def model_run(
         level_hash=level.content_hash,
         seed=int(result.seeds[i]),
         frames=frames,
-        internals=internals_columns({k: v[:n, i] for k, v in result.traces.items()}),
+        internals=model_frame_columns({k: v[:n, i] for k, v in result.traces.items()}),
         events=[*crashes, *result.events[i]],
-        probes=probes,
+        probes=[probe_record(pr) for pr in result.probes[i]],
         summary=result.summary()[i] | dict(extra_summary or {}),
     )
 

@@ -30,8 +30,9 @@ class PlayOptionsInput(InputModel):
     probe_every: Annotated[Number, Field(gt=0)] | None = None
     break_seconds: Annotated[Number, Field(ge=0)] = 10.0
     master_seed: Annotated[Whole, Field(ge=0)] | None = None
-    model_k: Unit = 0.5
-    model_threshold: Unit = 0.5
+    model_k: Unit | None = None
+    model_threshold: Unit | None = None
+    model_baseline: Flag = False
     protocol: Text | None = None
     screenshot_dir: Text | None = None
     auto_screenshots: Flag = False
@@ -43,8 +44,9 @@ class PlayOptionsInput(InputModel):
 #: The command-line spelling of each option, for messages.
 OPTION_NAMES = {name: "--" + name.replace("_", "-") for name in PlayOptionsInput.model_fields} | {
     "master_seed": "--seed",
-    "model_k": "--model K",
-    "model_threshold": "--model T",
+    "model_k": "--k",
+    "model_threshold": "--threshold",
+    "model_baseline": "--baseline",
     "practice": "--no-practice",
     "window_scale": "window_scale",
     "paced": "--fast",

@@ -9,15 +9,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from soclab.common.errors import BadInput
-from soclab.common.seeding import participant_number, run_seed, validate_code
+from soclab.common.seeding import (
+    DEFAULT_MASTER_SEED,
+    participant_number,
+    run_seed,
+    validate_code,
+)
 from soclab.experiment.agents import BotAgent, KeyboardAgent, ModelAgent
 from soclab.experiment.plan import level_order
 from soclab.experiment.study_plan import LEVEL_END, SessionPlan
 from soclab.experiment.texts import ParticipantTexts
 from soclab.levels.level import Level
 from soclab.levels.registry import PAPER_LEVELS, PRACTICE_LEVEL, load_level
-
-DEFAULT_MASTER_SEED = 2021
+from soclab.model.params import ModelParams
 
 
 @dataclass
@@ -34,8 +38,10 @@ class PlayOptions:
     break_seconds: float = 10.0
     #: None: DEFAULT_MASTER_SEED, or a study's own ``master_seed``.
     master_seed: int | None = None
-    model_k: float = 0.5
-    model_threshold: float = 0.5
+    #: The model of ``--agent model`` (``--k``, ``--threshold``, ``--baseline``; None: 0.5).
+    model_k: float | None = None
+    model_threshold: float | None = None
+    model_baseline: bool = False
     protocol: str | None = None
     screenshot_dir: str | None = None
     auto_screenshots: bool = False
@@ -55,6 +61,11 @@ def check_options(opts: PlayOptions) -> tuple[str, list[Level], Level | None, Pa
         raise BadInput(f"--agent {opts.agent!r}: expected keyboard, bot or model")
     if opts.scale not in (None, "1-7", "0-100"):
         raise BadInput(f"--scale {opts.scale!r}: expected 1-7 or 0-100")
+    given = opts.model_k is not None or opts.model_threshold is not None or opts.model_baseline
+    if given and opts.agent != "model":
+        raise BadInput("--k, --threshold and --baseline set the model of --agent model only")
+    if opts.agent == "model":
+        model_params(opts)  # --baseline with --k or --threshold is one line, before any work
     if not opts.paced and opts.agent == "keyboard":
         raise BadInput("--fast: only simulated participants (--agent bot or model) play unpaced")
     # Written so that NaN fails too (every comparison with NaN is false); the command
@@ -106,13 +117,18 @@ def level_files(levels) -> dict[str, str]:
     return out
 
 
+def model_params(opts: PlayOptions) -> ModelParams:
+    """The parameters of the model that plays with ``--agent model``."""
+    from soclab.model.params_input import params_from_options
+
+    return params_from_options(opts.model_k, opts.model_threshold, opts.model_baseline)
+
+
 def session_agent(opts: PlayOptions, seed: int):
     if opts.agent == "bot":
         return BotAgent(seed)
     if opts.agent == "model":
-        from soclab.model.params import ModelParams
-
-        return ModelAgent(ModelParams.full(k=opts.model_k, threshold=opts.model_threshold), seed)
+        return ModelAgent(model_params(opts), seed)
     return KeyboardAgent()
 
 
@@ -141,9 +157,7 @@ def model_params_of(opts: PlayOptions) -> dict | None:
     """The model's parameters, stored with a model session (None for other agents)."""
     if opts.agent != "model":
         return None
-    from soclab.model.params import ModelParams
-
-    return ModelParams.full(k=opts.model_k, threshold=opts.model_threshold).to_dict()
+    return model_params(opts).to_dict()
 
 
 def new_plan(

@@ -32,12 +32,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from soclab.common.clock import DT, TICK_HZ
 from soclab.levels.disturbance import drift_tables, input_noise_table
 from soclab.levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
 from soclab.levels.level import MARKER_CODES, Level
 
-TICK_HZ = 60
-DT = 1.0 / TICK_HZ
 #: Spacing of the sampled wall / marker rows in an observation (px).
 OBS_ROW_STEP = 20.0
 
@@ -52,15 +51,17 @@ class StepResult:
     ``drift`` is the applied drift in px/s — agents must not read it.
     ``probe`` is the index of the probe that fell due this tick, or -1.
     ``zone`` is the drift zone the ship is in after the tick (-1: none).
+    The per-tick fields are named as the frame table's columns (``input``, ``crash``),
+    so that a step becomes a database row without renaming.
     """
 
     tick: int
     t: float
     x: np.ndarray
     y: np.ndarray
-    action: np.ndarray
+    input: np.ndarray
     drift: np.ndarray
-    crashed: np.ndarray
+    crash: np.ndarray
     suspended: np.ndarray
     probe: np.ndarray
     zone: np.ndarray
@@ -71,7 +72,7 @@ class StepResult:
     def events(self, i: int = 0) -> list[dict]:
         """The tick's events for ship i, as small dicts (crash, probe, zone change)."""
         out: list[dict] = []
-        if self.crashed[i]:
+        if self.crash[i]:
             out.append({"kind": "crash", "x": float(self.x[i]), "y": float(self.y[i])})
         if self.probe[i] >= 0:
             out.append({"kind": "probe_due", "probe": int(self.probe[i])})
@@ -345,9 +346,9 @@ class Engine:
             t=self.tick * self.dt,
             x=self.x,
             y=self.y,
-            action=u,
+            input=u,
             drift=drift,
-            crashed=crashed,
+            crash=crashed,
             suspended=suspended,
             probe=probe,
             zone=zone,

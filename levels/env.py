@@ -21,6 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from soclab.common.clock import TICK_HZ
 from soclab.levels.engine import Engine, Observation
 from soclab.levels.level import Level
 from soclab.levels.registry import load_level
@@ -52,7 +53,7 @@ def flatten_observation(obs: Observation, level: Level, i: int = 0) -> np.ndarra
 class MoonlanderEnv(gym.Env):
     """A single-ship Moonlander episode on one level."""
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 60}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": TICK_HZ}
 
     def __init__(
         self,
@@ -94,7 +95,7 @@ class MoonlanderEnv(gym.Env):
             raise ValueError(f"action must be 0, 1 or 2, got {action!r}")
         res = self.engine.step(ACTION_TO_INPUT[int(action)][None])
         self._obs = self.engine.observe()
-        self._flash = 12 if res.crashed[0] else max(0, self._flash - 1)
+        self._flash = 12 if res.crash[0] else max(0, self._flash - 1)
         info = {
             "events": res.events(0),
             "drift": float(res.drift[0]),
@@ -103,7 +104,7 @@ class MoonlanderEnv(gym.Env):
         }
         if self.render_mode == "human":
             self.render()
-        reward = -1.0 if res.crashed[0] else 0.0
+        reward = -1.0 if res.crash[0] else 0.0
         return (
             flatten_observation(self._obs, self.level),
             reward,

@@ -74,7 +74,7 @@ def screenshot(
     while engine.y[0] < target and not engine.done[0]:
         res = engine.step(policy(obs))
         obs = engine.observe()
-        if res.crashed[0]:
+        if res.crash[0]:
             crashed_at = engine.tick
     surf = Renderer(level, scale=scale).draw(
         float(engine.x[0]),

@@ -36,7 +36,7 @@ def trial_traces(run: TrialRun) -> dict[str, np.ndarray]:
     return {
         "ll": r.traces["ll_soc"][:n, i],
         "hl": r.traces["hl_soc"][:n, i],
-        "crash": r.frames["crashed"][:n, i].astype(bool),
+        "crash": r.frames["crash"][:n, i].astype(bool),
         "switch": switch,
     }
 

@@ -14,12 +14,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from soclab.levels.engine import DT, Engine
+from soclab.common.clock import DT
 from soclab.levels.level import Level
-from soclab.levels.study import END_OF_TRIAL
-from soclab.model import judgement
-from soclab.model.agent import TRIAL_PROBES, SoCAgent
+from soclab.model.agent import SoCAgent
 from soclab.model.params import ModelParams
+from soclab.model.run_loop import LevelRun, answer_probes, judgement_event
 
 
 @dataclass
@@ -67,6 +66,10 @@ class SimulationResult:
             )
         return out
 
+
+#: The step-result fields a simulation keeps per tick with ``record_frames`` (the frame
+#: table's columns but ``tick`` and ``t``, which follow from the row index).
+FRAME_KEYS = ("x", "y", "input", "drift", "crash", "suspended")
 
 TRACE_KEYS = (
     "input",
@@ -116,30 +119,24 @@ def simulate(
         seeds = [seeds]
     seeds = list(seeds)
     n = len(seeds)
-    eng = Engine(level, n_ships=n)
-    obs = eng.reset(seeds)
     agent = SoCAgent(level, params, seeds)
-    agent.reset(obs)
+    run = LevelRun(level, seeds, agent)
+    eng = run.engine
     limit = max_ticks if max_ticks is not None else int(np.ceil(level.time_limit / DT)) + 2
-    active = np.ones(n, dtype=bool)
     sum_ll = np.zeros(n)
     sum_hl = np.zeros(n)
     ticks = np.zeros(n, dtype=np.int64)
     traces: dict[str, list[np.ndarray]] = {k: [] for k in TRACE_KEYS} if record_internals else {}
-    frame_keys = ("x", "y", "action", "drift", "crashed", "suspended")
-    frames: dict[str, list[np.ndarray]] = {k: [] for k in frame_keys} if record_frames else {}
+    frames: dict[str, list[np.ndarray]] = {k: [] for k in FRAME_KEYS} if record_frames else {}
     events: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     selections: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     probes: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     active_ticks: list[np.ndarray] = []
-    all_active = True  # while no run has ended, the masks below are skipped
     names = [p.name for p in level.probes]
-    end_probe = names.index(END_OF_TRIAL) if END_OF_TRIAL in names else None
     for _ in range(limit):
-        u = agent.act(obs)
-        res = eng.step(u)
-        obs = eng.observe()
-        if all_active:
+        res = run.step(run.decide())
+        active = run.active
+        if run.all_active:
             sum_ll += agent.scl.ll_soc
             if agent.ccl is not None:
                 sum_hl += agent.ccl.hl_soc
@@ -155,30 +152,21 @@ def simulate(
                 traces[k].append(np.array(internals[k], copy=True))
             active_ticks.append(active.copy())
         if record_frames:
-            for k in frame_keys:
+            for k in FRAME_KEYS:
                 frames[k].append(np.array(getattr(res, k), copy=True))
-        for ev in agent.events():
-            i = ev["agent"]
-            if active[i]:
-                e = {k: v for k, v in ev.items() if k != "agent"}
-                e["tick"] = res.tick
-                events[i].append(e)
-                if ev["kind"] == "strategy_selected":
-                    selections[i].append(e)
-        due = np.flatnonzero(res.probe >= 0) if res.probe.max() >= 0 else ()
-        asked = [(int(i), int(res.probe[i])) for i in due]
-        if end_probe is not None and np.count_nonzero(res.truncated):
-            # a trial cut short by its time limit still gets its end-of-trial question,
-            # at the tick it ends, as the participant app asks it
-            asked += [(int(i), end_probe) for i in np.flatnonzero(res.truncated)]
+        for i, e in run.model_events():
+            events[i].append(e)
+            if e["kind"] == "strategy_selected":
+                selections[i].append(e)
+        asked = run.probes_due()
         if asked:
-            _answer_probes(agent, level, asked, res.tick, probe_scale, probes, events)
-        ended = res.terminated | res.truncated
-        if np.count_nonzero(ended):
-            active = active & ~ended
-            all_active = False
-            if not np.count_nonzero(active):
-                break
+            pairs = [(i, names[k]) for i, k in asked]
+            for j, ans in answer_probes(agent, pairs, res.tick, probe_scale):
+                i, k = asked[j]
+                probes[i].append(ans | {"probe": k})
+                events[i].append(judgement_event(ans))
+        if run.retire():
+            break
     n_sel = np.array([len(s) for s in selections], dtype=np.int64)
     denom = np.maximum(ticks, 1)
     result = SimulationResult(
@@ -200,53 +188,3 @@ def simulate(
     if record_frames:
         result.frames = {k: np.stack(v) for k, v in frames.items()}
     return result
-
-
-def _answer_probes(
-    agent: SoCAgent,
-    level: Level,
-    asked: list[tuple[int, int]],
-    tick: int,
-    scale: str,
-    probes: list[list[dict[str, Any]]],
-    events: list[list[dict[str, Any]]],
-) -> None:
-    """Answer the (agent, probe index) pairs due this tick; one call per scope."""
-    for scope in ("since_last", "trial"):
-        pairs = [
-            (i, k) for i, k in asked if (level.probes[k].name in TRIAL_PROBES) == (scope == "trial")
-        ]
-        if not pairs:
-            continue
-        ans = agent.answer_probe(scale, scope, [i for i, _ in pairs])
-        for a, (i, k) in enumerate(pairs):
-            hl = float(ans["hl_soc"][a])
-            name = level.probes[k].name
-            j = float(ans["judgement"][a])
-            probes[i].append(
-                {
-                    "tick": tick,
-                    "probe": k,
-                    "name": name,
-                    "scale": scale,
-                    "rating": float(ans["rating"][a]),
-                    "ll_soc": float(ans["ll_soc"][a]),
-                    "hl_soc": None if np.isnan(hl) else hl,
-                    "judgement": j,
-                    "worst": float(ans["worst"][a]),
-                    "final": float(ans["final"][a]),
-                    "scope": scope,
-                }
-            )
-            events[i].append(
-                {
-                    "kind": "probe_judgement",
-                    "probe": name,
-                    "form": judgement.DEFAULT_FORM,
-                    "scope": scope,
-                    "judgement": j,
-                    "worst": float(ans["worst"][a]),
-                    "final": float(ans["final"][a]),
-                    "tick": tick,
-                }
-            )

@@ -187,8 +187,8 @@ def _bot_run(level_id: str, seed: int) -> tuple[np.ndarray, np.ndarray, int]:
     while True:
         res = eng.step(bot.act(obs))
         obs = eng.observe()
-        inputs.append(int(res.action[0]))
-        crash.append(bool(res.crashed[0]))
+        inputs.append(int(res.input[0]))
+        crash.append(bool(res.crash[0]))
         if res.terminated[0] or res.truncated[0]:
             return np.array(inputs), np.array(crash), int(eng.crashes[0])
 

@@ -563,7 +563,7 @@ def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
 
     db = f"sqlite:///{tmp_path / 'm.sqlite'}"
     levels = write_levels(tmp_path, 1)
-    cmd = play_cmd(db, "M05", levels, "--model", "0.5,0.7", agent="model")
+    cmd = play_cmd(db, "M05", levels, "--k", "0.5", "--threshold", "0.7", agent="model")
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
     run = read.runs(db).iloc[0]
@@ -574,7 +574,7 @@ def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
         [int(run["seed"])],
         record_frames=True,
     )
-    alone = result.frames["action"][: len(frames), 0]
+    alone = result.frames["input"][: len(frames), 0]
     assert np.array_equal(frames["input"].to_numpy(), alone)
     assert np.array_equal(frames["x"].to_numpy(), result.frames["x"][: len(frames), 0])
     assert len(read.model_frames(int(run["id"]), db=db)) == len(frames)

@@ -30,12 +30,12 @@ REPO = Path(__file__).resolve().parents[1]
 #: (subcommand argv before the option, the option) for every numeric or path option.
 OPTIONS: list[tuple[list[str], str]] = [
     *((["play", "--participant", "P001"], o) for o in (
-        "--probe-every", "--break-seconds", "--seed", "--model", "--screenshot-dir",
+        "--probe-every", "--break-seconds", "--seed", "--k", "--threshold", "--screenshot-dir",
     )),
     (["play"], "--participant"),
     *((["simulate", "--level", "a"], o) for o in ("--k", "--threshold", "--seeds", "--master-seed")),
     *((["paper"], o) for o in ("--seeds", "--workers", "--seed", "--out")),
-    *((["replay", "1"], o) for o in ("--every", "--model", "--params", "--render")),
+    *((["replay", "1"], o) for o in ("--every", "--k", "--threshold", "--render")),
     (["replay"], ""),  # the RUN_ID positional
     *((["fit", "P001"], o) for o in (
         "--sim-reps", "--starts", "--popsize", "--maxiter", "--seed", "--workers",

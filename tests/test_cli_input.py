@@ -93,11 +93,6 @@ def afile(tmp_path: Path) -> Path:
             ["0", "1", "0.5", "-0"],
             ["nan", "1.0000001", "inf", "-0.5"],
         ),
-        (
-            lambda: cliutil.kt_pair("--model"),
-            ["0.5,0.3", "0,1"],
-            ["nan,0.5", "0.5", "0.5,0.5,0.5", "0.5,inf", "1.5,0", ""],
-        ),
     ],
 )
 def test_argument_types_accept_good_and_refuse_bad_values(make, good, bad):
@@ -158,7 +153,9 @@ def test_every_numeric_option_uses_a_checking_type():
         (["play", "--participant", "P001", "--probe-every", "inf"], ["--probe-every", "'inf'"]),
         (["play", "--participant", "P001", "--probe-every", "0.001"], ["--probe-every"]),
         (["play", "--participant", "P001", "--seed", "-1"], ["--seed", "'-1'"]),
-        (["play", "--participant", "P001", "--model", "0.5,nan"], ["--model", "T"]),
+        (["play", "--participant", "P001", "--threshold", "nan"], ["--threshold", "'nan'"]),
+        (["play", "--participant", "P001", "--model", "0.5,0.3"], ["--model", "use --k K"]),
+        (["simulate", "--level", "a", "--params", "0.5,0.3"], ["--params", "use --k K"]),
         (["play", "--participant", "P001\n"], ["--participant", "'P001\\n'"]),
         (["levels", "screenshot", "a", "--at", "nan"], ["--at", "'nan'"]),
         (["levels", "screenshot", "a", "--at", "-inf"], ["--at"]),
@@ -179,7 +176,9 @@ def test_every_numeric_option_uses_a_checking_type():
         (["recover", "--replications", "0"], ["--replications"]),
         (["replay", str(2**70)], ["RUN_ID"]),
         (["replay", "1", "--every", "0"], ["--every"]),
-        (["replay", "1", "--params", "inf,0.5"], ["--params"]),
+        (["replay", "1", "--k", "inf"], ["--k", "'inf'"]),
+        (["replay", "1", "--params", "0.5,0.5"], ["--params", "use --k K"]),
+        (["replay", "1", "--model", "0.5,0.5"], ["--model", "use --model --k K"]),
     ],
 )
 def test_bad_values_exit_2_with_one_line_naming_option_and_value(argv, needles):
@@ -254,12 +253,14 @@ def test_good_values_still_parse():
             "2.5",
             "--seed",
             "7",
-            "--model",
-            "0.3,0.7",
+            "--k",
+            "0.3",
+            "--threshold",
+            "0.7",
         ]
     )
     assert status == 0 and args.break_seconds == 0.0 and args.probe_every == 2.5
-    assert args.seed == 7 and args.model == (0.3, 0.7)
+    assert args.seed == 7 and (args.k, args.threshold) == (0.3, 0.7)
     status, _, args = parse(["recover", "--reps", "1,3,10", "--n-baseline", "0"])
     assert status == 0 and args.reps == [1, 3, 10] and args.n_baseline == 0
 

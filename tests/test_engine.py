@@ -6,8 +6,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from soclab.common.clock import DT
 from soclab.experiment.bot import LookAheadBot
-from soclab.levels.engine import DT, Engine
+from soclab.levels.engine import Engine
 from soclab.levels.level import MARKER_CODES
 from soclab.levels.registry import PAPER_LEVELS, load_level
 
@@ -21,7 +22,7 @@ def run(engine: Engine, actions: np.ndarray) -> dict[str, np.ndarray]:
         res = engine.step(a)
         xs.append(res.x.copy())
         drifts.append(res.drift.copy())
-        crashes.append(res.crashed.copy())
+        crashes.append(res.crash.copy())
         if engine.done.all():
             break
     return {"x": np.array(xs), "drift": np.array(drifts), "crash": np.array(crashes)}
@@ -78,7 +79,7 @@ def test_a_ship_steering_into_a_wall_crashes_once_per_100px_and_is_reset_to_the_
     crash_ticks, crash_y = [], []
     while not e.done[0]:
         res = e.step([1])  # hold right into the right wall
-        if res.crashed[0]:
+        if res.crash[0]:
             crash_ticks.append(res.tick)
             crash_y.append(float(res.y[0]))
             assert res.x[0] == pytest.approx(400.0)  # corridor middle
@@ -105,7 +106,7 @@ def test_collisions_are_suspended_for_100px_after_a_crash():
     ys = []
     while not e.done[0]:
         res = e.step([0])
-        if res.crashed[0]:
+        if res.crash[0]:
             ys.append(float(res.y[0]))
     assert np.allclose(
         np.diff(ys), 102.0

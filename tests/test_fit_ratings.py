@@ -110,7 +110,17 @@ def test_fit_counts_and_ratings_of_a_simulated_participant_returns_k_threshold_a
     study = tmp_path / "tiny.toml"
     study.write_text(STUDY)
     db = f"sqlite:///{tmp_path / 'fit.sqlite'}"
-    argv = ["simulate", "--study", str(study), "--params", "0.3,0.6", "--participant", "S001"]
+    argv = [
+        "simulate",
+        "--study",
+        str(study),
+        "--k",
+        "0.3",
+        "--threshold",
+        "0.6",
+        "--participant",
+        "S001",
+    ]
     assert main([*argv, "--db", db, "--json"]) == 0
     capsys.readouterr()
     fast = [

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from soclab.analysis.measures import strategy_changes_batch
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
-from soclab.levels.engine import DT
 from soclab.levels.registry import load_level, paper_levels
 from soclab.model.params import NOISE_OFF, ModelParams
 from soclab.model.simulation import simulate
@@ -16,10 +16,10 @@ from soclab.model.simulation import simulate
 @pytest.mark.parametrize(
     "kw,match",
     [
-        ({"perception_noise": -1.0}, "'perception_noise': must be >= 0, got -1.0"),
-        ({"perception_noise": float("inf")}, "'perception_noise': must be a finite number"),
-        ({"motor_delay_ticks": -1}, "'motor_delay_ticks': must be a whole number >= 0"),
-        ({"motor_delay_ticks": 2.5}, "'motor_delay_ticks': must be a whole number"),
+        ({"perception_noise": -1.0}, "'perception_noise': must be >= 0, got -1"),
+        ({"perception_noise": float("inf")}, "'perception_noise': must be finite, got inf"),
+        ({"motor_delay_ticks": -1}, "'motor_delay_ticks': must be >= 0, got -1"),
+        ({"motor_delay_ticks": 2.5}, "'motor_delay_ticks': expected a whole number, got 2.5"),
         ({"motor_jitter": 1.5}, "'motor_jitter': must lie in \\[0, 1\\], got 1.5"),
         ({"motor_jitter": 0.5, "motor_delay_ticks": 0}, "'motor_jitter': .*motor_delay_ticks >= 1"),
     ],
@@ -74,11 +74,11 @@ def test_noise_makes_seeds_differ_on_a_deterministic_level() -> None:
     p = ModelParams.full(k=0.5, threshold=0.5)
     off = simulate(lv, p.without_noise(), seeds, record_frames=True)
     on = simulate(lv, p, seeds, record_frames=True)
-    distinct_off = {off.frames["action"][:, i].tobytes() for i in seeds}
-    distinct_on = {on.frames["action"][:, i].tobytes() for i in seeds}
+    distinct_off = {off.frames["input"][:, i].tobytes() for i in seeds}
+    distinct_on = {on.frames["input"][:, i].tobytes() for i in seeds}
     assert len(distinct_on) == len(seeds) > len(distinct_off)
     again = simulate(lv, p, seeds, record_frames=True)  # and is still deterministic
-    np.testing.assert_array_equal(on.frames["action"], again.frames["action"])
+    np.testing.assert_array_equal(on.frames["input"], again.frames["input"])
 
 
 def test_perception_noise_has_the_given_sigma() -> None:

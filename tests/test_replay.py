@@ -57,7 +57,7 @@ def record_bot_run(db: str, level_path: str, seed: int = 4242) -> int:
                 y=float(res.y[0]),
                 input=u,
                 drift=float(res.drift[0]),
-                crash=bool(res.crashed[0]),
+                crash=bool(res.crash[0]),
                 suspended=bool(res.suspended[0]),
             )
             if res.probe[0] >= 0:
@@ -180,7 +180,10 @@ def test_model_on_run_and_render(bot_run, tmp_path, capsys):
             "--level",
             level_path,
             "--model",
-            "0.4,0.6",
+            "--k",
+            "0.4",
+            "--threshold",
+            "0.6",
             "--render",
             str(out),
             "--every",
@@ -208,7 +211,7 @@ def test_bad_replay_arguments_exit_2(bot_run, capsys):
     assert main(["--db", db, "replay", "12345"]) == 2
     assert "run 12345" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
-        main(["--db", db, "replay", str(rid), "--model", "0.5,1.5"])
+        main(["--db", db, "replay", str(rid), "--model", "--threshold", "1.5"])
     assert exc.value.code == 2
 
 

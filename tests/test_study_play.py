@@ -134,7 +134,7 @@ def test_the_model_through_the_app_plays_a_study_as_simulate_study_does(tmp_path
         frames = read.frames(int(run["id"]), db=opts.db)
         n = int(tr.result.ticks[tr.i])
         assert len(frames) == n and run["seed"] == tr.trial.seed
-        assert np.array_equal(frames["input"].to_numpy(), tr.result.frames["action"][:n, tr.i])
+        assert np.array_equal(frames["input"].to_numpy(), tr.result.frames["input"][:n, tr.i])
         asked = probes[probes["run_id"] == run["id"]]
         expected = [(p["tick"], p["name"], p["rating"]) for p in tr.row()["probes"]]
         if tr.trial.block == "cut":

@@ -25,7 +25,7 @@ def test_simulated_study_trials_are_recorded_with_conditions_and_replay(tmp_path
     path = tmp_path / "rec.toml"
     path.write_text(STUDY)
     db = f"sqlite:///{tmp_path / 'sim.sqlite'}"
-    argv = ["--db", db, "simulate", "--study", str(path), "--params", "0.3,0.6"]
+    argv = ["--db", db, "simulate", "--study", str(path), "--k", "0.3", "--threshold", "0.6"]
     assert main([*argv, "--participant", "P031", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     trials = expand(load_study(path), "P031")
@@ -62,6 +62,9 @@ def test_simulated_study_trials_are_recorded_with_conditions_and_replay(tmp_path
 
 def test_a_bad_database_fails_before_the_simulation(tmp_path, capsys):
     bad = "postgresql+psycopg://nobody@127.0.0.1:1/none"
-    assert main(["--db", bad, "simulate", "--study", "factorial", "--params", "0.5,0.5"]) == 2
+    assert (
+        main(["--db", bad, "simulate", "--study", "factorial", "--k", "0.5", "--threshold", "0.5"])
+        == 2
+    )
     err = capsys.readouterr().err
     assert "127.0.0.1" in err and err.count("\n") == 1

@@ -20,7 +20,8 @@ def test_simulate_study_json_meets_the_participants_trials(capsys, tmp_path) -> 
         'factors = { input_noise = ["none", "strong"] }\norder = "random"\n'
         "probes = { level = true, after_trial = true }\n"
     )
-    argv = ["simulate", "--study", str(study), "--params", "0.3,0.6", "--participant", "P004"]
+    argv = ["simulate", "--study", str(study), "--k", "0.3", "--threshold", "0.6"]
+    argv += ["--participant", "P004"]
     assert main([*argv, "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     trials = expand(load_study(study), "P004")
@@ -59,10 +60,10 @@ def test_batched_trials_equal_single_runs() -> None:
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--study", "nope.toml", "--params", "0.5,0.5"], "study file not found"),
+        (["--study", "nope.toml", "--k", "0.5"], "study file not found"),
         (["--study", "paper", "--level", "a"], "exactly one of --level"),
-        (["--params", "0.5,0.5"], "exactly one of --level"),
-        (["--study", "paper", "--params", "0.5,0.5", "--k", "0.2"], "--params K,T replaces"),
+        (["--k", "0.5"], "exactly one of --level"),
+        (["--study", "paper", "--baseline", "--k", "0.2"], "--baseline has no K"),
         (["--study", "paper", "--participant", "P1", "--session", "-1"], "--session must be"),
         (["--study", "paper", "--participant", "Jane Doe"], "pseudonymous"),
     ],
@@ -79,8 +80,8 @@ def test_bad_study_options_exit_2(argv, message, capsys) -> None:
     assert message in err and err.count("\n") == 1
 
 
-def test_params_must_be_two_numbers(capsys) -> None:
+def test_the_old_spelling_of_k_and_threshold_names_the_new_one(capsys) -> None:
     with pytest.raises(SystemExit) as info:
-        main(["simulate", "--study", "paper", "--params", "0.5"])
+        main(["simulate", "--study", "paper", "--params", "0.5,0.5"])
     assert info.value.code == 2
-    assert "K,T" in capsys.readouterr().err
+    assert "--params '0.5,0.5': use --k K --threshold T" in capsys.readouterr().err

@@ -86,7 +86,7 @@ def test_bad_fit_settings(kw, expected):
         ({"agent": "robot"}, "'--agent': must be 'keyboard', 'bot' or 'model', got 'robot'"),
         ({"probe_every": -1.0}, "'--probe-every': must be > 0, got -1"),
         ({"break_seconds": float("nan")}, "'--break-seconds': must be finite, got nan"),
-        ({"model_k": 1.5}, "'--model K': must be <= 1, got 1.5"),
+        ({"model_k": 1.5}, "'--k': must be <= 1, got 1.5"),
     ],
 )
 def test_bad_play_options(kw, expected):

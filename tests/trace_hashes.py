@@ -82,11 +82,11 @@ def fingerprints() -> dict[str, str]:
                 out[f"{key}/single/probes"] = _h(r1.probes)
         # shadow replay: the K = 0.1 run's keys imposed on a K = 0.9 agent
         src = simulate(lv, ModelParams.full(k=0.1, threshold=0.5), [3], record_frames=True)
-        keys = src.frames["action"][:, 0]
-        probe_ticks = [p["tick"] for p in src.probes[0]]
+        keys = src.frames["input"][:, 0]
+        probes = [(p["tick"], p["name"]) for p in src.probes[0]]
         for name in ("k0.9", "baseline"):
             params = param_sets()[name]
-            sh = shadow_run(lv, 3, keys, params, probe_ticks=probe_ticks)
+            sh = shadow_run(lv, 3, keys, params, probes=probes)
             key = f"{lv.id}/shadow-{name}"
             for k, v in sorted(sh.traces.items()):
                 out[f"{key}/trace.{k}"] = _h(v)

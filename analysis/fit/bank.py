@@ -69,7 +69,7 @@ def run_drift(res: Any, level: Any) -> np.ndarray:
         np.stack(res.frames["x"]).T,
         np.stack(res.frames["y"]).T,
         level,
-        crashed=np.stack(res.frames["crashed"]).T,
+        crashed=np.stack(res.frames["crash"]).T,
         lengths=res.ticks,
     )
     return zone_mean(dr)
@@ -133,7 +133,7 @@ def simulate_stats_task(
         )
         params.extend([pp] * len(seeds))
     res = simulate(level, params, list(seeds) * len(points), record_frames=True)
-    st = run_stats(res.frames["action"].T, res.crashes, res.ticks)
+    st = run_stats(res.frames["input"].T, res.crashes, res.ticks)
     dr = run_drift(res, level)
     parts = probe_parts(res, level)
     m, r = len(points), len(seeds)
@@ -346,7 +346,7 @@ def _synthetic_task(task: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     level = task_level(lv, task[3] if len(task) > 3 else None)
     res = simulate(level, plist, seeds, record_frames=True)
     return (
-        run_stats(res.frames["action"].T, res.crashes, res.ticks),
+        run_stats(res.frames["input"].T, res.crashes, res.ticks),
         run_drift(res, level),
         probe_parts(res, level),
     )

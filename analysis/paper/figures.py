@@ -28,8 +28,8 @@ import matplotlib.patches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from soclab.analysis.measures import DT  # noqa: E402
 from soclab.analysis.paper.constants import KS, NOISE_LABELS, THRESHOLDS  # noqa: E402
+from soclab.common.clock import DT  # noqa: E402
 
 K_COLOURS = {0.3: "#1b9e77", 0.5: "#d95f02", 0.7: "#7570b3"}
 LL_COLOUR = "#1f77b4"
@@ -301,7 +301,7 @@ def _dynamics_panel(ax: Any, ax_x: Any, ex: Any) -> None:
             ts, 1.06, "v", color="purple", ms=6, label="CCL selects a strategy" if i == 0 else None
         )
         ax.text(ts, 1.1, sel["strategy"], rotation=90, fontsize=7, ha="center", va="bottom")
-    crash_t = t[fr["crashed"].astype(bool)]
+    crash_t = t[fr["crash"].astype(bool)]
     for i, tc in enumerate(crash_t):
         ax.plot(tc, 0.02, "X", color="red", ms=10, label="crash" if i == 0 else None)
         ax_x.axvline(tc, color="red", lw=1.2)

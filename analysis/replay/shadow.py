@@ -30,15 +30,15 @@ from typing import Any
 
 import numpy as np
 from soclab.analysis.replay.recorded import RecordedRun
-from soclab.data.columns import FRAME_DATA_COLUMNS, FRAME_DTYPES
 from soclab.data.model_runs import ModelRun, ModelSession, record_model_runs
 from soclab.data.recorder import Recorder
-from soclab.experiment.model_recording import internals_columns, participant_code, record_simulation
-from soclab.levels.engine import Engine
+from soclab.experiment.model_recording import participant_code, record_simulation
+from soclab.experiment.rows import frame_columns, frame_row, model_frame_columns, probe_record
 from soclab.levels.level import Level
 from soclab.model.agent import SoCAgent
 from soclab.model.params import ModelParams
 from soclab.model.params_input import params_from_input
+from soclab.model.run_loop import LevelRun, answer_probes, judgement_event
 from soclab.model.simulation import TRACE_KEYS, SimulationResult
 
 
@@ -95,65 +95,44 @@ def shadow_run(
     inputs: Sequence[int] | np.ndarray,
     params: ModelParams,
     *,
-    probe_ticks: Sequence[int] = (),
+    probes: Sequence[tuple[int, str]] = (),
     probe_scale: str = "1-7",
 ) -> ShadowResult:
     """Feed logged ``inputs`` through the model's SCL/CCL as its own; internals per tick.
 
     The engine is stepped with the logged inputs from ``seed`` (so the trajectory
     is the participant's, bit for bit), the agent sees each tick's observation as
-    it would when playing, and at every tick in ``probe_ticks`` the model answers
-    the probe (docs/design.md §4.6).
+    it would when playing, and at every (tick, probe name) of ``probes`` the model
+    answers the probe about the period its name asks about (docs/design.md §4.6),
+    leaving a ``probe_judgement`` event as a model run does.
     """
     inputs = np.asarray(inputs, dtype=np.int64)
-    eng = Engine(level, 1)
-    obs = eng.reset([int(seed)])
-    agent = ShadowAgent(level, params, [int(seed)])
-    agent.reset(obs)
+    run = LevelRun(level, [int(seed)], ShadowAgent(level, params, [int(seed)]))
     traces: dict[str, list] = {k: [] for k in TRACE_KEYS}
     own: list[int] = []
-    cols: dict[str, list] = {name: [] for name in FRAME_DATA_COLUMNS}
+    rows: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
     answers: list[dict[str, Any]] = []
-    want = {int(t) for t in probe_ticks}
+    names = dict(probes)
     for u in inputs:
-        agent.act(obs, imposed=np.array([u]))
-        own.append(int(agent.own_action[0]))
-        res = eng.step([int(u)])
-        obs = eng.observe()
-        internals = agent.internals()
+        own.append(int(run.decide(imposed=np.array([u]))[0]))
+        res = run.step([int(u)])
+        rows.append(frame_row(res))
+        internals = run.agent.internals()
         for k in TRACE_KEYS:
             traces[k].append(np.asarray(internals[k])[0])
-        for name in FRAME_DATA_COLUMNS:
-            src = {"tick": res.tick, "t": res.t, "input": int(u)}
-            if name in src:
-                cols[name].append(src[name])
-            else:
-                attr = {"crash": "crashed"}.get(name, name)
-                cols[name].append(getattr(res, attr)[0])
-        for ev in agent.events():
-            e = {k: v for k, v in ev.items() if k != "agent"}
-            e["tick"] = res.tick
-            events.append(e)
-        if res.tick in want:
-            ans = agent.answer_probe(probe_scale)
-            hl = float(ans["hl_soc"][0])
-            answers.append(
-                {
-                    "tick": res.tick,
-                    "rating": float(ans["rating"][0]),
-                    "ll_soc": float(ans["ll_soc"][0]),
-                    "hl_soc": None if np.isnan(hl) else hl,
-                    "scale": probe_scale,
-                }
-            )
-        if res.terminated[0] or res.truncated[0]:
+        events += [e for _, e in run.model_events()]
+        if res.tick in names:
+            for _, ans in answer_probes(run.agent, [(0, names[res.tick])], res.tick, probe_scale):
+                answers.append(ans)
+                events.append(judgement_event(ans))
+        if run.retire():
             break
     return ShadowResult(
         params=params,
         traces={k: np.asarray(v) for k, v in traces.items()},
         model_input=np.asarray(own, dtype=np.int64),
-        frames={name: np.asarray(v, dtype=FRAME_DTYPES[name]) for name, v in cols.items()},
+        frames=frame_columns(rows),
         events=events,
         probe_answers=answers,
     )
@@ -193,9 +172,6 @@ def shadow_code(params: ModelParams) -> str:
 
 def record_shadow(rec: Recorder, level: Level, run: RecordedRun, result: ShadowResult) -> int:
     """Store a shadow replay as a model session linked to the source run; returns the run id."""
-    probe_names: dict[int, str] = {}
-    for _, p in run.probes.iterrows():
-        probe_names.setdefault(int(p["tick"]), str(p["probe"]))
     session = ModelSession(
         participant_code=shadow_code(result.params),
         model_params=result.params.to_dict(),
@@ -213,15 +189,21 @@ def record_shadow(rec: Recorder, level: Level, run: RecordedRun, result: ShadowR
         level_hash=level.content_hash,
         seed=run.seed,
         frames=result.frames,
-        internals=internals_columns(result.traces),
+        internals=model_frame_columns(result.traces),
         events=result.events,
-        probes=[
-            a | {"probe": probe_names.get(int(a["tick"]), "probe")} for a in result.probe_answers
-        ],
+        probes=[probe_record(a) for a in result.probe_answers],
         summary=result.summary(),
     )
     (rid,) = record_model_runs(rec, [shadow])
     return rid
+
+
+def run_probes(run: RecordedRun) -> list[tuple[int, str]]:
+    """(tick, probe name) of the run's probes, the first one at a tick where several are."""
+    out: dict[int, str] = {}
+    for _, p in run.probes.iterrows():
+        out.setdefault(int(p["tick"]), str(p["probe"]))
+    return sorted(out.items())
 
 
 def probe_comparison(run: RecordedRun, result: ShadowResult) -> list[dict[str, Any]]:

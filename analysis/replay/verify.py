@@ -29,17 +29,13 @@ from typing import Any
 
 import numpy as np
 from soclab.analysis.replay.recorded import RecordedRun
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
-from soclab.data.columns import (
-    CHECKSUM_SCHEME,
-    FRAME_DATA_COLUMNS,
-    FRAME_DTYPES,
-    canonical,
-    frames_checksum,
-)
+from soclab.data.columns import CHECKSUM_SCHEME, FRAME_DATA_COLUMNS, canonical, frames_checksum
 from soclab.data.integrity import run_problems
-from soclab.levels.engine import DT, Engine
+from soclab.experiment.rows import frame_columns, frame_row
 from soclab.levels.level import Level
+from soclab.model.run_loop import LevelRun
 
 
 class ReplayMismatch(RuntimeError):
@@ -75,28 +71,19 @@ def _resimulate(
     level: Level, seed: int, inputs: Sequence[int] | np.ndarray
 ) -> tuple[dict[str, np.ndarray], bool]:
     """:func:`resimulate`, and whether the level ended at the last step."""
-    eng = Engine(level, 1)
-    eng.reset([int(seed)])
     inputs = np.asarray(inputs, dtype=np.int64)
     if inputs.size and np.any(np.abs(inputs) > 1):
         bad = int(np.flatnonzero(np.abs(inputs) > 1)[0])
         raise BadInput(f"logged input {int(inputs[bad])} at row {bad} is not -1, 0 or 1")
-    cols: dict[str, list] = {name: [] for name in FRAME_DATA_COLUMNS}
+    run = LevelRun(level, [int(seed)])
+    rows: list[dict[str, Any]] = []
     ended = False
     for u in inputs:
-        res = eng.step([int(u)])
-        cols["tick"].append(res.tick)
-        cols["t"].append(res.t)
-        cols["x"].append(res.x[0])
-        cols["y"].append(res.y[0])
-        cols["input"].append(int(u))
-        cols["drift"].append(res.drift[0])
-        cols["crash"].append(bool(res.crashed[0]))
-        cols["suspended"].append(bool(res.suspended[0]))
-        ended = bool(res.terminated[0] or res.truncated[0])
+        rows.append(frame_row(run.step([int(u)])))
+        ended = run.retire()
         if ended:
             break
-    return {name: np.asarray(v, dtype=FRAME_DTYPES[name]) for name, v in cols.items()}, ended
+    return frame_columns(rows), ended
 
 
 def _plain(v: Any) -> Any:
