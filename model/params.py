@@ -9,13 +9,15 @@ and may be changed, but is not meant to be fitted.
 
 Bad values raise :class:`common.errors.BadInput` with one line that names the
 parameter and the value, which the command line turns into exit status 2
-(:mod:`model.params_input` holds the checks).
+(:mod:`model.params_check` holds the checks).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
+
+from soclab.model.params_check import check_params
 
 #: Parameters that may differ between the agents of one batch (per-agent arrays).
 PER_AGENT = ("variant", "k", "threshold")
@@ -122,9 +124,7 @@ class ModelParams:
     def validated(self) -> ModelParams:
         """These parameters with every value checked, else a one-line BadInput.
 
-        The checks are the declarative ones of :func:`model.params_input.check_params`,
+        The checks are the declarative ones of :func:`model.params_check.check_params`,
         the same for parameters built in code and for parameters read from input.
         """
-        from soclab.model.params_input import check_params
-
         return check_params(self)
