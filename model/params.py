@@ -29,6 +29,10 @@ NOISE_OFF = {
     "motor_jitter": 0.0,
     "retrieval_noise": 0.0,
 }
+#: The CCL mechanisms of the authors' code that the paper does not describe, switched
+#: off (``ModelParams.without_compas_ccl``): the selection boost and the depletion
+#: penalty of HL SoC and the explanation of low SoC by a hidden disturbance.
+COMPAS_CCL_OFF = {"soc_boost": 0.0, "depletion_penalty": 0.0, "escalate_disturbance": False}
 
 
 @dataclass(frozen=True)
@@ -48,7 +52,7 @@ class ModelParams:
     window_ticks: int = 15  # SCL evaluation window (250 ms); 1 bin = 1 px per window = 4 px/s
     n_half: int = 30  # hypotheses -n_half..+n_half bins (61, as COMPAS): +-120 px/s = steering
     move_sigma: float = 4.0  # width (bins) of the strategy's and the reaction's movement (P+, P-)
-    soc_sigma: float = 2.0  # sigma (px) of the LL SoC kernel, eq. 6: one key-tick of movement
+    soc_sigma: float = 2.0  # sigma (px) of a movement perceived over the window (eq. 6 kernel)
     history: int = 30  # prediction errors pooled for the precision, eq. 3 (COMPAS: 30)
     initial_soc: float = 1.0  # LL and HL SoC at the start of a run
     # --- SCL: the movement toward a goal and the inferred deviating force (drift)
@@ -57,8 +61,8 @@ class ModelParams:
     goal_margin: float = 12.0  # keep the goal this far (px) from walls, beyond the half hull
     # --- CCL: what the marker colours announce (px/s; design §1 defaults)
     colour_speeds: tuple[float, float, float] = (30.0, 60.0, 120.0)  # weak, medium, strong
-    # --- baseline goal
-    lookahead_s: float = 0.5  # the baseline aims at the centre of the free gap this far ahead
+    # --- goal clipping: a goal stays inside the corridor up to this far ahead (s of descent)
+    lookahead_s: float = 0.5
     # --- CCL
     cycle_ticks: int = 3  # one production per 50 ms (3 ticks at 60 Hz)
     monitor_window_s: float = 0.3  # action monitoring is halted this long after a selection
@@ -66,10 +70,20 @@ class ModelParams:
     retrieval_noise: float = 0.05  # ACT-R transient activation noise s on chunk reliabilities
     field_size: int = 3  # at most this many strategies in the action field
     memory: str | None = None  # path of the declarative-memory TOML; None = model/strategies.toml
+    # --- CCL: what COMPAS's productions do beyond the paper (NOTES "CCL"; design §4.3)
+    soc_boost: float = 2.0  # each selection adds soc_boost x threshold to HL SoC; 0 = off
+    depletion_penalty: float = 0.14  # HL SoC lost when the action field is depleted; 0 = off
+    escalate_disturbance: bool = True  # low SoC unmarked -> assume a stronger hidden drift
     # --- sensorimotor noise (NOTES.md, "Sensorimotor noise"); all 0 = the noise-free model
     perception_noise: float = 1.0  # sigma (px) of Gaussian noise on the ship x the SCL perceives
     motor_delay_ticks: int = 3  # key commands reach the key 3 ticks = 50 ms later (ACT-R)
     motor_jitter: float = 0.5  # P(a key change lands 1 tick early or late), half each (ACT-R)
+    # --- a person's key presses (NOTES.md, "Motor output"); deterministic: the timing
+    # noise of a press is motor_jitter above. key_hold False = one-tick pulse-density keys
+    key_hold: bool = True
+    press_tolerance: float = 5.0  # px of movement still to make before a key goes down
+    min_press_s: float = 0.1  # a press lasts at least this long (keystroke dwell, ~100 ms)
+    refractory_s: float = 0.2  # no new press sooner than this after a release (s)
 
     def __post_init__(self) -> None:
         # a JSON round trip (the session's parameter record) turns the tuple into a list
@@ -84,7 +98,7 @@ class ModelParams:
 
     @classmethod
     def baseline(cls, **kw: Any) -> ModelParams:
-        """The baseline: SCL only, dynamic K, goal = centre of the free gap ahead."""
+        """The baseline: SCL only, dynamic K; it holds its own course (no goal from a CCL)."""
         return cls(variant="baseline", k=None, threshold=None, **kw).validated()
 
     @property
@@ -108,6 +122,11 @@ class ModelParams:
         disturbance (the stochastic drift of a level is the level's, not the model's).
         """
         return self.replace(**NOISE_OFF)
+
+    def without_compas_ccl(self) -> ModelParams:
+        """The same agent without the CCL mechanisms of COMPAS that the paper does not
+        describe (selection boost, depletion penalty, disturbance explanation)."""
+        return self.replace(**COMPAS_CCL_OFF)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-ready) for the session's model-parameter record."""

@@ -47,8 +47,11 @@ RULES: dict[str, Any] = {
     "threshold": Unit | None,
     "initial_soc": Unit,
     "motor_jitter": Unit,
+    "depletion_penalty": Unit,
     "colour_speeds": tuple[Positive, Positive, Positive],
-    **dict.fromkeys(("move_sigma", "soc_sigma", "approach_s", "drift_q"), Positive),
+    **dict.fromkeys(
+        ("move_sigma", "soc_sigma", "approach_s", "drift_q", "press_tolerance"), Positive
+    ),
     **dict.fromkeys(
         (
             "goal_margin",
@@ -57,6 +60,9 @@ RULES: dict[str, Any] = {
             "strategy_offset",
             "retrieval_noise",
             "perception_noise",
+            "soc_boost",
+            "min_press_s",
+            "refractory_s",
         ),
         NonNegative,
     ),
@@ -124,13 +130,15 @@ def check_params(params: P, source: str = "model parameters") -> P:
     The one validation of model parameters: :meth:`ModelParams.validated` and
     :func:`model.params_input.params_from_input` both come here. Parameters are
     frozen, so a set checked once is not checked again (a fit builds the same few sets
-    many times); a set holding an unhashable value is checked, and refused, uncached.
+    many times).
     """
     try:
-        hash(params)
-    except TypeError:
+        # the value types are part of the key: 1 == True and 2 == 2.0, but a flag
+        # given as 1 is refused and a whole number given as 2.0 is kept as 2
+        kinds = tuple(type(getattr(params, f.name)) for f in dataclasses.fields(params))
+        return _check_cached(params, kinds, source)
+    except TypeError:  # an unhashable value: check it (and refuse it) uncached
         return _check(params, source)
-    return _check_cached(params, source)
 
 
 def _check(params: P, source: str) -> P:
@@ -138,4 +146,6 @@ def _check(params: P, source: str) -> P:
     return dataclasses.replace(params, **values)
 
 
-_check_cached = lru_cache(maxsize=4096)(_check)
+@lru_cache(maxsize=4096)
+def _check_cached(params: P, kinds: tuple, source: str) -> P:
+    return _check(params, source)
