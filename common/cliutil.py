@@ -244,7 +244,7 @@ def output_file_or_dir(what: str) -> Callable[[str], str]:
 
 
 # ------------------------------------------------------------------ model parameters
-#: Spellings of the model's parameters that commands no longer take, and what replaces them.
+#: Spellings of the model's parameters that commands refuse, and the spelling to use instead.
 RENAMED_MODEL_OPTIONS = {"--params": "--k K --threshold T", "--model": "--k K --threshold T"}
 
 

@@ -1,12 +1,11 @@
 """The seeded disturbances a ship meets: drift segments and input-noise modifiers.
 
-Split out of ``levels/engine.py``: drawing each ship's disturbance from its own seed is
-one job, done once per ship at :meth:`~soclab.levels.engine.Engine.reset`; the engine's
-step only looks the results up (docs/design.md §3). Each draw comes from a fixed child
-stream of the ship's SeedSequence (:func:`stream_seed`), so a ship meets the same drift
-and the same input noise alone or in a batch, and a replay from level + seed + inputs
-meets them again (docs/design.md §2, §3, §7). The names are re-exported from
-``soclab.levels.engine``.
+Drawing each ship's disturbance from its own seed is one job, done once per ship at
+:meth:`~soclab.levels.engine.Engine.reset`; the engine's step only looks the results up
+(docs/design.md §3). Each draw comes from a fixed child stream of the ship's
+SeedSequence (:func:`common.seeding.stream_seed`), so a ship meets the same drift and
+the same input noise alone or in a batch, and a replay from level + seed + inputs
+meets them again (docs/design.md §2, §3, §7).
 """
 
 from __future__ import annotations
@@ -18,8 +17,8 @@ from scipy.signal import lfilter
 from soclab.common.seeding import stream_seed
 from soclab.levels.level import Level
 
-#: Spawn-key suffixes of a run seed's engine streams: drift segments (the first
-#: spawned child, as before) and stochastic input noise. The agent uses 0x50C.
+#: Spawn-key suffixes of a run seed's engine streams: drift segments (0, the key of a
+#: first spawned child) and stochastic input noise. The agent uses 0x50C.
 DRIFT_STREAM = 0
 NOISE_STREAM = 0x1A0
 

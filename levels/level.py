@@ -147,8 +147,8 @@ class Level:
             "segments": self.input_noise.tolist(),
         }
         if self.input_noise_sd > 0:
-            # Only levels with stochastic noise carry these keys, so the hash of every
-            # level without it is what it was before stochastic noise existed.
+            # Only levels with stochastic noise carry these keys, so a level without
+            # it keeps one content hash whether or not the engine can draw such noise.
             noise["sd"] = self.input_noise_sd
             noise["tau"] = self.input_noise_tau
         return {

@@ -7,7 +7,7 @@ likelihood of the perceived movement under the intended one and eq. 5 integrates
 into LL SoC with the layer's K; then a new window starts (consecutive windows share no
 evidence). A new goal restarts the window without an update (movement toward an earlier
 goal is no evidence about reaching this one); a crash is evidence at once (p = 0).
-Choices and their reasons: model/NOTES.md item 12. All state is (N,), elementwise.
+Choices and their reasons: model/NOTES.md, "LL SoC, eq. 5–6". All state is (N,), elementwise.
 """
 
 from __future__ import annotations

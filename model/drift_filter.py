@@ -1,9 +1,8 @@
 """The SCL forward model's drift estimate: a Kalman filter on (x, d) (paper §3.2).
 
-Split out of ``model/scl.py``: the forward model's state estimate is one job. §3.2
-has the SCL infer "a force … from the deviation to the predicted action's
+The forward model's state estimate is one job, apart from the SCL's per-tick loop.
+§3.2 has the SCL infer "a force … from the deviation to the predicted action's
 consequence"; this filter is that inference (docs/design.md §4.2, model/NOTES.md).
-Re-exported from ``soclab.model.scl``.
 """
 
 from __future__ import annotations
@@ -44,7 +43,7 @@ class DriftFilter:
         s = p00 + self.r
         k0, k1 = p00 / s, p01 / s
         cov = np.array([[(1 - k0) * p00, (1 - k0) * p01], [(1 - k0) * p01, p11 - k1 * p01]])
-        if np.array_equal(cov, self.cov):  # converged: the gains no longer change
+        if np.array_equal(cov, self.cov):  # converged: the gains stay as they are
             self._steady = (np.array(k0), np.array(k1))
         self.cov = cov
         return k0, k1

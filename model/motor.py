@@ -102,7 +102,7 @@ class HoldKeys:
                 new = np.where(press, sign, new)
         if n_down:
             # the movement is made once what remains after the drift of the refractory
-            # period no longer lies in the key's direction
+            # period does not lie in the key's direction
             release = rest * key <= _ZERO
             release &= ready
             if n_down < self.n:

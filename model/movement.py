@@ -1,14 +1,12 @@
 """The SCL's equations and movement hypotheses (paper §3.2, §3.4.3, eq. 5–6).
 
-Split out of ``model/scl.py`` so that each equation stays one small named function
-next to the table that serves it, and the SCL module holds only the per-tick loop
-(docs/design.md §4.2). Here: the disturbance classes the CCL can announce, eq. 6
+Each equation is one small named function next to the table that serves it, and the
+SCL module (:mod:`model.scl`) holds only the per-tick loop (docs/design.md §4.2). Here: the disturbance classes the CCL can announce, eq. 6
 (:func:`ll_soc_likelihood`) and eq. 5 (:func:`ll_soc_update`), the spring's pull
 toward the goal (:func:`intended_velocity`), the Gaussian over the movement
 hypotheses (:func:`movement_distribution`) and its precomputed table
 (:class:`MovementTable`), and the CCL strategy's compensation bias
-(:func:`compensation_bias`). :class:`soclab.model.scl.SCL` calls each on the hot path;
-all names are re-exported from ``soclab.model.scl``.
+(:func:`compensation_bias`). :class:`soclab.model.scl.SCL` calls each on the hot path.
 """
 
 from __future__ import annotations

@@ -1,10 +1,9 @@
 """The SCL's sensorimotor noise: per-agent random numbers drawn in blocks (paper §3.2).
 
-Split out of ``model/scl.py``: drawing the perception and motor-jitter noise is one
-job (model/NOTES.md, "Sensorimotor noise"; docs/design.md §4.2), independent of the
-SCL's inference. Each agent draws from its own sub-stream of its SeedSequence, so an
-agent's run is bit-identical alone and in any batch (docs/design.md §3). The names are
-re-exported from ``soclab.model.scl``.
+Drawing the perception and motor-jitter noise is one job (model/NOTES.md,
+"Sensorimotor noise"; docs/design.md §4.2), independent of the SCL's inference. Each
+agent draws from its own sub-stream of its SeedSequence, so an agent's run is
+bit-identical alone and in any batch (docs/design.md §3).
 """
 
 from __future__ import annotations

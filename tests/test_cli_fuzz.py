@@ -1,4 +1,4 @@
-"""Fuzzing the command line's option parsing (issue 14 item 4).
+"""Fuzzing the command line's option parsing: no value crashes it or passes unchecked.
 
 Random values — numbers of every size and sign, NaN and infinities in their
 spellings, empty strings, text with control characters, non-ASCII digits and

@@ -1,4 +1,4 @@
-"""Bad command-line input, everywhere (issue 14 item 4).
+"""Bad command-line input, everywhere: one line naming the option and the value, exit 2.
 
 Every numeric option refuses NaN, infinities and out-of-range values, and every
 output location is checked, while the arguments are parsed: one line on stderr,

@@ -3,7 +3,8 @@
 The SCL infers the deviating force (drift) with a Kalman filter over (position,
 drift): it predicts the perceived x from the key its efference copy says it pressed
 and corrects both from the perceived x (process variance ``drift_q`` on the drift,
-measurement variance = the agent's perceptual noise; model/NOTES.md item 7). This
+measurement variance = the agent's perceptual noise; model/NOTES.md, "The inferred
+deviating force"). This
 test runs a real agent through a drift zone and feeds the same keys and perceived
 positions to filterpy's textbook filter: estimates must match tick for tick.
 """

@@ -59,7 +59,7 @@ def test_layer_contract_holds(tmp_path):
 @pytest.mark.parametrize(
     ("module", "back_import", "broken", "tally"),
     [
-        # levels reaching up to an agent (what screenshot used to do).
+        # levels reaching up to an agent (a screenshot tool that built its own bot).
         (
             "levels/screenshot.py",
             "from soclab.experiment import bot",
@@ -156,7 +156,9 @@ def test_no_module_imports_another_that_imports_it(tmp_path):
     cycles = [c for c in import_cycles(tmp_path) if frozenset(c) not in PENDING_CYCLES]
     assert cycles == [], f"import cycles: {cycles}"
     found = {frozenset(c) for c in import_cycles(tmp_path)}
-    assert PENDING_CYCLES <= found, f"no longer cycles, delete them: {PENDING_CYCLES - found}"
+    assert PENDING_CYCLES <= found, (
+        f"not cycles: delete them from PENDING_CYCLES: {PENDING_CYCLES - found}"
+    )
 
 
 @pytest.mark.parametrize(

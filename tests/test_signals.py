@@ -230,7 +230,7 @@ def _on_a_terminal(
 
 @pytest.mark.slow
 def test_bench_app_shows_progress_on_a_terminal_and_stops_on_sigterm(tmp_path):
-    """``bench`` plays headless; SIGTERM used to open the Quit? dialog and hang it for good."""
+    """``bench`` plays headless; SIGTERM must stop it, not open the Quit? dialog and hang."""
     from soclab.data import read
 
     tmp = tmp_path / "tmp"  # where the bench keeps its throw-away database

@@ -16,7 +16,8 @@ The simulated runs of a level are not the participant's run, so the probability 
 observed rating is the mean of P(rating | j_s) over the R simulated runs s (a
 simulated marginal likelihood), taken over the runs whose crash outcome (a crash or
 none) matches the participant's run when the bank has such runs: a person's rating
-of a trial depends most on whether they crashed (issue 12), and the counts term
+of a trial depends most on whether they crashed (model/NOTES.md, "Retrospective
+judgement"), and the counts term
 already scores how often they crash. Ratings are independent given θ and the mapping.
 
 The mapping and ``w_peak`` are profiled out: for each θ they are set to their maximum
