@@ -14,6 +14,7 @@ import shutil
 import tempfile
 import uuid
 
+from soclab.common import signals
 from soclab.common.errors import BadInput
 from soclab.data.db import (
     describe_error,
@@ -44,12 +45,15 @@ def open_for_recording(
     parsed = parse_url(resolve_url(url))
     prepare_target(parsed)
     if is_sqlite(parsed):
-        _check_writable(parsed)
+        check_writable(parsed)
         _check_free_space(parsed, min_free_bytes)
     engine = make_engine(parsed)
     try:
-        ensure_schema(engine, upgrade_empty=upgrade_empty)
-        probe_write(engine)
+        # A signal while the schema is built waits for it (common/signals.py): raised
+        # inside SQLAlchemy's or Alembic's callbacks it could be swallowed.
+        with signals.deferred():
+            ensure_schema(engine, upgrade_empty=upgrade_empty)
+            probe_write(engine)
     except BaseException:
         engine.dispose()
         raise
@@ -93,7 +97,7 @@ def probe_write(engine: Engine) -> None:
         raise BadInput(f"database {where}: cannot write: {describe_error(exc)}") from None
 
 
-def _check_writable(url: URL) -> None:
+def check_writable(url: URL) -> None:
     """SQLite says only "unable to open database file"; find out what is wrong."""
     path = sqlite_path(url)
     try:
