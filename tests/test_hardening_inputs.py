@@ -17,7 +17,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from soclab.experiment.cli import main
+from soclab.cli.main import main
 
 DATA = Path(__file__).resolve().parent / "data"
 BAD_LEVELS = sorted((DATA / "bad_levels").glob("*.toml"))

@@ -11,12 +11,12 @@ from datetime import timedelta
 from pathlib import Path
 
 import pytest
+from soclab.cli.main import main
 from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.db import make_engine, parse_url
 from soclab.data.recorder import Recorder
 from soclab.data.schema import Session, utcnow
-from soclab.experiment.cli import main
 from sqlalchemy import update
 
 

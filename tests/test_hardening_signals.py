@@ -81,7 +81,7 @@ def test_sigterm_timed_into_schema_creation_stops_play(tmp_path):
     proc = start(
         KILL_IN_SCHEMA
         + f"""
-from soclab.experiment.cli import main
+from soclab.cli.main import main
 sys.exit(main(["--db", "{url}", "play", "--participant", "S01", "--agent", "bot",
                "--fast", "--levels", "a"]))
 """,

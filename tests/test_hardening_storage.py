@@ -19,13 +19,13 @@ import time
 from pathlib import Path
 
 import pytest
+from soclab.cli.main import main
 from soclab.common.errors import BadInput
 from soclab.data import read, writer
 from soclab.data.db import parse_url
 from soclab.data.faults import StorageFault
 from soclab.data.recorder import Recorder
 from soclab.data.rescue import restore
-from soclab.experiment.cli import main
 from sqlalchemy.exc import OperationalError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -120,7 +120,7 @@ def test_play_with_its_database_deleted_exits_non_zero_with_a_rescue(tmp_path):
     """The command line: one line naming the rescue file, exit 1, never "recorded in"."""
     url = f"sqlite:///{tmp_path / 'db' / 'soclab.sqlite'}"
     env = os.environ | {"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
-    cmd = [sys.executable, "-m", "soclab.experiment.cli", "--db", url, "play"]
+    cmd = [sys.executable, "-m", "soclab.cli.main", "--db", url, "play"]
     cmd += ["--participant", "D01", "--agent", "bot", "--fast", "--levels", "a"]
     proc = subprocess.Popen(
         cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
