@@ -1,7 +1,8 @@
 """``soclab replay``: re-simulate a recorded run, let the model play it, or shadow it (docs/design.md §7, §8).
 
     soclab replay RUN_ID [--level FILE] [--render DIR [--every K]]
-                  [--model | --shadow] [--baseline | --k K --threshold T] [--json] [--db URL]
+                  [--model | --shadow] [--baseline | --k K --threshold T] [--into-participants-db]
+                  [--json] [--db URL]
 
 * default — exact re-simulation from the run's level, seed and logged inputs,
   verified against the stored frames by checksum (see :mod:`analysis.replay.verify`);
@@ -18,6 +19,10 @@
   installed (``pip install "soclab[video]"``) or ffmpeg is on the PATH; otherwise
   it says how to get one.
 
+The run is read from the participants' database; model and shadow runs are recorded
+in the simulations' database (:mod:`data.database`), in the participants' one only
+with ``--db URL`` (both are that database) or ``--into-participants-db``.
+
 Exit status: 0 verified, 1 the run is not whole or the replay differs from the
 recording (the message names the missing frames, or the first differing tick and
 column), 2 bad input (also a database that is corrupt or was altered by hand).
@@ -27,9 +32,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from soclab.cli.database import add_into_participants_option
 from soclab.common.cliutil import (
     MAX_ROW_ID,
     add_db_argument,
@@ -41,6 +47,9 @@ from soclab.common.cliutil import (
     renamed_value,
 )
 from soclab.common.errors import BadInput
+
+if TYPE_CHECKING:
+    from soclab.data.database import Database
 
 
 def add_parser(subparsers: Any) -> None:
@@ -88,6 +97,7 @@ def add_parser(subparsers: Any) -> None:
     add_model_options(p, applies="with --model or --shadow")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
+    add_into_participants_option(p)
     p.set_defaults(func=handler)
 
 
@@ -117,7 +127,9 @@ def handler(args: argparse.Namespace) -> int:
 
     if model_options_given(args) and not (args.model or args.shadow):
         raise BadInput("replay: --k, --threshold and --baseline apply to --model or --shadow")
-    db = getattr(args, "db", None)
+    from soclab.cli.database import open_db
+
+    db = open_db(args)  # the participants' database (or --db): the run replayed is there
     run = recorded.load_run(args.run_id, db)
     level = recorded.resolve_level(run, args.level)
     check = replay.verify_run(run, level, raise_on_mismatch=False)
@@ -139,10 +151,11 @@ def handler(args: argparse.Namespace) -> int:
             "ll_soc": run.model_frames["ll_soc"].to_numpy(dtype=float),
             "hl_soc": run.model_frames["hl_soc"].to_numpy(dtype=float),
         }
+    target = _target(args, db) if args.model or args.shadow else None
     if args.model:
-        doc["model"] = _model_mode(args, run, level, db)
+        doc["model"] = _model_mode(args, run, level, target, _source(db, target))
     if args.shadow:
-        doc["shadow"], traces_for_render = _shadow_mode(args, run, level, db)
+        doc["shadow"], traces_for_render = _shadow_mode(args, run, level, db, target)
     if args.render:
         from soclab.analysis.replay.render import render_run
 
@@ -171,7 +184,23 @@ def model_label(params) -> str:
     return f"model K={k} T={params.threshold:g}"
 
 
-def _model_mode(args, run, level, db) -> dict[str, Any]:
+def _target(args: argparse.Namespace, db: Database) -> Database:
+    """Where model and shadow runs are recorded: the simulations' database, unless an
+    explicit ``--db`` or ``--into-participants-db`` says the participants' one."""
+    from soclab.cli.database import SIMULATIONS, open_db
+
+    if getattr(args, "db", None) or args.into_participants_db:
+        return db
+    target = open_db(args, purpose=SIMULATIONS, write=True)
+    return db if target.url == db.url else target  # a project file may name one for both
+
+
+def _source(db: Database, target: Database | None) -> str | None:
+    """The replayed run's database, stored with a model/shadow run recorded elsewhere."""
+    return None if target is None or target is db else db.display_url
+
+
+def _model_mode(args, run, level, db, source) -> dict[str, Any]:
     from soclab.analysis.replay import render as replay_render
     from soclab.analysis.replay import shadow as replay_shadow
     from soclab.analysis.replay import verify as replay
@@ -181,7 +210,7 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
     params = params_from_options(args.k, args.threshold, args.baseline)
     result = replay_shadow.model_on_run(level, run.seed, params)
     with Recorder(db) as rec:
-        model_run_id = replay_shadow.record_model_on_run(rec, level, run, result)
+        model_run_id = replay_shadow.record_model_on_run(rec, level, run, result, source)
     n = int(result.ticks[0])
     model_side = replay.run_measures(result.frames["input"][:n, 0], result.frames["crash"][:n, 0])
     model_side.update(
@@ -219,7 +248,7 @@ def _model_mode(args, run, level, db) -> dict[str, Any]:
     }
 
 
-def _shadow_mode(args, run, level, db):
+def _shadow_mode(args, run, level, db, target):
     from soclab.analysis.replay import shadow as replay_shadow
     from soclab.data.columns import frames_checksum
     from soclab.data.recorder import Recorder
@@ -236,8 +265,8 @@ def _shadow_mode(args, run, level, db):
     )
     if frames_checksum(result.frames) != frames_checksum(run.frames):
         raise RuntimeError("shadow replay left the recorded trajectory (engine nondeterminism?)")
-    with Recorder(db) as rec:
-        shadow_run_id = replay_shadow.record_shadow(rec, level, run, result)
+    with Recorder(target) as rec:
+        shadow_run_id = replay_shadow.record_shadow(rec, level, run, result, _source(db, target))
     doc = {
         "params": {"variant": params.variant, "k": params.k, "threshold": params.threshold},
         "params_source": source,

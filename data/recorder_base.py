@@ -1,6 +1,6 @@
 """The recorder's plumbing: the database it opened, its writer, flushes, close, faults.
 
-:class:`RecorderBase` opens the database (:func:`data.preflight.open_for_recording`),
+:class:`RecorderBase` takes the command's database (:class:`data.database.Database`, checked for recording),
 notes where it is (:mod:`data.place`), starts the writer thread (:mod:`data.writer`),
 and owns what every recording call relies on: write transactions, flushing, closing
 (open sessions are marked aborted), dead-session detection and the turn from a
@@ -22,11 +22,12 @@ from typing import Any
 from soclab.common import signals
 from soclab.common.errors import BadInput
 from soclab.data import lifecycle, store
-from soclab.data.db import describe_error, display_url
+from soclab.data.database import Database, as_database
+from soclab.data.db import describe_error
 from soclab.data.faults import RecordingError, StorageFault, rescue_on_close
 from soclab.data.migrate import ensure_schema
 from soclab.data.place import DatabaseGone, Place
-from soclab.data.preflight import MIN_FREE_BYTES, open_for_recording, probe_write
+from soclab.data.preflight import MIN_FREE_BYTES, probe_write
 from soclab.data.schema import utcnow
 from soclab.data.ticks import RunState, TickRecording
 from soclab.data.writer import Writer
@@ -37,11 +38,11 @@ from sqlalchemy.exc import DBAPIError
 END_FLUSH_S = 15.0
 
 
-def check(url: str | None = None) -> str:
-    """Check that ``url`` can be recorded into (see :class:`Recorder`); returns it for display."""
-    parsed, engine = open_for_recording(url)
-    engine.dispose()
-    return display_url(parsed)
+def check(db: Database | str | None = None) -> str:
+    """Check that ``db`` can be recorded into (see :class:`Recorder`); returns it for display."""
+    database = as_database(db, write=True)
+    database.dispose()
+    return database.display_url
 
 
 @dataclass
@@ -57,7 +58,7 @@ class RecorderBase(TickRecording):
 
     def __init__(
         self,
-        url: str | None = None,
+        db: Database | str | None = None,
         *,
         station: str | None = None,
         flush_interval: float = 0.5,
@@ -71,8 +72,9 @@ class RecorderBase(TickRecording):
             raise ValueError(
                 "flush_interval must be in (0, 1] s: at most 1 s of data may be at risk"
             )
-        self.url, self.engine = open_for_recording(url, min_free_bytes=min_free_bytes)
-        self.where = display_url(self.url)
+        self.db = as_database(db, write=True, min_free_bytes=min_free_bytes)
+        self.url, self.engine = self.db.url, self.db.engine
+        self.where = self.db.display_url
         try:
             self.place = Place(self.url)  # checked before every write (data/place.py)
         except Exception as exc:  # noqa: BLE001 - the file went away while it was opened

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from soclab.common.errors import BadInput
 from soclab.common.seeding import (
@@ -23,11 +24,15 @@ from soclab.levels.level import Level
 from soclab.levels.registry import PAPER_LEVELS, PRACTICE_LEVEL, load_level
 from soclab.model.params import ModelParams
 
+if TYPE_CHECKING:
+    from soclab.data.database import Database
+
 
 @dataclass
 class PlayOptions:
     participant: str
-    db: str | None = None
+    #: The participants' database (opened by the command), or its URL; None: located.
+    db: Database | str | None = None
     pilot: bool = False
     levels: list[str] | None = None
     agent: str = "keyboard"

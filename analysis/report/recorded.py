@@ -43,9 +43,13 @@ from soclab.common.errors import BadInput
 
 
 def crash_table(
-    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+    db: Any = None,
+    participant: str | None = None,
+    kinds: tuple[str, ...] = ("human",),
+    include_pilot: bool = False,
 ) -> pd.DataFrame:
-    """One row per completed non-practice, non-shadow run of ``kinds``: participant, kind, level, crashes."""
+    """One row per completed non-practice, non-shadow run of ``kinds`` (pilot sessions only
+    with ``include_pilot``): participant, kind, level, crashes."""
     from soclab.data import read
     from soclab.levels.registry import PRACTICE_LEVEL
 
@@ -56,7 +60,7 @@ def crash_table(
     runs = runs.merge(sess, on="session_id", how="left")
     shadow = runs["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
     keep = (runs["status"] == "completed") & (runs["level_id"] != PRACTICE_LEVEL) & ~shadow
-    keep &= runs["participant_kind"].isin(kinds)
+    keep &= runs["participant_kind"].isin(kinds) & analysed_mode(runs["mode"], include_pilot)
     runs = runs[keep]
     summ = (
         runs["summary.crashes"]
@@ -79,31 +83,55 @@ def crash_table(
     return out.reset_index(drop=True)
 
 
+def analysed_mode(mode: pd.Series, include_pilot: bool) -> pd.Series:
+    """True where a session's mode is analysed: pilot sessions only when asked."""
+    return mode.astype(str).ne("pilot") | include_pilot
+
+
 def probe_shadow_table(
-    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+    db: Any = None,
+    participant: str | None = None,
+    kinds: tuple[str, ...] = ("human",),
+    shadows: Any = None,
+    include_pilot: bool = False,
 ) -> pd.DataFrame:
-    """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick."""
+    """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick.
+
+    Shadow replays are looked for in ``db`` and, when given, in ``shadows`` (the
+    simulations' database, where ``replay --shadow`` records by default); there only
+    those whose ``source_database`` is ``db`` count, as run ids are per database.
+    """
     from soclab.data import read
 
     sess = read.sessions(db)
     if sess.empty:
         return pd.DataFrame()
-    shadow_sessions = sess[
-        sess["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
-    ]
-    if shadow_sessions.empty:
-        return pd.DataFrame()
     runs = read.runs(db)
     probes = read.probes(db=db)
-    kind_of = dict(zip(sess["id"], sess["participant_kind"], strict=True))
+    found = [_shadows_in(sess, runs, probes, None)]
+    if shadows is not None:
+        s_sess = read.sessions(shadows)
+        if len(s_sess):
+            found.append(
+                _shadows_in(s_sess, read.runs(shadows), read.probes(db=shadows), _shown(db))
+            )
+    shadow_sessions = pd.concat([f[0] for f in found], ignore_index=True)
+    if shadow_sessions.empty:
+        return pd.DataFrame()
+    s_runs = pd.concat([f[1] for f in found], ignore_index=True)
+    s_probes = pd.concat([f[2] for f in found], ignore_index=True)
+    analysed = sess[analysed_mode(sess["mode"], include_pilot)]
+    kind_of = dict(zip(analysed["id"], analysed["participant_kind"], strict=True))
     session_of = dict(zip(runs["id"], runs["session_id"], strict=True))
     rows = []
     for _, s in shadow_sessions.iterrows():
         src = int(s["config"]["source_run_id"])
         if kind_of.get(session_of.get(src)) not in kinds:
             continue
-        for _, sr in runs[runs["session_id"] == s["id"]].iterrows():
-            mp = probes[probes["run_id"] == sr["id"]][["tick", "ll_soc", "hl_soc", "rating"]]
+        for _, sr in s_runs[s_runs["session_key"] == s["session_key"]].iterrows():
+            mp = s_probes[s_probes["run_key"] == sr["run_key"]][
+                ["tick", "ll_soc", "hl_soc", "rating"]
+            ]
             hp = probes[(probes["run_id"] == src) & (probes["respondent"] == "human")]
             if mp.empty or hp.empty:
                 continue
@@ -132,6 +160,38 @@ def probe_shadow_table(
     if participant is not None and len(out):
         out = out[out["participant"] == participant]
     return out.reset_index(drop=True)
+
+
+def _shown(db: Any) -> str:
+    """How a database is named in a shadow session's ``source_database``."""
+    from soclab.data import read
+    from soclab.data.db import display_url
+
+    return display_url(read.engine_for(db).url)
+
+
+def _shadows_in(
+    sess: pd.DataFrame, runs: pd.DataFrame, probes: pd.DataFrame, source: str | None
+) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Shadow sessions of one database with their runs and probes, keyed apart from
+    another database's ids; ``source``: only shadows of runs of that database."""
+
+    def is_shadow(c: Any) -> bool:
+        return (
+            isinstance(c, dict)
+            and c.get("replay") == "shadow"
+            and (source is None or c.get("source_database") == source)
+        )
+
+    where = "own" if source is None else "sim"
+    shadow = sess[sess["config"].map(is_shadow)].copy()
+    shadow["session_key"] = [f"{where}:{i}" for i in shadow["id"]]
+    runs = runs[runs["session_id"].isin(shadow["id"])].copy()
+    runs["session_key"] = [f"{where}:{i}" for i in runs["session_id"]]
+    runs["run_key"] = [f"{where}:{i}" for i in runs["id"]]
+    probes = probes[probes["run_id"].isin(runs["id"])].copy()
+    probes["run_key"] = [f"{where}:{i}" for i in probes["run_id"]]
+    return shadow, runs, probes
 
 
 def _write_table(df: pd.DataFrame, path: Path) -> list[str]:
@@ -273,11 +333,13 @@ def _check_participant_known(db: Any, participant: str) -> None:
         )
 
 
-def _study_ratings(db: Any, participant: str | None, kinds, out: Path, doc: dict) -> list[str]:
+def _study_ratings(
+    db: Any, participant: str | None, kinds, out: Path, doc: dict, include_pilot: bool = False
+) -> list[str]:
     """Analysis 3: end-of-trial ratings of study runs, people next to the model."""
     from soclab.analysis.report import study as report_study
 
-    tab = report_study.study_rating_table(db, participant, kinds)
+    tab = report_study.study_rating_table(db, participant, kinds, include_pilot)
     res = report_study.side_by_side(tab, kinds)
     files: list[str] = []
     if len(tab):
@@ -302,10 +364,16 @@ def build_report(
     out_dir: str | Path = "report",
     participant: str | None = None,
     include: tuple[str, ...] | list[str] | None = None,
+    shadows: Any = None,
+    include_pilot: bool = False,
 ) -> dict[str, Any]:
     """Tables, models and plots into ``out_dir``; returns the ``report.json`` document.
 
+    Pilot sessions (``session.mode = pilot``) are left out unless ``include_pilot``.
+
     ``include``: participant kinds analysed besides ``human`` (``bot``, ``model``).
+    ``shadows``: the simulations' database, where shadow replays of ``db``'s runs
+    may be recorded (:func:`probe_shadow_table`).
     """
     from soclab.data import read
 
@@ -323,8 +391,13 @@ def build_report(
     except OSError as exc:
         raise BadInput(f"--out {out}: cannot create the directory: {exc}") from None
     files: list[str] = []
-    crashes = crash_table(db, participant, kinds)
-    doc: dict[str, Any] = {"participant": participant, "kinds": list(kinds), "out": str(out)}
+    crashes = crash_table(db, participant, kinds, include_pilot)
+    doc: dict[str, Any] = {
+        "participant": participant,
+        "kinds": list(kinds),
+        "include_pilot": include_pilot,
+        "out": str(out),
+    }
     if len(crashes):
         desc = (
             crashes.groupby(["level", "kind"])["crashes"]
@@ -341,7 +414,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "crashes_by_level_kind.png"))
     doc["crashes"] = crash_models(crashes)
-    pairs = probe_shadow_table(db, participant, kinds)
+    pairs = probe_shadow_table(db, participant, kinds, shadows, include_pilot)
     if len(pairs):
         files += _write_table(pairs, out / "ratings_vs_shadow_soc")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
@@ -354,7 +427,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "ratings_vs_shadow_soc.png"))
     doc["ratings"] = rating_models(pairs)
-    files += _study_ratings(db, participant, kinds, out, doc)
+    files += _study_ratings(db, participant, kinds, out, doc, include_pilot)
     doc["files"] = files
     (out / "report.json").write_text(json.dumps(doc, indent=2, default=str))
     doc["files"].append(str(out / "report.json"))
