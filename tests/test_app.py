@@ -244,8 +244,8 @@ def _signal_mid_level_then_resume(
 def test_signal_mid_level_marks_aborted_and_the_same_command_resumes(tmp_path, sig):
     # Resuming after SIGTERM is enough to show that any of the three leaves a resumable session.
     took = _signal_mid_level_then_resume(tmp_path, sig, env(), resume=sig == signal.SIGTERM)
-    # The figure is 1 s; the bound here only catches a hang (the old SIGTERM
-    # opened the Quit? dialog and waited for ever) without failing on a loaded machine.
+    # The target is 1 s; the bound here only catches a hang (a SIGTERM that opens the
+    # Quit? dialog waits for ever) without failing on a loaded machine.
     assert took < 10, took
 
 
@@ -548,7 +548,7 @@ def test_sigterm_in_a_real_window_stops_within_a_second_and_resumes(tmp_path):
             server.terminate()
             server.wait(10)
     print(f"SIGTERM to exit under Xvfb: {took:.2f} s")
-    # The figure is 1 s (measured here: see the printed figure). The bound only
+    # The target is 1 s (measured here: see the printed figure). The bound only
     # catches a hang, so a loaded 2-core machine cannot fail the suite on timing alone.
     assert took < 10, took
 

@@ -142,7 +142,7 @@ def test_every_numeric_option_uses_a_checking_type():
     assert not bare, f"options without a range check: {bare}"
 
 
-# ------------------------------------------------------------------ the cases of the issue
+# ------------------------------------------------------------------ bad values, option by option
 @pytest.mark.parametrize(
     ("argv", "needles"),
     [

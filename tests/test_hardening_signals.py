@@ -1,8 +1,8 @@
 """Signals always stop: never swallowed, deferred only to a safe point, a second one at once.
 
 A signal that lands where Python cannot raise (inside a weakref callback, as
-SQLAlchemy's while the schema is created) used to be printed as "Exception ignored"
-and lost, and a second signal was ignored as well. Each test below runs a small
+SQLAlchemy's while the schema is created) would be printed as "Exception ignored" and
+lost, and a second one ignored with it, unless the handler defers it to a safe point. Each test below runs a small
 program in a process of its own, times the signal into the critical place from inside
 (so no sleep races the machine), and polls with generous timeouts.
 """

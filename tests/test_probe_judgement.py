@@ -63,7 +63,7 @@ def test_the_answer_is_the_peak_end_judgement_of_the_models_own_traces():
 
 
 def test_a_crash_lowers_the_answer_long_after_it_while_the_snapshot_forgot_it():
-    """The issue's 0.01-point problem: a crash has passed by the time the probe comes."""
+    """A snapshot answer moves ~0.01 points for a crash that passed before the probe came."""
     lv = load_level("d")
     seeds = list(range(12))
     r = simulate(lv, ModelParams.full(k=0.0, threshold=0.5), seeds, record_frames=True)
