@@ -69,10 +69,9 @@ from soclab.analysis.strategy_steps import (
     frame_inputs,
     step_directions,
 )
+from soclab.common.clock import DT
 from soclab.common.errors import BadInput
 
-#: The engine's tick (s); duplicated from ``levels.engine.DT`` as a default only.
-DT = 1.0 / 60.0
 #: The simulation step: one ACT-R cycle, soclab's CCL cycle (the default).
 STEP_S = 0.05
 #: The simulation step of the authors' code (COMPAS ``actr.py``: ``stepSize = 10`` ms).

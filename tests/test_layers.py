@@ -59,7 +59,7 @@ def test_layer_contract_holds(tmp_path):
 @pytest.mark.parametrize(
     ("module", "back_import", "broken", "tally"),
     [
-        # levels reaching up to an agent (what screenshot used to do).
+        # levels reaching up to an agent (a screenshot tool that built its own bot).
         (
             "levels/screenshot.py",
             "from soclab.experiment import bot",
