@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from soclab.cli import analysis, bench, data, levels, model, play
-from soclab.common import signals
+from soclab.common import pipes, signals
 from soclab.common.cliutil import OneLineParser
 from soclab.common.errors import BadInput
 
@@ -38,6 +38,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # Output piped into a reader that stops early (`| head`) ends quietly (common/pipes.py).
+    return pipes.quiet_on_broken_pipe(lambda: _main(argv))
+
+
+def _main(argv: Sequence[str] | None) -> int:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -21,6 +21,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from soclab.common import typos
+
 #: The largest seed: seeds are stored in signed 64-bit database columns.
 MAX_SEED = 2**63 - 1
 #: Largest id of a database row (signed 64-bit).
@@ -28,9 +30,25 @@ MAX_ROW_ID = 2**63 - 1
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit status 2."""
+    """An ArgumentParser whose errors are one line and exit status 2.
+
+    A misspelt option is named as such, with the nearest real one
+    (:mod:`common.typos`), by the parser of the subcommand it was given to.
+    """
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        self._argv = list(sys.argv[1:] if args is None else args)
+        parsed, extras = super().parse_known_args(args, namespace)
+        if (unknown := typos.unknown_option(self, extras)) is not None:
+            self.error(typos.message(self, unknown))
+        return parsed, extras
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        # A misspelt option is the cause of whatever else went wrong ("X is required").
+        unknown = typos.unknown_option(self, getattr(self, "_argv", []))
+        if unknown is not None and not message.startswith("unknown option"):
+            message = typos.message(self, unknown)
+        message = typos.choice_hint(message)
         # A type's message names its option ("--seeds must be ..."), so anywhere the
         # value is checked it reads the same; argparse names it too: say it once.
         head, sep, rest = message.partition(": ")

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import pygame
+from soclab.common import pipes
 from soclab.common.errors import BadInput
 from soclab.common.signals import Terminated
 from soclab.data.faults import StorageFault
@@ -177,8 +178,12 @@ class _State:
 
 
 def say(line: str) -> None:
-    """A line for the experimenter's terminal (the participant sees the window)."""
-    print(line, flush=True)
+    """A line for the experimenter's terminal (the participant sees the window).
+
+    A terminal piped into a reader that has gone (``| head``) loses the lines, not the
+    session.
+    """
+    pipes.say(line)
 
 
 def _where_in(order: list[str], i: int) -> str:
