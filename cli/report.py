@@ -1,4 +1,7 @@
-"""``soclab report [--participant CODE] [--include bot,model] [--out DIR] [--json] [--db URL]``.
+"""``soclab report [--participant CODE] [--session ID] [--include bot,model] [--out DIR] [--json]``.
+
+``--participant`` and ``--session`` (an id or uuid from ``soclab db sessions``) limit
+every table and figure to that participant's or that session's runs.
 
 Only people's data (participant kind ``human``) is analysed unless ``--include``
 names more kinds: ``model`` for the human-vs-model comparison, ``bot`` for the
@@ -22,7 +25,16 @@ from soclab.common.cliutil import add_db_argument, output_dir, print_json
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("report", help="statistics and plots of the recorded data")
     p.add_argument(
-        "--participant", metavar="CODE", default=None, help="only this participant's runs"
+        "--participant",
+        metavar="CODE",
+        default=None,
+        help="only this participant's runs (of whatever kind: a bot's code reports the bot)",
+    )
+    p.add_argument(
+        "--session",
+        metavar="ID",
+        default=None,
+        help="only this session's runs: its id or uuid (soclab db sessions)",
     )
     p.add_argument(
         "--include",
@@ -66,13 +78,18 @@ def handler(args: argparse.Namespace) -> int:
     from soclab.analysis.report.recorded import build_report
 
     include = [k for k in args.include.split(",") if k.strip()]
-    doc = build_report(getattr(args, "db", None), args.out, args.participant, include)
+    doc = build_report(
+        getattr(args, "db", None), args.out, args.participant, include, session=args.session
+    )
     if args.json:
         print_json(doc)
         return 0
+    scope = f" of {args.participant}" if args.participant else ""
+    if doc["sessions"] is not None and (args.session or len(doc["sessions"]) == 1):
+        scope += f" (session {', '.join(map(str, doc['sessions']))})"
     print(
-        f"report in {doc['out']}: {doc['crashes']['n_runs']} runs of {'/'.join(doc['kinds'])}, "
-        f"{doc['ratings']['n_pairs']} rating/model pairs"
+        f"report{scope} in {doc['out']}: {doc['crashes']['n_runs']} runs of "
+        f"{'/'.join(doc['kinds'])}, {doc['ratings']['n_pairs']} rating/model pairs"
     )
     for key in ("glm", "glm_main_effects", "gee"):
         if key in doc["crashes"]:

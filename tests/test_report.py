@@ -131,3 +131,83 @@ def test_report_include_and_participant_are_checked(tmp_path, capsys):
     assert "no session with this code" in capsys.readouterr().err
     assert main(["--db", db, "report", "--out", out, "--participant", "P001"]) == 0
     read.dispose()
+
+
+def _study_session(rec, rng, code: str, kind: str, n_trials: int) -> int:
+    """A completed study session of ``n_trials`` trials, each with crashes and a rating."""
+    sid = rec.start_session(
+        code, kind=kind, mode="run", master_seed=1, config={"study": {"id": "s"}}
+    )
+    for i in range(n_trials):
+        level = ("a_x", "b_y", "c_z")[i % 3]
+        rid = rec.start_run(sid, level_id=level, level_hash="h", seed=i, order=i)
+        crashes = int(rng.integers(0, 3))
+        study = {
+            "id": "s",
+            "trial": i,
+            "block": "b",
+            "base_level": level,
+            "conditions": {"drift": ("on", "off")[i % 2]},
+        }
+        rating = float(rng.integers(1, 8))
+        rec.record_probe(
+            rid, tick=9, probe="end_of_trial", question="q", scale="1-7", rating=rating
+        )
+        rec.end_run(rid, status="completed", summary={"crashes": crashes, "study": study})
+    rec.end_session(sid, status="completed")
+    return sid
+
+
+def test_participant_and_session_reports_hold_only_their_data(tmp_path, capsys):
+    """Two bots and a person in one database: a report of one holds nobody else's runs."""
+    db = f"sqlite:///{tmp_path / 'two.sqlite'}"
+    rng = np.random.Generator(np.random.PCG64(3))
+    with Recorder(db) as rec:
+        dry01 = _study_session(rec, rng, "DRY01", "bot", 6)
+        dry02 = _study_session(rec, rng, "DRY02", "bot", 36)
+        person = _study_session(rec, rng, "P001", "human", 12)
+    with Recorder(db) as rec:  # written by a second recorder, later
+        later = _study_session(rec, rng, "DRY03", "bot", 3)
+    runs = read.run_summary(db)
+    run_ids = dict(runs.groupby("session_id")["run_id"].apply(set))
+
+    doc = build_report(db, tmp_path / "dry01", participant="DRY01")
+    assert doc["sessions"] == [dry01] and "bot" in doc["kinds"]
+    assert doc["crashes"]["n_runs"] == 6
+    crashes = pd.read_csv(tmp_path / "dry01" / "crashes_by_level_kind.csv")
+    assert crashes["runs"].sum() == 6
+    ratings = pd.read_csv(tmp_path / "dry01" / "study_ratings.csv")
+    assert set(ratings["run_id"]) == run_ids[dry01]
+    assert set(ratings["participant"]) == {"DRY01"}
+    assert doc["study_ratings"]["n_ratings"] == 6
+    assert doc["study_ratings"]["by_kind"]["bot"]["n_participants"] == 1
+    assert doc["study_ratings"]["by_kind"]["human"]["n_ratings"] == 0  # P001 is not in it
+
+    # --include bot with a participant named changes nothing: still only DRY01
+    again = build_report(db, tmp_path / "dry01b", participant="DRY01", include=["bot", "model"])
+    assert again["crashes"]["n_runs"] == 6 and again["study_ratings"]["n_ratings"] == 6
+
+    # a person's report: the bots are not pooled in
+    mine = build_report(db, tmp_path / "p001", participant="P001", include=["bot"])
+    assert mine["crashes"]["n_runs"] == 12 and mine["study_ratings"]["n_ratings"] == 12
+    tab = pd.read_csv(tmp_path / "p001" / "study_ratings.csv")
+    assert set(tab["run_id"]) == run_ids[person]
+
+    # one session, by id and by uuid, from the command line
+    uuid = read.sessions(db).set_index("id").loc[dry02, "uuid"]
+    for key in (str(dry02), uuid):
+        out = tmp_path / f"s-{key[:4]}"
+        assert main(["--db", db, "report", "--session", key, "--out", str(out), "--json"]) == 0
+        one = json.loads(capsys.readouterr().out)
+        assert one["sessions"] == [dry02] and one["crashes"]["n_runs"] == 36
+        assert set(pd.read_csv(out / "study_ratings.csv")["run_id"]) == run_ids[dry02]
+    assert main(["--db", db, "report", "--session", str(later), "--out", str(tmp_path / "l")]) == 0
+    assert capsys.readouterr().out.startswith(f"report (session {later}) in")
+
+    # a session that is not the participant's, or none at all: one line, exit 2
+    bad = ["--db", db, "report", "--participant", "DRY01", "--session", str(dry02)]
+    assert main([*bad, "--out", str(tmp_path / "x")]) == 2
+    assert "no session of DRY01 with this id or uuid" in capsys.readouterr().err
+    assert main(["--db", db, "report", "--session", "999", "--out", str(tmp_path / "y")]) == 2
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+    read.dispose()

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -43,9 +44,15 @@ from soclab.common.errors import BadInput
 
 
 def crash_table(
-    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+    db: Any = None,
+    participant: str | None = None,
+    kinds: tuple[str, ...] = ("human",),
+    sessions: Collection[int] | None = None,
 ) -> pd.DataFrame:
-    """One row per completed non-practice, non-shadow run of ``kinds``: participant, kind, level, crashes."""
+    """One row per completed non-practice, non-shadow run of ``kinds``: participant, kind, level, crashes.
+
+    ``participant``: only that code's runs; ``sessions``: only runs of these session ids.
+    """
     from soclab.data import read
     from soclab.levels.registry import PRACTICE_LEVEL
 
@@ -57,6 +64,10 @@ def crash_table(
     shadow = runs["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
     keep = (runs["status"] == "completed") & (runs["level_id"] != PRACTICE_LEVEL) & ~shadow
     keep &= runs["participant_kind"].isin(kinds)
+    if participant is not None:
+        keep &= runs["participant_code"] == participant
+    if sessions is not None:
+        keep &= runs["session_id"].isin(list(sessions))
     runs = runs[keep]
     summ = (
         runs["summary.crashes"]
@@ -74,15 +85,19 @@ def crash_table(
         }
     ).dropna(subset=["crashes"])
     out["crashes"] = out["crashes"].astype(int)
-    if participant is not None:
-        out = out[(out["kind"] != "human") | (out["participant"] == participant)]
     return out.reset_index(drop=True)
 
 
 def probe_shadow_table(
-    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+    db: Any = None,
+    participant: str | None = None,
+    kinds: tuple[str, ...] = ("human",),
+    sessions: Collection[int] | None = None,
 ) -> pd.DataFrame:
-    """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick."""
+    """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick.
+
+    ``participant`` and ``sessions`` select by the session the rated run belongs to.
+    """
     from soclab.data import read
 
     sess = read.sessions(db)
@@ -96,11 +111,17 @@ def probe_shadow_table(
     runs = read.runs(db)
     probes = read.probes(db=db)
     kind_of = dict(zip(sess["id"], sess["participant_kind"], strict=True))
+    code_of = dict(zip(sess["id"], sess["participant_code"], strict=True))
     session_of = dict(zip(runs["id"], runs["session_id"], strict=True))
     rows = []
     for _, s in shadow_sessions.iterrows():
         src = int(s["config"]["source_run_id"])
-        if kind_of.get(session_of.get(src)) not in kinds:
+        source_session = session_of.get(src)
+        if kind_of.get(source_session) not in kinds:
+            continue
+        if participant is not None and code_of.get(source_session) != participant:
+            continue
+        if sessions is not None and source_session not in sessions:
             continue
         for _, sr in runs[runs["session_id"] == s["id"]].iterrows():
             mp = probes[probes["run_id"] == sr["id"]][["tick", "ll_soc", "hl_soc", "rating"]]
@@ -128,10 +149,7 @@ def probe_shadow_table(
                         "hl_soc": r["hl_soc_m"] if "hl_soc_m" in m else r["hl_soc"],
                     }
                 )
-    out = pd.DataFrame(rows)
-    if participant is not None and len(out):
-        out = out[out["participant"] == participant]
-    return out.reset_index(drop=True)
+    return pd.DataFrame(rows)
 
 
 def _write_table(df: pd.DataFrame, path: Path) -> list[str]:
@@ -254,30 +272,51 @@ def rating_models(tab: pd.DataFrame) -> dict[str, Any]:
     return res
 
 
-def _check_participant_known(db: Any, participant: str) -> None:
-    """BadInput unless ``participant`` is a valid code with at least one session in ``db``.
+def resolve_scope(
+    db: Any, participant: str | None, session: str | int | None
+) -> tuple[set[int] | None, tuple[str, ...]]:
+    """The session ids a report is limited to (None: all) and their participant kinds.
 
-    A report of a code nobody has (a typo) would otherwise be an empty report and
-    exit status 0, which reads as "this person had no crashes".
+    ``participant``: every session of that code; ``session``: one session, by id or
+    uuid (as ``soclab db sessions`` lists them); both: that session, which must be the
+    participant's. A code or session nobody has (a typo) is BadInput: an empty report
+    with exit status 0 would read as "this person had no crashes".
     """
     from soclab.data import read
     from soclab.data.store import validate_participant_code
 
-    validate_participant_code(participant)
+    if participant is None and session is None:
+        return None, ()
     sess = read.sessions(db)
-    codes = set(sess["participant_code"]) if len(sess) else set()
-    if participant not in codes:
-        raise BadInput(
-            f"--participant {participant!r}: no session with this code in the database "
-            f"({len(codes)} participant code(s) recorded)"
-        )
+    if participant is not None:
+        validate_participant_code(participant)
+        codes = set(sess["participant_code"]) if len(sess) else set()
+        if participant not in codes:
+            raise BadInput(
+                f"--participant {participant!r}: no session with this code in the database "
+                f"({len(codes)} participant code(s) recorded)"
+            )
+        sess = sess[sess["participant_code"] == participant]
+    if session is not None:
+        key = str(session).strip()
+        chosen = sess[sess["id"] == int(key)] if key.isdigit() else sess[sess["uuid"] == key]
+        if chosen.empty:
+            whose = f" of {participant}" if participant is not None else ""
+            raise BadInput(
+                f"--session {key!r}: no session{whose} with this id or uuid "
+                "(soclab db sessions lists them)"
+            )
+        sess = chosen
+    return {int(i) for i in sess["id"]}, tuple(dict.fromkeys(sess["participant_kind"]))
 
 
-def _study_ratings(db: Any, participant: str | None, kinds, out: Path, doc: dict) -> list[str]:
+def _study_ratings(
+    db: Any, participant: str | None, kinds, sessions, out: Path, doc: dict
+) -> list[str]:
     """Analysis 3: end-of-trial ratings of study runs, people next to the model."""
     from soclab.analysis.report import study as report_study
 
-    tab = report_study.study_rating_table(db, participant, kinds)
+    tab = report_study.study_rating_table(db, participant, kinds, sessions)
     res = report_study.side_by_side(tab, kinds)
     files: list[str] = []
     if len(tab):
@@ -302,10 +341,14 @@ def build_report(
     out_dir: str | Path = "report",
     participant: str | None = None,
     include: tuple[str, ...] | list[str] | None = None,
+    session: str | int | None = None,
 ) -> dict[str, Any]:
     """Tables, models and plots into ``out_dir``; returns the ``report.json`` document.
 
     ``include``: participant kinds analysed besides ``human`` (``bot``, ``model``).
+    ``participant`` (a code) and ``session`` (an id or uuid) limit every table and
+    figure to that participant's or that session's runs; the participant's own kind
+    is then analysed whatever ``include`` says (naming a bot is asking for it).
     """
     from soclab.data import read
 
@@ -315,16 +358,22 @@ def build_report(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if participant is not None:  # before anything is written
-        _check_participant_known(db, participant)
+    sessions, scoped_kinds = resolve_scope(db, participant, session)  # before anything is written
+    kinds = tuple(dict.fromkeys([*kinds, *scoped_kinds]))
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise BadInput(f"--out {out}: cannot create the directory: {exc}") from None
     files: list[str] = []
-    crashes = crash_table(db, participant, kinds)
-    doc: dict[str, Any] = {"participant": participant, "kinds": list(kinds), "out": str(out)}
+    crashes = crash_table(db, participant, kinds, sessions)
+    doc: dict[str, Any] = {
+        "participant": participant,
+        "sessions": sorted(sessions) if sessions is not None else None,
+        "kinds": list(kinds),
+        "out": str(out),
+    }
+    whose = _whose(participant, sessions)
     if len(crashes):
         desc = (
             crashes.groupby(["level", "kind"])["crashes"]
@@ -336,12 +385,12 @@ def build_report(
         piv = desc.pivot(index="level", columns="kind", values="mean")
         piv.plot.bar(ax=ax)
         ax.set_ylabel("mean crashes per run")
-        ax.set_title("Crashes by level and agent kind")
+        ax.set_title("Crashes by level and agent kind" + whose)
         fig.savefig(out / "crashes_by_level_kind.png", dpi=100)
         plt.close(fig)
         files.append(str(out / "crashes_by_level_kind.png"))
     doc["crashes"] = crash_models(crashes)
-    pairs = probe_shadow_table(db, participant, kinds)
+    pairs = probe_shadow_table(db, participant, kinds, sessions)
     if len(pairs):
         files += _write_table(pairs, out / "ratings_vs_shadow_soc")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
@@ -349,13 +398,25 @@ def build_report(
             ax.scatter(g["hl_soc"], g["rating"], label=str(name), s=16)
         ax.set_xlabel("shadow model HL SoC at the probe")
         ax.set_ylabel("participant rating")
+        if whose:
+            ax.set_title(whose.strip(" ()"), fontsize=9)
         ax.legend(fontsize=7)
         fig.savefig(out / "ratings_vs_shadow_soc.png", dpi=100)
         plt.close(fig)
         files.append(str(out / "ratings_vs_shadow_soc.png"))
     doc["ratings"] = rating_models(pairs)
-    files += _study_ratings(db, participant, kinds, out, doc)
+    files += _study_ratings(db, participant, kinds, sessions, out, doc)
     doc["files"] = files
     (out / "report.json").write_text(json.dumps(doc, indent=2, default=str))
     doc["files"].append(str(out / "report.json"))
     return doc
+
+
+def _whose(participant: str | None, sessions: set[int] | None) -> str:
+    """`` (P001)``, `` (session 3)`` or `` (P001, session 3)`` for a scoped figure's title."""
+    parts = [participant] if participant is not None else []
+    if sessions is not None and (participant is None or len(sessions) == 1):
+        parts.append(
+            f"session{'s' if len(sessions) > 1 else ''} {', '.join(map(str, sorted(sessions)))}"
+        )
+    return f" ({', '.join(parts)})" if parts else ""

@@ -25,6 +25,7 @@ too few ratings for the coefficients, constant ratings, no data of a kind.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -42,9 +43,15 @@ COLUMNS = [
 
 
 def study_rating_table(
-    db: Any = None, participant: str | None = None, kinds: tuple[str, ...] = ("human",)
+    db: Any = None,
+    participant: str | None = None,
+    kinds: tuple[str, ...] = ("human",),
+    sessions: Collection[int] | None = None,
 ) -> pd.DataFrame:
-    """One row per end-of-trial rating of a completed study run of ``kinds`` (see module)."""
+    """One row per end-of-trial rating of a completed study run of ``kinds`` (see module).
+
+    ``participant``: only that code's runs; ``sessions``: only runs of these session ids.
+    """
     from soclab.data import read
     from soclab.levels.study import END_OF_TRIAL
 
@@ -54,6 +61,10 @@ def study_rating_table(
     practice = runs.get("summary.study.practice", pd.Series(False, index=runs.index))
     keep = runs["summary.study.id"].notna() & (runs["status"] == "completed")
     keep &= ~practice.fillna(False).astype(bool) & runs["participant_kind"].isin(kinds)
+    if participant is not None:
+        keep &= runs["participant_code"] == participant
+    if sessions is not None:
+        keep &= runs["session_id"].isin(list(sessions))
     runs = runs[keep]
     probes = read.probes(db=db)
     if runs.empty or probes.empty:
@@ -77,7 +88,7 @@ def study_rating_table(
     for factor in FACTOR_ORDER:
         col = f"summary.study.conditions.{factor}"
         values = runs[col] if col in runs else pd.Series(np.nan, index=runs.index)
-        tab[factor] = values.fillna("level").astype(str).to_numpy()
+        tab[factor] = values.astype(object).fillna("level").astype(str).to_numpy()
     tab["participant"] = [
         _group(code, sess.loc[sid, "config"] if sid in sess.index else None)
         for code, sid in zip(tab["code"], tab["session_id"], strict=True)
@@ -86,8 +97,6 @@ def study_rating_table(
     tab = tab.merge(first[["run_id", "rating", "scale"]], on="run_id", how="inner")
     tab = tab.dropna(subset=["crashes", "rating"])
     tab["crash"] = (tab["crashes"] > 0).astype(int)
-    if participant is not None:
-        tab = tab[(tab["kind"] != "human") | (tab["code"] == participant)]
     return tab[COLUMNS].reset_index(drop=True)
 
 
