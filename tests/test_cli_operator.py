@@ -136,3 +136,39 @@ def test_abbreviations_and_negative_values_are_not_typos():
     status, err = _error(["simulate", "--level", "a", "--k", "-1"])
     assert status == 2 and "unknown option" not in err, err
 
+
+FIGURES = {
+    "engine_batch": 1000,
+    "engine_ship_ticks_per_s": 2_351_234,
+    "engine_target_ship_ticks_per_s": 2_000_000,
+    "recorder_tick_mean_ms": 0.029181536666666664,
+    "recorder_tick_target_ms": 0.5,
+    "recorder_bulk_frames_per_s": 85_000.3,
+    "recorder_bulk_target_frames_per_s": 100_000,
+}
+
+
+def test_bench_prints_targets_and_verdicts(monkeypatch, capsys):
+    import soclab.cli.bench as bench
+
+    monkeypatch.setattr(bench, "benches", lambda: {"engine": lambda: dict(FIGURES)})
+    assert main(["bench", "--only", "engine"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split() == ["figure", "measured", "target", "verdict"]
+    rows = {line.split("  ")[0]: line.split() for line in lines[1:4]}
+    assert rows["engine, batch of 1000 ships"][-4:] == [">=", "2,000,000", "ship-ticks/s", "pass"]
+    assert "2,351,234" in lines[1]
+    tick = next(line for line in lines if line.startswith("recording, mean cost"))
+    assert "0.0292 ms" in tick and tick.endswith("pass")  # not 0.029181536666666664
+    bulk = next(line for line in lines if line.startswith("recording, bulk"))
+    assert "85,000 frames/s" in bulk and bulk.endswith("FAIL")
+    assert "  engine_batch" in "\n".join(lines)  # the other figures follow
+
+    assert main(["bench", "--only", "engine", "--json"]) == 0
+    import json
+
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["engine_pass"] is True and doc["recorder_tick_pass"] is True
+    assert doc["recorder_bulk_pass"] is False
+    assert doc["engine_target_ship_ticks_per_s"] == 2_000_000  # the targets stay in it
+    assert "model_single_pass" not in doc  # not measured, no verdict
