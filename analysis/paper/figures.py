@@ -80,6 +80,7 @@ def _grouped_bars(ax: Any, per_seed: pd.DataFrame, measure: str, title: str, yla
             edgecolor="black",
             linewidth=0.5,
         )
+        _label_empty_bars(ax, x + (j - 1) * width, means, K_COLOURS[k])
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel(ylabel)
@@ -87,6 +88,36 @@ def _grouped_bars(ax: Any, per_seed: pd.DataFrame, measure: str, title: str, yla
     top = np.nanmax([m + c for m, c in vals.values()] + [0.0])
     ax.set_ylim(0, max(1.0, top * 1.2) if measure != "crashes" else max(0.5, top * 1.3))
     ax.grid(axis="y", alpha=0.3)
+
+
+def _label_empty_bars(ax: Any, xs: np.ndarray, means: list[float], colour: str) -> None:
+    """Say "0" over a bar of height zero and "n/a" where there is no value, so an
+    invisible bar is never read as a missing one (or the other way round)."""
+    for xi, m in zip(xs, means, strict=True):
+        if not np.isfinite(m) or m == 0:
+            ax.annotate(
+                "0" if np.isfinite(m) else "n/a",
+                (xi, 0),
+                xytext=(0, 2),
+                textcoords="offset points",
+                ha="center",
+                va="bottom",
+                fontsize=7,
+                color=colour,
+                fontweight="bold",
+            )
+
+
+def _room_for_legend(ax: Any, lo: float, data_top: float = 1.0, band: float = 0.2) -> None:
+    """Y limits from ``lo`` with the top ``band`` of the axes above ``data_top``.
+
+    SoC never exceeds 1, so a legend in that band (``loc="upper ..."``) can cover no
+    point, whatever the values; the ticks stop at ``data_top``.
+    """
+    top = (data_top - band * lo) / (1.0 - band)
+    ticks = [t for t in ax.get_yticks() if lo - 1e-9 <= t <= data_top + 1e-9]
+    ax.set_ylim(lo, top)
+    ax.set_yticks(ticks)
 
 
 def _before_after(ax: Any, per_seed: pd.DataFrame, layer: str, title: str) -> None:
@@ -130,9 +161,10 @@ def _before_after(ax: Any, per_seed: pd.DataFrame, layer: str, title: str) -> No
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel(f"{layer.upper()} SoC")
-    ax.set_ylim(0, 1.05)
+    ax.set_yticks(np.linspace(0, 1, 6))
+    _room_for_legend(ax, 0.0)
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
     ax.grid(axis="y", alpha=0.3)
 
 
@@ -157,12 +189,14 @@ def _mean_soc(ax: Any, per_seed: pd.DataFrame) -> None:
     ax.plot([], [], "o", color="black", label="LL SoC")
     ax.plot([], [], "s", color="black", label="HL SoC")
     lo = np.nanmin([m - c for m, c in (*ll.values(), *hl.values())])
-    ax.set_ylim(max(0.0, np.floor((lo - 0.06) * 20) / 20), 1.0)
+    lo = max(0.0, np.floor((lo - 0.06) * 20) / 20)
+    ax.set_ylim(lo, 1.0)
+    _room_for_legend(ax, lo)
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel("mean SoC over the run")
     ax.set_title("Mean LL and HL SoC (whole run)", fontsize=10)
-    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
     ax.grid(axis="y", alpha=0.3)
 
 
@@ -348,15 +382,21 @@ def _dynamics_panel(ax: Any, ax_x: Any, ex: Any) -> None:
 
 def dynamics_figure(examples: Sequence[Any], noise: str = "on") -> plt.Figure:
     """LL/HL SoC dynamics of the example runs (paper's example figure), one block each."""
-    fig = plt.figure(figsize=(15, 5.2 * len(examples)))
-    outer = fig.add_gridspec(len(examples), 1, hspace=0.28)
+    height = 5.2 * len(examples)
+    fig = plt.figure(figsize=(15, height))
+    # The first panel's title sits just under the figure's title: fixed inches, not a
+    # fraction of the height (0.88 of two blocks left an inch of nothing).
+    top = 1.0 - 0.55 / height
+    outer = fig.add_gridspec(len(examples), 1, hspace=0.28, top=top, bottom=0.45 / height)
     for i, ex in enumerate(examples):
         gs = outer[i].subgridspec(2, 1, height_ratios=[3, 1.4], hspace=0.08)
         ax = fig.add_subplot(gs[0])
         ax_x = fig.add_subplot(gs[1], sharex=ax)
         plt.setp(ax.get_xticklabels(), visible=False)
         _dynamics_panel(ax, ax_x, ex)
-    fig.suptitle(f"Example SoC dynamics ({NOISE_LABELS[noise]})", fontsize=12)
+    fig.suptitle(
+        f"Example SoC dynamics ({NOISE_LABELS[noise]})", fontsize=12, y=1.0 - 0.12 / height
+    )
     return fig
 
 
