@@ -50,7 +50,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--study",
         metavar="FILE",
         default=None,
-        help="run a study file (or a bundled one: paper, factorial): its trials in its "
+        help="run a study file (or a bundled one: paper, factorial, fitting): its trials in its "
         "order with its seeds, conditions and probes, instead of the paper levels",
     )
     p.add_argument(
@@ -78,8 +78,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--break-seconds",
         type=real_number("--break-seconds", 0.0, MAX_SECONDS),
-        default=10.0,
-        help=f"minimum break between levels, 0..{MAX_SECONDS:g} (default 10)",
+        default=None,
+        help=f"minimum break between levels, 0..{MAX_SECONDS:g} (default: a study's own "
+        "[study] breaks, else 10; none with --fast)",
     )
     p.add_argument(
         "--seed",
@@ -92,8 +93,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--fast",
         dest="paced",
         action="store_false",
-        help="--agent bot/model only: play as fast as the machine allows instead of at 60 Hz "
-        "(the recorded ticks are the same; frame timing is not measured)",
+        help="--agent bot/model only: play as fast as the machine allows instead of at 60 Hz, "
+        "with no breaks (the recorded ticks are the same; frame timing is not measured)",
     )
     p.add_argument(
         "--model",

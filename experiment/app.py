@@ -60,8 +60,9 @@ class RunStats:
     paced: bool = True
 
     def summary(self, refresh_hz: float) -> dict[str, Any]:
+        """The run's outcome; frame timing only when paced (unpaced it measures nothing)."""
         iv = np.array(self.intervals_ms) if self.intervals_ms else np.zeros(1)
-        return {
+        outcome = {
             "crashes": self.crashes,
             "ticks": self.ticks,
             "time_limit": self.time_limit,
@@ -69,6 +70,10 @@ class RunStats:
             "probes": self.probes,
             "pauses": self.pauses,
             "frames": len(self.intervals_ms),
+        }
+        if not self.paced:
+            return outcome
+        return outcome | {
             "dropped_frames": self.dropped,
             "dropped_fraction": self.dropped / max(1, len(self.intervals_ms)),
             "refresh_hz": refresh_hz,

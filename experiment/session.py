@@ -19,6 +19,7 @@ from soclab.common import pipes
 from soclab.common.errors import BadInput
 from soclab.common.signals import Terminated
 from soclab.data.faults import StorageFault
+from soclab.experiment import session_time
 from soclab.experiment.app import App
 from soclab.experiment.display import AppConfig
 from soclab.experiment.screens import QuitSession
@@ -72,12 +73,27 @@ def run_session(opts: PlayOptions) -> int:
     master = master_seed_of(opts, study_file)
     scale = study_file.spec.study.scale if study_file is not None else (opts.scale or "1-7")
 
+    study_breaks = study_file.spec.study.breaks if study_file is not None else None
+    before = session_time.breaks(plan, opts.break_seconds, study_breaks, paced=opts.paced)
+    start = resume.next_order if resume is not None else 0
+    took = session_time.estimate(
+        plan,
+        before,
+        opts.probe_every,
+        start=start,
+        person=opts.agent == "keyboard",
+        paced=opts.paced,
+    )
+    say(f"{'remaining' if resume is not None else 'session'} of {code}: {took.line()}")
+
     agent = session_agent(opts, seeds[0])
     cfg = AppConfig(
         pilot=opts.pilot,
         scale=scale,
         probe_every=opts.probe_every,
-        break_seconds=opts.break_seconds,
+        break_seconds=(
+            session_time.DEFAULT_BREAK_S if opts.break_seconds is None else opts.break_seconds
+        ),
         fullscreen=not opts.pilot,
         window_scale=opts.window_scale,
         screenshot_dir=Path(opts.screenshot_dir) if opts.screenshot_dir else None,
@@ -116,6 +132,7 @@ def run_session(opts: PlayOptions) -> int:
                     },
                     "agent": opts.agent,
                     "protocol": texts.source,
+                    "breaks_s": before,
                 }
             )
             state.sid = sid = rec.start_session(
@@ -134,10 +151,11 @@ def run_session(opts: PlayOptions) -> int:
                 texts.lines("instructions"),
                 {pygame.K_SPACE: "go"},
                 title="Instructions",
+                footer=f"This session takes about {took.minutes()} minutes.",
                 auto="go",
                 shot="instructions",
             )
-        return _play_levels(app, rec, state, plan, start_at, texts, cfg)
+        return _play_levels(app, rec, state, plan, start_at, texts, before)
     except QuitSession as exc:
         # Any screen: consent (nothing recorded yet), instructions, a level, a break.
         _stop(app, rec, state, str(exc))
@@ -212,7 +230,7 @@ def _play_levels(
     plan: SessionPlan,
     start_at: int,
     texts: ParticipantTexts,
-    cfg: AppConfig,
+    before: list[float],
 ) -> int:
     sid = state.sid
     order, seeds = plan.order, plan.seeds
@@ -223,7 +241,7 @@ def _play_levels(
                 texts.lines("break"),
                 {pygame.K_SPACE: "go"},
                 title="Break",
-                min_seconds=cfg.break_seconds,
+                min_seconds=before[i],
                 auto="go",
             )
         state.run_id = run_id = rec.start_run(
@@ -237,9 +255,11 @@ def _play_levels(
         summary = stats.summary(app.refresh_hz) | plan.meta[i]
         rec.end_run(run_id, status="completed", summary=summary)
         state.run_id = None
+        timing = (
+            f", {100 * summary['dropped_fraction']:.2f} % frames dropped" if stats.paced else ""
+        )
         say(
-            f"{where} ({name}) completed: {stats.crashes} crashes, "
-            f"{stats.ticks / 60:.1f} s, {100 * summary['dropped_fraction']:.2f} % frames dropped"
+            f"{where} ({name}) completed: {stats.crashes} crashes, {stats.ticks / 60:.1f} s{timing}"
         )
     rec.end_session(sid, status="completed")
     state.completed = True
@@ -247,7 +267,7 @@ def _play_levels(
         texts.lines("end"),
         {pygame.K_SPACE: "done", pygame.K_RETURN: "done", pygame.K_ESCAPE: "done"},
         title="Thank you",
-        min_seconds=1.0,
+        min_seconds=1.0 if app.cfg.paced else 0.0,
         auto="done",
         shot="end",
     )

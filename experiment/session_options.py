@@ -28,7 +28,7 @@ class PlayOptionsInput(InputModel):
     practice: Flag = True
     scale: Literal["1-7", "0-100"] | None = None
     probe_every: Annotated[Number, Field(gt=0)] | None = None
-    break_seconds: Annotated[Number, Field(ge=0)] = 10.0
+    break_seconds: Annotated[Number, Field(ge=0)] | None = None
     master_seed: Annotated[Whole, Field(ge=0)] | None = None
     model_k: Unit = 0.5
     model_threshold: Unit = 0.5

@@ -31,7 +31,8 @@ class PlayOptions:
     #: None: 1-7, or a study's own scale.
     scale: str | None = None
     probe_every: float | None = None
-    break_seconds: float = 10.0
+    #: None: the study's own breaks, else 10 s (experiment/session_time.py).
+    break_seconds: float | None = None
     #: None: DEFAULT_MASTER_SEED, or a study's own ``master_seed``.
     master_seed: int | None = None
     model_k: float = 0.5
@@ -61,7 +62,7 @@ def check_options(opts: PlayOptions) -> tuple[str, list[Level], Level | None, Pa
     # line already refuses it, this guards options built in code.
     if opts.probe_every is not None and not 0 < opts.probe_every < float("inf"):
         raise BadInput(f"--probe-every {opts.probe_every:g}: must be a finite number > 0 seconds")
-    if not 0 <= opts.break_seconds < float("inf"):
+    if opts.break_seconds is not None and not 0 <= opts.break_seconds < float("inf"):
         raise BadInput(f"--break-seconds {opts.break_seconds:g}: must be a finite number >= 0")
     if opts.study is not None:
         # The study's levels are built when the session is planned (experiment/study_plan.py).

@@ -33,8 +33,24 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
 
+#: Longest break a study may ask for: an hour; beyond that a value is a typo.
+MAX_BREAK_S = 3600.0
+
+
+class Breaks(_Strict):
+    """``[study] breaks``: the least time the break screen stays before SPACE continues.
+
+    ``between_trials``: between two trials of a block; ``between_blocks``: before each
+    block's first trial (also after the practice). Unset: the session's
+    ``--break-seconds`` (default 10 s).
+    """
+
+    between_trials: float | None = Field(default=None, ge=0, le=MAX_BREAK_S)
+    between_blocks: float | None = Field(default=None, ge=0, le=MAX_BREAK_S)
+
+
 class StudyMeta(_Strict):
-    """``[study]``: what the study is, and the master seed its run seeds derive from."""
+    """``[study]``: what the study is, its breaks, and the master seed its run seeds derive from."""
 
     id: str = Field(pattern=_ID)
     title: str = ""
@@ -42,6 +58,7 @@ class StudyMeta(_Strict):
     version: int = Field(default=1, ge=1)
     master_seed: int = Field(default=0, ge=0)
     scale: Literal["1-7", "0-100"] = "1-7"
+    breaks: Breaks = Field(default_factory=Breaks)
 
 
 class ProbeSpec(_Strict):
