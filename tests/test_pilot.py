@@ -1,0 +1,98 @@
+"""The README's pilot, end to end, with five bots instead of five people.
+
+The same commands as the README's section "A pilot with five participants", on a
+short variant of the fitting protocol (tests/studies/pilot_short.toml: two paper
+levels cut short, twice each, in two blocks with breaks). Each step runs the
+``soclab`` command in a fresh process in one project directory, so everything comes
+from one database: the sessions listed, the fits in one table, a report of one
+participant that holds only that participant's runs. One participant's terminal is
+a pipe whose reader has gone (``| head``): its session still completes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+STUDY = REPO / "tests" / "studies" / "pilot_short.toml"
+CODES = [f"B{i:02d}" for i in range(1, 6)]
+#: A small fit (the README's uses the defaults): enough to give every code a row.
+FIT_SMALL = ["--sim-reps", "2", "--starts", "1", "--popsize", "3", "--maxiter", "2"]
+
+
+def soclab(cwd: Path, *argv: str, closed_stdout: bool = False) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-c", "import sys; from soclab.cli.main import main; sys.exit(main())"]
+    env = os.environ | {"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
+    env.pop("SOCLAB_DB", None)
+    if closed_stdout:
+        proc = subprocess.Popen(
+            [*cmd, *argv], cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        )
+        proc.stdout.close()  # `| head` that has exited
+        err = proc.stderr.read().decode()
+        return subprocess.CompletedProcess(argv, proc.wait(timeout=600), "", err)
+    return subprocess.run(
+        [*cmd, *argv], cwd=cwd, env=env, capture_output=True, text=True, timeout=900
+    )
+
+
+@pytest.mark.slow
+def test_five_bots_through_the_readme_pilot(tmp_path):
+    project = tmp_path / "pilot"
+    project.mkdir()
+    db = "sqlite:///" + str(project / "data" / "soclab.sqlite")
+    assert soclab(project, "--db", db, "db", "init").returncode == 0
+
+    # 1-3. five participants play the study, one after the other
+    for code in CODES:
+        play = ["--db", db, "play", "--participant", code, "--agent", "bot", "--fast"]
+        res = soclab(project, *play, "--study", str(STUDY), closed_stdout=code == "B02")
+        assert res.returncode == 0, res.stderr
+        assert "Traceback" not in res.stderr
+        if code == "B01":
+            first = res.stdout.splitlines()[0]
+            assert first.startswith(f"session of {code}: 5 runs (practice included): ")
+            assert "unpaced (--fast): no breaks" in first and "frames dropped" not in res.stdout
+
+    # 4. the sessions, all completed, one per code
+    res = soclab(project, "--db", db, "db", "sessions", "--json")
+    sessions = json.loads(res.stdout)
+    assert sorted(s["participant"] for s in sessions) == CODES
+    assert {s["status"] for s in sessions} == {"completed"}
+
+    # 5. everyone fitted, one table
+    fits: dict[str, dict] = {}
+    for code in CODES:
+        res = soclab(project, "--db", db, "fit", code, *FIT_SMALL, "--workers", "1", "--json")
+        assert res.returncode == 0, res.stderr
+        fits[code] = json.loads(res.stdout)
+    for code, doc in fits.items():
+        assert doc["participant"] == code
+        assert len(doc["run_ids"]) == 4  # the four trials; the practice is not fitted
+    table = project / "fits.csv"
+    with table.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["participant", "k", "threshold"])
+        for code, doc in fits.items():
+            w.writerow([code, doc["k"], doc["threshold"]])
+    assert len(table.read_text().splitlines()) == 1 + len(CODES)
+
+    # 6. the report of one participant holds only that participant's runs
+    res = soclab(project, "--db", db, "db", "runs", "--participant", "B03", "--json")
+    b03_runs = {r["run"] for r in json.loads(res.stdout) if r["level"] != "practice"}
+    out = project / "report-B03"
+    res = soclab(project, "--db", db, "report", "--participant", "B03", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((out / "report.json").read_text())
+    assert doc["crashes"]["n_runs"] == 4 and doc["study_ratings"]["n_ratings"] == 4
+    with (out / "study_ratings.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert {int(r["run_id"]) for r in rows} == b03_runs
+    assert {r["participant"] for r in rows} == {"B03"}
