@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from soclab.analysis.measures import DT  # noqa: E402
 from soclab.analysis.paper.constants import KS, NOISE_LABELS, THRESHOLDS  # noqa: E402
+from soclab.analysis.paper.figure_marks import label_empty_bars, room_for_legend  # noqa: E402
 
 K_COLOURS = {0.3: "#1b9e77", 0.5: "#d95f02", 0.7: "#7570b3"}
 LL_COLOUR = "#1f77b4"
@@ -80,7 +81,7 @@ def _grouped_bars(ax: Any, per_seed: pd.DataFrame, measure: str, title: str, yla
             edgecolor="black",
             linewidth=0.5,
         )
-        _label_empty_bars(ax, x + (j - 1) * width, means, K_COLOURS[k])
+        label_empty_bars(ax, x + (j - 1) * width, means, K_COLOURS[k])
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel(ylabel)
@@ -88,36 +89,6 @@ def _grouped_bars(ax: Any, per_seed: pd.DataFrame, measure: str, title: str, yla
     top = np.nanmax([m + c for m, c in vals.values()] + [0.0])
     ax.set_ylim(0, max(1.0, top * 1.2) if measure != "crashes" else max(0.5, top * 1.3))
     ax.grid(axis="y", alpha=0.3)
-
-
-def _label_empty_bars(ax: Any, xs: np.ndarray, means: list[float], colour: str) -> None:
-    """Say "0" over a bar of height zero and "n/a" where there is no value, so an
-    invisible bar is never read as a missing one (or the other way round)."""
-    for xi, m in zip(xs, means, strict=True):
-        if not np.isfinite(m) or m == 0:
-            ax.annotate(
-                "0" if np.isfinite(m) else "n/a",
-                (xi, 0),
-                xytext=(0, 2),
-                textcoords="offset points",
-                ha="center",
-                va="bottom",
-                fontsize=7,
-                color=colour,
-                fontweight="bold",
-            )
-
-
-def _room_for_legend(ax: Any, lo: float, data_top: float = 1.0, band: float = 0.2) -> None:
-    """Y limits from ``lo`` with the top ``band`` of the axes above ``data_top``.
-
-    SoC never exceeds 1, so a legend in that band (``loc="upper ..."``) can cover no
-    point, whatever the values; the ticks stop at ``data_top``.
-    """
-    top = (data_top - band * lo) / (1.0 - band)
-    ticks = [t for t in ax.get_yticks() if lo - 1e-9 <= t <= data_top + 1e-9]
-    ax.set_ylim(lo, top)
-    ax.set_yticks(ticks)
 
 
 def _before_after(ax: Any, per_seed: pd.DataFrame, layer: str, title: str) -> None:
@@ -162,7 +133,7 @@ def _before_after(ax: Any, per_seed: pd.DataFrame, layer: str, title: str) -> No
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel(f"{layer.upper()} SoC")
     ax.set_yticks(np.linspace(0, 1, 6))
-    _room_for_legend(ax, 0.0)
+    room_for_legend(ax, 0.0)
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7, loc="upper center", ncol=2)
     ax.grid(axis="y", alpha=0.3)
@@ -191,7 +162,7 @@ def _mean_soc(ax: Any, per_seed: pd.DataFrame) -> None:
     lo = np.nanmin([m - c for m, c in (*ll.values(), *hl.values())])
     lo = max(0.0, np.floor((lo - 0.06) * 20) / 20)
     ax.set_ylim(lo, 1.0)
-    _room_for_legend(ax, lo)
+    room_for_legend(ax, lo)
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel("mean SoC over the run")
