@@ -1,11 +1,12 @@
-"""``soclab report [--participant CODE] [--session ID] [--include bot,model] [--out DIR] [--json]``.
+"""``soclab report [--participant CODE] [--session ID] [--include bot,model] [--include-pilot] [--out DIR] [--json] [--db URL]``.
 
 ``--participant`` and ``--session`` (an id or uuid from ``soclab db sessions``) limit
 every table and figure to that participant's or that session's runs.
 
 Only people's data (participant kind ``human``) is analysed unless ``--include``
 names more kinds: ``model`` for the human-vs-model comparison, ``bot`` for the
-app's scripted player (docs/design.md §7, §8).
+app's scripted player (docs/design.md §7, §8). Pilot sessions (``play --pilot``)
+are left out unless ``--include-pilot``.
 
 Crashes by level × agent kind (Poisson GLM, GEE by participant), probe ratings
 against shadow-model SoC (MixedLM by participant) and the end-of-trial ratings of
@@ -43,6 +44,11 @@ def add_parser(subparsers: Any) -> None:
         help="participant kinds analysed besides human, comma-separated: bot,model",
     )
     p.add_argument(
+        "--include-pilot",
+        action="store_true",
+        help="also analyse pilot sessions (play --pilot), which are left out by default",
+    )
+    p.add_argument(
         "--out",
         metavar="DIR",
         type=output_dir("--out"),
@@ -78,8 +84,17 @@ def handler(args: argparse.Namespace) -> int:
     from soclab.analysis.report.recorded import build_report
 
     include = [k for k in args.include.split(",") if k.strip()]
+    from soclab.cli.database import open_db, open_simulations_if_any
+
+    db = open_db(args)
     doc = build_report(
-        getattr(args, "db", None), args.out, args.participant, include, session=args.session
+        db,
+        args.out,
+        args.participant,
+        include,
+        open_simulations_if_any(args, db),
+        include_pilot=args.include_pilot,
+        session=args.session,
     )
     if args.json:
         print_json(doc)

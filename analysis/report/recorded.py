@@ -47,9 +47,11 @@ def crash_table(
     db: Any = None,
     participant: str | None = None,
     kinds: tuple[str, ...] = ("human",),
+    include_pilot: bool = False,
     sessions: Collection[int] | None = None,
 ) -> pd.DataFrame:
-    """One row per completed non-practice, non-shadow run of ``kinds``: participant, kind, level, crashes.
+    """One row per completed non-practice, non-shadow run of ``kinds`` (pilot sessions only
+    with ``include_pilot``): participant, kind, level, crashes.
 
     ``participant``: only that code's runs; ``sessions``: only runs of these session ids.
     """
@@ -63,7 +65,7 @@ def crash_table(
     runs = runs.merge(sess, on="session_id", how="left")
     shadow = runs["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
     keep = (runs["status"] == "completed") & (runs["level_id"] != PRACTICE_LEVEL) & ~shadow
-    keep &= runs["participant_kind"].isin(kinds)
+    keep &= runs["participant_kind"].isin(kinds) & analysed_mode(runs["mode"], include_pilot)
     if participant is not None:
         keep &= runs["participant_code"] == participant
     if sessions is not None:
@@ -88,14 +90,24 @@ def crash_table(
     return out.reset_index(drop=True)
 
 
+def analysed_mode(mode: pd.Series, include_pilot: bool) -> pd.Series:
+    """True where a session's mode is analysed: pilot sessions only when asked."""
+    return mode.astype(str).ne("pilot") | include_pilot
+
+
 def probe_shadow_table(
     db: Any = None,
     participant: str | None = None,
     kinds: tuple[str, ...] = ("human",),
+    shadows: Any = None,
+    include_pilot: bool = False,
     sessions: Collection[int] | None = None,
 ) -> pd.DataFrame:
     """Probe ratings of ``kinds`` paired with shadow-model SoC at the same run and tick.
 
+    Shadow replays are looked for in ``db`` and, when given, in ``shadows`` (the
+    simulations' database, where ``replay --shadow`` records by default); there only
+    those whose ``source_database`` is ``db`` count, as run ids are per database.
     ``participant`` and ``sessions`` select by the session the rated run belongs to.
     """
     from soclab.data import read
@@ -103,14 +115,22 @@ def probe_shadow_table(
     sess = read.sessions(db)
     if sess.empty:
         return pd.DataFrame()
-    shadow_sessions = sess[
-        sess["config"].map(lambda c: isinstance(c, dict) and c.get("replay") == "shadow")
-    ]
-    if shadow_sessions.empty:
-        return pd.DataFrame()
     runs = read.runs(db)
     probes = read.probes(db=db)
-    kind_of = dict(zip(sess["id"], sess["participant_kind"], strict=True))
+    found = [_shadows_in(sess, runs, probes, None)]
+    if shadows is not None:
+        s_sess = read.sessions(shadows)
+        if len(s_sess):
+            found.append(
+                _shadows_in(s_sess, read.runs(shadows), read.probes(db=shadows), _shown(db))
+            )
+    shadow_sessions = pd.concat([f[0] for f in found], ignore_index=True)
+    if shadow_sessions.empty:
+        return pd.DataFrame()
+    s_runs = pd.concat([f[1] for f in found], ignore_index=True)
+    s_probes = pd.concat([f[2] for f in found], ignore_index=True)
+    analysed = sess[analysed_mode(sess["mode"], include_pilot)]
+    kind_of = dict(zip(analysed["id"], analysed["participant_kind"], strict=True))
     code_of = dict(zip(sess["id"], sess["participant_code"], strict=True))
     session_of = dict(zip(runs["id"], runs["session_id"], strict=True))
     rows = []
@@ -123,8 +143,10 @@ def probe_shadow_table(
             continue
         if sessions is not None and source_session not in sessions:
             continue
-        for _, sr in runs[runs["session_id"] == s["id"]].iterrows():
-            mp = probes[probes["run_id"] == sr["id"]][["tick", "ll_soc", "hl_soc", "rating"]]
+        for _, sr in s_runs[s_runs["session_key"] == s["session_key"]].iterrows():
+            mp = s_probes[s_probes["run_key"] == sr["run_key"]][
+                ["tick", "ll_soc", "hl_soc", "rating"]
+            ]
             hp = probes[(probes["run_id"] == src) & (probes["respondent"] == "human")]
             if mp.empty or hp.empty:
                 continue
@@ -150,6 +172,38 @@ def probe_shadow_table(
                     }
                 )
     return pd.DataFrame(rows)
+
+
+def _shown(db: Any) -> str:
+    """How a database is named in a shadow session's ``source_database``."""
+    from soclab.data import read
+    from soclab.data.db import display_url
+
+    return display_url(read.engine_for(db).url)
+
+
+def _shadows_in(
+    sess: pd.DataFrame, runs: pd.DataFrame, probes: pd.DataFrame, source: str | None
+) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Shadow sessions of one database with their runs and probes, keyed apart from
+    another database's ids; ``source``: only shadows of runs of that database."""
+
+    def is_shadow(c: Any) -> bool:
+        return (
+            isinstance(c, dict)
+            and c.get("replay") == "shadow"
+            and (source is None or c.get("source_database") == source)
+        )
+
+    where = "own" if source is None else "sim"
+    shadow = sess[sess["config"].map(is_shadow)].copy()
+    shadow["session_key"] = [f"{where}:{i}" for i in shadow["id"]]
+    runs = runs[runs["session_id"].isin(shadow["id"])].copy()
+    runs["session_key"] = [f"{where}:{i}" for i in runs["session_id"]]
+    runs["run_key"] = [f"{where}:{i}" for i in runs["id"]]
+    probes = probes[probes["run_id"].isin(runs["id"])].copy()
+    probes["run_key"] = [f"{where}:{i}" for i in probes["run_id"]]
+    return shadow, runs, probes
 
 
 def _write_table(df: pd.DataFrame, path: Path) -> list[str]:
@@ -273,14 +327,15 @@ def rating_models(tab: pd.DataFrame) -> dict[str, Any]:
 
 
 def resolve_scope(
-    db: Any, participant: str | None, session: str | int | None
+    db: Any, participant: str | None, session: str | int | None, include_pilot: bool = False
 ) -> tuple[set[int] | None, tuple[str, ...]]:
     """The session ids a report is limited to (None: all) and their participant kinds.
 
     ``participant``: every session of that code; ``session``: one session, by id or
     uuid (as ``soclab db sessions`` lists them); both: that session, which must be the
     participant's. A code or session nobody has (a typo) is BadInput: an empty report
-    with exit status 0 would read as "this person had no crashes".
+    with exit status 0 would read as "this person had no crashes". So is a choice of
+    pilot sessions only, which are left out unless ``include_pilot``.
     """
     from soclab.data import read
     from soclab.data.store import validate_participant_code
@@ -307,16 +362,28 @@ def resolve_scope(
                 "(soclab db sessions lists them)"
             )
         sess = chosen
+    if not include_pilot and (sess["mode"] == "pilot").all():
+        what = f"--session {session}" if session is not None else f"--participant {participant}"
+        raise BadInput(
+            f"{what}: only pilot sessions (play --pilot), which analyses leave out; "
+            "add --include-pilot to report them"
+        )
     return {int(i) for i in sess["id"]}, tuple(dict.fromkeys(sess["participant_kind"]))
 
 
 def _study_ratings(
-    db: Any, participant: str | None, kinds, sessions, out: Path, doc: dict
+    db: Any,
+    participant: str | None,
+    kinds,
+    out: Path,
+    doc: dict,
+    include_pilot: bool = False,
+    sessions: Collection[int] | None = None,
 ) -> list[str]:
     """Analysis 3: end-of-trial ratings of study runs, people next to the model."""
     from soclab.analysis.report import study as report_study
 
-    tab = report_study.study_rating_table(db, participant, kinds, sessions)
+    tab = report_study.study_rating_table(db, participant, kinds, include_pilot, sessions)
     res = report_study.side_by_side(tab, kinds)
     files: list[str] = []
     if len(tab):
@@ -341,11 +408,17 @@ def build_report(
     out_dir: str | Path = "report",
     participant: str | None = None,
     include: tuple[str, ...] | list[str] | None = None,
+    shadows: Any = None,
+    include_pilot: bool = False,
     session: str | int | None = None,
 ) -> dict[str, Any]:
     """Tables, models and plots into ``out_dir``; returns the ``report.json`` document.
 
+    Pilot sessions (``session.mode = pilot``) are left out unless ``include_pilot``.
+
     ``include``: participant kinds analysed besides ``human`` (``bot``, ``model``).
+    ``shadows``: the simulations' database, where shadow replays of ``db``'s runs
+    may be recorded (:func:`probe_shadow_table`).
     ``participant`` (a code) and ``session`` (an id or uuid) limit every table and
     figure to that participant's or that session's runs; the participant's own kind
     is then analysed whatever ``include`` says (naming a bot is asking for it).
@@ -358,7 +431,8 @@ def build_report(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    sessions, scoped_kinds = resolve_scope(db, participant, session)  # before anything is written
+    # before anything is written
+    sessions, scoped_kinds = resolve_scope(db, participant, session, include_pilot)
     kinds = tuple(dict.fromkeys([*kinds, *scoped_kinds]))
     out = Path(out_dir)
     try:
@@ -366,11 +440,12 @@ def build_report(
     except OSError as exc:
         raise BadInput(f"--out {out}: cannot create the directory: {exc}") from None
     files: list[str] = []
-    crashes = crash_table(db, participant, kinds, sessions)
+    crashes = crash_table(db, participant, kinds, include_pilot, sessions)
     doc: dict[str, Any] = {
         "participant": participant,
         "sessions": sorted(sessions) if sessions is not None else None,
         "kinds": list(kinds),
+        "include_pilot": include_pilot,
         "out": str(out),
     }
     whose = _whose(participant, sessions)
@@ -390,7 +465,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "crashes_by_level_kind.png"))
     doc["crashes"] = crash_models(crashes)
-    pairs = probe_shadow_table(db, participant, kinds, sessions)
+    pairs = probe_shadow_table(db, participant, kinds, shadows, include_pilot, sessions)
     if len(pairs):
         files += _write_table(pairs, out / "ratings_vs_shadow_soc")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
@@ -405,7 +480,7 @@ def build_report(
         plt.close(fig)
         files.append(str(out / "ratings_vs_shadow_soc.png"))
     doc["ratings"] = rating_models(pairs)
-    files += _study_ratings(db, participant, kinds, sessions, out, doc)
+    files += _study_ratings(db, participant, kinds, out, doc, include_pilot, sessions)
     doc["files"] = files
     (out / "report.json").write_text(json.dumps(doc, indent=2, default=str))
     doc["files"].append(str(out / "report.json"))

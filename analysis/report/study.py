@@ -46,9 +46,11 @@ def study_rating_table(
     db: Any = None,
     participant: str | None = None,
     kinds: tuple[str, ...] = ("human",),
+    include_pilot: bool = False,
     sessions: Collection[int] | None = None,
 ) -> pd.DataFrame:
-    """One row per end-of-trial rating of a completed study run of ``kinds`` (see module).
+    """One row per end-of-trial rating of a completed study run of ``kinds`` (see module);
+    runs of pilot sessions only with ``include_pilot``.
 
     ``participant``: only that code's runs; ``sessions``: only runs of these session ids.
     """
@@ -61,6 +63,7 @@ def study_rating_table(
     practice = runs.get("summary.study.practice", pd.Series(False, index=runs.index))
     keep = runs["summary.study.id"].notna() & (runs["status"] == "completed")
     keep &= ~practice.fillna(False).astype(bool) & runs["participant_kind"].isin(kinds)
+    keep &= runs["mode"].astype(str).ne("pilot") | include_pilot
     if participant is not None:
         keep &= runs["participant_code"] == participant
     if sessions is not None:
