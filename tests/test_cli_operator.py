@@ -18,6 +18,11 @@ from soclab.common import pipes
 REPO = Path(__file__).resolve().parents[1]
 
 
+def problems(stderr: str) -> list[str]:
+    """What stderr says besides the line naming the database every command prints."""
+    return [line for line in stderr.splitlines() if not line.startswith("soclab: database:")]
+
+
 def _soclab(*argv: str) -> list[str]:
     return [sys.executable, "-c", "import sys; from soclab.cli.main import main; "
             "sys.exit(main())", *argv]  # fmt: skip
@@ -40,7 +45,7 @@ def test_closed_pipe_ends_quietly(argv, empty_db, tmp_path):
     proc.stdout.close()  # like `| head` that has already exited
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == pipes.BROKEN_PIPE_STATUS, err
-    assert err == "", err
+    assert problems(err) == [], err
 
 
 @pytest.mark.parametrize("argv", ["levels list", "db runs"])
@@ -54,7 +59,7 @@ def test_piped_into_head(argv, empty_db, tmp_path):
         env=os.environ | {"SOCLAB_DB": empty_db},
         timeout=120,
     )
-    assert res.returncode == 0 and res.stderr == "", res.stderr
+    assert res.returncode == 0 and problems(res.stderr) == [], res.stderr
     assert len(res.stdout.splitlines()) == 1
 
 

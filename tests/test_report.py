@@ -211,3 +211,21 @@ def test_participant_and_session_reports_hold_only_their_data(tmp_path, capsys):
     assert main(["--db", db, "report", "--session", "999", "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
     read.dispose()
+
+
+def test_a_participant_with_pilot_sessions_only_is_reported_with_include_pilot(tmp_path, capsys):
+    db = f"sqlite:///{tmp_path / 'pilot.sqlite'}"
+    rng = np.random.Generator(np.random.PCG64(4))
+    with Recorder(db) as rec:
+        sid = rec.start_session("DRY01", kind="bot", mode="pilot", master_seed=1)
+        rid = rec.start_run(sid, level_id="a_x", level_hash="h", seed=0, order=0)
+        rec.end_run(rid, status="completed", summary={"crashes": int(rng.integers(0, 3))})
+        rec.end_session(sid, status="completed")
+    argv = ["--db", db, "report", "--participant", "DRY01", "--out", str(tmp_path / "r")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--participant DRY01: only pilot sessions" in err and "--include-pilot" in err
+    assert not (tmp_path / "r").exists()
+    assert main([*argv, "--include-pilot", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["crashes"]["n_runs"] == 1
+    read.dispose()
