@@ -27,6 +27,13 @@ CODES = [f"B{i:02d}" for i in range(1, 6)]
 FIT_SMALL = ["--sim-reps", "2", "--starts", "1", "--popsize", "3", "--maxiter", "2"]
 
 
+def database_of(res: subprocess.CompletedProcess) -> str:
+    """The database a command says it uses (its first stderr line names it)."""
+    lines = [x for x in res.stderr.splitlines() if x.startswith("soclab: database: ")]
+    assert len(lines) == 1, res.stderr
+    return lines[0].removeprefix("soclab: database: ").split(" (")[0]
+
+
 def soclab(cwd: Path, *argv: str, closed_stdout: bool = False) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-c", "import sys; from soclab.cli.main import main; sys.exit(main())"]
     env = os.environ | {"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
@@ -47,22 +54,26 @@ def soclab(cwd: Path, *argv: str, closed_stdout: bool = False) -> subprocess.Com
 def test_five_bots_through_the_readme_pilot(tmp_path):
     project = tmp_path / "pilot"
     project.mkdir()
-    db = "sqlite:///" + str(project / "data" / "soclab.sqlite")
-    assert soclab(project, "--db", db, "db", "init").returncode == 0
+    # 1. the pilot's folder: its database and the project file naming it
+    assert soclab(project, "db", "init").returncode == 0
+    assert (project / "soclab.toml").is_file() and (project / "data" / "soclab.sqlite").is_file()
+    used: set[str] = set()  # the database each command names
 
     # 1-3. five participants play the study, one after the other
     for code in CODES:
-        play = ["--db", db, "play", "--participant", code, "--agent", "bot", "--fast"]
+        play = ["play", "--participant", code, "--agent", "bot", "--fast"]
         res = soclab(project, *play, "--study", str(STUDY), closed_stdout=code == "B02")
         assert res.returncode == 0, res.stderr
         assert "Traceback" not in res.stderr
+        used.add(database_of(res))
         if code == "B01":
             first = res.stdout.splitlines()[0]
             assert first.startswith(f"session of {code}: 5 runs (practice included): ")
             assert "unpaced (--fast): no breaks" in first and "frames dropped" not in res.stdout
 
     # 4. the sessions, all completed, one per code
-    res = soclab(project, "--db", db, "db", "sessions", "--json")
+    res = soclab(project, "db", "sessions", "--json")
+    used.add(database_of(res))
     sessions = json.loads(res.stdout)
     assert sorted(s["participant"] for s in sessions) == CODES
     assert {s["status"] for s in sessions} == {"completed"}
@@ -70,8 +81,9 @@ def test_five_bots_through_the_readme_pilot(tmp_path):
     # 5. everyone fitted, one table
     fits: dict[str, dict] = {}
     for code in CODES:
-        res = soclab(project, "--db", db, "fit", code, *FIT_SMALL, "--workers", "1", "--json")
+        res = soclab(project, "fit", code, *FIT_SMALL, "--workers", "1", "--json")
         assert res.returncode == 0, res.stderr
+        used.add(database_of(res))
         fits[code] = json.loads(res.stdout)
     for code, doc in fits.items():
         assert doc["participant"] == code
@@ -85,10 +97,10 @@ def test_five_bots_through_the_readme_pilot(tmp_path):
     assert len(table.read_text().splitlines()) == 1 + len(CODES)
 
     # 6. the report of one participant holds only that participant's runs
-    res = soclab(project, "--db", db, "db", "runs", "--participant", "B03", "--json")
+    res = soclab(project, "db", "runs", "--participant", "B03", "--json")
     b03_runs = {r["run"] for r in json.loads(res.stdout) if r["level"] != "practice"}
     out = project / "report-B03"
-    res = soclab(project, "--db", db, "report", "--participant", "B03", "--out", str(out))
+    res = soclab(project, "report", "--participant", "B03", "--out", str(out))
     assert res.returncode == 0, res.stderr
     doc = json.loads((out / "report.json").read_text())
     assert doc["crashes"]["n_runs"] == 4 and doc["study_ratings"]["n_ratings"] == 4
@@ -96,3 +108,5 @@ def test_five_bots_through_the_readme_pilot(tmp_path):
         rows = list(csv.DictReader(fh))
     assert {int(r["run_id"]) for r in rows} == b03_runs
     assert {r["participant"] for r in rows} == {"B03"}
+    used.add(database_of(res))
+    assert used == {"sqlite:///" + str(project / "data" / "soclab.sqlite")}
