@@ -29,6 +29,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from soclab.analysis.paper.constants import KS, NOISE_LABELS, THRESHOLDS  # noqa: E402
+from soclab.analysis.paper.figure_marks import label_empty_bars, room_for_legend  # noqa: E402
 from soclab.common.clock import DT  # noqa: E402
 
 K_COLOURS = {0.3: "#1b9e77", 0.5: "#d95f02", 0.7: "#7570b3"}
@@ -80,6 +81,7 @@ def _grouped_bars(ax: Any, per_seed: pd.DataFrame, measure: str, title: str, yla
             edgecolor="black",
             linewidth=0.5,
         )
+        label_empty_bars(ax, x + (j - 1) * width, means, K_COLOURS[k])
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel(ylabel)
@@ -130,9 +132,10 @@ def _before_after(ax: Any, per_seed: pd.DataFrame, layer: str, title: str) -> No
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel(f"{layer.upper()} SoC")
-    ax.set_ylim(0, 1.05)
+    ax.set_yticks(np.linspace(0, 1, 6))
+    room_for_legend(ax, 0.0)
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
     ax.grid(axis="y", alpha=0.3)
 
 
@@ -157,12 +160,14 @@ def _mean_soc(ax: Any, per_seed: pd.DataFrame) -> None:
     ax.plot([], [], "o", color="black", label="LL SoC")
     ax.plot([], [], "s", color="black", label="HL SoC")
     lo = np.nanmin([m - c for m, c in (*ll.values(), *hl.values())])
-    ax.set_ylim(max(0.0, np.floor((lo - 0.06) * 20) / 20), 1.0)
+    lo = max(0.0, np.floor((lo - 0.06) * 20) / 20)
+    ax.set_ylim(lo, 1.0)
+    room_for_legend(ax, lo)
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel("mean SoC over the run")
     ax.set_title("Mean LL and HL SoC (whole run)", fontsize=10)
-    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
     ax.grid(axis="y", alpha=0.3)
 
 
@@ -348,15 +353,21 @@ def _dynamics_panel(ax: Any, ax_x: Any, ex: Any) -> None:
 
 def dynamics_figure(examples: Sequence[Any], noise: str = "on") -> plt.Figure:
     """LL/HL SoC dynamics of the example runs (paper's example figure), one block each."""
-    fig = plt.figure(figsize=(15, 5.2 * len(examples)))
-    outer = fig.add_gridspec(len(examples), 1, hspace=0.28)
+    height = 5.2 * len(examples)
+    fig = plt.figure(figsize=(15, height))
+    # The first panel's title sits just under the figure's title: fixed inches, not a
+    # fraction of the height (0.88 of two blocks left an inch of nothing).
+    top = 1.0 - 0.55 / height
+    outer = fig.add_gridspec(len(examples), 1, hspace=0.28, top=top, bottom=0.45 / height)
     for i, ex in enumerate(examples):
         gs = outer[i].subgridspec(2, 1, height_ratios=[3, 1.4], hspace=0.08)
         ax = fig.add_subplot(gs[0])
         ax_x = fig.add_subplot(gs[1], sharex=ax)
         plt.setp(ax.get_xticklabels(), visible=False)
         _dynamics_panel(ax, ax_x, ex)
-    fig.suptitle(f"Example SoC dynamics ({NOISE_LABELS[noise]})", fontsize=12)
+    fig.suptitle(
+        f"Example SoC dynamics ({NOISE_LABELS[noise]})", fontsize=12, y=1.0 - 0.12 / height
+    )
     return fig
 
 
