@@ -15,7 +15,7 @@ from soclab.analysis.fit.optimise import FitSettings, fit_observed
 from soclab.cli.main import main
 from soclab.data import read
 from soclab.data.recorder import Recorder
-from soclab.levels.engine import DT
+from soclab.experiment.rows import stacked_frame_columns
 from soclab.levels.format import parse_level
 from soclab.model.params import ModelParams
 from soclab.model.simulation import simulate
@@ -48,19 +48,8 @@ def record_human(db: str, code: str, params: ModelParams, seeds: list[int]) -> N
             res = simulate(level, params, seeds, record_frames=True)
             for i, seed in enumerate(seeds):
                 n = int(res.ticks[i])
-                fr = {k: np.stack(v)[:n, i] for k, v in res.frames.items()}
                 rid = rec.start_run(sid, level.id, level.content_hash, seed=seed, order=order)
-                ticks = np.arange(1, n + 1)
-                rec.record_frames(
-                    rid,
-                    tick=ticks,
-                    t=ticks * DT,
-                    x=fr["x"],
-                    y=fr["y"],
-                    input=fr["action"],
-                    drift=fr["drift"],
-                    crash=fr["crashed"],
-                )
+                rec.record_frames(rid, **stacked_frame_columns(res.frames, n, i))
                 rec.end_run(rid)
                 order += 1
         rec.end_session(sid)
