@@ -1,8 +1,8 @@
 """A misspelt option named as such, with the nearest real one (every ``soclab`` parser).
 
 argparse checks required options before it looks at unknown ones, so
-``soclab play --participnt P1`` used to say "--participant is required", and an
-unknown option of a subcommand was reported by the top-level parser without the
+``soclab play --participnt P1`` would say "--participant is required", and an
+unknown option of a subcommand would be reported by the top-level parser without the
 subcommand's options to compare against. :func:`unknown_option` finds the first
 token a parser does not know; :func:`message` says so and suggests the nearest
 option of that parser. ``common.cliutil.OneLineParser`` calls both, so every
