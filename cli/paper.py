@@ -1,17 +1,23 @@
 """``soclab paper``: the paper's simulation grid, figures and report (docs/design.md §8).
 
     soclab paper [--seeds N] [--out DIR] [--workers N] [--seed MASTER]
-                 [--noise both|off|on | --no-noise] [--db URL] [--json]
+                 [--noise both|off|on | --no-noise] [--ccl compas|paper|both]
+                 [--db URL] [--json]
 
 Runs the baseline and the nine K × CCL-threshold setups on the six paper levels,
 N seeds each, noise-free and with the model's default noise (``--noise both``, the
 default: a researcher sees at once which verdicts depend on the noise; ``--noise off``
-or ``--no-noise`` runs only the noise-free model, ``--noise on`` only the noisy one).
+or ``--no-noise`` runs only the noise-free model, ``--noise on`` only the noisy one),
+with the model's default CCL (``--ccl compas``: the selection boost, depletion penalty
+and explanation of low SoC of the authors' code on), without those mechanisms
+(``--ccl paper``: ``ModelParams.without_compas_ccl()``) or both side by side.
 Records every run's summary (and the example runs in full) in the database, and
 writes into DIR (default ``paper-out``): ``report.md`` (each claim ruled on per noise
-setting, side by side), ``cells.csv``, ``k_effect.csv``, ``runs.csv`` (all with a
-``noise`` column), and per setting ``results.png/svg`` and ``dynamics.png/svg``
-(``-noise-free`` appended to the noise-free figures' names).
+setting, side by side; the claims that use strategy changes also at 10 ms steps and
+around the model's monitor-triggered selections), ``cells.csv``, ``k_effect.csv``,
+``runs.csv`` (all with ``noise`` and ``ccl`` columns), and per setting
+``results.png/svg`` and ``dynamics.png/svg`` (``-noise-free`` appended to the
+noise-free figures' names, ``-paper-ccl`` to those without COMPAS's mechanisms).
 """
 
 from __future__ import annotations
@@ -21,10 +27,11 @@ import sys
 from typing import Any
 
 from soclab.analysis.paper.constants import (
+    CCL_CHOICES,
     DEFAULT_MASTER_SEED,
     DEFAULT_SEEDS,
     NOISE_CHOICES,
-    NOISE_LABELS,
+    setting_label,
 )
 
 #: Most seeds per cell: the paper used 20; 10 cells x 6 levels x 10 000 is 600 000 runs.
@@ -86,6 +93,17 @@ def add_parser(subparsers: Any) -> None:
         const="off",
         help="the same as --noise off: only the noise-free model (ModelParams.without_noise())",
     )
+    p.add_argument(
+        "--ccl",
+        choices=list(CCL_CHOICES),
+        default="compas",
+        help=(
+            "which CCL to run: compas (default; the model's defaults, with the selection boost, "
+            "depletion penalty and explanation of low SoC of the authors' code), paper "
+            "(ModelParams.without_compas_ccl(): only what the paper describes) or both, side "
+            "by side"
+        ),
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     add_db_argument(p)
@@ -109,6 +127,7 @@ def handler(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         log=log,
         noise=args.noise,
+        ccl=args.ccl,
     )
     if args.json:
         from soclab.common.cliutil import print_json
@@ -119,11 +138,12 @@ def handler(args: argparse.Namespace) -> int:
         f"paper grid: {doc['n_runs']} runs ({doc['n_seeds']} seeds per cell) in "
         f"{doc['timings']['total_s']:.1f} s on {doc['workers']} worker(s)"
     )
-    settings = doc["noise"]
-    print("  claim: " + " | ".join(NOISE_LABELS[s] for s in settings))
+    settings = doc["settings"]
+    with_ccl = len(doc["ccl"]) > 1
+    print("  claim: " + " | ".join(setting_label(s, with_ccl) for s in settings))
     for i, c in enumerate(doc["claims"][settings[0]]):
         verdicts = " | ".join(doc["claims"][s][i]["verdict"] for s in settings)
-        print(f"  {c['id']}: {verdicts}")
+        print(f"  {c['key']}: {verdicts}")
     files = doc["files"]
     print(f"report: {files['report']}")
     print(f"tables: {files['cells']}, {files['k_effect']}, {files['runs']}")

@@ -12,7 +12,13 @@ import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats
-from soclab.analysis.measures import strategy_changes
+from soclab.analysis.measures import (
+    COMPAS_STEP_S,
+    finite_mean,
+    soc_around_monitor_selections,
+    strategy_changes,
+)
+from soclab.analysis.paper import bases as paper_bases
 from soclab.analysis.paper import conditions, constants
 from soclab.analysis.paper import report_sections as paper_report_sections
 from soclab.analysis.paper import run as paper
@@ -44,7 +50,8 @@ def test_paper_seeds_2_smoke(tmp_path):
     proc = soclab("--db", db, "paper", "--seeds", "2", "--out", str(out), "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
-    assert doc["noise"] == ["off", "on"]
+    assert doc["noise"] == ["off", "on"] and doc["ccl"] == ["compas"]
+    assert doc["settings"] == ["off", "on"]
     assert doc["n_runs"] == 2 * 10 * 6 * 2
     for name in ("report.md", "cells.csv", "k_effect.csv", "runs.csv", "results.png",
                  "results.svg", "dynamics.png", "dynamics.svg", "results-noise-free.png",
@@ -60,6 +67,10 @@ def test_paper_seeds_2_smoke(tmp_path):
     assert cells.groupby(["noise", "condition"]).size().eq(6).all()
     runs = pd.read_csv(out / "runs.csv")
     assert runs.groupby("noise").size().to_dict() == {"off": 120, "on": 120}
+    assert set(runs["ccl"]) == {"compas"} and set(cells["ccl"]) == {"compas"}
+    assert set(constants.EXTRA_MEASURES) <= set(runs.columns)
+    # the selections that monitoring triggered are some of all the CCL's selections
+    assert (runs["monitor_selections"] <= runs["strategy_selections"]).all()
     # both settings meet the same seeds; the noise changes the runs
     off, on = (runs[runs["noise"] == s].reset_index(drop=True) for s in ("off", "on"))
     assert off["seed"].tolist() == on["seed"].tolist()
@@ -69,15 +80,21 @@ def test_paper_seeds_2_smoke(tmp_path):
     assert "dynamics.png" in report and "dynamics-noise-free.png" in report
     # the claims table rules on every claim under both settings, side by side
     assert "| # | claim (paper §4.2) | Noise-free | Default noise |" in report
-    assert [c["id"] for c in doc["claims"]["off"]] == [1, 2, 3, 4, 5, 6, 7]
+    # every claim at 50 ms steps, then those that use strategy changes at 10 ms steps and
+    # around the model's monitor-triggered selections
+    assert [c["key"] for c in doc["claims"]["off"]] == [
+        "1", "2", "3", "4", "5", "6", "7", "2@10ms", "3@10ms", "4@10ms", "6@10ms", "7@10ms",
+        "2@monitor", "6@monitor", "7@monitor",
+    ]  # fmt: skip
     for c_off, c_on in zip(doc["claims"]["off"], doc["claims"]["on"], strict=True):
         for c in (c_off, c_on):
             assert c["verdict"].split()[0] in {"holds", "does", "partly", "not"}, c
         row = (
-            f"| {c_off['id']} | {c_off['claim']} | **{c_off['verdict']}** — {c_off['summary']} "
-            f"| **{c_on['verdict']}** — {c_on['summary']} |"
+            f"| {paper_bases.claim_label(c_off)} | {c_off['claim']} | **{c_off['verdict']}** — "
+            f"{c_off['summary']} | **{c_on['verdict']}** — {c_on['summary']} |"
         )
         assert row in report
+    assert "| 4 (10 ms steps) |" in report and "| 2 (monitor-triggered selections) |" in report
     # each per-level table has one row per condition, in the grid's order, filled
     per_level = report.split("## Per level")[1].split("## Limits")[0]
     conditions = list(dict.fromkeys(cells.sort_values("condition_index")["condition"]))
@@ -110,6 +127,7 @@ def test_paper_seeds_2_smoke(tmp_path):
     bulk = stored[stored["session_id"].isin(summ["id"])]
     assert len(bulk) == 240
     assert {s["noise"] for s in bulk["summary"]} == {"off", "on"}
+    assert {s["ccl"] for s in bulk["summary"]} == {"compas"}
     assert {"crashes", "strategy_changes", "ll_soc_before"} <= set(bulk.iloc[0]["summary"])
     # the example runs are stored in full, per setting
     ex_ids = doc["database"]["example_run_ids"]
@@ -162,6 +180,23 @@ def test_noise_settings_build_noise_free_and_default_setups():
         conditions.noise_settings("loud")
 
 
+def test_ccl_settings_build_the_model_with_and_without_compas_mechanisms():
+    both = conditions.study_conditions(("on",), conditions.ccl_settings("both"))
+    assert [c.ccl for c in both] == ["compas"] * 10 + ["paper"] * 10
+    assert [c.setting for c in both] == ["on"] * 10 + ["on-paper-ccl"] * 10
+    for compas, paper_ccl in zip(both[:10], both[10:], strict=True):
+        assert compas.name == paper_ccl.name
+        assert paper_ccl.params == compas.params.without_compas_ccl()
+        if compas.params.uses_ccl:
+            assert compas.params.soc_boost > 0 and paper_ccl.params.soc_boost == 0
+    assert conditions.ccl_settings("compas") == ("compas",)
+    assert constants.split_setting("off-paper-ccl") == ("off", "paper")
+    assert constants.split_setting("on") == ("on", "compas")
+    assert constants.setting_label("off-paper-ccl") == "noise-free, paper's CCL"
+    with pytest.raises(BadInput, match="--ccl"):
+        conditions.ccl_settings("actr")
+
+
 def test_example_run_is_the_grid_run_and_scored_by_the_shared_measure():
     (ex,) = paper.simulate_examples(master_seed=9, examples=[("a", "b", 0.5, 0.5, 1)])
     grid = paper.run_grid(
@@ -180,6 +215,15 @@ def test_example_run_is_the_grid_run_and_scored_by_the_shared_measure():
     assert row["strategy_changes"] == changes.size == ex.change_times.size
     assert strategy_changes(ex.result.traces["input"][:n, 0], count_first=True).size >= 1
     assert row["mean_ll_soc"] == pytest.approx(float(ex.result.mean_ll_soc[0]))
+    # the 10 ms count and the SoC around monitor-triggered selections are the shared
+    # measures' too
+    u = ex.result.traces["input"][:n, 0]
+    assert row["strategy_changes_10ms"] == strategy_changes(u, step_s=COMPAS_STEP_S).size
+    before, after = soc_around_monitor_selections(
+        np.arange(1, n + 1), ex.result.traces["ll_soc"][:n, 0], ex.result.events[0]
+    )
+    assert row["monitor_selections"] == before.size
+    assert row["ll_soc_after_monitor"] == pytest.approx(finite_mean(after), nan_ok=True)
 
 
 # --------------------------------------------------------------- claim rules
@@ -230,6 +274,26 @@ def synthetic_runs(
 
 def verdicts(runs: pd.DataFrame) -> dict[int, dict]:
     return {c["id"]: c for c in paper_stats.evaluate_claims(runs)}
+
+
+def test_claims_on_another_basis_read_that_basis_columns():
+    runs = synthetic_runs({0.3: 1.0, 0.5: 3.0, 0.7: 6.0}, {})
+    # at 10 ms steps the threshold has no effect and SoC falls after a change; around
+    # monitor selections SoC rises as on the 50 ms basis
+    runs["strategy_changes_10ms"] = 4
+    runs["monitor_selections"] = runs["strategy_selections"]
+    for layer in ("ll", "hl"):
+        runs[f"{layer}_soc_before_10ms"] = runs[f"{layer}_soc_after"]
+        runs[f"{layer}_soc_after_10ms"] = runs[f"{layer}_soc_before"]
+        runs[f"{layer}_soc_before_monitor"] = runs[f"{layer}_soc_before"]
+        runs[f"{layer}_soc_after_monitor"] = runs[f"{layer}_soc_after"]
+    claims = {c["key"]: c for c in paper_bases.evaluate_all(runs)}
+    assert claims["2"]["verdict"] == "holds" and claims["2@monitor"]["verdict"] == "holds"
+    assert claims["2@10ms"]["verdict"] == "does not hold"
+    assert claims["3"]["extra"]["parts"]["more strategy changes"] == "holds"
+    assert claims["3@10ms"]["extra"]["parts"]["more strategy changes"] == "does not hold"
+    assert "3@monitor" not in claims and "5@10ms" not in claims
+    assert paper_bases.claim_label(claims["4@10ms"]) == "4 (10 ms steps)"
 
 
 def test_claim_rules_see_a_real_effect_and_refuse_a_missing_one():
@@ -338,3 +402,29 @@ def test_one_noise_setting_gives_a_one_setting_report(tmp_path):
     assert not (tmp_path / "results.png").exists()
     assert set(pd.read_csv(tmp_path / "cells.csv")["noise"]) == {"off"}
     assert len(pd.read_csv(tmp_path / "k_effect.csv")) == 6 * 3
+
+
+@pytest.mark.slow
+def test_ccl_both_rules_on_each_ccl_setting_side_by_side(tmp_path):
+    doc = paper.run_paper(
+        1, tmp_path, workers=1, record=False, progress=False, noise="on", ccl="both"
+    )
+    assert doc["settings"] == ["on", "on-paper-ccl"] and doc["n_runs"] == 120
+    report = (tmp_path / "report.md").read_text()
+    assert "--noise on --ccl both" in report
+    assert (
+        "| # | claim (paper §4.2) | Default noise, COMPAS CCL | Default noise, paper's CCL |"
+        in (report)
+    )
+    for name in ("results.png", "dynamics.png", "results-paper-ccl.png", "dynamics-paper-ccl.png"):
+        assert (tmp_path / name).exists(), name
+    cells = pd.read_csv(tmp_path / "cells.csv")
+    assert list(cells.columns[:2]) == ["noise", "ccl"]
+    assert cells.groupby("ccl").size().to_dict() == {"compas": 60, "paper": 60}
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    compas, paper_ccl = (runs[runs["ccl"] == c].reset_index(drop=True) for c in ("compas", "paper"))
+    assert compas["seed"].tolist() == paper_ccl["seed"].tolist()
+    # the baseline has no CCL: the same runs in both settings; the full model differs
+    base = compas["variant"] == "baseline"
+    assert compas.loc[base, "mean_ll_soc"].tolist() == paper_ccl.loc[base, "mean_ll_soc"].tolist()
+    assert not np.allclose(compas.loc[~base, "mean_hl_soc"], paper_ccl.loc[~base, "mean_hl_soc"])

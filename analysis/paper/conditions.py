@@ -1,5 +1,5 @@
-"""The setups of the paper study and their seeds: the 10 model conditions per noise
-setting (docs/design.md §4.4), the run seed of (level, seed index), and the traced
+"""The setups of the paper study and their seeds: the 10 model conditions per noise and
+CCL setting (docs/design.md §4.4), the run seed of (level, seed index), and the traced
 example runs of the dynamics figure.
 """
 
@@ -10,7 +10,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from soclab.analysis.paper.constants import KS, NOISE_CHOICES, NOISE_SETTINGS, THRESHOLDS
+from soclab.analysis.paper.constants import (
+    CCL_CHOICES,
+    KS,
+    NOISE_CHOICES,
+    NOISE_SETTINGS,
+    THRESHOLDS,
+    setting_key,
+)
 from soclab.common.errors import BadInput
 from soclab.model.params import ModelParams
 
@@ -22,30 +29,45 @@ class Condition:
     name: str
     params: ModelParams
     noise: str = "on"  # the study's noise setting this setup belongs to ("off" or "on")
+    ccl: str = "compas"  # its CCL setting ("compas" or "paper")
 
     @property
     def is_baseline(self) -> bool:
         return not self.params.uses_ccl
 
+    @property
+    def setting(self) -> str:
+        """The key of its (noise, CCL) setting (``constants.setting_key``)."""
+        return setting_key(self.noise, self.ccl)
+
 
 def paper_conditions(
-    ks: Sequence[float] = KS, thresholds: Sequence[float] = THRESHOLDS, *, noise: bool = True
+    ks: Sequence[float] = KS,
+    thresholds: Sequence[float] = THRESHOLDS,
+    *,
+    noise: bool = True,
+    ccl: str = "compas",
 ) -> list[Condition]:
     """Baseline first, then K × threshold with K varying slowest (the paper's 10 setups).
 
     ``noise=False`` runs every setup as ``ModelParams.without_noise()`` (the noise
-    setting "off"); ``True`` with the default noise ("on").
+    setting "off"); ``True`` with the default noise ("on"). ``ccl="paper"`` runs them
+    as ``ModelParams.without_compas_ccl()`` (the baseline has no CCL, so it is the
+    same agent in both CCL settings).
     """
+    if ccl not in CCL_CHOICES["both"]:
+        raise BadInput(f"paper: --ccl must be one of {', '.join(CCL_CHOICES)}, got {ccl!r}")
     label = "on" if noise else "off"
 
     def setup(params: ModelParams) -> ModelParams:
-        return params if noise else params.without_noise()
+        params = params if noise else params.without_noise()
+        return params if ccl == "compas" else params.without_compas_ccl()
 
-    out = [Condition("baseline", setup(ModelParams.baseline()), label)]
+    out = [Condition("baseline", setup(ModelParams.baseline()), label, ccl)]
     for k in ks:
         for t in thresholds:
             params = setup(ModelParams.full(k=k, threshold=t))
-            out.append(Condition(f"K={k:g} T={t:g}", params, label))
+            out.append(Condition(f"K={k:g} T={t:g}", params, label, ccl))
     return out
 
 
@@ -56,9 +78,24 @@ def noise_settings(choice: str) -> tuple[str, ...]:
     return NOISE_CHOICES[choice]
 
 
-def study_conditions(settings: Sequence[str] = NOISE_SETTINGS) -> list[Condition]:
-    """The 10 setups once per noise setting, in the order of ``settings``."""
-    return [c for noise in settings for c in paper_conditions(noise=noise == "on")]
+def ccl_settings(choice: str) -> tuple[str, ...]:
+    """The settings ``--ccl CHOICE`` runs ("both" → ("compas", "paper")); BadInput otherwise."""
+    if choice not in CCL_CHOICES:
+        raise BadInput(f"paper: --ccl must be one of {', '.join(CCL_CHOICES)}, got {choice!r}")
+    return CCL_CHOICES[choice]
+
+
+def study_conditions(
+    settings: Sequence[str] = NOISE_SETTINGS, ccls: Sequence[str] = ("compas",)
+) -> list[Condition]:
+    """The 10 setups once per CCL and noise setting: CCL settings in the order of ``ccls``,
+    within each the noise settings in the order of ``settings``."""
+    return [
+        c
+        for ccl in ccls
+        for noise in settings
+        for c in paper_conditions(noise=noise == "on", ccl=ccl)
+    ]
 
 
 def run_seed(master: int, level_index: int, seed_index: int) -> int:
@@ -81,3 +118,4 @@ class Example:
     run_id: int | None = None
     change_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     noise: str = "on"
+    ccl: str = "compas"

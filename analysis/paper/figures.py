@@ -12,7 +12,8 @@
 
 Each noise setting gets its own pair (:func:`figure_names`): ``results.png`` and
 ``dynamics.png`` for the default noise, ``results-noise-free.png`` and
-``dynamics-noise-free.png`` noise-free, so a file name always means one setting.
+``dynamics-noise-free.png`` noise-free, so a file name always means one setting;
+without the CCL mechanisms of COMPAS (``--ccl paper``) ``-paper-ccl`` is appended.
 """
 
 from __future__ import annotations
@@ -29,7 +30,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from soclab.analysis.measures import DT  # noqa: E402
-from soclab.analysis.paper.constants import KS, NOISE_LABELS, THRESHOLDS  # noqa: E402
+from soclab.analysis.paper.constants import (  # noqa: E402
+    KS,
+    THRESHOLDS,
+    setting_key,
+    setting_label,
+)
 
 K_COLOURS = {0.3: "#1b9e77", 0.5: "#d95f02", 0.7: "#7570b3"}
 LL_COLOUR = "#1f77b4"
@@ -166,7 +172,7 @@ def _mean_soc(ax: Any, per_seed: pd.DataFrame) -> None:
     ax.grid(axis="y", alpha=0.3)
 
 
-def results_figure(runs: pd.DataFrame, noise: str = "on") -> plt.Figure:
+def results_figure(runs: pd.DataFrame, noise: str = "on", ccl: str = "compas") -> plt.Figure:
     """The paper's results figure, with 95 % CIs over seeds (see module docstring)."""
     per_seed = _per_seed(runs)
     n_seeds = int(runs["seed_index"].nunique())
@@ -208,7 +214,7 @@ def results_figure(runs: pd.DataFrame, noise: str = "on") -> plt.Figure:
     fig.suptitle(
         "Simulation results, averaged over the six paper levels "
         f"({n_seeds} seeds per cell; full model: CCL + SCL with fixed K; "
-        f"{NOISE_LABELS[noise]})",
+        f"{setting_label(setting_key(noise, ccl))})",
         fontsize=12,
     )
     handles = [
@@ -346,7 +352,7 @@ def _dynamics_panel(ax: Any, ax_x: Any, ex: Any) -> None:
     ax.set_xlim(0, t[-1])
 
 
-def dynamics_figure(examples: Sequence[Any], noise: str = "on") -> plt.Figure:
+def dynamics_figure(examples: Sequence[Any], noise: str = "on", ccl: str = "compas") -> plt.Figure:
     """LL/HL SoC dynamics of the example runs (paper's example figure), one block each."""
     fig = plt.figure(figsize=(15, 5.2 * len(examples)))
     outer = fig.add_gridspec(len(examples), 1, hspace=0.28)
@@ -356,30 +362,36 @@ def dynamics_figure(examples: Sequence[Any], noise: str = "on") -> plt.Figure:
         ax_x = fig.add_subplot(gs[1], sharex=ax)
         plt.setp(ax.get_xticklabels(), visible=False)
         _dynamics_panel(ax, ax_x, ex)
-    fig.suptitle(f"Example SoC dynamics ({NOISE_LABELS[noise]})", fontsize=12)
+    fig.suptitle(f"Example SoC dynamics ({setting_label(setting_key(noise, ccl))})", fontsize=12)
     return fig
 
 
-def figure_names(noise: str) -> dict[str, str]:
-    """File stems of a noise setting's figures: ``results``/``dynamics`` for the default
-    noise, with ``-noise-free`` appended for the noise-free model."""
-    suffix = "" if noise == "on" else "-noise-free"
+def figure_names(noise: str, ccl: str = "compas") -> dict[str, str]:
+    """File stems of a setting's figures: ``results``/``dynamics`` for the default noise,
+    with ``-noise-free`` appended for the noise-free model and ``-paper-ccl`` for the
+    CCL without COMPAS's mechanisms."""
+    suffix = ("" if noise == "on" else "-noise-free") + ("" if ccl == "compas" else f"-{ccl}-ccl")
     return {"results": f"results{suffix}", "dynamics": f"dynamics{suffix}"}
 
 
 def write_figures(
-    runs: pd.DataFrame, examples: Sequence[Any], out: Path, *, noise: str = "on"
+    runs: pd.DataFrame,
+    examples: Sequence[Any],
+    out: Path,
+    *,
+    noise: str = "on",
+    ccl: str = "compas",
 ) -> dict[str, Path]:
-    """Write both figures of one noise setting as PNG and SVG into ``out``.
+    """Write both figures of one (noise, CCL) setting as PNG and SVG into ``out``.
 
     Returns ``{"results": png, "dynamics": png}`` (the SVG sits beside each PNG).
     """
     out = Path(out)
     paths: dict[str, Path] = {}
-    names = figure_names(noise)
+    names = figure_names(noise, ccl)
     for key, fig in (
-        ("results", results_figure(runs, noise)),
-        ("dynamics", dynamics_figure(examples, noise)),
+        ("results", results_figure(runs, noise, ccl)),
+        ("dynamics", dynamics_figure(examples, noise, ccl)),
     ):
         for ext in ("png", "svg"):
             fig.savefig(

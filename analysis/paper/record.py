@@ -1,8 +1,8 @@
 """The paper study in the database: one summaries-only model session per condition and
-noise setting, and the example runs in full (frames, model frames, events).
+(noise, CCL) setting, and the example runs in full (frames, model frames, events).
 
 :mod:`analysis.paper.run` computes the runs, this module stores them; the stored summaries carry the same measures as
-``runs.csv``, plus the noise setting, so a study can be re-analysed from the
+``runs.csv``, plus the noise and CCL settings, so a study can be re-analysed from the
 database alone (docs/design.md §6).
 """
 
@@ -14,15 +14,24 @@ from typing import Any
 
 import pandas as pd
 from soclab.analysis.paper.conditions import Condition, Example
-from soclab.analysis.paper.constants import MEASURES
+from soclab.analysis.paper.constants import MEASURES, setting_key
 
 #: Measures stored as whole numbers.
-_COUNTS = {"crashes", "strategy_changes", "strategy_selections", "ticks"}
+_COUNTS = {
+    "crashes",
+    "strategy_changes",
+    "strategy_changes_10ms",
+    "strategy_selections",
+    "monitor_selections",
+    "ticks",
+}
 
 
 def _summary(row: pd.Series) -> dict[str, Any]:
-    """A run's summary as stored: study, noise setting, condition, seed index, measures."""
-    out: dict[str, Any] = {"study": "paper", "noise": row["noise"], "condition": row["condition"]}
+    """A run's summary as stored: study, noise and CCL setting, condition, seed index,
+    measures."""
+    out: dict[str, Any] = {"study": "paper", "noise": row["noise"], "ccl": row["ccl"]}
+    out["condition"] = row["condition"]
     out["seed_index"] = int(row["seed_index"])
     for name in (*MEASURES, "ticks"):
         v = float(row[name])
@@ -39,11 +48,11 @@ def record_grid(
     master_seed: int,
     examples: Sequence[Example] = (),
 ) -> dict[str, Any]:
-    """Store the grid: a summaries-only model session per condition and noise setting
+    """Store the grid: a summaries-only model session per condition and setting
     (``add_runs``), and the example runs in full via ``experiment.model_recording``.
 
-    Returns the database (display form), session ids per noise setting and condition,
-    and example run ids per noise setting and panel.
+    Returns the database (display form), session ids per setting
+    (``constants.setting_key``) and condition, and example run ids per setting and panel.
     """
     from soclab.data.recorder import Recorder
     from soclab.experiment.model_recording import participant_code, record_simulation
@@ -58,13 +67,17 @@ def record_grid(
     with Recorder(db) as rec:
         where = rec.where
         for cond in conditions:
-            sub = runs[(runs["noise"] == cond.noise) & (runs["condition"] == cond.name)]
+            sub = runs[
+                (runs["noise"] == cond.noise)
+                & (runs["ccl"] == cond.ccl)
+                & (runs["condition"] == cond.name)
+            ]
             sid = rec.start_session(
                 participant_code=participant_code(cond.params),
                 kind="model",
                 mode="sim",
                 master_seed=int(master_seed),
-                config=dict(config, condition=cond.name, noise=cond.noise),
+                config=dict(config, condition=cond.name, noise=cond.noise, ccl=cond.ccl),
                 model_params=cond.params.to_dict(),
                 summaries_only=True,
             )
@@ -80,15 +93,20 @@ def record_grid(
             ]
             rec.add_runs(sid, specs)
             rec.end_session(sid, status="completed")
-            sessions.setdefault(cond.noise, {})[cond.name] = sid
+            sessions.setdefault(cond.setting, {})[cond.name] = sid
         for ex in examples:
             (rid,) = record_simulation(
                 rec,
                 ex.level,
                 ex.result,
                 master_seed=master_seed,
-                config={"study": "paper-example", "panel": ex.panel, "noise": ex.noise},
+                config={
+                    "study": "paper-example",
+                    "panel": ex.panel,
+                    "noise": ex.noise,
+                    "ccl": ex.ccl,
+                },
             )
             ex.run_id = rid
-            example_ids.setdefault(ex.noise, {})[ex.panel] = rid
+            example_ids.setdefault(setting_key(ex.noise, ex.ccl), {})[ex.panel] = rid
     return {"db": where, "sessions": sessions, "example_run_ids": example_ids}

@@ -3,8 +3,11 @@
 The report states, for each qualitative claim of Kahl et al. (2021) §4.2, whether
 our runs show it (**holds** / **does not hold** / **not testable**), with the numbers
 and the test (see :mod:`analysis.paper.stats` for the units and the rule), once per
-noise setting and side by side: noise-free first, then with the default noise. It
-never hides a failed claim, and it lists what limits the comparison with the paper.
+setting and side by side: per CCL setting (with COMPAS's mechanisms, then without),
+noise-free first, then with the default noise. The claims that use strategy changes
+are ruled on again at 10 ms steps and around the model's monitor-triggered selections
+(:mod:`analysis.paper.bases`). It never hides a failed claim, and it lists what limits
+the comparison with the paper.
 It names no machine path (figures by file name, the database by backend and file
 name) and cites the paper and ``docs/design.md``.
 """
@@ -17,7 +20,13 @@ from typing import Any
 
 import pandas as pd
 from soclab.analysis.paper import report_sections as sec
-from soclab.analysis.paper.constants import NOISE_LABELS
+from soclab.analysis.paper.bases import claim_label
+from soclab.analysis.paper.constants import (
+    CCL_CHOICES,
+    EXTRA_MEASURES,
+    setting_label,
+    split_setting,
+)
 from soclab.analysis.paper.report_sections import LABELS
 
 #: The per-level tables of the report: measure and decimals.
@@ -31,9 +40,9 @@ PER_LEVEL = (
 )
 
 
-def _title(setting: str) -> str:
-    """A noise setting's name at the start of a heading or line ("Noise-free")."""
-    label = NOISE_LABELS[setting]
+def _title(setting: str, with_ccl: bool = False) -> str:
+    """A setting's name at the start of a heading or line ("Noise-free")."""
+    label = setting_label(setting, with_ccl)
     return label[0].upper() + label[1:]
 
 
@@ -42,13 +51,15 @@ def _verdict_md(v: str) -> str:
 
 
 def _csv(out: Path, name: str, results: dict[str, dict[str, Any]], key: str) -> Path:
-    """One table of every setting, stacked, with the ``noise`` column first."""
+    """One table of every setting, stacked, with the ``noise`` and ``ccl`` columns first."""
     parts = []
     for s, r in results.items():
         t = r[key].copy()
-        if "noise" not in t.columns:
-            t.insert(0, "noise", s)
-        parts.append(t[["noise", *[c for c in t.columns if c != "noise"]]])
+        for column, value in zip(("noise", "ccl"), split_setting(s), strict=True):
+            if column not in t.columns:
+                t[column] = value
+        head = ["noise", "ccl"]
+        parts.append(t[[*head, *[c for c in t.columns if c not in head]]])
     path = out / name
     pd.concat(parts, ignore_index=True).to_csv(path, index=False)
     return path
@@ -57,6 +68,9 @@ def _csv(out: Path, name: str, results: dict[str, dict[str, Any]], key: str) -> 
 def _command(meta: dict[str, Any]) -> str:
     settings = meta["noise"]
     flag = "" if len(settings) > 1 else f" --noise {settings[0]}"
+    ccls = tuple(meta.get("ccl", ("compas",)))
+    if ccls != CCL_CHOICES["compas"]:
+        flag += " --ccl " + next(k for k, v in CCL_CHOICES.items() if v == ccls)
     return (
         f"soclab paper --seeds {meta['n_seeds']} --seed {meta['master_seed']} "
         f"--workers {meta['workers']}{flag}"
@@ -71,10 +85,10 @@ def write_report(
 ) -> dict[str, Path]:
     """Write ``cells.csv``, ``k_effect.csv``, ``runs.csv`` and ``report.md`` into ``out``.
 
-    ``results`` maps each noise setting ("off", "on"; in report order) to its ``runs``,
-    ``cells``, ``k_effect``, ``claims``, ``examples`` and ``figures``. Returns the
-    paths written, figures included (keys ``results``/``dynamics`` with ``-noise-free``
-    appended for the noise-free setting).
+    ``results`` maps each setting (``constants.setting_key``: "off", "on", "off-paper-ccl",
+    "on-paper-ccl"; in report order) to its ``runs``, ``cells``, ``k_effect``,
+    ``claims``, ``examples`` and ``figures``. Returns the paths written, figures
+    included (keys as ``figures.figure_names`` gives them).
     """
     from soclab.analysis.paper.figures import figure_names
     from soclab.analysis.paper.stats import ALPHA, MIN_CRASH_RATE
@@ -89,11 +103,12 @@ def write_report(
     paths["runs"] = out / "runs.csv"
     runs.to_csv(paths["runs"], index=False)
     for s, r in results.items():
-        names = figure_names(s)
+        names = figure_names(*split_setting(s))
         paths.update({names[k]: v for k, v in r["figures"].items()})
     settings = list(results)
-    labels = [NOISE_LABELS[s] for s in settings]
-    titles = [_title(s) for s in settings]
+    with_ccl = len({split_setting(s)[1] for s in settings}) > 1
+    labels = [setting_label(s, with_ccl) for s in settings]
+    titles = [_title(s, with_ccl) for s in settings]
     n_seeds = meta["n_seeds"]
     db = meta.get("database") or {}
     timings = meta["timings"]
@@ -110,19 +125,27 @@ def write_report(
     w(
         "**Grid:** 10 conditions (baseline: SCL only, dynamic K; full model: fixed K ∈ "
         "{0.3, 0.5, 0.7} × CCL threshold ∈ {0.3, 0.5, 0.7}; docs/design.md §4.4) × "
-        f"{runs['level_id'].nunique()} paper levels × {n_seeds} seeds = {n_per} runs per noise "
+        f"{runs['level_id'].nunique()} paper levels × {n_seeds} seeds = {n_per} runs per "
         "setting, "
         f"{len(settings)} setting{'s' if len(settings) > 1 else ''} ({', '.join(labels)}), "
         f"{meta['n_runs']} runs in all. "
         f"Run seeds: `SeedSequence({meta['master_seed']}, spawn_key=(level, seed))`; all "
-        "conditions (and every noise setting) meet the same seeds on a level (common random "
+        "conditions (and every setting) meet the same seeds on a level (common random "
         "numbers)."
     )
     w("")
     w("**Noise settings** (`--noise both`, the default, runs both; `--noise off` or `on` one):")
     w("")
-    for s in settings:
-        w(sec.noise_line(s))
+    for n in meta["noise"]:
+        w(sec.noise_line(n))
+    w("")
+    w(
+        "**CCL settings** (`--ccl compas`, the default; `--ccl paper` or `both`; the baseline "
+        "has no CCL and is the same agent in both):"
+    )
+    w("")
+    for c in meta.get("ccl", ("compas",)):
+        w(sec.ccl_line(c))
     w("")
     w(
         f"**Wall time:** {timings.get('total_s', float('nan')):.1f} s in all "
@@ -134,14 +157,14 @@ def write_report(
     if db:
         ids = [i for per in db["sessions"].values() for i in per.values()]
         ex = "; ".join(
-            f"{NOISE_LABELS[s]}: " + ", ".join(f"({k}) run {v}" for k, v in per.items())
+            f"{setting_label(s, with_ccl)}: " + ", ".join(f"({k}) run {v}" for k, v in per.items())
             for s, per in db.get("example_run_ids", {}).items()
         )
         w("")
         w(
             f"**Database:** {sec.database_text(db.get('db', ''))}; one summaries-only model "
-            f"session per condition and noise setting (session ids {min(ids)}–{max(ids)}; the "
-            "setting is in each session's config and run summary), example runs with frames "
+            f"session per condition and setting (session ids {min(ids)}–{max(ids)}; the "
+            "settings are in each session's config and run summary), example runs with frames "
             f"and model frames: {ex or 'none'}."
         )
     w("")
@@ -149,16 +172,25 @@ def write_report(
     w("")
     w("| # | claim (paper §4.2) | " + " | ".join(titles) + " |")
     w("|---|---|" + "---|" * len(settings))
-    by_id = {s: {c["id"]: c for c in results[s]["claims"]} for s in settings}
+    by_id = {s: {c["key"]: c for c in results[s]["claims"]} for s in settings}
     for c in results[settings[0]]["claims"]:
         cols = [
-            f"{_verdict_md(by_id[s][c['id']]['verdict'])} — {by_id[s][c['id']]['summary']}"
+            f"{_verdict_md(by_id[s][c['key']]['verdict'])} — {by_id[s][c['key']]['summary']}"
             for s in settings
         ]
-        w(f"| {c['id']} | {c['claim']} | " + " | ".join(cols) + " |")
+        w(f"| {claim_label(c)} | {c['claim']} | " + " | ".join(cols) + " |")
+    w("")
+    w(
+        "Rows *(10 ms steps)* rule on the same claim with strategy changes counted at the "
+        "authors' 10 ms simulation step (COMPAS `actr.py`) instead of 50 ms; rows "
+        "*(monitor-triggered selections)* with the model's own strategy selections that "
+        "action monitoring triggered (HL SoC below the threshold) in place of the changes in "
+        "the input, SoC 150 ms before and 600 ms after each (model-internal; a person has "
+        "none). The paper does not give its step length (docs/design.md §5)."
+    )
     w("")
     distinct = "; ".join(
-        f"{NOISE_LABELS[s]}: "
+        f"{setting_label(s, with_ccl)}: "
         + ", ".join(
             f"{sec.level_short(k)} {v}"
             for k, v in sorted(
@@ -168,7 +200,7 @@ def write_report(
         for s in settings
     )
     w(
-        "**Tests.** Two-sided Wilcoxon signed-rank tests, paired, within one noise setting. "
+        "**Tests.** Two-sided Wilcoxon signed-rank tests, paired, within one setting. "
         "*Cells* (primary, decides the verdict): units are the grid cells the claim pools over "
         "(condition × level for claims 1–2, K × level for the threshold claims, threshold × "
         "level for the K claims), each averaged over its seeds. *Runs* (seeds × levels, "
@@ -184,11 +216,11 @@ def write_report(
     w("## Claims in detail")
     w("")
     for c in results[settings[0]]["claims"]:
-        w(f"### Claim {c['id']}: {c['claim']}")
+        w(f"### Claim {claim_label(c)}: {c['claim']}")
         w("")
         for s in settings:
-            cs = by_id[s][c["id"]]
-            w(f"**{_title(s)}:** {_verdict_md(cs['verdict'])}. {cs['summary']}.")
+            cs = by_id[s][c["key"]]
+            w(f"**{_title(s, with_ccl)}:** {_verdict_md(cs['verdict'])}. {cs['summary']}.")
             w("")
             for line in cs["test_lines"]:
                 w(f"- {line}")
@@ -210,7 +242,7 @@ def write_report(
     )
     w("")
     for s in settings:
-        w(f"### {_title(s)}")
+        w(f"### {_title(s, with_ccl)}")
         w("")
         w(sec.k_effect_markdown(results[s]["k_effect"]))
         w("")
@@ -219,8 +251,9 @@ def write_report(
     w("## Figures")
     w("")
     for s in settings:
-        r, names, label = results[s], figure_names(s), NOISE_LABELS[s]
-        w(f"### {_title(s)}")
+        r, names = results[s], figure_names(*split_setting(s))
+        label = setting_label(s, with_ccl)
+        w(f"### {_title(s, with_ccl)}")
         w("")
         w(
             f"![Results ({label}): crashes, strategy changes and SoC]"
@@ -261,14 +294,28 @@ def write_report(
     )
     w("")
     for s in settings:
-        w(f"### {_title(s)}")
+        w(f"### {_title(s, with_ccl)}")
         w("")
         w(sec.condition_markdown(condition_table(results[s]["runs"])))
+        w("")
+    w("## Strategy changes at 10 ms steps and the model's monitor-triggered selections")
+    w("")
+    w(
+        f"Mean over six levels ± 95 % CI over {n_seeds} seeds (t): strategy changes at the "
+        "authors' 10 ms steps and the SoC 150 ms before / 600 ms after them, and the model's "
+        "own monitor-triggered selections with the SoC over the same windows (runs with ≥ 1 "
+        "change or selection)."
+    )
+    w("")
+    for s in settings:
+        w(f"### {_title(s, with_ccl)}")
+        w("")
+        w(sec.condition_markdown(condition_table(results[s]["runs"]), EXTRA_MEASURES))
         w("")
     w("## Per level")
     w("")
     for s in settings:
-        w(f"### {_title(s)}")
+        w(f"### {_title(s, with_ccl)}")
         w("")
         for measure, nd in PER_LEVEL:
             w(
@@ -282,7 +329,7 @@ def write_report(
             w("")
     w(
         "Every cell with mean, SD, 95 % CI half-width and n for every measure, per noise "
-        "setting: `cells.csv`; every run, with its `noise` column: `runs.csv`."
+        "setting: `cells.csv`; every run, with its `noise` and `ccl` columns: `runs.csv`."
     )
     w("")
     w("## Limits of this comparison")
@@ -290,14 +337,14 @@ def write_report(
     for s in settings:
         for line in sec.setting_limits(s, results[s], n_seeds):
             w(line)
-    comparison = sec.noise_comparison(results)
-    if comparison:
-        w(comparison)
+    for line in sec.setting_comparisons(results):
+        w(line)
     w(
         "- **Strategy changes (input measure) vs CCL selections.** The measure (docs/design.md "
-        "§5) counts the onsets of held (≥ 6 × 50 ms) steering runs whose direction differs from "
-        "the previous held run; the first held run counts. Drift compensation by pulsed key "
-        "presses that is at least 2 ticks in 3 counts as a direction. A CCL selection that keeps "
+        "§5) counts the onsets of held (≥ 6 × 50 ms, or 6 × 10 ms on the 10 ms basis) steering "
+        "runs whose direction differs from the previous held run; the first held run, which "
+        "leaves the straight lead-in, is not a change. A step with a key down at least 2 ticks "
+        "in 3 counts as a direction. A CCL selection that keeps "
         "the ship on its path (e.g. `stay`) leaves no trace in the input, so the two counts "
         "differ; the paper's claims about strategy changes are judged on the measure, which is "
         "what a human study can observe."

@@ -12,7 +12,14 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from soclab.analysis.paper.constants import MEASURES, NOISE_LABELS
+from soclab.analysis.paper.constants import (
+    CCL_LABELS,
+    MAIN_MEASURES,
+    MEASURES,
+    NOISE_LABELS,
+    setting_label,
+    split_setting,
+)
 from soclab.analysis.paper.tables import K_EFFECT_MEASURES
 
 LABELS = {
@@ -25,10 +32,22 @@ LABELS = {
     "ll_soc_after": "LL after",
     "hl_soc_before": "HL before",
     "hl_soc_after": "HL after",
+    "strategy_changes_10ms": "changes (10 ms)",
+    "ll_soc_before_10ms": "LL before (10 ms)",
+    "ll_soc_after_10ms": "LL after (10 ms)",
+    "hl_soc_before_10ms": "HL before (10 ms)",
+    "hl_soc_after_10ms": "HL after (10 ms)",
+    "monitor_selections": "monitor selections",
+    "ll_soc_before_monitor": "LL before (monitor)",
+    "ll_soc_after_monitor": "LL after (monitor)",
+    "hl_soc_before_monitor": "HL before (monitor)",
+    "hl_soc_after_monitor": "HL after (monitor)",
 }
+#: Count measures (2 decimals in the tables; SoC gets 3).
+COUNTS = ("crashes", "strategy_changes", "strategy_selections", "strategy_changes_10ms",
+          "monitor_selections")  # fmt: skip
 #: Decimals per measure in the tables (counts get 2, SoC 3).
-DECIMALS = {m: (2 if m in ("crashes", "strategy_changes", "strategy_selections") else 3)
-            for m in MEASURES}  # fmt: skip
+DECIMALS = {m: (2 if m in COUNTS else 3) for m in MEASURES}
 
 
 def fmt(mean: float, ci: float, nd: int = 3) -> str:
@@ -45,9 +64,9 @@ def level_short(level_id: str) -> str:
     return level_id.split("_")[0]
 
 
-def condition_markdown(cond: pd.DataFrame) -> str:
-    """The level-averaged measures per condition, mean ± 95 % CI over seeds."""
-    cols = list(MEASURES)
+def condition_markdown(cond: pd.DataFrame, cols: tuple[str, ...] = MAIN_MEASURES) -> str:
+    """The level-averaged measures ``cols`` per condition, mean ± 95 % CI over seeds."""
+    cols = list(cols)
     lines = [
         "| condition | " + " | ".join(LABELS[c] for c in cols) + " |",
         "|---|" + "---|" * len(cols),
@@ -106,6 +125,28 @@ def _value(v: Any) -> str:
     return f"{v:g}" if isinstance(v, int | float) and not isinstance(v, bool) else repr(v)
 
 
+def ccl_line(ccl: str) -> str:
+    """What a CCL setting sets, read from the model's parameters (the fields
+    ``ModelParams.without_compas_ccl()`` changes)."""
+    from soclab.model.params import ModelParams
+
+    on = ModelParams.full(k=0.5, threshold=0.5).to_dict()
+    off = ModelParams.full(k=0.5, threshold=0.5).without_compas_ccl().to_dict()
+    changed = [f for f in on if on[f] != off[f]]
+    values = on if ccl == "compas" else off
+    text = ", ".join(f"`{f}` = {_value(values[f])}" for f in changed)
+    if ccl == "compas":
+        return (
+            f"- **{CCL_LABELS[ccl]}** (`--ccl compas`, the model's defaults): {text} — the "
+            "selection boost, depletion penalty and explanation of low SoC of the authors' "
+            "code, which the paper does not describe (model/NOTES.md, items 22–24)."
+        )
+    return (
+        f"- **{CCL_LABELS[ccl]}** (`--ccl paper`, `ModelParams.without_compas_ccl()`): {text} "
+        "— only what the paper describes."
+    )
+
+
 def noise_line(setting: str) -> str:
     """What a noise setting sets, read from the model's parameters themselves: the
     fields ``ModelParams.without_noise()`` changes, and the retrieval noise if that
@@ -160,11 +201,11 @@ def _same_levels(cells: pd.DataFrame, a: str, b: str) -> float | None:
 
 
 def setting_limits(setting: str, res: dict[str, Any], n_seeds: int) -> list[str]:
-    """The data-driven limits of one noise setting, as markdown bullets."""
+    """The data-driven limits of one (noise, CCL) setting, as markdown bullets."""
     from soclab.analysis.paper.stats import MIN_CRASH_RATE
 
     runs, cells = res["runs"], res["cells"]
-    tag = f"({NOISE_LABELS[setting]})"
+    tag = f"({setting_label(setting)})"
     full = runs[runs["variant"] == "full"]
     base = runs[runs["variant"] == "baseline"]
     out = []
@@ -211,20 +252,30 @@ def setting_limits(setting: str, res: dict[str, Any], n_seeds: int) -> list[str]
     return out
 
 
-def noise_comparison(results: dict[str, dict[str, Any]]) -> str | None:
-    """One bullet comparing the settings' full-model means (None unless both ran)."""
-    if set(results) != {"off", "on"}:
-        return None
+def setting_comparisons(results: dict[str, dict[str, Any]]) -> list[str]:
+    """Bullets comparing the full-model means of settings that differ in one thing: the
+    noise (within a CCL setting) and the CCL (within a noise setting)."""
     means = {
         s: r["runs"].loc[r["runs"]["variant"] == "full", list(K_EFFECT_MEASURES)].mean()
         for s, r in results.items()
     }
-    parts = [
-        f"{LABELS[m]} {means['off'][m]:.{DECIMALS[m]}f} → {means['on'][m]:.{DECIMALS[m]}f}"
-        for m in K_EFFECT_MEASURES
-    ]
-    return (
-        "- **What the noise changes.** Full model, per run, noise-free → default noise: "
-        + ", ".join(parts)
-        + "."
-    )
+    parts = {s: split_setting(s) for s in results}
+    out = []
+    for a, (na, ca) in parts.items():
+        for b, (nb, cb) in parts.items():
+            if (ca == cb and (na, nb) == ("off", "on")) or (
+                na == nb and (ca, cb) == ("compas", "paper")
+            ):
+                what = (
+                    f"the noise ({CCL_LABELS[ca]})"
+                    if ca == cb
+                    else f"COMPAS's CCL mechanisms ({NOISE_LABELS[na]})"
+                )
+                step = "noise-free → default noise" if ca == cb else "COMPAS CCL → paper's CCL"
+                nums = ", ".join(
+                    f"{LABELS[m]} {means[a][m]:.{DECIMALS[m]}f} → {means[b][m]:.{DECIMALS[m]}f}"
+                    for m in K_EFFECT_MEASURES
+                )
+                verb = "changes" if ca == cb else "change"
+                out.append(f"- **What {what} {verb}.** Full model, per run, {step}: {nums}.")
+    return out

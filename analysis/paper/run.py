@@ -1,5 +1,6 @@
 """The paper's simulation study (Kahl et al. 2021, §4): 10 conditions × 6 levels × N seeds,
-once noise-free and once with the model's default noise.
+once noise-free and once with the model's default noise, and with or without the CCL
+mechanisms of the authors' code.
 
 Conditions (docs/design.md §4.4): the baseline (SCL only, dynamic K) and the full model
 with fixed K ∈ {0.3, 0.5, 0.7} × CCL threshold ∈ {0.3, 0.5, 0.7}. Each of the six paper
@@ -15,6 +16,13 @@ under each; every row of the grid carries its setting in the ``noise`` column. B
 settings meet the same run seeds, so the disturbances of level c are the same draws
 in both.
 
+**CCL settings.** ``"compas"`` (the default) runs the model's defaults, with the CCL
+mechanisms the authors' code has and the paper does not describe (the selection
+boost, the depletion penalty and the explanation of low SoC; model/NOTES.md items
+22–24); ``"paper"`` runs every setup as ``ModelParams.without_compas_ccl()``. Each
+(noise, CCL) pair is one setting of the report (``constants.setting_key``), with the
+same run seeds.
+
 **Seeds.** Run seed = ``SeedSequence(master, spawn_key=(level index, seed index))``
 as a 63-bit integer. Every condition meets the *same* seeds on a level (common
 random numbers), so conditions can be compared run by run (paired tests), and the
@@ -23,9 +31,10 @@ same master seed gives identical results whatever the number of workers.
 **Measures** per run are the shared ones of :mod:`analysis.measures` — the very
 functions that score participants — applied to the model's per-tick input and its
 LL/HL SoC traces: crashes, strategy changes (onsets of held direction changes in
-the input), mean LL and HL SoC, LL/HL SoC over 150 ms before and 600 ms after each
-change. The CCL's own strategy *selections* are kept as well (model-internal; a
-person has none).
+the input, at 50 ms steps and at the authors' 10 ms steps), mean LL and HL SoC, LL/HL
+SoC over 150 ms before and 600 ms after each change. The CCL's own strategy
+*selections* are kept as well, and the SoC over the same windows around the
+selections that action monitoring triggered (model-internal; a person has none).
 
 Pipeline (:func:`run_paper`): grid → database (:mod:`analysis.paper.record`) →
 figures (:mod:`analysis.paper.figures`) → tables (:mod:`analysis.paper.tables`) and
@@ -46,10 +55,18 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from soclab.analysis.measures import DT, mean_soc_around_changes, strategy_changes_batch
+from soclab.analysis.measures import (
+    COMPAS_STEP_S,
+    DT,
+    finite_mean,
+    mean_soc_around_changes,
+    soc_around_monitor_selections,
+    strategy_changes_batch,
+)
 from soclab.analysis.paper.conditions import (
     Condition,
     Example,
+    ccl_settings,
     noise_settings,
     run_seed,
     study_conditions,
@@ -59,6 +76,7 @@ from soclab.analysis.paper.constants import (
     DEFAULT_SEEDS,
     EXAMPLES,
     MEASURES,
+    setting_key,
 )
 from soclab.common.errors import BadInput
 from soclab.model.params import ModelParams
@@ -73,20 +91,30 @@ def measure_runs(result: Any) -> dict[str, np.ndarray]:
     lengths = np.asarray(result.ticks, dtype=np.int64)
     n = lengths.size
     times = strategy_changes_batch(tr["input"].T, lengths=lengths, t0=DT)
-    t_all = np.arange(1, tr["input"].shape[0] + 1) * DT
+    times10 = strategy_changes_batch(tr["input"].T, step_s=COMPAS_STEP_S, lengths=lengths, t0=DT)
+    ticks_all = np.arange(1, tr["input"].shape[0] + 1)
+    t_all = ticks_all * DT
     out = {name: np.full(n, np.nan) for name in MEASURES}
     out["crashes"] = np.asarray(result.crashes, dtype=float)
     out["strategy_changes"] = np.array([tc.size for tc in times], dtype=float)
+    out["strategy_changes_10ms"] = np.array([tc.size for tc in times10], dtype=float)
     out["strategy_selections"] = np.asarray(result.strategy_selections, dtype=float)
     out["mean_ll_soc"] = np.asarray(result.mean_ll_soc, dtype=float)
     out["mean_hl_soc"] = np.asarray(result.mean_hl_soc, dtype=float)
     for i in range(n):
         m = int(lengths[i])
         t = t_all[:m]
+        events = result.events[i]
         for name in ("ll", "hl"):
-            before, after = mean_soc_around_changes(t, tr[f"{name}_soc"][:m, i], times[i])
-            out[f"{name}_soc_before"][i] = before
-            out[f"{name}_soc_after"][i] = after
+            soc = tr[f"{name}_soc"][:m, i]
+            for suffix, tc in (("", times[i]), ("_10ms", times10[i])):
+                before, after = mean_soc_around_changes(t, soc, tc)
+                out[f"{name}_soc_before{suffix}"][i] = before
+                out[f"{name}_soc_after{suffix}"][i] = after
+            before, after = soc_around_monitor_selections(ticks_all[:m], soc, events, DT)
+            out[f"{name}_soc_before_monitor"][i] = finite_mean(before)
+            out[f"{name}_soc_after_monitor"][i] = finite_mean(after)
+        out["monitor_selections"][i] = float(before.size)
     out["ticks"] = lengths.astype(float)
     return out
 
@@ -118,6 +146,7 @@ def run_task(task: Task) -> pd.DataFrame:
             rows.append(
                 {
                     "noise": cond.noise,
+                    "ccl": cond.ccl,
                     "condition": cond.name,
                     "condition_index": ci,
                     "variant": p.variant,
@@ -141,13 +170,14 @@ def run_task(task: Task) -> pd.DataFrame:
 def make_tasks(
     n_seeds: int, master_seed: int, workers: int, conditions: list[Condition], levels: list[str]
 ) -> list[Task]:
-    """Split the grid into noise × level × seed-chunk batches, enough to keep every worker
-    busy. A batch holds one noise setting: the noise parameters are structural (shared by
-    all agents of a ``simulate`` call). ``condition_index`` counts within a setting.
+    """Split the grid into setting × level × seed-chunk batches, enough to keep every
+    worker busy. A batch holds one (noise, CCL) setting: the noise and CCL parameters are
+    structural (shared by all agents of a ``simulate`` call). ``condition_index`` counts
+    within a setting.
     """
     groups: dict[str, list[Condition]] = {}
     for cond in conditions:
-        groups.setdefault(cond.noise, []).append(cond)
+        groups.setdefault(cond.setting, []).append(cond)
     n_batches = len(levels) * len(groups)
     chunks = max(1, min(n_seeds, math.ceil(2 * workers / n_batches))) if workers > 1 else 1
     tasks = []
@@ -168,7 +198,7 @@ def run_grid(
     levels: list[str] | None = None,
     progress: bool = True,
 ) -> pd.DataFrame:
-    """Every run of the grid with its measures, sorted by noise setting (in the order the
+    """Every run of the grid with its measures, sorted by setting (in the order the
     conditions give), condition, level and seed.
 
     ``workers`` processes (default: the machine's cores); 1 runs in this process.
@@ -206,10 +236,12 @@ def run_grid(
     finally:
         bar.close()
     runs = pd.concat(parts, ignore_index=True)
-    order = {n: i for i, n in enumerate(dict.fromkeys(c.noise for c in conditions))}
-    runs["_noise_order"] = runs["noise"].map(order)
-    keys = ["_noise_order", "condition_index", "level_index", "seed_index"]
-    return runs.sort_values(keys).drop(columns="_noise_order").reset_index(drop=True)
+    order = {n: i for i, n in enumerate(dict.fromkeys(c.setting for c in conditions))}
+    runs["_order"] = [
+        order[setting_key(n, c)] for n, c in zip(runs["noise"], runs["ccl"], strict=True)
+    ]
+    keys = ["_order", "condition_index", "level_index", "seed_index"]
+    return runs.sort_values(keys).drop(columns="_order").reset_index(drop=True)
 
 
 # ------------------------------------------------------------------ examples
@@ -218,6 +250,7 @@ def simulate_examples(
     examples: Sequence[tuple] = EXAMPLES,
     *,
     noise: bool = True,
+    ccl: str = "compas",
 ) -> list[Example]:
     """Re-simulate the example runs with frames and internals (bit-identical to the grid's)."""
     from soclab.levels.registry import PAPER_LEVELS, load_level
@@ -228,6 +261,7 @@ def simulate_examples(
         level = load_level(level_id)
         params = ModelParams.full(k=k, threshold=thr)
         params = params if noise else params.without_noise()
+        params = params if ccl == "compas" else params.without_compas_ccl()
         seed = run_seed(master_seed, PAPER_LEVELS.index(level.id), seed_index)
         res = simulate(level, params, [seed], record_internals=True, record_frames=True)
         n = int(res.ticks[0])
@@ -235,7 +269,7 @@ def simulate_examples(
         out.append(
             Example(
                 panel, level.id, f"K={k:g} T={thr:g}", params, seed, res, level, None, times,
-                "on" if noise else "off",
+                "on" if noise else "off", ccl,
             )
         )  # fmt: skip
     return out
@@ -253,20 +287,24 @@ def run_paper(
     record: bool = True,
     log: Callable[[str], None] | None = None,
     noise: str = "both",
+    ccl: str = "compas",
 ) -> dict[str, Any]:
     """The whole study: grid, database, figures, tables, claim tests and ``report.md``.
 
     ``noise`` is a key of :data:`NOISE_CHOICES`: ``"both"`` (default) runs the grid
     noise-free and with the default noise and rules on every claim under each.
-    Returns a JSON-ready summary (timings, paths, verdicts per noise setting).
+    ``ccl`` is a key of :data:`CCL_CHOICES`: ``"compas"`` (default) the model's
+    defaults, ``"paper"`` ``ModelParams.without_compas_ccl()``, ``"both"`` both.
+    Returns a JSON-ready summary (timings, paths, verdicts per setting).
     """
+    from soclab.analysis.paper import bases as paper_bases
     from soclab.analysis.paper import figures as paper_figures
     from soclab.analysis.paper import record as paper_record
     from soclab.analysis.paper import report as paper_report
-    from soclab.analysis.paper import stats as paper_stats
     from soclab.analysis.paper import tables as paper_tables
 
-    settings = noise_settings(noise)
+    noises = noise_settings(noise)
+    ccls = ccl_settings(ccl)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise BadInput(f"paper: --out {str(out)!r} exists and is not a directory")
@@ -277,14 +315,19 @@ def run_paper(
     say = log or (lambda _msg: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    conditions = study_conditions(settings)
+    conditions = study_conditions(noises, ccls)
+    settings = list(dict.fromkeys(c.setting for c in conditions))
+    parts = {c.setting: (c.noise, c.ccl) for c in conditions}
     runs = run_grid(
         n_seeds, master_seed=master_seed, workers=workers, conditions=conditions, progress=progress
     )
     timings["grid_s"] = time.perf_counter() - t0
     say(f"grid: {len(runs)} runs in {timings['grid_s']:.1f} s")
     t1 = time.perf_counter()
-    examples = {s: simulate_examples(master_seed, noise=s == "on") for s in settings}
+    examples = {
+        s: simulate_examples(master_seed, noise=parts[s][0] == "on", ccl=parts[s][1])
+        for s in settings
+    }
     timings["examples_s"] = time.perf_counter() - t1
     stored: dict[str, Any] = {}
     if record:
@@ -298,19 +341,21 @@ def run_paper(
     t1 = time.perf_counter()
     results: dict[str, dict[str, Any]] = {}
     for s in settings:
-        sub = runs[runs["noise"] == s].reset_index(drop=True)
+        n, c = parts[s]
+        sub = runs[(runs["noise"] == n) & (runs["ccl"] == c)].reset_index(drop=True)
         results[s] = {
             "runs": sub,
             "cells": paper_tables.cell_table(sub),
             "k_effect": paper_tables.k_effect_table(sub),
-            "claims": paper_stats.evaluate_claims(sub),
+            "claims": paper_bases.evaluate_all(sub),
             "examples": examples[s],
         }
     timings["stats_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     for s in settings:
         r = results[s]
-        r["figures"] = paper_figures.write_figures(r["runs"], r["examples"], out, noise=s)
+        n, c = parts[s]
+        r["figures"] = paper_figures.write_figures(r["runs"], r["examples"], out, noise=n, ccl=c)
     timings["figures_s"] = time.perf_counter() - t1
     timings["total_s"] = time.perf_counter() - t0
     meta = {
@@ -318,14 +363,16 @@ def run_paper(
         "master_seed": master_seed,
         "workers": workers or os.cpu_count() or 1,
         "n_runs": len(runs),
-        "noise": list(settings),
+        "noise": list(noises),
+        "ccl": list(ccls),
+        "settings": list(settings),
         "timings": {k: round(v, 2) for k, v in timings.items()},
         "database": stored,
     }
     paths = paper_report.write_report(out, runs, results, meta)
     timings["total_s"] = time.perf_counter() - t0
     meta["timings"]["total_s"] = round(timings["total_s"], 2)
-    keep = ("id", "claim", "verdict", "summary")
+    keep = ("id", "key", "basis", "claim", "verdict", "summary")
     return {
         **meta,
         "out": str(out),

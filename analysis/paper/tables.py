@@ -2,8 +2,8 @@
 
 Every spread here is the **95 % confidence interval of the mean over seeds** (t
 distribution): the seed is the unit that varies the disturbance and the model's
-noise. The tables are computed per noise setting (the caller passes one setting's
-runs); their rows carry the setting in the ``noise`` column when the runs do.
+noise. The tables are computed per setting (the caller passes one setting's runs);
+their rows carry the setting in the ``noise`` and ``ccl`` columns when the runs do.
 The claim tests live in :mod:`analysis.paper.stats`.
 """
 
@@ -43,7 +43,7 @@ def describe(values: np.ndarray) -> dict[str, float]:
 
 
 def _with_noise(runs: pd.DataFrame, keys: list[str]) -> list[str]:
-    return (["noise"] if "noise" in runs.columns else []) + keys
+    return [c for c in ("noise", "ccl") if c in runs.columns] + keys
 
 
 def cell_table(runs: pd.DataFrame) -> pd.DataFrame:
