@@ -139,5 +139,26 @@ def format_table(rows: Sequence[dict[str, object]]) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":  # python -m soclab.analysis.keypress
-    print(format_table(keypress_table(noise=True) + keypress_table(noise=False)))
+def markdown_table(rows: Sequence[dict[str, object]]) -> str:
+    """The rows of :func:`keypress_table` as a markdown table (durations in ms)."""
+    lines = [
+        "| level | K | noise | presses/s | median (ms) | q10 (ms) | q90 (ms) | < 2 ticks | key down |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['level']} | {r['k']:g} | {'on' if r['noise'] else 'off'} | "
+            f"{r['presses_per_s']:.2f} | {1000 * r['median_s']:.0f} | {1000 * r['q10_s']:.0f} | "
+            f"{1000 * r['q90_s']:.0f} | {100 * r['short_share']:.1f} % | "
+            f"{100 * r['down_share']:.1f} % |"
+        )
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m soclab.analysis.keypress [SEEDS] [--markdown]
+    import sys
+
+    n_seeds = int(next((a for a in sys.argv[1:] if a.isdigit()), "5"))
+    rows = keypress_table(seeds=tuple(range(n_seeds)), noise=False)
+    rows += keypress_table(seeds=tuple(range(n_seeds)), noise=True)
+    print(markdown_table(rows) if "--markdown" in sys.argv else format_table(rows))
