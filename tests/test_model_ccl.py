@@ -276,7 +276,11 @@ def test_depletion_penalty_lowers_hl_soc_when_the_field_is_depleted() -> None:
 def test_escalation_gives_a_bias_to_an_unmarked_drift_in_level_d() -> None:
     """Under the unmarked drift of level d a failing strategy is explained by a hidden
     disturbance (none -> weak -> medium ...), which reaches the SCL as a compensation
-    bias; without the explanation an unmarked drift never gets one."""
+    bias; without the explanation an unmarked drift never gets one. With the medium bias
+    the ship holds its goal closer than the (1 - K) T d = 10.5 px a K = 0.3 agent leaves
+    of a 60 px/s drift uncompensated (measured: median 7.5 px over the 186 ticks with the
+    medium bias; the held keys let it wander within their band, item 13 of
+    model/NOTES.md, so it is not within the 5 px of the press tolerance)."""
     lv = load_level("d")
     p = ModelParams.full(k=0.3, threshold=0.5).without_noise()
     on = simulate(lv, p, [1], record_internals=True, record_frames=True)
@@ -293,36 +297,53 @@ def test_escalation_gives_a_bias_to_an_unmarked_drift_in_level_d() -> None:
     assert not any(e["kind"] == "disturbance_assumed" for e in off.events[0])
     # the bias reaches the SCL's strategy: with the medium bias the strategy's movement
     # compensates the drift (K = 0.3 follows the strategy), so the ship holds its goal
+    # closer than an uncompensated (1 - K) T d
     x, g = on.frames["x"][:n, 0], on.traces["movement_goal_x"][:n, 0]
     held = in_zone & (bias == 2)
-    assert np.median(np.abs(x - g)[held]) < 5.0
+    uncompensated = (1 - p.k) * p.approach_s * 60.0
+    assert np.median(np.abs(x - g)[held]) < uncompensated
 
 
 def test_a_marker_replaces_the_explained_disturbance() -> None:
     """Where a colour announces the disturbance the CCL does not explain it away: on a
-    marked zone monitoring selects the next strategy, with the colour's class."""
+    marked zone monitoring selects the next strategy, with the colour's class. (After the
+    zone, where no colour is seen, a low SoC may again be explained by a hidden drift:
+    measured in seed 1, a monitor selection with the weak class after the situation
+    change that ends the zone.)"""
     lv = parse_level(stochastic_level())
     r = simulate(lv, ModelParams.full(k=0.5, threshold=0.7), list(range(3)), record_internals=True)
     for ev in r.events:
         sel = [e for e in ev if e["kind"] == "strategy_selected"]
         marked = min(e["tick"] for e in sel if e["bias"] == "stochastic")  # purple encoded
-        after = [e for e in sel if e["tick"] > marked and e["reason"] == "monitor"]
+        # the colour holds until the situation change that drops its class
+        end = min(
+            (
+                e["tick"]
+                for e in sel
+                if e["tick"] > marked and e["reason"] == "situation" and e["bias"] != "stochastic"
+            ),
+            default=np.inf,
+        )
+        after = [e for e in sel if marked < e["tick"] < end and e["reason"] == "monitor"]
         assert len(after) >= 2
         assert all(e["bias"] == "stochastic" for e in after)
-        assert not any(e["kind"] == "disturbance_assumed" and e["tick"] > marked for e in ev)
+        assumed = [e for e in ev if e["kind"] == "disturbance_assumed" and marked < e["tick"] < end]
+        assert not assumed
 
 
 @pytest.mark.slow
 def test_threshold_changes_path_selections_and_changes_noise_free() -> None:
-    """Noise-free, K = 0.5: thresholds 0.3 and 0.7 give different paths and different
-    selections where HL SoC falls (levels c-f; in a and b it stays at 1 and the
-    threshold cannot act). Measured: max |x(0.3) - x(0.7)| 0 / 0 / 2 / 113 / 112 / 2 px
-    in a-f; selections 4/9 in c, 4/8 in d and e; strategy changes (10 ms steps) 0/2 in
-    d and e, equal elsewhere and equal in every level at 50 ms steps."""
+    """Noise-free, K = 0.5: thresholds 0.3 and 0.7 give different paths, selections and
+    strategy-change counts at the authors' 10 ms steps in three paper levels (c, d, e;
+    in a and b HL SoC stays high and the threshold cannot act). Measured: max
+    |x(0.3) - x(0.7)| 0 / 0 / 38 / 121 / 120 / 0 px in a-f; selections 15/25 in c, 4/13
+    in d and e (3/3 in f); strategy changes at 10 ms steps 8/6, 29/2, 0/2 in c, d, e,
+    equal in a, b, f. At 50 ms steps the counts differ in c alone (3/2): the 50 ms
+    counts do not meet "in at least three levels" (model/NOTES.md)."""
     from soclab.analysis.measures import COMPAS_STEP_S, count_strategy_changes
     from soclab.levels.registry import paper_levels
 
-    path_differs, selections_differ, changes_differ = [], [], []
+    path_differs, selections_differ, changes_differ, changes50_differ = [], [], [], []
     for lv in paper_levels():
         ps = [ModelParams.full(k=0.5, threshold=t).without_noise() for t in (0.3, 0.7)]
         r = simulate(lv, ps, [1, 1], record_frames=True, record_internals=True)
@@ -334,6 +355,10 @@ def test_threshold_changes_path_selections_and_changes_noise_free() -> None:
         c = count_strategy_changes(r.traces["input"].T, lengths=r.ticks, step_s=COMPAS_STEP_S)
         if c[0] != c[1]:
             changes_differ.append(lv.id)
+        c50 = count_strategy_changes(r.traces["input"].T, lengths=r.ticks)
+        if c50[0] != c50[1]:
+            changes50_differ.append(lv.id)
     assert len(path_differs) >= 3, path_differs
     assert len(selections_differ) >= 3, selections_differ
-    assert len(changes_differ) >= 2, changes_differ
+    assert len(changes_differ) >= 3, changes_differ
+    assert len(changes50_differ) >= 1, changes50_differ

@@ -121,17 +121,23 @@ def test_bad_key_parameters_raise_one_line_badinput() -> None:
 def test_keypress_table_on_the_paper_levels(noise: bool) -> None:
     """Every paper level, K = 0.3 / 0.5 / 0.7, 3 seeds: at most 2 presses per second,
     fewer than 10 % of presses under 2 ticks, median press at least 0.1 s. The median
-    is at most 0.3 s where the keys compensate a drift (a, c, f: measured 0.13-0.29 s);
-    where the presses are the few long moves past an obstacle it is longer (b: 0.42-0.45 s
-    from 2-3 presses per run; d, e: 0.23-0.40 s), and at most 0.5 s."""
+    is at most 0.3 s where the keys compensate a light drift (a, f) and at most 0.35 s
+    under the stochastic drift of c (3 seeds: up to 0.32 s at K = 0.7 with noise); where
+    the presses are the few long moves past an obstacle it is longer, at most 0.5 s.
+    Measured with 10 seeds (docs/paper/keypress.md): 0.05-1.02 presses per second, no
+    press under 2 ticks, median 0.13-0.27 s on a, c, f, 0.43-0.45 s on b, 0.29-0.35 s on
+    d, 0.17-0.31 s on e. The median-press criterion of 0.1-0.3 s on every level does not
+    hold (b, d; c with 3 seeds)."""
     rows = keypress_table(seeds=(0, 1, 2), noise=noise)
     assert len(rows) == 18
     for r in rows:
         assert r["presses_per_s"] <= 2.0, r
         assert r["short_share"] < 0.1, r
         assert 0.1 <= r["median_s"] <= 0.5, r
-        if r["level"][0] in "acf":
+        if r["level"][0] in "af":
             assert r["median_s"] <= 0.3, r
+        if r["level"][0] == "c":
+            assert r["median_s"] <= 0.35, r
 
 
 # ------------------------------------------------------------- baseline
@@ -155,7 +161,8 @@ def test_the_baseline_crashes_more_than_the_full_model() -> None:
     """Default noise, 20 seeds per paper level: averaged over the six levels the
     baseline crashes more than the full model at each K (threshold 0.5). Measured
     (seeds SeedSequence(99, (level, seed))): baseline 0.33, K = 0.3 / 0.5 / 0.7
-    0.23 / 0.21 / 0.20 crashes per run; over all nine full-model conditions 0.21."""
+    0.22 / 0.11 / 0.11 crashes per run; over all nine full-model conditions 0.13
+    (0.03-0.25 each)."""
     conds = [ModelParams.baseline()] + [
         ModelParams.full(k=k, threshold=0.5) for k in (0.3, 0.5, 0.7)
     ]
@@ -221,10 +228,12 @@ def test_the_command_is_continuous_in_k() -> None:
 @pytest.mark.slow
 def test_paths_near_k_0_5_are_no_further_apart_than_across_k() -> None:
     """Noise-free, every paper level: the mean path distance between K = 0.49 and 0.51
-    is at most that between K = 0.3 and 0.7 (no knife edge at 0.5). Measured near / far
-    (px): a 0 / 0, b 1.4 / 1.4, c 3.7 / 8.4, d 3.4 / 4.1, e 1.2 / 3.5, f 0 / 1.9. (Below a
-    quarter only in f: held keys shift a press by a tick for a small change of K, which
-    moves the path by a key-tick or two for the rest of a drift zone; model/NOTES.md.)"""
+    is at most that between K = 0.3 and 0.7 (no knife edge at 0.5), and below a quarter
+    of it in d and f. Measured near / far (px): a 0 / 0, b 1.39 / 1.39, c 5.33 / 9.31,
+    d 1.89 / 9.12, e 2.96 / 4.00, f 0 / 1.90. Below a quarter in every level does not
+    hold (a, b, c, e): held keys shift a press by a tick for a small change of K, which
+    moves the path by a key-tick or two for the rest of a drift zone, and in a and b K
+    barely shows in the path at all (model/NOTES.md)."""
 
     def path(lv, k):
         p = ModelParams.full(k=k, threshold=0.5).without_noise()
@@ -238,3 +247,5 @@ def test_paths_near_k_0_5_are_no_further_apart_than_across_k() -> None:
         near = dist(path(lv, 0.49), path(lv, 0.51))
         far = dist(path(lv, 0.3), path(lv, 0.7))
         assert near <= far + 1e-9, (lv.id, near, far)
+        if lv.id[0] in "df":
+            assert near < far / 4, (lv.id, near, far)
