@@ -30,12 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from soclab.analysis.measures import DT  # noqa: E402
-from soclab.analysis.paper.constants import (  # noqa: E402
-    KS,
-    THRESHOLDS,
-    setting_key,
-    setting_label,
-)
+from soclab.analysis.paper.constants import KS, THRESHOLDS, setting_key, setting_label  # noqa: E402
 
 K_COLOURS = {0.3: "#1b9e77", 0.5: "#d95f02", 0.7: "#7570b3"}
 LL_COLOUR = "#1f77b4"
