@@ -94,14 +94,16 @@ def model_key() -> str:
     return h.hexdigest()
 
 
-def default_dir(db: str | None = None) -> Path:
-    """The bank directory for database ``db`` (module docstring, "Where")."""
+def default_dir(db: Any = None) -> Path:
+    """The bank directory for database ``db`` (module docstring, "Where"): a
+    :class:`data.database.Database`, a URL, or None for the participants' database."""
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env).expanduser()
-    from soclab.data.db import parse_url, resolve_url
+    from soclab.data.database import Database, locate
+    from soclab.data.db import parse_url
 
-    url = parse_url(resolve_url(db))
+    url = db.url if isinstance(db, Database) else parse_url(locate(db).url)
     if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
         return Path(url.database).expanduser().resolve().parent / DIR_NAME
     return Path.cwd() / "data" / DIR_NAME
