@@ -25,6 +25,7 @@ from soclab.common.errors import BadInput
 from soclab.data import read
 from soclab.data.db import describe_error, display_url
 from soclab.data.jsonutil import dumps_json
+from soclab.data.kinds import coerce, column_kinds, table_kinds
 from soclab.data.migrate import current_revision
 from soclab.data.provenance import software_version
 from soclab.data.schema import TABLES, Base
@@ -82,7 +83,7 @@ def export(
 
 def _write_table(engine: Engine, name: str, path: Path, fmt: str) -> int:
     tbl = Base.metadata.tables[name]
-    kinds = read.column_kinds(tbl)
+    kinds = column_kinds(tbl)
     stmt = select(*tbl.columns).order_by(*tbl.primary_key.columns)
     total = 0
     writer: pq.ParquetWriter | None = None
@@ -92,7 +93,7 @@ def _write_table(engine: Engine, name: str, path: Path, fmt: str) -> int:
         result = conn.execute(stmt.execution_options(yield_per=CHUNK_ROWS))
         keys = list(result.keys())
         for chunk in result.partitions(CHUNK_ROWS):
-            df = read.coerce(pd.DataFrame(chunk, columns=keys), kinds)
+            df = coerce(pd.DataFrame(chunk, columns=keys), kinds)
             total += len(df)
             df = _to_text_json(df, kinds)
             if fmt == "csv":
@@ -104,7 +105,7 @@ def _write_table(engine: Engine, name: str, path: Path, fmt: str) -> int:
                 writer.write_table(tbl_arrow)
             first = False
     if first:  # an empty table still gets a file with its header
-        empty = _to_text_json(read.coerce(pd.DataFrame(columns=keys), kinds), kinds)
+        empty = _to_text_json(coerce(pd.DataFrame(columns=keys), kinds), kinds)
         if fmt == "csv":
             empty.to_csv(path, index=False)
         else:
@@ -158,14 +159,14 @@ def load_export(directory: str | Path) -> dict[str, pd.DataFrame]:
     out: dict[str, pd.DataFrame] = {}
     for name, filename in manifest["files"].items():
         path = base / filename
-        kinds = read.RUN_SUMMARY_KINDS if name == "run_summary" else read.table_kinds(name)
+        kinds = read.RUN_SUMMARY_KINDS if name == "run_summary" else table_kinds(name)
         df = _read_file(path, fmt, kinds)
         for col, kind in kinds.items():
             if kind == "json" and col in df:
                 df[col] = pd.Series(
                     [_json_or_none(v) for v in df[col]], index=df.index, dtype=object
                 )
-        out[name] = read.coerce(df, {k: v for k, v in kinds.items() if v != "json"})
+        out[name] = coerce(df, {k: v for k, v in kinds.items() if v != "json"})
     return out
 
 

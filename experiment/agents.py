@@ -13,8 +13,8 @@ import numpy as np
 import pygame
 from soclab.common.clock import TICK_HZ
 from soclab.common.seeding import stream_seed
-from soclab.levels.engine import Observation
 from soclab.levels.level import Level
+from soclab.levels.observation import Observation
 from soclab.model.agent import SoCAgent
 from soclab.model.params import ModelParams
 from soclab.model.run_loop import LevelRun, answer_probes

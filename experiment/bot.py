@@ -1,6 +1,6 @@
 """A scripted look-ahead steerer: the simulated participant of the app and tests.
 
-It sees what any agent sees (an :class:`~levels.engine.Observation`), picks the
+It sees what any agent sees (an :class:`~levels.observation.Observation`), picks the
 lateral position with the most clearance over the next ``lookahead`` px, and
 steers toward it with a dead band. It knows nothing of the drift; feedback
 alone compensates it, which is why it shows the paper levels are playable and
@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from soclab.levels.engine import Observation
+from soclab.levels.observation import Observation
 
 
 class LookAheadBot:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from soclab.common.clock import DT
 from soclab.data.columns import FRAME_DATA_COLUMNS, FRAME_DTYPES, MODEL_DATA_COLUMNS
-from soclab.levels.engine import StepResult
+from soclab.levels.observation import StepResult
 from soclab.model.memory import STRATEGY_NAMES
 
 #: The question of a momentary probe and of one about the whole trial (docs/design.md §5).

@@ -3,7 +3,7 @@
 ``gymnasium.make("soclab/Moonlander-v0", level="a")`` after ``import levels.env``
 (or ``gymnasium.make("soclab.levels.env:soclab/Moonlander-v0")``). Actions are
 ``Discrete(3)``: 0 none, 1 left, 2 right. The observation is a flat float32
-vector of what is visible — the same content as :class:`levels.engine.Observation`:
+vector of what is visible — the same content as :class:`levels.observation.Observation`:
 
 * ship x relative to the field centre (px);
 * wall_left and wall_right x relative to the ship at each sampled row;
@@ -22,8 +22,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from soclab.common.clock import TICK_HZ
-from soclab.levels.engine import Engine, Observation
+from soclab.levels.engine import Engine
 from soclab.levels.level import Level
+from soclab.levels.observation import Observation
 from soclab.levels.registry import load_level
 from soclab.levels.render import Renderer, to_rgb_array
 

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pygame
-from soclab.levels.engine import Engine, Observation
+from soclab.levels.engine import Engine
 from soclab.levels.level import Level, noise_label
+from soclab.levels.observation import Observation
 from soclab.levels.render import Renderer
 
 

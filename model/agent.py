@@ -25,8 +25,8 @@ import numpy as np
 from soclab.common.clock import DT
 from soclab.common.errors import BadInput
 from soclab.common.seeding import stream_seed
-from soclab.levels.engine import Observation
 from soclab.levels.level import Level
+from soclab.levels.observation import Observation
 from soclab.levels.study import END_OF_TRIAL
 from soclab.model import judgement, perception
 from soclab.model.ccl import CCL

@@ -1,4 +1,4 @@
-"""What the model reads off an :class:`levels.engine.Observation`, batched.
+"""What the model reads off an :class:`levels.observation.Observation`, batched.
 
 Only what is visible is used: the walls and marker colours at the sampled rows, the
 obstacles in the field of view, and the ship's own position. Nothing here sees the
@@ -15,7 +15,7 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
-from soclab.levels.engine import Observation
+from soclab.levels.observation import Observation
 
 #: Lanes of the situated state (design §4.3): left / centre / right thirds of the corridor.
 LANE_LEFT, LANE_CENTRE, LANE_RIGHT = 0, 1, 2

@@ -24,8 +24,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from soclab.levels.engine import Engine, Observation, StepResult
+from soclab.levels.engine import Engine
 from soclab.levels.level import Level
+from soclab.levels.observation import Observation, StepResult
 from soclab.levels.study import END_OF_TRIAL
 from soclab.model import judgement
 from soclab.model.agent import TRIAL_PROBES, SoCAgent

@@ -157,8 +157,8 @@ def test_no_module_imports_another_that_imports_it(tmp_path):
     [
         # a pair importing each other, at load time
         ("levels/geometry.py", "from soclab.levels import engine"),
-        # a longer loop through a lazy import: agent -> engine -> geometry -> agent
-        ("levels/geometry.py", "def _planted():\n    from soclab.model import agent"),
+        # a longer loop through a lazy import: agent -> perception -> observation -> agent
+        ("levels/observation.py", "def _planted():\n    from soclab.model import agent"),
     ],
 )
 def test_a_planted_cycle_is_found(tmp_path, module, planted):
