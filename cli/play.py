@@ -6,7 +6,13 @@ import argparse
 import os
 import sys
 
-from soclab.common.cliutil import add_db_argument, kt_pair, output_dir, real_number, seed_int
+from soclab.common.cliutil import (
+    add_db_argument,
+    add_model_options,
+    output_dir,
+    real_number,
+    seed_int,
+)
 
 #: Shortest interval of ``--probe-every``: each probe waits for an answer, so a
 #: shorter one would leave no play between probes.
@@ -50,7 +56,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--study",
         metavar="FILE",
         default=None,
-        help="run a study file (or a bundled one: paper, factorial): its trials in its "
+        help="run a study file (or a bundled one: paper, factorial, fitting): its trials in its "
         "order with its seeds, conditions and probes, instead of the paper levels",
     )
     p.add_argument(
@@ -78,8 +84,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--break-seconds",
         type=real_number("--break-seconds", 0.0, MAX_SECONDS),
-        default=10.0,
-        help=f"minimum break between levels, 0..{MAX_SECONDS:g} (default 10)",
+        default=None,
+        help=f"minimum break between levels, 0..{MAX_SECONDS:g} (default: a study's own "
+        "[study] breaks, else 10; none with --fast)",
     )
     p.add_argument(
         "--seed",
@@ -92,16 +99,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--fast",
         dest="paced",
         action="store_false",
-        help="--agent bot/model only: play as fast as the machine allows instead of at 60 Hz "
-        "(the recorded ticks are the same; frame timing is not measured)",
+        help="--agent bot/model only: play as fast as the machine allows instead of at 60 Hz, "
+        "with no breaks (the recorded ticks are the same; frame timing is not measured)",
     )
-    p.add_argument(
-        "--model",
-        type=kt_pair("--model"),
-        default=(0.5, 0.5),
-        metavar="K,T",
-        help="K and CCL threshold for --agent model, each in [0, 1] (default 0.5,0.5)",
-    )
+    add_model_options(p, renamed=("--model",), applies="with --agent model")
     p.add_argument(
         "--protocol",
         default=None,
@@ -123,13 +124,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_play(args: argparse.Namespace) -> int:
+    from soclab.cli.database import open_db
     from soclab.experiment.session import run_session, summary_line
-    from soclab.experiment.session_setup import PlayOptions
+    from soclab.experiment.session_setup import PlayOptions, check_options
 
-    k, t = args.model  # checked by kt_pair while parsing
     opts = PlayOptions(
         participant=args.participant,
-        db=getattr(args, "db", None),
         pilot=args.pilot,
         levels=[s for s in args.levels.split(",") if s] if args.levels else None,
         agent=args.agent,
@@ -138,14 +138,19 @@ def cmd_play(args: argparse.Namespace) -> int:
         probe_every=args.probe_every,
         break_seconds=args.break_seconds,
         master_seed=args.seed,  # None: 2021, or the study's own master_seed
-        model_k=k,
-        model_threshold=t,
+        model_k=args.k,
+        model_threshold=args.threshold,
+        model_baseline=args.baseline,
         protocol=args.protocol,
         screenshot_dir=args.screenshot_dir,
         auto_screenshots=args.auto_screenshots,
         study=args.study,
         paced=args.paced,
     )
+    check_options(opts)  # a wrong option is one line before any database is touched
+    # The study's database, or one line naming the file it would create: never a
+    # second pilot database because the command was started in another folder.
+    opts.db = open_db(args, write=True, create_implicit=False)
     if opts.agent != "keyboard" and not os.environ.get("DISPLAY"):
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")

@@ -1,7 +1,7 @@
 """Small helpers every subcommand shares, so options behave the same everywhere.
 
 The argparse *types* below are the one place where a command-line value is
-checked: a whole number, a finite real number in a range, a seed, a ``K,T`` pair,
+checked: a whole number, a finite real number in a range, a seed,
 or an output location that can be written. argparse applies them while it parses,
 so a bad value stops the command with one line and exit status 2 before any work
 starts (see ``cli/main.py``). Each type rejects NaN, infinities, numbers
@@ -21,6 +21,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from soclab.common import typos
+
 #: The largest seed: seeds are stored in signed 64-bit database columns.
 MAX_SEED = 2**63 - 1
 #: Largest id of a database row (signed 64-bit).
@@ -28,9 +30,25 @@ MAX_ROW_ID = 2**63 - 1
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit status 2."""
+    """An ArgumentParser whose errors are one line and exit status 2.
+
+    A misspelt option is named as such, with the nearest real one
+    (:mod:`common.typos`), by the parser of the subcommand it was given to.
+    """
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        self._argv = list(sys.argv[1:] if args is None else args)
+        parsed, extras = super().parse_known_args(args, namespace)
+        if (unknown := typos.unknown_option(self, extras)) is not None:
+            self.error(typos.message(self, unknown))
+        return parsed, extras
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        # A misspelt option is the cause of whatever else went wrong ("X is required").
+        unknown = typos.unknown_option(self, getattr(self, "_argv", []))
+        if unknown is not None and not message.startswith("unknown option"):
+            message = typos.message(self, unknown)
+        message = typos.choice_hint(message)
         # A type's message names its option ("--seeds must be ..."), so anywhere the
         # value is checked it reads the same; argparse names it too: say it once.
         head, sep, rest = message.partition(": ")
@@ -46,7 +64,8 @@ def add_db_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--db",
         default=argparse.SUPPRESS,
-        help="database URL (default: $SOCLAB_DB or sqlite:///data/soclab.sqlite)",
+        help="database URL (default: $SOCLAB_DB, else the project file soclab.toml found "
+        "upward, else data/soclab.sqlite here; simulations: their own database)",
     )
 
 
@@ -170,26 +189,6 @@ def unit_interval(what: str):
     return real_number(what, 0.0, 1.0)
 
 
-def kt_pair(what: str):
-    """An argparse type: ``K,T``, the Kalman gain and the CCL threshold, each in [0, 1]."""
-
-    def parse(text: str) -> tuple[float, float]:
-        parts = text.split(",")
-        if len(parts) != 2:
-            raise argparse.ArgumentTypeError(
-                f"{what} expects K,T (two numbers in [0, 1]) such as 0.5,0.3, got {_shown(text)}"
-            )
-        out = []
-        for name, part in zip(("K", "T"), parts, strict=True):
-            try:
-                out.append(unit_interval(name)(part))
-            except argparse.ArgumentTypeError as exc:
-                raise argparse.ArgumentTypeError(f"{what} {_shown(text)}: {exc}") from None
-        return out[0], out[1]
-
-    return parse
-
-
 # ------------------------------------------------------------------ output locations
 def unwritable_reason(path: Path, *, directory: bool) -> str | None:
     """Why ``path`` cannot be written (as a directory, or as a file), or None if it can.
@@ -261,3 +260,73 @@ def output_file_or_dir(what: str) -> Callable[[str], str]:
         return as_dir(text) if is_dir else as_file(text)
 
     return parse
+
+
+# ------------------------------------------------------------------ model parameters
+#: Spellings of the model's parameters that commands refuse, and the spelling to use instead.
+RENAMED_MODEL_OPTIONS = {"--params": "--k K --threshold T", "--model": "--k K --threshold T"}
+
+
+def renamed_value(option: str, use: str) -> Callable[[str], Any]:
+    """An argparse type that takes no value: ``option VALUE`` is one line naming ``use``."""
+
+    def parse(text: str) -> Any:
+        raise argparse.ArgumentTypeError(f"{option} {_shown(text)}: use {use}")
+
+    return parse
+
+
+def add_model_options(
+    parser: argparse.ArgumentParser,
+    *,
+    baseline: bool = True,
+    renamed: tuple[str, ...] = ("--params",),
+    applies: str = "",
+) -> None:
+    """The model's parameters on a command, spelt the same everywhere.
+
+    ``--k K`` (Kalman gain) and ``--threshold T`` (CCL threshold), each in [0, 1] and
+    0.5 when not given, and with ``baseline`` ``--baseline`` (SCL only, dynamic K).
+    A spelling in ``renamed`` stops the command with one line that names the new one
+    (``--params 0.5,0.3: use --k K --threshold T``). ``applies``: when the options
+    apply, for the help text (e.g. "with --agent model").
+    """
+    when = f" {applies}" if applies else ""
+    group = parser.add_argument_group("model parameters")
+    group.add_argument(
+        "--k",
+        type=unit_interval("--k"),
+        default=None,
+        metavar="K",
+        help=f"Kalman gain K of the full model in [0, 1]{when} (default 0.5)",
+    )
+    group.add_argument(
+        "--threshold",
+        type=unit_interval("--threshold"),
+        default=None,
+        metavar="T",
+        help=f"CCL threshold T of the full model in [0, 1]{when} (default 0.5)",
+    )
+    if baseline:
+        group.add_argument(
+            "--baseline",
+            action="store_true",
+            help=f"the baseline model{when}: SCL only, dynamic K, no CCL",
+        )
+    for option in renamed:
+        group.add_argument(
+            option,
+            dest=f"renamed_{option.lstrip('-')}",
+            type=renamed_value(option, RENAMED_MODEL_OPTIONS[option]),
+            default=None,
+            help=argparse.SUPPRESS,
+        )
+
+
+def model_options_given(args: argparse.Namespace) -> bool:
+    """Whether any of the model's parameters was given on the command line."""
+    return (
+        getattr(args, "k", None) is not None
+        or getattr(args, "threshold", None) is not None
+        or bool(getattr(args, "baseline", False))
+    )

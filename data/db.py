@@ -1,11 +1,8 @@
-"""Which database, and how to connect to it.
+"""Database addresses and connection settings.
 
-Resolution order for the database address (docs/design.md §6, §8):
-
-1. an explicit URL (``--db URL`` or ``Recorder(url=...)``);
-2. the environment variable ``SOCLAB_DB``;
-3. the embedded default, ``data/soclab.sqlite`` under the *current working
-   directory*, created on first use.
+Which database a command uses (``--db``, ``$SOCLAB_DB``, the project file
+``soclab.toml``, the default ``data/soclab.sqlite``) is decided by
+:func:`data.database.locate`; this module parses an address and makes engines.
 
 Accepted forms: ``sqlite:///relative.sqlite``, ``sqlite:////abs/path.sqlite``, a
 bare path ending in ``.sqlite``/``.sqlite3``/``.db``, and PostgreSQL as
@@ -19,12 +16,19 @@ last commits). pysqlite's own transaction handling is switched off so that
 SQLAlchemy's BEGIN/COMMIT are real, DDL included; a connection whose execution
 options carry ``sqlite_immediate=True`` begins with ``BEGIN IMMEDIATE`` and so
 holds the write lock from its first statement (the writer and migrations use it).
+
+A SQLite file that cannot be written (a read-only file system, a write-protected
+file or folder: :func:`sqlite_read_only`) is opened read-only and immutable, so
+reading commands work on it and writing ones fail with "not writable", never with
+"unable to open database file" read as a corrupt file.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import sqlite3
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -46,15 +50,8 @@ def default_url() -> str:
     return f"sqlite:///{(Path.cwd() / DEFAULT_RELATIVE).resolve()}"
 
 
-def resolve_url(url: str | None = None) -> str:
-    """The database address to use: ``url``, else ``$SOCLAB_DB``, else the default."""
-    if url is None or url == "":
-        url = os.environ.get(ENV_VAR) or default_url()
-    return str(url)
-
-
 def parse_url(url: str) -> URL:
-    """Parse and normalise ``url`` (after :func:`resolve_url`) or raise ``BadInput``."""
+    """Parse and normalise ``url`` or raise ``BadInput`` (:class:`data.database.Database` calls it)."""
     text = url.strip()
     if "://" not in text:
         if text.lower().endswith(SQLITE_SUFFIXES):
@@ -126,8 +123,33 @@ def sqlite_path(url: URL) -> Path:
     return Path(str(url.database))
 
 
+def sqlite_read_only(path: Path) -> bool:
+    """Whether an existing SQLite file, or its folder (journal, WAL), cannot be written."""
+    if not path.exists():
+        return False
+    try:
+        os.close(os.open(path, os.O_RDWR))
+        with tempfile.TemporaryFile(dir=path.parent):
+            pass
+    except OSError:
+        return True
+    return False
+
+
+def sqlite_ro_uri(path: Path) -> str:
+    """The URI that opens a SQLite file read-only, without touching its folder."""
+    return f"file:{path}?mode=ro&immutable=1"
+
+
 def make_engine(url: URL, *, pool_size: int = 5) -> Engine:
     """An engine for ``url`` with soclab's connection settings (see module docstring)."""
+    if is_sqlite(url) and sqlite_read_only(sqlite_path(url)):
+        uri = sqlite_ro_uri(sqlite_path(url))
+        return create_engine(
+            url,
+            creator=lambda: sqlite3.connect(uri, uri=True, check_same_thread=False, timeout=30),
+            json_serializer=dumps_json,
+        )
     if is_sqlite(url):
         engine = create_engine(
             url,
@@ -200,6 +222,7 @@ __all__ = [
     "is_sqlite",
     "make_engine",
     "parse_url",
-    "resolve_url",
     "sqlite_path",
+    "sqlite_read_only",
+    "sqlite_ro_uri",
 ]

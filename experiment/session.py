@@ -9,15 +9,17 @@ order and the same disturbances.
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import pygame
+from soclab.common import pipes
+from soclab.common.clock import TICK_HZ
 from soclab.common.errors import BadInput
 from soclab.common.signals import Terminated
 from soclab.data.faults import StorageFault
+from soclab.experiment import session_time
 from soclab.experiment.app import App
 from soclab.experiment.display import AppConfig
 from soclab.experiment.screens import QuitSession
@@ -44,12 +46,15 @@ def run_session(opts: PlayOptions) -> int:
     run and the session aborted and propagates, so the command exits 128 + signal
     with one line; the same command then resumes the session at that level.
     """
+    from soclab.data.database import as_database
     from soclab.data.read import sessions
     from soclab.data.recorder import Recorder
 
     code, study, practice, texts = check_options(opts)
     study_file = study_file_of(opts)
-    rec = Recorder(opts.db)  # an unreachable or bad database stops us here, before any window
+    # An unreachable or bad database stops us here, before any window; so does one
+    # nobody chose that does not exist yet (no second pilot database by accident).
+    rec = Recorder(as_database(opts.db, write=True, create_implicit=False))
     resume = rec.find_resumable(code)
     past = sessions(rec.engine)
     past = past[past["participant_code"] == code] if len(past) else past
@@ -71,12 +76,27 @@ def run_session(opts: PlayOptions) -> int:
     master = master_seed_of(opts, study_file)
     scale = study_file.spec.study.scale if study_file is not None else (opts.scale or "1-7")
 
+    study_breaks = study_file.spec.study.breaks if study_file is not None else None
+    before = session_time.breaks(plan, opts.break_seconds, study_breaks, paced=opts.paced)
+    start = resume.next_order if resume is not None else 0
+    took = session_time.estimate(
+        plan,
+        before,
+        opts.probe_every,
+        start=start,
+        person=opts.agent == "keyboard",
+        paced=opts.paced,
+    )
+    say(f"{'remaining' if resume is not None else 'session'} of {code}: {took.line()}")
+
     agent = session_agent(opts, seeds[0])
     cfg = AppConfig(
         pilot=opts.pilot,
         scale=scale,
         probe_every=opts.probe_every,
-        break_seconds=opts.break_seconds,
+        break_seconds=(
+            session_time.DEFAULT_BREAK_S if opts.break_seconds is None else opts.break_seconds
+        ),
         fullscreen=not opts.pilot,
         window_scale=opts.window_scale,
         screenshot_dir=Path(opts.screenshot_dir) if opts.screenshot_dir else None,
@@ -115,6 +135,7 @@ def run_session(opts: PlayOptions) -> int:
                     },
                     "agent": opts.agent,
                     "protocol": texts.source,
+                    "breaks_s": before,
                 }
             )
             state.sid = sid = rec.start_session(
@@ -133,10 +154,11 @@ def run_session(opts: PlayOptions) -> int:
                 texts.lines("instructions"),
                 {pygame.K_SPACE: "go"},
                 title="Instructions",
+                footer=f"This session takes about {took.minutes()} minutes.",
                 auto="go",
                 shot="instructions",
             )
-        return _play_levels(app, rec, state, plan, start_at, texts, cfg)
+        return _play_levels(app, rec, state, plan, start_at, texts, before)
     except QuitSession as exc:
         # Any screen: consent (nothing recorded yet), instructions, a level, a break.
         _stop(app, rec, state, str(exc))
@@ -177,8 +199,12 @@ class _State:
 
 
 def say(line: str) -> None:
-    """A line for the experimenter's terminal (the participant sees the window)."""
-    print(line, flush=True)
+    """A line for the experimenter's terminal (the participant sees the window).
+
+    A terminal piped into a reader that has gone (``| head``) loses the lines, not the
+    session.
+    """
+    pipes.say(line)
 
 
 def _where_in(order: list[str], i: int) -> str:
@@ -207,7 +233,7 @@ def _play_levels(
     plan: SessionPlan,
     start_at: int,
     texts: ParticipantTexts,
-    cfg: AppConfig,
+    before: list[float],
 ) -> int:
     sid = state.sid
     order, seeds = plan.order, plan.seeds
@@ -218,7 +244,7 @@ def _play_levels(
                 texts.lines("break"),
                 {pygame.K_SPACE: "go"},
                 title="Break",
-                min_seconds=cfg.break_seconds,
+                min_seconds=before[i],
                 auto="go",
             )
         state.run_id = run_id = rec.start_run(
@@ -232,9 +258,11 @@ def _play_levels(
         summary = stats.summary(app.refresh_hz) | plan.meta[i]
         rec.end_run(run_id, status="completed", summary=summary)
         state.run_id = None
+        timing = (
+            f", {100 * summary['dropped_fraction']:.2f} % frames dropped" if stats.paced else ""
+        )
         say(
-            f"{where} ({name}) completed: {stats.crashes} crashes, "
-            f"{stats.ticks / 60:.1f} s, {100 * summary['dropped_fraction']:.2f} % frames dropped"
+            f"{where} ({name}) completed: {stats.crashes} crashes, {stats.ticks / TICK_HZ:.1f} s{timing}"
         )
     rec.end_session(sid, status="completed")
     state.completed = True
@@ -242,7 +270,7 @@ def _play_levels(
         texts.lines("end"),
         {pygame.K_SPACE: "done", pygame.K_RETURN: "done", pygame.K_ESCAPE: "done"},
         title="Thank you",
-        min_seconds=1.0,
+        min_seconds=1.0 if app.cfg.paced else 0.0,
         auto="done",
         shot="end",
     )
@@ -259,10 +287,12 @@ def _trial_label(level: Level, meta: dict) -> str:
 
 
 def summary_line(result: int, opts: PlayOptions) -> str:
+    from soclab.data.database import Database, locate
     from soclab.data.db import display_url
 
     # Masked: the line is printed, and logs keep what a terminal shows.
-    where = display_url(opts.db or os.environ.get("SOCLAB_DB") or "data/soclab.sqlite")
+    db = opts.db
+    where = db.display_url if isinstance(db, Database) else display_url(locate(db).url)
     return {
         0: f"session of {opts.participant} completed; recorded in {where}",
         3: f"session of {opts.participant} stopped early; data kept in {where}",

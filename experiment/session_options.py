@@ -8,7 +8,7 @@ the value, exit status 2, and nothing is recorded.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import fields, is_dataclass
 from typing import Annotated, Any, Literal
 
 from pydantic import Field
@@ -28,10 +28,11 @@ class PlayOptionsInput(InputModel):
     practice: Flag = True
     scale: Literal["1-7", "0-100"] | None = None
     probe_every: Annotated[Number, Field(gt=0)] | None = None
-    break_seconds: Annotated[Number, Field(ge=0)] = 10.0
+    break_seconds: Annotated[Number, Field(ge=0)] | None = None
     master_seed: Annotated[Whole, Field(ge=0)] | None = None
-    model_k: Unit = 0.5
-    model_threshold: Unit = 0.5
+    model_k: Unit | None = None
+    model_threshold: Unit | None = None
+    model_baseline: Flag = False
     protocol: Text | None = None
     screenshot_dir: Text | None = None
     auto_screenshots: Flag = False
@@ -43,8 +44,9 @@ class PlayOptionsInput(InputModel):
 #: The command-line spelling of each option, for messages.
 OPTION_NAMES = {name: "--" + name.replace("_", "-") for name in PlayOptionsInput.model_fields} | {
     "master_seed": "--seed",
-    "model_k": "--model K",
-    "model_threshold": "--model T",
+    "model_k": "--k",
+    "model_threshold": "--threshold",
+    "model_baseline": "--baseline",
     "practice": "--no-practice",
     "window_scale": "window_scale",
     "paced": "--fast",
@@ -53,5 +55,11 @@ OPTION_NAMES = {name: "--" + name.replace("_", "-") for name in PlayOptionsInput
 
 def check_play_options(options: Any) -> PlayOptionsInput:
     """Validate session options; a problem is a one-line BadInput naming the option."""
-    data = asdict(options) if not isinstance(options, dict) else options
+    if isinstance(options, dict):
+        data = dict(options)
+    else:  # field by field: the database is an open object, checked when it was opened
+        assert is_dataclass(options)
+        data = {f.name: getattr(options, f.name) for f in fields(options)}
+    if data.get("db") is not None and not isinstance(data["db"], str):
+        data["db"] = str(data["db"].display_url)
     return validate(PlayOptionsInput, data, "soclab play", names=OPTION_NAMES)

@@ -1,4 +1,4 @@
-"""Fuzzing the command line's option parsing (issue 14 item 4).
+"""Fuzzing the command line's option parsing: no value crashes it or passes unchecked.
 
 Random values — numbers of every size and sign, NaN and infinities in their
 spellings, empty strings, text with control characters, non-ASCII digits and
@@ -30,12 +30,12 @@ REPO = Path(__file__).resolve().parents[1]
 #: (subcommand argv before the option, the option) for every numeric or path option.
 OPTIONS: list[tuple[list[str], str]] = [
     *((["play", "--participant", "P001"], o) for o in (
-        "--probe-every", "--break-seconds", "--seed", "--model", "--screenshot-dir",
+        "--probe-every", "--break-seconds", "--seed", "--k", "--threshold", "--screenshot-dir",
     )),
     (["play"], "--participant"),
     *((["simulate", "--level", "a"], o) for o in ("--k", "--threshold", "--seeds", "--master-seed")),
     *((["paper"], o) for o in ("--seeds", "--workers", "--seed", "--out")),
-    *((["replay", "1"], o) for o in ("--every", "--model", "--params", "--render")),
+    *((["replay", "1"], o) for o in ("--every", "--k", "--threshold", "--render")),
     (["replay"], ""),  # the RUN_ID positional
     *((["fit", "P001"], o) for o in (
         "--sim-reps", "--starts", "--popsize", "--maxiter", "--seed", "--workers",

@@ -1,4 +1,4 @@
-"""Bad command-line input, everywhere (issue 14 item 4).
+"""Bad command-line input, everywhere: one line naming the option and the value, exit 2.
 
 Every numeric option refuses NaN, infinities and out-of-range values, and every
 output location is checked, while the arguments are parsed: one line on stderr,
@@ -13,9 +13,6 @@ import contextlib
 import io
 import json
 import math
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -23,6 +20,8 @@ import pytest
 from soclab.cli.main import build_parser, main
 from soclab.common import cliutil
 from soclab.common.errors import BadInput
+
+from tests.clirun import soclab_here
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -93,11 +92,6 @@ def afile(tmp_path: Path) -> Path:
             ["0", "1", "0.5", "-0"],
             ["nan", "1.0000001", "inf", "-0.5"],
         ),
-        (
-            lambda: cliutil.kt_pair("--model"),
-            ["0.5,0.3", "0,1"],
-            ["nan,0.5", "0.5", "0.5,0.5,0.5", "0.5,inf", "1.5,0", ""],
-        ),
     ],
 )
 def test_argument_types_accept_good_and_refuse_bad_values(make, good, bad):
@@ -147,7 +141,7 @@ def test_every_numeric_option_uses_a_checking_type():
     assert not bare, f"options without a range check: {bare}"
 
 
-# ------------------------------------------------------------------ the cases of the issue
+# ------------------------------------------------------------------ bad values, option by option
 @pytest.mark.parametrize(
     ("argv", "needles"),
     [
@@ -158,7 +152,9 @@ def test_every_numeric_option_uses_a_checking_type():
         (["play", "--participant", "P001", "--probe-every", "inf"], ["--probe-every", "'inf'"]),
         (["play", "--participant", "P001", "--probe-every", "0.001"], ["--probe-every"]),
         (["play", "--participant", "P001", "--seed", "-1"], ["--seed", "'-1'"]),
-        (["play", "--participant", "P001", "--model", "0.5,nan"], ["--model", "T"]),
+        (["play", "--participant", "P001", "--threshold", "nan"], ["--threshold", "'nan'"]),
+        (["play", "--participant", "P001", "--model", "0.5,0.3"], ["--model", "use --k K"]),
+        (["simulate", "--level", "a", "--params", "0.5,0.3"], ["--params", "use --k K"]),
         (["play", "--participant", "P001\n"], ["--participant", "'P001\\n'"]),
         (["levels", "screenshot", "a", "--at", "nan"], ["--at", "'nan'"]),
         (["levels", "screenshot", "a", "--at", "-inf"], ["--at"]),
@@ -179,7 +175,9 @@ def test_every_numeric_option_uses_a_checking_type():
         (["recover", "--replications", "0"], ["--replications"]),
         (["replay", str(2**70)], ["RUN_ID"]),
         (["replay", "1", "--every", "0"], ["--every"]),
-        (["replay", "1", "--params", "inf,0.5"], ["--params"]),
+        (["replay", "1", "--k", "inf"], ["--k", "'inf'"]),
+        (["replay", "1", "--params", "0.5,0.5"], ["--params", "use --k K"]),
+        (["replay", "1", "--model", "0.5,0.5"], ["--model", "use --model --k K"]),
     ],
 )
 def test_bad_values_exit_2_with_one_line_naming_option_and_value(argv, needles):
@@ -215,16 +213,10 @@ def test_unwritable_output_is_refused_while_parsing(argv, afile):
 def test_recover_with_unwritable_out_fails_at_once(afile, tmp_path):
     """Before: it computed for minutes and failed when writing the results."""
     t0 = time.monotonic()
-    proc = subprocess.run(
-        [sys.executable, "-m", "soclab.cli.main", "recover", "--out", str(afile)],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        timeout=120,
-    )
+    proc = soclab_here("recover", "--out", str(afile))
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "--out" in lines[0], proc.stderr
-    assert time.monotonic() - t0 < 60  # interpreter start only; the work takes minutes
+    assert time.monotonic() - t0 < 60  # parsing only; the work takes minutes
 
 
 def test_screenshot_at_beyond_the_level_is_refused_before_any_picture(tmp_path, capsys):
@@ -254,12 +246,14 @@ def test_good_values_still_parse():
             "2.5",
             "--seed",
             "7",
-            "--model",
-            "0.3,0.7",
+            "--k",
+            "0.3",
+            "--threshold",
+            "0.7",
         ]
     )
     assert status == 0 and args.break_seconds == 0.0 and args.probe_every == 2.5
-    assert args.seed == 7 and args.model == (0.3, 0.7)
+    assert args.seed == 7 and (args.k, args.threshold) == (0.3, 0.7)
     status, _, args = parse(["recover", "--reps", "1,3,10", "--n-baseline", "0"])
     assert status == 0 and args.reps == [1, 3, 10] and args.n_baseline == 0
 
@@ -274,8 +268,10 @@ def test_report_for_an_unknown_participant_exits_2(tmp_path, capsys):
         rec.end_session(sid)
     out = tmp_path / "rep"
     assert main(["--db", db, "report", "--participant", "NOBODY", "--out", str(out)]) == 2
+    # the database line the command starts with, then the one error line
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "'NOBODY'" in err[0] and "no session" in err[0]
+    assert len(err) == 2 and err[0].startswith("soclab: database: "), err
+    assert "'NOBODY'" in err[1] and "no session" in err[1]
     assert not out.exists(), "nothing written for a typo"
     assert main(["--db", db, "report", "--participant", "P001\n", "--out", str(out)]) == 2
     assert main(["--db", db, "report", "--participant", "P001", "--out", str(out)]) == 0
@@ -351,14 +347,9 @@ def test_passwords_are_masked_in_the_play_summary_and_in_errors(monkeypatch):
 
 
 def test_password_is_masked_when_the_server_is_unreachable():
-    proc = subprocess.run(
-        [
-            sys.executable, "-m", "soclab.cli.main",
-            "--db", "postgresql://lab:s3cr3t-pw@127.0.0.1:1/none",
-            "play", "--participant", "P001", "--agent", "bot",
-        ],
-        capture_output=True, text=True, cwd=REPO, timeout=60,
-        env={**os.environ, "SDL_VIDEODRIVER": "dummy"},
+    proc = soclab_here(
+        "--db", "postgresql://lab:s3cr3t-pw@127.0.0.1:1/none",
+        "play", "--participant", "P001", "--agent", "bot",
     )  # fmt: skip
     assert proc.returncode == 2 and "s3cr3t" not in proc.stderr + proc.stdout
     assert len(proc.stderr.strip().splitlines()) == 1
@@ -395,12 +386,9 @@ def test_a_level_file_cannot_take_a_bundled_id(tmp_path, capsys):
 def test_play_refuses_a_level_file_with_a_bundled_id(tmp_path):
     changed = _bundled_copy(tmp_path, change=True)
     db = f"sqlite:///{tmp_path / 'p.sqlite'}"
-    proc = subprocess.run(
-        [sys.executable, "-m", "soclab.cli.main", "--db", db, "play",
-         "--participant", "P001", "--agent", "bot", "--levels", str(changed)],
-        capture_output=True, text=True, cwd=REPO, timeout=60,
-        env={**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"},
-    )  # fmt: skip
+    proc = soclab_here(
+        "--db", db, "play", "--participant", "P001", "--agent", "bot", "--levels", str(changed)
+    )
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "bundled level" in lines[0]
 

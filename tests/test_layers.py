@@ -59,7 +59,7 @@ def test_layer_contract_holds(tmp_path):
 @pytest.mark.parametrize(
     ("module", "back_import", "broken", "tally"),
     [
-        # levels reaching up to an agent (what screenshot used to do).
+        # levels reaching up to an agent (a screenshot tool that built its own bot).
         (
             "levels/screenshot.py",
             "from soclab.experiment import bot",
@@ -93,11 +93,6 @@ def test_a_back_import_breaks_the_contract(tmp_path, module, back_import, broken
     assert tally in res.stdout
     for name in broken:
         assert name in res.stdout.split("Broken contracts")[1]
-
-
-#: Cycles another change is taking apart (the fault handler reaches back into the recorder
-#: for its grace period). Each entry must still be a cycle, so it is deleted once it is not.
-PENDING_CYCLES = {frozenset({"soclab.data.faults", "soclab.data.recorder"})}
 
 
 def import_cycles(where: Path) -> list[list[str]]:
@@ -153,10 +148,8 @@ print(json.dumps({{m: sorted(g.find_modules_directly_imported_by(m)) for m in g.
 
 def test_no_module_imports_another_that_imports_it(tmp_path):
     mirror(tmp_path)
-    cycles = [c for c in import_cycles(tmp_path) if frozenset(c) not in PENDING_CYCLES]
+    cycles = import_cycles(tmp_path)
     assert cycles == [], f"import cycles: {cycles}"
-    found = {frozenset(c) for c in import_cycles(tmp_path)}
-    assert PENDING_CYCLES <= found, f"no longer cycles, delete them: {PENDING_CYCLES - found}"
 
 
 @pytest.mark.parametrize(

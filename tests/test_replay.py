@@ -26,6 +26,7 @@ from soclab.levels.registry import load_level
 from soclab.model.params import ModelParams
 from soclab.model.simulation import simulate
 
+from tests.cliout import problem_text
 from tests.test_app import env, play_cmd, write_levels
 
 REPO = Path(__file__).resolve().parents[1]
@@ -57,7 +58,7 @@ def record_bot_run(db: str, level_path: str, seed: int = 4242) -> int:
                 y=float(res.y[0]),
                 input=u,
                 drift=float(res.drift[0]),
-                crash=bool(res.crashed[0]),
+                crash=bool(res.crash[0]),
                 suspended=bool(res.suspended[0]),
             )
             if res.probe[0] >= 0:
@@ -180,7 +181,10 @@ def test_model_on_run_and_render(bot_run, tmp_path, capsys):
             "--level",
             level_path,
             "--model",
-            "0.4,0.6",
+            "--k",
+            "0.4",
+            "--threshold",
+            "0.6",
             "--render",
             str(out),
             "--every",
@@ -208,7 +212,7 @@ def test_bad_replay_arguments_exit_2(bot_run, capsys):
     assert main(["--db", db, "replay", "12345"]) == 2
     assert "run 12345" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
-        main(["--db", db, "replay", str(rid), "--model", "0.5,1.5"])
+        main(["--db", db, "replay", str(rid), "--model", "--threshold", "1.5"])
     assert exc.value.code == 2
 
 
@@ -253,7 +257,7 @@ def test_last_100_frames_deleted_fails_replay_naming_them(bot_run, capsys):
     _sql(db, f"DELETE FROM frame WHERE run_id = {rid} AND tick > {n - 100}")
     code = main(["--db", db, "replay", str(rid), "--level", level_path])
     err = capsys.readouterr().err
-    assert code == 1 and err.count("\n") == 1
+    assert code == 1 and problem_text(err).count("\n") == 1
     assert f"100 of its {n} recorded frames are missing" in err
     assert f"ticks {n - 99}..{n} are missing at the end" in err
 

@@ -12,7 +12,8 @@
 
 Each noise setting gets its own pair (:func:`figure_names`): ``results.png`` and
 ``dynamics.png`` for the default noise, ``results-noise-free.png`` and
-``dynamics-noise-free.png`` noise-free, so a file name always means one setting.
+``dynamics-noise-free.png`` noise-free, so a file name always means one setting;
+without the CCL mechanisms of COMPAS (``--ccl paper``) ``-paper-ccl`` is appended.
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ import matplotlib.patches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from soclab.analysis.measures import DT  # noqa: E402
-from soclab.analysis.paper.constants import KS, NOISE_LABELS, THRESHOLDS  # noqa: E402
+from soclab.analysis.paper.constants import KS, THRESHOLDS, setting_key, setting_label  # noqa: E402
+from soclab.analysis.paper.figure_marks import label_empty_bars, room_for_legend  # noqa: E402
+from soclab.common.clock import DT  # noqa: E402
 
 K_COLOURS = {0.3: "#1b9e77", 0.5: "#d95f02", 0.7: "#7570b3"}
 LL_COLOUR = "#1f77b4"
@@ -80,6 +82,7 @@ def _grouped_bars(ax: Any, per_seed: pd.DataFrame, measure: str, title: str, yla
             edgecolor="black",
             linewidth=0.5,
         )
+        label_empty_bars(ax, x + (j - 1) * width, means, K_COLOURS[k])
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel(ylabel)
@@ -130,9 +133,10 @@ def _before_after(ax: Any, per_seed: pd.DataFrame, layer: str, title: str) -> No
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel(f"{layer.upper()} SoC")
-    ax.set_ylim(0, 1.05)
+    ax.set_yticks(np.linspace(0, 1, 6))
+    room_for_legend(ax, 0.0)
     ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
     ax.grid(axis="y", alpha=0.3)
 
 
@@ -157,16 +161,18 @@ def _mean_soc(ax: Any, per_seed: pd.DataFrame) -> None:
     ax.plot([], [], "o", color="black", label="LL SoC")
     ax.plot([], [], "s", color="black", label="HL SoC")
     lo = np.nanmin([m - c for m, c in (*ll.values(), *hl.values())])
-    ax.set_ylim(max(0.0, np.floor((lo - 0.06) * 20) / 20), 1.0)
+    lo = max(0.0, np.floor((lo - 0.06) * 20) / 20)
+    ax.set_ylim(lo, 1.0)
+    room_for_legend(ax, lo)
     ax.set_xticks(x, [f"{t:g}" for t in THRESHOLDS])
     ax.set_xlabel("CCL threshold")
     ax.set_ylabel("mean SoC over the run")
     ax.set_title("Mean LL and HL SoC (whole run)", fontsize=10)
-    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
     ax.grid(axis="y", alpha=0.3)
 
 
-def results_figure(runs: pd.DataFrame, noise: str = "on") -> plt.Figure:
+def results_figure(runs: pd.DataFrame, noise: str = "on", ccl: str = "compas") -> plt.Figure:
     """The paper's results figure, with 95 % CIs over seeds (see module docstring)."""
     per_seed = _per_seed(runs)
     n_seeds = int(runs["seed_index"].nunique())
@@ -208,7 +214,7 @@ def results_figure(runs: pd.DataFrame, noise: str = "on") -> plt.Figure:
     fig.suptitle(
         "Simulation results, averaged over the six paper levels "
         f"({n_seeds} seeds per cell; full model: CCL + SCL with fixed K; "
-        f"{NOISE_LABELS[noise]})",
+        f"{setting_label(setting_key(noise, ccl))})",
         fontsize=12,
     )
     handles = [
@@ -301,7 +307,7 @@ def _dynamics_panel(ax: Any, ax_x: Any, ex: Any) -> None:
             ts, 1.06, "v", color="purple", ms=6, label="CCL selects a strategy" if i == 0 else None
         )
         ax.text(ts, 1.1, sel["strategy"], rotation=90, fontsize=7, ha="center", va="bottom")
-    crash_t = t[fr["crashed"].astype(bool)]
+    crash_t = t[fr["crash"].astype(bool)]
     for i, tc in enumerate(crash_t):
         ax.plot(tc, 0.02, "X", color="red", ms=10, label="crash" if i == 0 else None)
         ax_x.axvline(tc, color="red", lw=1.2)
@@ -346,40 +352,54 @@ def _dynamics_panel(ax: Any, ax_x: Any, ex: Any) -> None:
     ax.set_xlim(0, t[-1])
 
 
-def dynamics_figure(examples: Sequence[Any], noise: str = "on") -> plt.Figure:
+def dynamics_figure(examples: Sequence[Any], noise: str = "on", ccl: str = "compas") -> plt.Figure:
     """LL/HL SoC dynamics of the example runs (paper's example figure), one block each."""
-    fig = plt.figure(figsize=(15, 5.2 * len(examples)))
-    outer = fig.add_gridspec(len(examples), 1, hspace=0.28)
+    height = 5.2 * len(examples)
+    fig = plt.figure(figsize=(15, height))
+    # The first panel's title sits just under the figure's title: fixed inches, not a
+    # fraction of the height (0.88 of two blocks left an inch of nothing).
+    top = 1.0 - 0.55 / height
+    outer = fig.add_gridspec(len(examples), 1, hspace=0.28, top=top, bottom=0.45 / height)
     for i, ex in enumerate(examples):
         gs = outer[i].subgridspec(2, 1, height_ratios=[3, 1.4], hspace=0.08)
         ax = fig.add_subplot(gs[0])
         ax_x = fig.add_subplot(gs[1], sharex=ax)
         plt.setp(ax.get_xticklabels(), visible=False)
         _dynamics_panel(ax, ax_x, ex)
-    fig.suptitle(f"Example SoC dynamics ({NOISE_LABELS[noise]})", fontsize=12)
+    fig.suptitle(
+        f"Example SoC dynamics ({setting_label(setting_key(noise, ccl))})",
+        fontsize=12,
+        y=1.0 - 0.12 / height,
+    )
     return fig
 
 
-def figure_names(noise: str) -> dict[str, str]:
-    """File stems of a noise setting's figures: ``results``/``dynamics`` for the default
-    noise, with ``-noise-free`` appended for the noise-free model."""
-    suffix = "" if noise == "on" else "-noise-free"
+def figure_names(noise: str, ccl: str = "compas") -> dict[str, str]:
+    """File stems of a setting's figures: ``results``/``dynamics`` for the default noise,
+    with ``-noise-free`` appended for the noise-free model and ``-paper-ccl`` for the
+    CCL without COMPAS's mechanisms."""
+    suffix = ("" if noise == "on" else "-noise-free") + ("" if ccl == "compas" else f"-{ccl}-ccl")
     return {"results": f"results{suffix}", "dynamics": f"dynamics{suffix}"}
 
 
 def write_figures(
-    runs: pd.DataFrame, examples: Sequence[Any], out: Path, *, noise: str = "on"
+    runs: pd.DataFrame,
+    examples: Sequence[Any],
+    out: Path,
+    *,
+    noise: str = "on",
+    ccl: str = "compas",
 ) -> dict[str, Path]:
-    """Write both figures of one noise setting as PNG and SVG into ``out``.
+    """Write both figures of one (noise, CCL) setting as PNG and SVG into ``out``.
 
     Returns ``{"results": png, "dynamics": png}`` (the SVG sits beside each PNG).
     """
     out = Path(out)
     paths: dict[str, Path] = {}
-    names = figure_names(noise)
+    names = figure_names(noise, ccl)
     for key, fig in (
-        ("results", results_figure(runs, noise)),
-        ("dynamics", dynamics_figure(examples, noise)),
+        ("results", results_figure(runs, noise, ccl)),
+        ("dynamics", dynamics_figure(examples, noise, ccl)),
     ):
         for ext in ("png", "svg"):
             fig.savefig(

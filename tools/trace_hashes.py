@@ -1,11 +1,15 @@
 """Fingerprint the model's output, to check that a speed change changes no result.
 
-Not a test (its reference is this machine's floating point): run it before a change
+A developer tool, not a test: its reference is this machine's floating point, so it is
+kept out of the test suite (pytest collects ``tests/`` only). Run it before a change
 with ``--write FILE`` and after it with ``--check FILE``::
 
-    .venv/bin/python tests/trace_hashes.py --write /tmp/ref.json
+    .venv/bin/python tools/trace_hashes.py --write /tmp/ref.json
     ... change the code ...
-    .venv/bin/python tests/trace_hashes.py --check /tmp/ref.json
+    .venv/bin/python tools/trace_hashes.py --check /tmp/ref.json
+
+``--check`` prints each differing fingerprint (at most 40) and exits 1 if any differs,
+0 if all agree.
 
 Per paper level and parameter set it runs :func:`model.simulation.simulate` with internals
 and frames on a batch of three and of one, and hashes every frame column, every internal trace, the
@@ -82,11 +86,11 @@ def fingerprints() -> dict[str, str]:
                 out[f"{key}/single/probes"] = _h(r1.probes)
         # shadow replay: the K = 0.1 run's keys imposed on a K = 0.9 agent
         src = simulate(lv, ModelParams.full(k=0.1, threshold=0.5), [3], record_frames=True)
-        keys = src.frames["action"][:, 0]
-        probe_ticks = [p["tick"] for p in src.probes[0]]
+        keys = src.frames["input"][:, 0]
+        probes = [(p["tick"], p["name"]) for p in src.probes[0]]
         for name in ("k0.9", "baseline"):
             params = param_sets()[name]
-            sh = shadow_run(lv, 3, keys, params, probe_ticks=probe_ticks)
+            sh = shadow_run(lv, 3, keys, params, probes=probes)
             key = f"{lv.id}/shadow-{name}"
             for k, v in sorted(sh.traces.items()):
                 out[f"{key}/trace.{k}"] = _h(v)
