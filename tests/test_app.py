@@ -15,6 +15,8 @@ from soclab.common.seeding import participant_number
 from soclab.data import read
 from soclab.experiment.plan import level_order
 
+from tests.clirun import soclab_here
+
 REPO = Path(__file__).resolve().parents[1]
 
 LEVEL = """
@@ -376,8 +378,10 @@ def test_bad_input_one_line_exit_2_before_any_window(tmp_path, args, expect):
 def test_completed_code_is_refused(tmp_path):
     db = f"sqlite:///{tmp_path / 'done.sqlite'}"
     levels = write_levels(tmp_path, 1, length=500)
-    assert play(db, "P020", levels).returncode == 0
-    again = play(db, "P020", levels)
+    argv = play_cmd(db, "P020", levels)[3:]  # the same command, run in this process
+    assert soclab_here(*argv).returncode == 0
+    again = soclab_here(*argv)
+    read.dispose()
     assert again.returncode == 2 and "already completed" in again.stderr
 
 
