@@ -375,6 +375,7 @@ def test_bad_input_one_line_exit_2_before_any_window(tmp_path, args, expect):
     assert len(lines) == 1 and expect in lines[0] and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_completed_code_is_refused(tmp_path):
     db = f"sqlite:///{tmp_path / 'done.sqlite'}"
     levels = write_levels(tmp_path, 1, length=500)

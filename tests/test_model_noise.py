@@ -38,6 +38,7 @@ def test_noise_parameters_are_shared_by_a_batch() -> None:
         simulate(load_level("a"), [p, p.without_noise()], [1, 2], max_ticks=5)
 
 
+@pytest.mark.slow
 def test_without_noise_switches_every_random_element_off() -> None:
     """Noise off = a deterministic model: perception, motor delay and jitter and the CCL's
     retrieval noise are 0, and two seeds give the same run on every paper level whose

@@ -138,6 +138,7 @@ def test_machine_path_pattern_catches_paths_and_spares_relative_names():
     assert not MACHINE_PATH.findall("ratio 1/2 and 0.3/0.7, K ∈ {0.3, 0.5}")
 
 
+@pytest.mark.slow
 def test_same_seeds_same_results_whatever_the_workers():
     conds = [
         c

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from soclab.cli.main import main
 from soclab.data import read
 from soclab.levels.study import END_OF_TRIAL, expand, load_study
@@ -21,6 +22,7 @@ probes = { level = false, at_y = [400], after_trial = true }
 """
 
 
+@pytest.mark.slow
 def test_simulated_study_trials_are_recorded_with_conditions_and_replay(tmp_path, capsys):
     path = tmp_path / "rec.toml"
     path.write_text(STUDY)
