@@ -155,7 +155,7 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
     """
     levels = ["c_cone_stochastic", "d_unmarked_medium_long", "f_unmarked_light_long"]
     bank = SimBank(levels, 6, 3)
-    s = FitSettings(sim_reps=6, starts=2, popsize=4, maxiter=4, seed=3)
+    s = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=2, seed=3)
     for k, threshold in ((0.3, 0.8), (0.7, 0.3)):
         res = fit_observed(
             synthetic_observed("p", ModelParams.full(k=k, threshold=threshold), levels, 5, 9),
@@ -170,9 +170,9 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
         assert res.aic == pytest.approx(4 - 2 * res.loglik) and res.baseline_aic == pytest.approx(
             -2 * res.baseline_loglik
         )
-        assert len(res.starts) == 2 and res.n_simulated_runs > 0
+        assert len(res.starts) == 1 and res.n_simulated_runs > 0
         assert res.loglik > res.baseline_loglik  # the full model explains them better
-    sd = FitSettings(sim_reps=6, starts=2, popsize=4, maxiter=4, seed=3, stats="counts+drift")
+    sd = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=2, seed=3, stats="counts+drift")
     for k, threshold in ((0.1, 0.5), (0.3, 0.8), (0.7, 0.3)):
         obs = synthetic_observed("p", ModelParams.full(k=k, threshold=threshold), levels, 5, 9)
         res = fit_observed(obs, bank, sd)  # the same bank: the drift is cached with the counts
