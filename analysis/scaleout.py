@@ -81,6 +81,23 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
+#: The thread-count variables of the BLAS and OpenMP libraries numpy and scipy may load.
+BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread_in_workers() -> None:
+    """Give the worker processes started from now on one BLAS thread each.
+
+    Each worker already takes a core; a BLAS library that also starts one thread per
+    core in every worker oversubscribes them, and the fits' small matrix steps then
+    run several times slower. The variables are read when a process loads its BLAS,
+    so setting them here reaches the workers (spawned later) and not this process,
+    whose library is loaded already. A value the user set is left as it is.
+    """
+    for name in BLAS_THREAD_VARS:
+        os.environ.setdefault(name, "1")
+
+
 class TaskRunner:
     """Maps a function over tasks on one backend; use as a context manager.
 
@@ -116,6 +133,7 @@ class TaskRunner:
                     f"--dask/--scheduler: dask.distributed is not installed ({exc})"
                 ) from None
             if self.scheduler.lower() in LOCAL_CLUSTER:
+                one_blas_thread_in_workers()
                 self._cluster = LocalCluster(
                     n_workers=self.workers or min(2, default_workers()),
                     threads_per_worker=1,
@@ -133,6 +151,7 @@ class TaskRunner:
             self._stack.enter_context(signals.on_signal(_quiet_dask))
             self._stack.enter_context(signals.children_managed())  # the nannies end them
         elif self.workers is not None and self.workers > 1:
+            one_blas_thread_in_workers()
             self._pool = cf.ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=mp.get_context("spawn"),
