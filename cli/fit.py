@@ -180,13 +180,14 @@ def fit_settings(args: argparse.Namespace):
     )
 
 
-def bank_store(args: argparse.Namespace) -> Any:
-    """The bank store ``fit`` uses (see the options ``--bank-dir`` and ``--no-bank-cache``)."""
+def bank_store(args: argparse.Namespace, database: Any = None) -> Any:
+    """The bank store ``fit`` uses (see the options ``--bank-dir`` and ``--no-bank-cache``),
+    by default beside ``database`` (the one the command opened)."""
     from soclab.analysis.fit.bank_store import BankStore, default_dir
 
     if args.no_bank_cache:
         return BankStore(None)
-    return BankStore(args.bank_dir or default_dir(getattr(args, "db", None)))
+    return BankStore(args.bank_dir or default_dir(database))
 
 
 def fit_handler(args: argparse.Namespace) -> int:
@@ -212,7 +213,7 @@ def fit_handler(args: argparse.Namespace) -> int:
             workers=args.workers,
             record=not args.no_record,
             include_pilot=args.include_pilot,
-            store=bank_store(args),
+            store=bank_store(args, database),
             precompute=args.precompute,
         )
     if args.json:
@@ -237,7 +238,7 @@ def _fit_many(args: argparse.Namespace, db: Any) -> int:
         scheduler=scheduler_address(args),
         workers=args.workers,
         record=not args.no_record,
-        store=bank_store(args),
+        store=bank_store(args, db),
         progress=progress.wanted(args.json),
         precompute=args.precompute,
         include_pilot=args.include_pilot,

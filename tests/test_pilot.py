@@ -78,23 +78,19 @@ def test_five_bots_through_the_readme_pilot(tmp_path):
     assert sorted(s["participant"] for s in sessions) == CODES
     assert {s["status"] for s in sessions} == {"completed"}
 
-    # 5. everyone fitted, one table
-    fits: dict[str, dict] = {}
-    for code in CODES:
-        res = soclab(project, "fit", code, *FIT_SMALL, "--workers", "1", "--json")
-        assert res.returncode == 0, res.stderr
-        used.add(database_of(res))
-        fits[code] = json.loads(res.stdout)
-    for code, doc in fits.items():
-        assert doc["participant"] == code
-        assert len(doc["run_ids"]) == 4  # the four trials; the practice is not fitted
+    # 5. everyone fitted, one table (bots are not people: named, as `fit --all` takes humans)
     table = project / "fits.csv"
-    with table.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["participant", "k", "threshold"])
-        for code, doc in fits.items():
-            w.writerow([code, doc["k"], doc["threshold"]])
-    assert len(table.read_text().splitlines()) == 1 + len(CODES)
+    fit = ["fit", *CODES, *FIT_SMALL, "--workers", "1", "--out", str(table), "--json"]
+    res = soclab(project, *fit)
+    assert res.returncode == 0, res.stderr
+    used.add(database_of(res))
+    doc = json.loads(res.stdout)
+    assert doc["fitted"] == len(CODES)
+    assert [row["code"] for row in doc["table"]] == CODES
+    assert {row["runs"] for row in doc["table"]} == {4}  # the four trials, not the practice
+    with table.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["code"] for r in rows] == CODES and all(r["k_mean"] for r in rows)
 
     # 6. the report of one participant holds only that participant's runs
     res = soclab(project, "db", "runs", "--participant", "B03", "--json")

@@ -94,16 +94,17 @@ def model_key() -> str:
     return h.hexdigest()
 
 
-def default_dir(db: str | None = None) -> Path:
-    """The bank directory for database ``db`` (module docstring, "Where")."""
+def default_dir(db: Any = None) -> Path:
+    """The bank directory for database ``db`` (an opened ``Database``, a URL or None:
+    located as every command locates it; module docstring, "Where")."""
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env).expanduser()
-    from soclab.data.db import parse_url, resolve_url
+    from soclab.data.database import Database, locate
 
-    url = parse_url(resolve_url(db))
-    if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
-        return Path(url.database).expanduser().resolve().parent / DIR_NAME
+    database = db if isinstance(db, Database) else Database.at(locate(db))
+    if database.path is not None and str(database.path) not in ("", ":memory:", "None"):
+        return database.path.expanduser().resolve().parent / DIR_NAME
     return Path.cwd() / "data" / DIR_NAME
 
 
