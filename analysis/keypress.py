@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 from soclab.analysis.strategy_steps import as_inputs, frame_inputs
-from soclab.levels.engine import DT
+from soclab.common.clock import DT
 
 #: Presses shorter than this many ticks count as "short" (no person holds a key one tick).
 SHORT_TICKS = 2

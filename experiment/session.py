@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pygame
 from soclab.common import pipes
+from soclab.common.clock import TICK_HZ
 from soclab.common.errors import BadInput
 from soclab.common.signals import Terminated
 from soclab.data.faults import StorageFault
@@ -261,7 +262,7 @@ def _play_levels(
             f", {100 * summary['dropped_fraction']:.2f} % frames dropped" if stats.paced else ""
         )
         say(
-            f"{where} ({name}) completed: {stats.crashes} crashes, {stats.ticks / 60:.1f} s{timing}"
+            f"{where} ({name}) completed: {stats.crashes} crashes, {stats.ticks / TICK_HZ:.1f} s{timing}"
         )
     rec.end_session(sid, status="completed")
     state.completed = True

@@ -1,15 +1,15 @@
 """The SCL's sensorimotor noise: per-agent random numbers drawn in blocks (paper §3.2).
 
-Split out of ``model/scl.py``: drawing the perception and motor-jitter noise is one
-job (model/NOTES.md, "Sensorimotor noise"; docs/design.md §4.2), independent of the
-SCL's inference. Each agent draws from its own sub-stream of its SeedSequence, so an
-agent's run is bit-identical alone and in any batch (docs/design.md §3). The names are
-re-exported from ``soclab.model.scl``.
+Drawing the perception and motor-jitter noise is one job (model/NOTES.md,
+"Sensorimotor noise"; docs/design.md §4.2), independent of the SCL's inference. Each
+agent draws from its own sub-stream of its SeedSequence, so an agent's run is
+bit-identical alone and in any batch (docs/design.md §3).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from soclab.common.seeding import stream_seed
 
 #: Sub-streams of an agent's SeedSequence for the SCL's noise (the CCL uses the stream itself).
 PERCEPTION_STREAM, MOTOR_STREAM = 1, 2
@@ -30,12 +30,7 @@ class NoiseBank:
     def __init__(
         self, seeds: list[np.random.SeedSequence], stream: int, kind: str, scale: float
     ) -> None:
-        self.gens = [
-            np.random.Generator(
-                np.random.PCG64(np.random.SeedSequence(s.entropy, spawn_key=(*s.spawn_key, stream)))
-            )
-            for s in seeds
-        ]
+        self.gens = [np.random.Generator(np.random.PCG64(stream_seed(s, stream))) for s in seeds]
         self.kind, self.scale = kind, scale
         n = len(seeds)
         # (tick in block, agent): the rows of one tick are contiguous

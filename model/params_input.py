@@ -1,61 +1,46 @@
-"""Model parameters from user input (a file, a database row, a script), validated declaratively.
+"""Model parameters from user input: a file, a database row, the command line.
 
-:class:`~soclab.model.params.ModelParams` checks its own ranges (``validated``). What it
-cannot do as a dataclass is say which key was misspelled: ``ModelParams(**data)`` with
-an unknown key is a TypeError, and a string or NaN where a number goes slips into the
-hot path's arithmetic. :func:`params_from_input` is the one way user data becomes
-parameters: a pydantic model derived from the dataclass's own fields (so a parameter
-added there is covered here without an edit) rejects unknown keys, naming the nearest
-known one, values of the wrong kind and NaN/inf, with the field's name, in one line;
-then ModelParams' own range checks run. Validation happens once, at load.
+:func:`params_from_input` turns a table of parameters into :class:`ModelParams` and
+:func:`params_from_options` the command line's ``--k``, ``--threshold`` and
+``--baseline``; both go through the one validation of :mod:`model.params_check`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import typing
 from collections.abc import Mapping
-from functools import cache
 from typing import Any
 
-from pydantic import create_model
 from soclab.common.errors import BadInput
-from soclab.common.validation import Flag, InputModel, Number, Text, Whole, validate
 from soclab.model.params import ModelParams
+from soclab.model.params_check import checked_values
 
-_TYPES: dict[Any, Any] = {float: Number, int: Whole, str: Text, bool: Flag}
-
-
-def _input_type(hint: Any) -> Any:
-    """The declarative type of a dataclass field's hint (float -> finite number, …)."""
-    if hint in _TYPES:
-        return _TYPES[hint]
-    args = typing.get_args(hint)
-    if args and type(None) in args:
-        inner = [a for a in args if a is not type(None)]
-        if len(inner) == 1 and inner[0] in _TYPES:
-            return _TYPES[inner[0]] | None
-    return hint
-
-
-@cache
-def params_input_model() -> type[InputModel]:
-    """The pydantic model of ModelParams' fields, every one optional at its default."""
-    hints = typing.get_type_hints(ModelParams)
-    fields: dict[str, Any] = {}
-    for f in dataclasses.fields(ModelParams):
-        default = f.default if f.default is not dataclasses.MISSING else None
-        fields[f.name] = (_input_type(hints[f.name]), default)
-    return create_model("ModelParamsInput", __base__=InputModel, **fields)
+#: K and the CCL threshold of a full model given without them: the paper's middle cell.
+DEFAULT_K = 0.5
+DEFAULT_THRESHOLD = 0.5
 
 
 def params_from_input(data: Mapping[str, Any], source: str = "model parameters") -> ModelParams:
     """ModelParams from user data; any problem is a one-line BadInput naming the field."""
     if not isinstance(data, Mapping):
         raise BadInput(f"{source}: expected a table of model parameters, got {data!r:.80}")
-    doc = validate(params_input_model(), dict(data), source)
-    given = {name: getattr(doc, name) for name in doc.model_fields_set}
-    try:
-        return ModelParams(**given).validated()
-    except BadInput as exc:
-        raise BadInput(f"{source}: {exc}") from None
+    defaults = {f.name: f.default for f in dataclasses.fields(ModelParams)}
+    return ModelParams(**checked_values(ModelParams, defaults | dict(data), source))
+
+
+def params_from_options(
+    k: float | None = None, threshold: float | None = None, baseline: bool = False
+) -> ModelParams:
+    """The model of the command-line options ``--k``, ``--threshold`` and ``--baseline``.
+
+    The baseline (SCL only, dynamic K) takes neither K nor a threshold; the full model
+    takes each, 0.5 (the paper's middle cell) when not given.
+    """
+    if baseline:
+        if k is not None or threshold is not None:
+            raise BadInput("--baseline has no K or threshold: give --baseline or --k/--threshold")
+        return ModelParams.baseline()
+    return ModelParams.full(
+        k=DEFAULT_K if k is None else k,
+        threshold=DEFAULT_THRESHOLD if threshold is None else threshold,
+    )

@@ -244,8 +244,8 @@ def _signal_mid_level_then_resume(
 def test_signal_mid_level_marks_aborted_and_the_same_command_resumes(tmp_path, sig):
     # Resuming after SIGTERM is enough to show that any of the three leaves a resumable session.
     took = _signal_mid_level_then_resume(tmp_path, sig, env(), resume=sig == signal.SIGTERM)
-    # The figure is 1 s; the bound here only catches a hang (the old SIGTERM
-    # opened the Quit? dialog and waited for ever) without failing on a loaded machine.
+    # The target is 1 s; the bound here only catches a hang (a SIGTERM that opens the
+    # Quit? dialog waits for ever) without failing on a loaded machine.
     assert took < 10, took
 
 
@@ -548,7 +548,7 @@ def test_sigterm_in_a_real_window_stops_within_a_second_and_resumes(tmp_path):
             server.terminate()
             server.wait(10)
     print(f"SIGTERM to exit under Xvfb: {took:.2f} s")
-    # The figure is 1 s (measured here: see the printed figure). The bound only
+    # The target is 1 s (measured here: see the printed figure). The bound only
     # catches a hang, so a loaded 2-core machine cannot fail the suite on timing alone.
     assert took < 10, took
 
@@ -563,7 +563,7 @@ def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
 
     db = f"sqlite:///{tmp_path / 'm.sqlite'}"
     levels = write_levels(tmp_path, 1)
-    cmd = play_cmd(db, "M05", levels, "--model", "0.5,0.7", agent="model")
+    cmd = play_cmd(db, "M05", levels, "--k", "0.5", "--threshold", "0.7", agent="model")
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
     run = read.runs(db).iloc[0]
@@ -574,7 +574,7 @@ def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
         [int(run["seed"])],
         record_frames=True,
     )
-    alone = result.frames["action"][: len(frames), 0]
+    alone = result.frames["input"][: len(frames), 0]
     assert np.array_equal(frames["input"].to_numpy(), alone)
     assert np.array_equal(frames["x"].to_numpy(), result.frames["x"][: len(frames), 0])
     assert len(read.model_frames(int(run["id"]), db=db)) == len(frames)

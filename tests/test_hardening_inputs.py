@@ -52,7 +52,7 @@ def assert_refused(argv: list[str], fragment: str) -> str:
 
 
 def study_argv(path: Path | str, db: Path) -> list[str]:
-    return ["--db", str(db), "simulate", "--study", str(path), "--params", "0.5,0.5"]
+    return ["--db", str(db), "simulate", "--study", str(path), "--k", "0.5", "--threshold", "0.5"]
 
 
 def test_the_corpus_is_there():

@@ -223,7 +223,8 @@ def extreme_levels(draw: st.DrawFn) -> dict:
 def test_every_accepted_level_runs_to_its_end_without_nan(doc, seed):
     """Whatever `levels check` accepts, the engine plays to the end, finite at every tick."""
     import numpy as np
-    from soclab.levels.engine import DT, Engine
+    from soclab.common.clock import DT
+    from soclab.levels.engine import Engine
 
     try:
         level = parse_level(doc, "extreme.toml")
