@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from soclab.analysis.paper.constants import KS, THRESHOLDS  # noqa: E402
+from soclab.analysis.paper.constants import KS, MEASURES, THRESHOLDS  # noqa: E402
 from soclab.analysis.paper.figures import results_figure  # noqa: E402
 
 
@@ -37,7 +37,11 @@ def runs_like_the_noise_free_model() -> pd.DataFrame:
                     "hl_soc_before": 0.99 if high else 0.5, "hl_soc_after": 0.75,
                 }
             )  # fmt: skip
-    return pd.DataFrame(rows)
+    runs = pd.DataFrame(rows)
+    for measure in MEASURES:  # measures these panels do not draw
+        if measure not in runs:
+            runs[measure] = np.nan
+    return runs
 
 
 def test_no_point_lies_under_a_legend_and_zero_bars_say_0():
