@@ -15,6 +15,7 @@ from soclab.common.seeding import participant_number
 from soclab.data import read
 from soclab.experiment.plan import level_order
 
+from tests.cliout import problem_text
 from tests.clirun import soclab_here
 
 REPO = Path(__file__).resolve().parents[1]
@@ -213,7 +214,7 @@ def _signal_mid_level_then_resume(
             proc.kill()
     name = signal.Signals(sig).name
     assert proc.returncode == 128 + sig, err
-    lines = err.strip().splitlines()
+    lines = problem_text(err).strip().splitlines()
     assert len(lines) == 1 and name in lines[0] and "marked aborted" in lines[0], err
     assert "level 1 of 3" in out and "level 2 of 3" in out and "completed" in out
     read.dispose()
