@@ -35,10 +35,11 @@ def test_the_factorial_protocol_is_its_distinct_trial_levels_with_their_text():
 def test_recovery_with_ratings_reports_r_for_k_threshold_and_the_mapping(tmp_path):
     study = tmp_path / "tiny.toml"
     study.write_text(
-        '[study]\nid = "tiny"\n[[blocks]]\nname = "m"\nlevels = ["b"]\n'
+        '[study]\nid = "tiny"\n[[blocks]]\nname = "m"\nlevels = ["c"]\n'
         'factors = { input_noise = ["none", "strong"] }\n'
-        # the first 4 s of level b: a rating per trial all the same, at a tenth of the cost
-        'set = { "level.time_limit" = 4.0 }\n'
+        # the first 8 s of level c (into its stochastic drift): ratings that vary, at a
+        # fraction of the cost
+        'set = { "level.time_limit" = 8.0 }\n'
         "probes = { level = false, after_trial = true }\n"
     )
     s = FitSettings(sim_reps=2, starts=1, popsize=2, maxiter=2, stats="counts+ratings")
