@@ -6,7 +6,8 @@ import json
 
 import numpy as np
 import pandas as pd
-from soclab.analysis.report.recorded import build_report, crash_models, rating_models
+from soclab.analysis.report.models import crash_models, rating_models
+from soclab.analysis.report.recorded import build_report
 from soclab.cli.main import main
 from soclab.data import read
 from soclab.data.recorder import Recorder
