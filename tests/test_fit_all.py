@@ -118,7 +118,7 @@ def test_single_fit_says_when_the_data_cannot_identify_a_parameter(tmp_path, cap
     text = capsys.readouterr().out
     flagged = [ln for ln in text.splitlines() if "not identified by these data" in ln]
     assert len(flagged) == 1
-    assert "about 20 runs per level for r >= 0.8" in flagged[0]
+    assert "about 10 runs per level for r >= 0.8 (20 for a margin)" in flagged[0]
     assert "this participant has 1 on their least-played level" in flagged[0]
     read.dispose()
 

@@ -9,8 +9,9 @@ the ten grid cells, i.e. most of [0, 1].
 **How many runs would.** From parameter recovery on the paper levels
 (docs/recovery/README.md, crashes and strategy changes, 30 synthetic participants per
 replication): the lowest r of the posterior mean over the replications reaches 0.8 for
-both K and the threshold at :data:`RUNS_PER_LEVEL_FOR_R08` = 20 runs per paper level
-(r(K) 0.88–0.90, r(T) 0.92); at 10 runs it is 0.78–0.89, at 3 runs 0.64–0.77. For
+both K and the threshold at :data:`RUNS_PER_LEVEL_FOR_R08` = 10 runs per paper level
+(r(K) 0.85–0.89, r(T) 0.80–0.89); 20 runs give a margin (r(K) 0.91–0.92, r(T)
+0.87–0.93), 3 and 5 runs do not reach it (r(K) 0.68). For
 study trial levels (e.g. the factorial study) no number has been established.
 """
 
@@ -26,7 +27,9 @@ SD_RATIO = 0.8
 #: A 95 % interval over at least this many of the grid's cells covers "most of [0, 1]".
 CELLS_COVERED = 8
 #: Runs per paper level at which recovery gives r >= 0.8 for K and the threshold.
-RUNS_PER_LEVEL_FOR_R08 = 20
+RUNS_PER_LEVEL_FOR_R08 = 10
+#: Runs per paper level that reach it with a margin (the bundled ``fitting`` study).
+RUNS_PER_LEVEL_WITH_MARGIN = 20
 #: The same figure's source.
 SOURCE = "docs/recovery/README.md"
 
@@ -74,6 +77,7 @@ def message(result: Any, names: list[str], runs: int, paper: bool) -> str:
     )
     return (
         f"not identified by these data: {what}; recovery needs about "
-        f"{RUNS_PER_LEVEL_FOR_R08} runs per level for r >= 0.8{where}; this participant has "
+        f"{RUNS_PER_LEVEL_FOR_R08} runs per level for r >= 0.8 ({RUNS_PER_LEVEL_WITH_MARGIN} for a "
+        f"margin){where}; this participant has "
         f"{runs} on their least-played level ({SOURCE})"
     )
