@@ -13,11 +13,10 @@ from soclab.analysis.fit.bank import (
     Observed,
     SimBank,
     crn_seeds,
-    participant_seeds,
-    synthetic_observed,
 )
 from soclab.analysis.fit.likelihood import drift_loglik, smooth_grid, synthetic_loglik
 from soclab.analysis.fit.optimise import FitSettings, fit_observed
+from soclab.analysis.fit.synthetic import participant_seeds, synthetic_observed
 from soclab.cli.main import main
 from soclab.common.errors import BadInput
 from soclab.data import read

@@ -19,9 +19,10 @@ def bench_fit(workers: int = 2, stats: str = "counts") -> dict:
 
     ``stats`` as ``soclab fit --stats`` (the simulations, and so the cost, are the same).
     """
-    from soclab.analysis.fit.bank import SimBank, synthetic_observed
+    from soclab.analysis.fit.bank import SimBank
     from soclab.analysis.fit.bank_store import BankStore
     from soclab.analysis.fit.optimise import FitSettings, fit_observed
+    from soclab.analysis.fit.synthetic import synthetic_observed
     from soclab.analysis.scaleout import TaskRunner
     from soclab.levels.registry import PAPER_LEVELS
     from soclab.model.params import ModelParams

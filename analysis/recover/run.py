@@ -45,8 +45,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from soclab.analysis.fit.bank import BASELINE, SimBank, synthetic_batch
+from soclab.analysis.fit.bank import BASELINE, SimBank
 from soclab.analysis.fit.optimise import FitSettings, fit_observed
+from soclab.analysis.fit.synthetic import synthetic_batch
 from soclab.analysis.recover.stats import (
     ESTIMATORS,
     across_replications,
