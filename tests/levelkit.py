@@ -27,3 +27,28 @@ def level_table(**sections: Any) -> dict[str, Any]:
 
 def make_level(**sections: Any) -> Level:
     return parse_level(level_table(**sections), "<test>")
+
+
+#: A short level with a marked drift, one obstacle at x = ``{ox}`` and one probe, as
+#: TOML text (``STUDY_LEVEL.format(id=..., ox=...)``): a trial a study plays in seconds.
+STUDY_LEVEL = """
+[level]
+id = "{id}"
+length = 560
+[walls]
+left = [[250, 0], [250, 560]]
+right = [[550, 0], [550, 560]]
+[[obstacles]]
+x = {ox}
+y = 380
+r = 25
+[[drift]]
+y0 = 150
+y1 = 500
+direction = "right"
+strength = 60
+marker = "yellow"
+[[probes]]
+y = 300
+name = "mid"
+"""

@@ -16,27 +16,7 @@ from soclab.model.agent import SoCAgent
 from soclab.model.params import ModelParams
 from soclab.model.run_loop import LevelRun, answer_probes, judgement_event
 
-LEVEL = """
-[level]
-id = "loop_{i}"
-length = 560
-[walls]
-left = [[250, 0], [250, 560]]
-right = [[550, 0], [550, 560]]
-[[obstacles]]
-x = {ox}
-y = 380
-r = 25
-[[drift]]
-y0 = 150
-y1 = 500
-direction = "right"
-strength = 60
-marker = "yellow"
-[[probes]]
-y = 300
-name = "mid"
-"""
+from tests.levelkit import STUDY_LEVEL as LEVEL
 
 #: A block asking after each trial, and one cut short by its time limit with its
 #: own probe, one more and the end-of-trial question: both probe scopes, both endings.
@@ -62,7 +42,7 @@ MODEL_EVENTS = {"crash", "strategy_selected", "action_field_rebuilt", "probe_jud
 
 def _study(tmp) -> str:
     for i, ox in enumerate((400, 330)):
-        (tmp / f"lv{i}.toml").write_text(LEVEL.format(i=i, ox=ox))
+        (tmp / f"lv{i}.toml").write_text(LEVEL.format(id=f"loop_{i}", ox=ox))
     path = tmp / "study.toml"
     path.write_text(STUDY)
     return str(path)
@@ -127,7 +107,7 @@ def test_the_apps_model_agent_stores_what_simulate_stores(tmp_path, capsys):
 
 
 def test_a_level_run_without_a_model_is_the_engine_stepped_with_the_given_keys():
-    level = parse_level(tomllib.loads(LEVEL.format(i=0, ox=400)))
+    level = parse_level(tomllib.loads(LEVEL.format(id="loop_0", ox=400)))
     keys = [1] * 40 + [-1] * 30 + [0] * 300
     run = LevelRun(level, [9])
     eng = Engine(level, 1)
@@ -142,7 +122,7 @@ def test_a_level_run_without_a_model_is_the_engine_stepped_with_the_given_keys()
 
 
 def test_probe_answers_carry_their_judgement_event_and_scope():
-    level = parse_level(tomllib.loads(LEVEL.format(i=0, ox=400)))
+    level = parse_level(tomllib.loads(LEVEL.format(id="loop_0", ox=400)))
     p = ModelParams.full(k=0.5, threshold=0.5)
     run = LevelRun(level, [1, 2], SoCAgent(level, p, [1, 2]))
     for _ in range(60):

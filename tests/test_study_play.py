@@ -12,28 +12,7 @@ from soclab.experiment.session_setup import PlayOptions
 from soclab.levels.study import END_OF_TRIAL, expand, load_study
 
 from tests.cliout import problem_text
-
-LEVEL = """
-[level]
-id = "{id}"
-length = 560
-[walls]
-left = [[250, 0], [250, 560]]
-right = [[550, 0], [550, 560]]
-[[obstacles]]
-x = {ox}
-y = 380
-r = 25
-[[drift]]
-y0 = 150
-y1 = 500
-direction = "right"
-strength = 60
-marker = "yellow"
-[[probes]]
-y = 300
-name = "mid"
-"""
+from tests.levelkit import STUDY_LEVEL as LEVEL
 
 
 def write_study(tmp, body: str) -> str:
