@@ -325,6 +325,14 @@ def test_claim_rules_see_a_real_effect_and_refuse_a_missing_one():
     assert "not testable" in none[6]["verdict"]
     worse = verdicts(synthetic_runs({}, {0.3: 0.2, 0.5: 1.5, 0.7: 0.2}))
     assert worse[5]["verdict"] == "does not hold"
+    # a grid in which the measure counts no change has no SoC before or after one
+    unchanged = synthetic_runs({}, {})
+    for col in ("ll_soc_before", "ll_soc_after", "hl_soc_before", "hl_soc_after"):
+        unchanged[col] = np.nan
+    no_change = verdicts(unchanged)[2]
+    assert no_change["verdict"] == "not testable"
+    assert "no condition×level cell has a strategy change" in no_change["summary"]
+    assert verdicts(unchanged)[7]["verdict"] == "not testable"
 
 
 def test_k_effect_table_pools_thresholds_per_seed_one_row_per_level_and_k():

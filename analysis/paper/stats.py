@@ -80,8 +80,13 @@ def wilcoxon(a: Any, b: Any) -> dict[str, Any]:
     return out
 
 
-def _pivot(runs: pd.DataFrame, measure: str, index: list[str], column: str) -> pd.DataFrame:
-    return runs.pivot_table(index=index, columns=column, values=measure, aggfunc="mean")
+def _pivot(
+    runs: pd.DataFrame, measure: str, index: list[str], column: str, levels: list[float]
+) -> pd.DataFrame:
+    """Means of ``measure`` by ``index`` × ``column``, with a (NaN) column for each of
+    ``levels`` even where no run has a value (a measure that counted nothing)."""
+    table = runs.pivot_table(index=index, columns=column, values=measure, aggfunc="mean")
+    return table.reindex(columns=sorted(set(table.columns) | set(levels)))
 
 
 def compare_conditions(
@@ -97,8 +102,8 @@ def compare_conditions(
     Cells pair on (``other`` factor, level); runs on (``other``, level, seed).
     """
     full = runs[runs["variant"] == "full"]
-    cells = _pivot(full, measure, [other, "level_id"], factor)
-    per_run = _pivot(full, measure, [other, "level_id", "seed_index"], factor)
+    cells = _pivot(full, measure, [other, "level_id"], factor, [level_a, level_b])
+    per_run = _pivot(full, measure, [other, "level_id", "seed_index"], factor, [level_a, level_b])
     return {
         "measure": measure,
         "a": f"{factor}={level_a:g}",
@@ -209,13 +214,20 @@ def evaluate_claims(runs: pd.DataFrame) -> list[dict[str, Any]]:
     parts = []
     for t, name in zip(t2, ("LL", "HL"), strict=True):
         c = t["cells"]
+        if c["n"] == 0:
+            # No run of the grid has a counted change (a measure whose minimum held run
+            # no press reaches counts none): there is no "before" or "after" to compare.
+            parts.append(f"{name}: no condition×level cell has a strategy change")
+            continue
         hi, lo = round(c["frac_a_gt_b"] * c["n"]), round(c["frac_a_lt_b"] * c["n"])
         parts.append(
             f"{name}: before {c['mean_b']:.3f} → after {c['mean_a']:.3f}; of {c['n']} "
             f"condition×level cells with changes, higher after in {hi}, lower in {lo}, "
             f"equal in {c['n'] - hi - lo}; p={_fmt_p(c['p'])}"
         )
-    add(2, "holds" if ok2 else "does not hold", "; ".join(parts), t2)
+    testable2 = all(t["cells"]["n"] > 0 for t in t2)
+    v2 = ("holds" if ok2 else "does not hold") if testable2 else "not testable"
+    add(2, v2, "; ".join(parts), t2)
 
     # 3 higher threshold
     t3 = [
@@ -305,7 +317,9 @@ def evaluate_claims(runs: pd.DataFrame) -> list[dict[str, Any]]:
     glm = crash_glm(full)
     raise_soc = ok2
     reduces = glm["coef"] is not None and glm["coef"] < 0 and glm["p"] < ALPHA
-    if not crash_testable:
+    if not testable2:
+        v6 = "not testable: no strategy change to compare SoC around"
+    elif not crash_testable:
         v6 = ("holds" if raise_soc else "does not hold") + " for SoC; crash part not testable"
     else:
         v6 = "holds" if raise_soc and not reduces else "does not hold"
@@ -328,9 +342,10 @@ def evaluate_claims(runs: pd.DataFrame) -> list[dict[str, Any]]:
         for m in ("ll_soc_gain", "hl_soc_gain")
     ]
     ok7 = all(_holds_increase(t, +1) for t in t7)
+    testable7 = all(t["cells"]["n"] > 0 for t in t7)
     add(
         7,
-        "holds" if ok7 else "does not hold",
+        ("holds" if ok7 else "does not hold") if testable7 else "not testable",
         "; ".join(
             f"{t['measure']}: K={kmax:g} {t['cells']['mean_a']:.3f} vs K={kmin:g} "
             f"{t['cells']['mean_b']:.3f}, p={_fmt_p(t['cells']['p'])}"
