@@ -6,7 +6,7 @@
                [--workers N | --dask [--workers N] | --scheduler ADDRESS] [--no-record] [--include-pilot] [--json] [--db URL]
     soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--replications N]
                [--n-baseline M] [--study FILE] [--sim-reps R] [--out DIR] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
-               [--workers N | --dask | --scheduler ADDRESS] [--json]
+               [--bank-dir DIR | --no-bank-cache] [--workers N | --dask | --scheduler ADDRESS] [--json]
 
 ``fit`` estimates fixed K and the CCL threshold for one participant from per-level
 crash and strategy-change counts (``--stats counts+drift``: and the peak drift
@@ -85,19 +85,7 @@ def add_parser(subparsers: Any) -> None:
         metavar="FILE.csv",
         help="also write the table of fits (one row per participant) as CSV",
     )
-    g = p.add_mutually_exclusive_group()
-    g.add_argument(
-        "--bank-dir",
-        default=None,
-        metavar="DIR",
-        help="where the simulation bank is kept (default: $SOCLAB_BANK_DIR, else fit-bank/ "
-        "beside the SQLite file)",
-    )
-    g.add_argument(
-        "--no-bank-cache",
-        action="store_true",
-        help="simulate the bank afresh and keep it only for this command",
-    )
+    bank_args(p)
     p.add_argument(
         "--precompute",
         action="store_true",
@@ -116,6 +104,23 @@ def add_parser(subparsers: Any) -> None:
     backend_args(p, 2)
     add_db_argument(p)
     p.set_defaults(func=fit_handler)
+
+
+def bank_args(p: argparse.ArgumentParser) -> None:
+    """``--bank-dir DIR | --no-bank-cache``: where the simulation bank is kept."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--bank-dir",
+        default=None,
+        metavar="DIR",
+        help="where the simulation bank is kept (default: $SOCLAB_BANK_DIR, else fit-bank/ "
+        "beside the SQLite file of the participants' database)",
+    )
+    g.add_argument(
+        "--no-bank-cache",
+        action="store_true",
+        help="simulate the bank afresh and keep it only for this command",
+    )
 
 
 def fit_args(p: argparse.ArgumentParser) -> None:

@@ -2,10 +2,14 @@
 
     soclab recover [--n N] [--reps R[,R...]] [--levels L[,L...]] [--replications N]
                [--n-baseline M] [--study FILE] [--sim-reps R] [--out DIR] [--stats counts|counts+drift|counts+ratings] [--no-smooth]
-               [--workers N | --dask | --scheduler ADDRESS] [--json]
+               [--bank-dir DIR | --no-bank-cache] [--workers N | --dask | --scheduler ADDRESS] [--json]
 
 Runs the pipeline of ``soclab fit`` (:mod:`soclab.cli.fit`, whose options it shares) on
-synthetic participants with known parameters (see :mod:`analysis.recover.run`).
+synthetic participants with known parameters (see :mod:`analysis.recover.run`). The
+fit's common-random-number simulations are read from and written to the bank store
+``soclab fit`` uses (:mod:`analysis.fit.bank_store`), so a second recovery on the same
+protocol, and a fit after it, simulate only what the store lacks; the synthetic
+participants' own runs are simulated anew each time, from seeds the bank never uses.
 """
 
 from __future__ import annotations
@@ -13,7 +17,15 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from soclab.cli.fit import MAX_REPS, backend_args, fit_args, fit_settings, scheduler_address
+from soclab.cli.fit import (
+    MAX_REPS,
+    backend_args,
+    bank_args,
+    bank_store,
+    fit_args,
+    fit_settings,
+    scheduler_address,
+)
 from soclab.common.cliutil import (
     output_dir,
     positive_int,
@@ -122,6 +134,7 @@ def add_parser(subparsers: Any) -> None:
         help="write scatter plots and recovery.json (checked before the work starts)",
     )
     fit_args(r)
+    bank_args(r)
     r.add_argument("--json", action="store_true", help="print one JSON document")
     backend_args(r, 2)
     r.set_defaults(func=recover_handler)
@@ -148,6 +161,7 @@ def recover_handler(args: argparse.Namespace) -> int:
         progress=progress.wanted(args.json),
         study=args.study,
         precompute=args.precompute,
+        store=bank_store(args),
     )
     if args.out:
         out = Path(args.out)

@@ -43,6 +43,35 @@ METHOD = "synthetic-NB+DE(CRN)"
 BASELINE = "baseline"
 
 
+def allocate_reps(runs: dict[str, int], bases: dict[str, str], reps: int) -> dict[str, int]:
+    """Simulated runs per candidate of each level: ``reps`` per base level, shared by its
+    trial levels in proportion to the participant's runs of each.
+
+    A base level played as itself (every paper level) keeps ``reps``. The trials of one
+    base level (a study's level × conditions) share ``reps`` by the largest-remainder
+    rule, each at least one run (so a base level with more trials than ``reps`` costs one
+    run per trial); ties go to the trial first in ``runs``. Why this budget:
+    docs/design.md §7, "Simulation budget".
+    """
+    groups: dict[str, list[str]] = {}
+    for lv in runs:
+        groups.setdefault(bases.get(lv, lv), []).append(lv)
+    out: dict[str, int] = {}
+    for members in groups.values():
+        if len(members) == 1:
+            out[members[0]] = int(reps)
+            continue
+        total = sum(max(int(runs[lv]), 0) for lv in members) or len(members)
+        quota = {lv: reps * max(int(runs[lv]), 0) / total for lv in members}
+        share = {lv: max(1, int(np.floor(q))) for lv, q in quota.items()}
+        left = reps - sum(share.values())
+        order = sorted(members, key=lambda lv: -(quota[lv] - np.floor(quota[lv])))
+        for lv in order[: max(left, 0)]:
+            share[lv] += 1
+        out |= share
+    return {lv: out[lv] for lv in runs}
+
+
 def crn_seeds(level_id: str, reps: int, seed: int) -> list[int]:
     """The R common-random-number seeds of a level for a fit with master ``seed``."""
     ss = np.random.SeedSequence([int(seed), zlib.crc32(level_id.encode())])
@@ -159,6 +188,12 @@ class SimBank:
     ``store`` (:class:`analysis.fit.bank_store.BankStore`) each level's points are read
     from disk first and :meth:`save` writes the new ones back, so a level is simulated
     once per model version, seeds and lattice, whichever participant needs it.
+
+    ``level_reps`` gives a level fewer runs than ``reps`` (:func:`allocate_reps`: a
+    study's trials share their base level's ``reps``); R is then the largest of them,
+    and a level's runs past its own count are padding (counts 0, drift and parts NaN)
+    that :attr:`rep_counts` tells apart. ``bases`` names each level's base level
+    (:attr:`groups`), whose trials pool their dispersion in the likelihood.
     """
 
     def __init__(
@@ -170,17 +205,30 @@ class SimBank:
         chunk: int = 96,
         level_texts: dict[str, str] | None = None,
         store: Any = None,
+        level_reps: dict[str, int] | None = None,
+        bases: dict[str, str] | None = None,
     ) -> None:
         if reps < 1:
             raise BadInput(f"--sim-reps {reps}: must be >= 1")
         self.level_ids = list(level_ids)
+        #: simulated runs per candidate of each level (``reps`` unless allotted fewer)
+        self.level_reps = {lv: int((level_reps or {}).get(lv, reps)) for lv in self.level_ids}
+        if min(self.level_reps.values()) < 1:
+            raise BadInput(f"simulation bank: runs per level {self.level_reps}: must be >= 1")
+        #: (L,) real runs of each level along the R axis of :meth:`stats`
+        self.rep_counts = np.array([self.level_reps[lv] for lv in self.level_ids])
+        base_of = {lv: (bases or {}).get(lv, lv) for lv in self.level_ids}
+        names = list(dict.fromkeys(base_of.values()))
+        #: (L,) index of each level's base level (levels of one base pool their dispersion)
+        self.groups = np.array([names.index(base_of[lv]) for lv in self.level_ids])
+        self.r_max = int(self.rep_counts.max())
         #: TOML text of levels that are not bundled (study trials), by id
         self.level_texts = dict(level_texts or {})
         levels = {lv: task_level(lv, self.level_texts.get(lv)) for lv in self.level_ids}
         self.n_probes = max(max(len(levels[lv].probes), 1) for lv in self.level_ids)
         self.reps = int(reps)
         self.seed = int(seed)
-        self.seeds = {lv: crn_seeds(lv, reps, seed) for lv in self.level_ids}
+        self.seeds = {lv: crn_seeds(lv, self.level_reps[lv], seed) for lv in self.level_ids}
         self.runner = runner
         self.chunk = chunk
         self.store = store
@@ -236,15 +284,20 @@ class SimBank:
                     entry = (st[j], dr[j], pp[j])
                     self._by_level[lv][idx] = entry
                     self._new[lv][idx] = entry
-                self.n_simulated_runs += len(part) * self.reps
+                self.n_simulated_runs += len(part) * self.level_reps[lv]
             self.sim_seconds += time.perf_counter() - t0
         for idx in wanted:
             per = [self._by_level[lv][idx] for lv in self.level_ids]
-            self._cache[idx] = np.stack([e[0] for e in per])
-            self._drift[idx] = np.stack([e[1] for e in per])
-            parts = np.full((len(per), self.reps, self.n_probes, 2), np.nan)
+            counts = np.zeros((len(per), self.r_max, len(STATS)), dtype=np.int64)
+            drift = np.full((len(per), self.r_max), np.nan)
+            parts = np.full((len(per), self.r_max, self.n_probes, 2), np.nan)
             for li, e in enumerate(per):
-                parts[li, :, : e[2].shape[1]] = e[2]
+                r = e[0].shape[0]
+                counts[li, :r] = e[0]
+                drift[li, :r] = e[1]
+                parts[li, :r, : e[2].shape[1]] = e[2]
+            self._cache[idx] = counts
+            self._drift[idx] = drift
             self._parts[idx] = parts
 
     def save(self) -> int:
@@ -305,10 +358,17 @@ class Observed:
     parts: dict[str, np.ndarray] = field(default_factory=dict)
     #: readable names of study trial levels (``a_cone_marked_light · drift=on · input_noise=weak``)
     labels: dict[str, str] = field(default_factory=dict)
+    #: base level of each study trial level (a level missing here is its own base)
+    bases: dict[str, str] = field(default_factory=dict)
 
     def label(self, level_id: str) -> str:
         """The level's readable name: its trial label, else its id."""
         return self.labels.get(level_id, level_id)
+
+    @property
+    def runs(self) -> dict[str, int]:
+        """Observed runs per level."""
+        return {lv: int(c.shape[0]) for lv, c in self.counts.items()}
 
     @property
     def n_ratings(self) -> int:

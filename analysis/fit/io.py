@@ -27,6 +27,7 @@ from soclab.analysis.fit.bank import (
     STATS,
     Observed,
     SimBank,
+    allocate_reps,
     zone_mean,
 )
 from soclab.analysis.fit.optimise import FitResult, FitSettings, fit_observed
@@ -117,6 +118,7 @@ def observed_from_db(participant: str, db: Any = None, include_pilot: bool = Fal
         ratings.setdefault(lid, []).append(_run_ratings(pr_all[pr_all["run_id"] == rid], level))
         used.append(rid)
     labels = {lv: t for lv, t in trial_labels(configs).items() if lv in counts}
+    bases = {lv: b for lv, b in trial_bases(configs).items() if lv in counts}
     order = [lv for lv in levels if lv in counts] + sorted(
         (lv for lv in counts if lv not in levels), key=lambda lv: (labels.get(lv, lv), lv)
     )
@@ -129,7 +131,18 @@ def observed_from_db(participant: str, db: Any = None, include_pilot: bool = Fal
         ratings={lv: np.stack(ratings[lv]) for lv in order},
         level_texts=texts,
         labels=labels,
+        bases=bases,
     )
+
+
+def trial_bases(configs: dict[int, dict]) -> dict[str, str]:
+    """The base level of each study trial level of some sessions, by level id."""
+    out: dict[str, str] = {}
+    for cfg in configs.values():
+        for t in (cfg.get("study") or {}).get("trials") or []:
+            if isinstance(t, dict) and "level_id" in t:
+                out[str(t["level_id"])] = str(t.get("base_level", t["level_id"]))
+    return out
 
 
 def trial_labels(configs: dict[int, dict]) -> dict[str, str]:
@@ -186,7 +199,11 @@ def usable_observed(participant: str, db: Any = None, include_pilot: bool = Fals
 
 
 def open_bank(observed: Observed, s: FitSettings, runner: Any, store: Any) -> SimBank:
-    """The simulation bank of one participant's levels, read from ``store`` where it has them."""
+    """The simulation bank of one participant's levels, read from ``store`` where it has them.
+
+    Each base level gets ``s.sim_reps`` runs per candidate, shared by its trial levels
+    in proportion to the participant's runs (:func:`analysis.fit.bank.allocate_reps`).
+    """
     return SimBank(
         observed.level_ids,
         s.sim_reps,
@@ -194,6 +211,8 @@ def open_bank(observed: Observed, s: FitSettings, runner: Any, store: Any) -> Si
         runner,
         level_texts=observed.level_texts,
         store=store,
+        level_reps=allocate_reps(observed.runs, observed.bases, s.sim_reps),
+        bases=observed.bases,
     )
 
 
@@ -230,6 +249,7 @@ def result_doc(
     doc["bank"] = {
         "dir": str(store.root) if store is not None and store.root is not None else None,
         "points_read": bank.n_loaded_points,
+        "runs_per_candidate": int(bank.rep_counts.sum()),
         "simulated_runs": bank.n_simulated_runs,
         "simulation_seconds": round(bank.sim_seconds, 2),
     }
@@ -319,7 +339,7 @@ def record_fit_result(result: FitResult, db: Any = None) -> dict[str, int]:
             loglik=result.baseline_loglik,
             aic=result.baseline_aic,
             bic=result.baseline_bic,
-            n_simulations=result.settings["sim_reps"] * len(result.level_ids),
+            n_simulations=result.runs_per_candidate,
             run_ids=result.run_ids,
             config=config,
         )

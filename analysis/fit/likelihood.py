@@ -39,12 +39,53 @@ from soclab.analysis.fit.bank import DRIFT_SD_FLOOR, Observed
 _DRIFT_MISSING_LOGPDF = float(stats.norm.logpdf(5.0) - np.log(DRIFT_SD_FLOOR))
 
 
-def count_moments(sims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and variance (ddof 1) over the R runs of (M, L, R, S) simulated counts: (M, L, S) each."""
+def count_moments(
+    sims: np.ndarray, reps: np.ndarray | None = None, groups: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance (ddof 1) over the R runs of (M, L, R, S) simulated counts: (M, L, S) each.
+
+    ``reps`` (L,): the real runs of each level along R, the rest padding (default: all
+    R). ``groups`` (L,): each level's base level. The trial levels of one base (a
+    study's level × conditions, each simulated a few times: analysis/fit/bank.py
+    :func:`allocate_reps`) share one dispersion index, pooled over their runs
+    (quasi-Poisson): var_l = φ_g · mean_l, φ_g = Σ_l Σ_r (x − mean_l)² / Σ_l (R_l − 1) mean_l
+    over the levels l of base g; φ_g = 0 (the Poisson floor) when the base has no spread
+    to pool. A level alone in its group keeps its own variance, which is what φ gives
+    for one level.
+    """
     r = sims.shape[2]
-    mu = sims.mean(axis=2)
-    var = sims.var(axis=2, ddof=1) if r > 1 else np.zeros_like(mu)
+    n = np.full(sims.shape[1], r) if reps is None else np.asarray(reps)
+    if (n == r).all():
+        mu = sims.mean(axis=2)
+        var = sims.var(axis=2, ddof=1) if r > 1 else np.zeros_like(mu)
+        ss = var * (r - 1)
+    else:
+        real = (np.arange(r)[None, :] < n[:, None])[None, :, :, None]  # (1, L, R, 1)
+        mu = np.where(real, sims, 0).sum(axis=2) / n[None, :, None]
+        ss = np.where(real, (sims - mu[:, :, None, :]) ** 2, 0.0).sum(axis=2)
+        var = np.where(n[None, :, None] > 1, ss / np.maximum(n - 1, 1)[None, :, None], 0.0)
+    if groups is None:
+        return mu, var
+    groups = np.asarray(groups)
+    for g in np.unique(groups):
+        members = np.flatnonzero(groups == g)
+        if members.size < 2:
+            continue
+        num = ss[:, members].sum(axis=1)
+        den = ((n[members] - 1)[None, :, None] * mu[:, members]).sum(axis=1)
+        phi = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+        var[:, members] = phi[:, None, :] * mu[:, members]
     return mu, var
+
+
+def floor_reps(reps: np.ndarray, groups: np.ndarray | None) -> np.ndarray:
+    """(L,) runs behind the mean floor of each level: its base level's runs (sum over the
+    base's trial levels; a level alone in its base: its own)."""
+    reps = np.asarray(reps)
+    if groups is None:
+        return reps
+    groups = np.asarray(groups)
+    return np.array([reps[groups == g].sum() for g in groups])
 
 
 def count_loglik(
@@ -52,11 +93,13 @@ def count_loglik(
 ) -> np.ndarray:
     """Negative-binomial log-likelihood of the observed counts given (M, L, S) moments.
 
-    The mean is floored at 0.5 / ``reps`` and the variance at the mean (a Poisson),
-    see the module docstring; returns (M,).
+    The mean is floored at 0.5 / ``reps`` (a number, or (L,) per level:
+    :func:`floor_reps`) and the variance at the mean (a Poisson), see the module
+    docstring; returns (M,).
     """
     m = mu.shape[0]
-    mu = np.maximum(mu, 0.5 / reps)
+    reps = np.asarray(reps, dtype=float)
+    mu = np.maximum(mu, 0.5 / (reps[None, :, None] if reps.ndim else reps))
     var = np.maximum(var, mu)
     ll = np.zeros(m)
     for li, lv in enumerate(level_ids):
@@ -74,25 +117,51 @@ def count_loglik(
     return ll
 
 
-def synthetic_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndarray) -> np.ndarray:
+def synthetic_loglik(
+    observed: Observed,
+    level_ids: Sequence[str],
+    sims: np.ndarray,
+    reps: np.ndarray | None = None,
+    groups: np.ndarray | None = None,
+) -> np.ndarray:
     """Synthetic log-likelihood of ``observed`` for each of M candidates.
 
     ``sims`` is (M, L, R, S) simulated counts in ``level_ids`` order; returns (M,).
     Negative binomial by moments, variance floored at the mean (Poisson) and the
-    mean floored at 0.5 / R (see the module docstring).
+    mean floored at 0.5 / R (see the module docstring). ``reps`` and ``groups``: a
+    bank's real runs per level and base levels (:func:`count_moments`); the mean floor
+    is then 0.5 over the runs of the level's base level.
     """
-    return count_loglik(observed, level_ids, *count_moments(sims), reps=sims.shape[2])
+    n = np.full(sims.shape[1], sims.shape[2]) if reps is None else np.asarray(reps)
+    mu, var = count_moments(sims, n, groups)
+    return count_loglik(observed, level_ids, mu, var, reps=floor_reps(n, groups))
 
 
-def drift_moments(sims: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def drift_moments(
+    sims: np.ndarray, groups: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean, SD (ddof 1; 0 with fewer than 2 values) and number of the finite values of
-    (M, L, R) simulated excursions: (M, L) each."""
+    (M, L, R) simulated excursions: (M, L) each.
+
+    ``groups`` (L,): each level's base level; the trial levels of one base share one SD,
+    pooled over their finite values (Σ squared deviations from each level's own mean
+    over Σ (n_l − 1)), as :func:`count_moments` pools the counts' dispersion.
+    """
     fin = np.isfinite(sims)
     nfin = fin.sum(axis=2)
     z = np.where(fin, sims, 0.0)
     mu = z.sum(axis=2) / np.maximum(nfin, 1)
     ss = np.where(fin, (sims - mu[..., None]) ** 2, 0.0).sum(axis=2)
     sd = np.where(nfin > 1, np.sqrt(ss / np.maximum(nfin - 1, 1)), 0.0)
+    if groups is not None:
+        groups = np.asarray(groups)
+        for g in np.unique(groups):
+            members = np.flatnonzero(groups == g)
+            if members.size < 2:
+                continue
+            df = np.maximum(nfin[:, members] - 1, 0).sum(axis=1)
+            pooled = np.sqrt(ss[:, members].sum(axis=1) / np.maximum(df, 1))
+            sd[:, members] = np.where(df > 0, pooled, 0.0)[:, None] * (nfin[:, members] > 0)
     return mu, sd, nfin
 
 
@@ -122,16 +191,22 @@ def drift_loglik_from_moments(
     return ll
 
 
-def drift_loglik(observed: Observed, level_ids: Sequence[str], sims: np.ndarray) -> np.ndarray:
+def drift_loglik(
+    observed: Observed,
+    level_ids: Sequence[str],
+    sims: np.ndarray,
+    groups: np.ndarray | None = None,
+) -> np.ndarray:
     """Gaussian synthetic log-likelihood of the drift excursions for each of M candidates.
 
     ``sims`` is (M, L, R) simulated excursions in ``level_ids`` order (NaN: none); returns
     (M,). Per level, the finite simulated values give a mean and an SD (ddof 1), the SD
     floored at :data:`DRIFT_SD_FLOOR`; every finite observed excursion is scored by that
     normal. A candidate with no finite simulated value on a level scores each observed
-    value as :data:`_DRIFT_MISSING_LOGPDF` (5 floor SDs away).
+    value as :data:`_DRIFT_MISSING_LOGPDF` (5 floor SDs away). ``groups``: SDs pooled
+    within base levels (:func:`drift_moments`).
     """
-    return drift_loglik_from_moments(observed, level_ids, *drift_moments(sims))
+    return drift_loglik_from_moments(observed, level_ids, *drift_moments(sims, groups))
 
 
 def smooth_grid(values: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:

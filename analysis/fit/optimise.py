@@ -50,6 +50,7 @@ from soclab.analysis.fit.likelihood import (
     drift_loglik,
     drift_loglik_from_moments,
     drift_moments,
+    floor_reps,
     smooth_grid,
     synthetic_loglik,
 )
@@ -126,6 +127,8 @@ class FitResult:
     #: the ratings log-likelihood, the baseline's mapping, and the counts-only fit's
     #: K, threshold, AIC and BIC (the comparison "without the ratings")
     ratings: dict[str, Any] | None = None
+    #: simulated runs per candidate, summed over levels (analysis/fit/bank.py allocate_reps)
+    runs_per_candidate: int = 0
 
     @property
     def preferred(self) -> str:
@@ -153,13 +156,14 @@ def _smoothed_grid_loglik(
     """
     g = GRID_INDEX.size
     counts = bank.stats(grid)
-    mu, var = count_moments(counts)
+    mu, var = count_moments(counts, bank.rep_counts, bank.groups)
     shape = mu.shape
     mu = smooth_grid(mu.reshape(g, g, *shape[1:])).reshape(shape)
     var = smooth_grid(var.reshape(g, g, *shape[1:])).reshape(shape)
-    ll = count_loglik(observed, bank.level_ids, mu, var, reps=counts.shape[2])
+    reps = floor_reps(bank.rep_counts, bank.groups)
+    ll = count_loglik(observed, bank.level_ids, mu, var, reps=reps)
     if use_drift:
-        dmu, dsd, nfin = drift_moments(bank.drift(grid))
+        dmu, dsd, nfin = drift_moments(bank.drift(grid), bank.groups)
         lshape = dmu.shape
         n = nfin.reshape(g, g, -1).astype(float)
         dmu = smooth_grid(dmu.reshape(g, g, -1), n).reshape(lshape)
@@ -202,9 +206,11 @@ def fit_observed(
         term = RatingsTerm(data, bank)
 
     def total_loglik(indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
-        ll = synthetic_loglik(observed, bank.level_ids, bank.stats(indices))
+        ll = synthetic_loglik(
+            observed, bank.level_ids, bank.stats(indices), bank.rep_counts, bank.groups
+        )
         if s.use_drift:
-            ll = ll + drift_loglik(observed, bank.level_ids, bank.drift(indices))
+            ll = ll + drift_loglik(observed, bank.level_ids, bank.drift(indices), bank.groups)
         if term is not None:
             ll = ll + term.loglik(indices)
         return ll
@@ -334,4 +340,5 @@ def fit_observed(
         n_drift_values=n_drift,
         n_ratings=n_ratings,
         ratings=ratings,
+        runs_per_candidate=int(bank.rep_counts.sum()),
     )

@@ -34,17 +34,20 @@ RATING_PARAMS: dict[str, tuple[float, float]] = {
 CATEGORIES = np.arange(1, 8)
 
 
-def study_levels(study: str) -> tuple[list[str], dict[str, str]]:
-    """Distinct trial levels of a study (in first-appearance order) and their TOML text."""
+def study_levels(study: str) -> tuple[list[str], dict[str, str], dict[str, str]]:
+    """Distinct trial levels of a study (in first-appearance order), their TOML text and
+    their base levels."""
     from soclab.levels.study import expand, load_study
 
     ids: list[str] = []
     texts: dict[str, str] = {}
+    bases: dict[str, str] = {}
     for t in expand(load_study(study), "R000"):
         if t.level.id not in texts:
             ids.append(t.level.id)
             texts[t.level.id] = t.level_toml()
-    return ids, texts
+            bases[t.level.id] = t.base_level
+    return ids, texts, bases
 
 
 def true_mapping(unit: np.ndarray) -> RatingMapping:

@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from soclab.analysis.fit.bank import BASELINE, SimBank
+from soclab.analysis.fit.bank import BASELINE, SimBank, allocate_reps
 from soclab.analysis.fit.optimise import FitSettings, fit_observed
 from soclab.analysis.fit.synthetic import synthetic_batch
 from soclab.analysis.recover.stats import (
@@ -88,6 +88,7 @@ def run_recovery(
     precompute: bool = True,
     progress: bool = False,
     study: str | None = None,
+    store: Any = None,
 ) -> dict[str, Any]:
     """Simulate, fit and summarise; see the module docstring. Returns a JSON-ready dict.
 
@@ -96,6 +97,9 @@ def run_recovery(
     ``by_reps`` holds the first replication in full, ``across_replications`` the
     spread of r over all of them, and the recommendation is sized by the lowest r.
     ``progress``: tqdm bars on stderr for the simulation tasks and the fits.
+    ``store``: the bank store (:class:`analysis.fit.bank_store.BankStore`) the CRN
+    simulations are read from and written to, the one ``soclab fit`` uses (``None``:
+    in memory, for this call only).
     """
     from soclab.analysis.scaleout import TaskRunner
     from soclab.common.progress import bar
@@ -108,13 +112,18 @@ def run_recovery(
     if replications < 1:
         raise BadInput(f"--replications {replications}: must be >= 1")
     texts: dict[str, str] = {}
+    bases: dict[str, str] = {}
     if study is not None:
         from soclab.analysis.recover.ratings import study_levels
 
         if level_ids:
             raise BadInput("recover: give --levels or --study, not both")
-        level_ids, texts = study_levels(study)
+        level_ids, texts, bases = study_levels(study)
     level_ids = list(level_ids or PAPER_LEVELS)
+    # every synthetic participant plays each level equally often, whatever ``reps``, so
+    # one allotment (and one bank) serves every protocol size, as a fit of the study's
+    # participants allots it
+    level_reps = allocate_reps(dict.fromkeys(level_ids, 1), bases, s.sim_reps)
     n_base = max(2, n // 5) if n_baseline is None else int(n_baseline)
     t0 = time.perf_counter()
     doc: dict[str, Any] = {
@@ -130,7 +139,7 @@ def run_recovery(
         "by_reps": [],
         "replication_runs": [],
     }
-    n_simulated = n_points = 0
+    n_simulated = n_points = n_read = 0
     fitted = bar(
         progress, total=replications * len(reps) * (n + n_base), desc="recover: fits", unit="fit"
     )
@@ -141,25 +150,39 @@ def run_recovery(
         for i in range(replications):
             s_i = replace(s, seed=s.seed + i)
             truth = design(n, seed + i)
-            bank = SimBank(level_ids, s_i.sim_reps, s_i.seed, runner, level_texts=texts)
-            if precompute:
-                bank.precompute_lattice()
-            by_reps = [
-                _recover_at(
-                    r,
-                    truth,
-                    n_base,
-                    level_ids,
-                    seed + i,
-                    s_i,
-                    bank,
-                    runner,
-                    out_dir if i == 0 else None,
-                    fitted,
-                    texts,
-                )  # fmt: skip
-                for r in reps
-            ]
+            bank = SimBank(
+                level_ids,
+                s_i.sim_reps,
+                s_i.seed,
+                runner,
+                level_texts=texts,
+                store=store,
+                level_reps=level_reps,
+                bases=bases,
+            )
+            try:
+                if precompute:
+                    bank.precompute_lattice()
+                    bank.save()
+                out_i = out_dir if i == 0 else None
+                by_reps = [
+                    _recover_at(
+                        r,
+                        truth,
+                        n_base,
+                        level_ids,
+                        seed + i,
+                        s_i,
+                        bank,
+                        runner,
+                        out_i,
+                        fitted,
+                        texts,
+                    )  # fmt: skip
+                    for r in reps
+                ]
+            finally:
+                bank.save()
             if i == 0:
                 doc["by_reps"] = by_reps
             doc["replication_runs"].append(
@@ -174,9 +197,15 @@ def run_recovery(
             )
             n_simulated += bank.n_simulated_runs
             n_points += len(bank)
+            n_read += bank.n_loaded_points
         doc["backend"] = runner.backend
     doc["n_simulated_runs"] = n_simulated
     doc["lattice_points_simulated"] = n_points
+    doc["bank"] = {
+        "dir": str(store.root) if store is not None and store.root is not None else None,
+        "level_points_read": n_read,
+        "runs_per_candidate": int(sum(level_reps.values())),
+    }
     doc["seconds"] = time.perf_counter() - t0
     doc["across_replications"] = across_replications(doc["replication_runs"])
     basis = doc["by_reps"] if replications == 1 else lowest_r_entries(doc["across_replications"])
