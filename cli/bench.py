@@ -93,6 +93,8 @@ TARGETS = (
            False, "s"),
     Target("fit", "fit of one participant", "fit_seconds_one_participant",
            "fit_target_seconds", False, "s"),
+    Target("fit_study", "fit, factorial study / paper levels, 36 runs each",
+           "fit_study_seconds_ratio", "fit_study_target_ratio", False, "x"),
 )  # fmt: skip
 
 
@@ -148,7 +150,7 @@ def target_table(results: dict) -> list[str]:
 
 def benches() -> dict[str, Callable[[], dict]]:
     """Each layer's benchmark by name, in data-flow order (imported when the command runs)."""
-    from soclab.analysis.fit.bench import bench_fit
+    from soclab.analysis.fit.bench import bench_fit, bench_fit_study
     from soclab.analysis.paper.bench import bench_paper
     from soclab.data.bench import bench_recorder
     from soclab.experiment.app_bench import bench_app
@@ -161,6 +163,7 @@ def benches() -> dict[str, Callable[[], dict]]:
         "app": bench_app,
         "paper": bench_paper,
         "fit": bench_fit,
+        "fit_study": bench_fit_study,
     }
 
 
@@ -170,7 +173,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--only",
         default=None,
-        help="comma-separated bench names (engine, recorder, model, app, paper, fit)",
+        help="comma-separated bench names (engine, recorder, model, app, paper, fit, fit_study)",
     )
     p.set_defaults(func=cmd_bench)
 

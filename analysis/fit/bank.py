@@ -50,7 +50,8 @@ def allocate_reps(runs: dict[str, int], bases: dict[str, str], reps: int) -> dic
     A base level played as itself (every paper level) keeps ``reps``. The trials of one
     base level (a study's level × conditions) share ``reps`` by the largest-remainder
     rule, each at least one run (so a base level with more trials than ``reps`` costs one
-    run per trial); ties go to the trial first in ``runs``. Why this budget:
+    run per trial); ties go to the smaller level id, so the allotment depends only on the
+    levels and their runs. Why this budget:
     docs/design.md §7, "Simulation budget".
     """
     groups: dict[str, list[str]] = {}
@@ -65,7 +66,7 @@ def allocate_reps(runs: dict[str, int], bases: dict[str, str], reps: int) -> dic
         quota = {lv: reps * max(int(runs[lv]), 0) / total for lv in members}
         share = {lv: max(1, int(np.floor(q))) for lv, q in quota.items()}
         left = reps - sum(share.values())
-        order = sorted(members, key=lambda lv: -(quota[lv] - np.floor(quota[lv])))
+        order = sorted(members, key=lambda lv: (-(quota[lv] - np.floor(quota[lv])), lv))
         for lv in order[: max(left, 0)]:
             share[lv] += 1
         out |= share
