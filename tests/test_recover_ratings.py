@@ -8,6 +8,7 @@ from soclab.analysis.fit.optimise import FitSettings
 from soclab.analysis.recover.ratings import RATING_PARAMS, shift_of, study_levels, true_mapping
 from soclab.analysis.recover.run import run_recovery
 from soclab.levels.format import parse_level
+from soclab.levels.registry import PAPER_LEVELS
 
 
 def test_a_true_mappings_shift_is_read_back_from_its_cut_points():
@@ -24,9 +25,11 @@ def test_a_true_mappings_shift_is_read_back_from_its_cut_points():
 def test_the_factorial_protocol_is_its_distinct_trial_levels_with_their_text():
     import tomllib
 
-    ids, texts = study_levels("factorial")
+    ids, texts, bases = study_levels("factorial")
     # 6 levels x 2 drift x 3 noise, but drift off changes nothing on level b (no drift zone)
-    assert len(ids) == 33 and set(texts) == set(ids)
+    assert len(ids) == 33 and set(texts) == set(ids) == set(bases)
+    assert sorted(set(bases.values())) == sorted(PAPER_LEVELS)
+    assert all(lv.startswith(f"{bases[lv]}-") for lv in ids)
     for lv in ids[:5]:
         assert parse_level(tomllib.loads(texts[lv]), lv).id == lv
 

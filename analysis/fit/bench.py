@@ -55,32 +55,6 @@ def bench_fit(workers: int = 2, stats: str = "counts") -> dict:
     }
 
 
-def _study_participant(name: str, params: object, study: str, seed: int):
-    """A synthetic participant who plays one session of ``study``: each trial level as
-    often as the session has it, with the trials' base levels."""
-    from soclab.analysis.fit.bank import Observed
-    from soclab.analysis.fit.synthetic import synthetic_batch
-    from soclab.levels.study import expand, load_study
-
-    runs: dict[str, int] = {}
-    texts: dict[str, str] = {}
-    bases: dict[str, str] = {}
-    for t in expand(load_study(study), "B01"):
-        runs[t.level.id] = runs.get(t.level.id, 0) + 1
-        texts[t.level.id] = t.level_toml()
-        bases[t.level.id] = t.base_level
-    obs = Observed(name, {}, level_texts=texts, bases=bases)
-    for n in sorted(set(runs.values())):
-        ids = [lv for lv in runs if runs[lv] == n]
-        part = synthetic_batch([name], [params], ids, n, seed, level_texts=texts)[0]
-        obs.counts |= part.counts
-        obs.drift |= part.drift
-    order = list(runs)
-    obs.counts = {lv: obs.counts[lv] for lv in order}
-    obs.drift = {lv: obs.drift[lv] for lv in order}
-    return obs
-
-
 def bench_fit_study(workers: int = 2) -> dict:
     """First fit of a participant of the factorial study (36 runs on 33 trial levels)
     against the first fit of a participant with as many runs on the six paper levels.
@@ -95,13 +69,13 @@ def bench_fit_study(workers: int = 2) -> dict:
     from soclab.analysis.fit.bank_store import BankStore
     from soclab.analysis.fit.io import fit_with_bank
     from soclab.analysis.fit.optimise import FitSettings
-    from soclab.analysis.fit.synthetic import synthetic_observed
+    from soclab.analysis.fit.synthetic import study_participant, synthetic_observed
     from soclab.analysis.scaleout import TaskRunner
     from soclab.levels.registry import PAPER_LEVELS
     from soclab.model.params import ModelParams
 
     params = ModelParams.full(k=0.3, threshold=0.8)
-    study = _study_participant("bench-study", params, "factorial", 11)
+    study = study_participant("bench-study", params, "factorial", "B01", 11)
     paper = synthetic_observed("bench-paper", params, PAPER_LEVELS, 6, 11)
     out: dict = {}
     for name, obs in (("factorial", study), ("paper", paper)):

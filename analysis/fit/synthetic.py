@@ -91,3 +91,30 @@ def synthetic_observed(
 ) -> Observed:
     """One synthetic participant (see :func:`synthetic_batch`)."""
     return synthetic_batch([name], [params], level_ids, reps, seed)[0]
+
+
+def study_participant(name: str, params: Any, study: str, code: str, seed: int) -> Observed:
+    """A synthetic participant who plays one session of ``study`` as participant ``code``:
+    each trial level as often as that session has it, with the trials' base levels."""
+    from soclab.levels.study import expand, load_study
+
+    runs: dict[str, int] = {}
+    texts: dict[str, str] = {}
+    bases: dict[str, str] = {}
+    for t in expand(load_study(study), code):
+        runs[t.level.id] = runs.get(t.level.id, 0) + 1
+        texts[t.level.id] = t.level_toml()
+        bases[t.level.id] = t.base_level
+    parts: dict[str, Observed] = {}
+    for n in sorted(set(runs.values())):
+        ids = [lv for lv in runs if runs[lv] == n]
+        one = synthetic_batch([name], [params], ids, n, seed, level_texts=texts)[0]
+        parts |= dict.fromkeys(ids, one)
+    return Observed(
+        participant=name,
+        counts={lv: parts[lv].counts[lv] for lv in runs},
+        drift={lv: parts[lv].drift[lv] for lv in runs},
+        parts={lv: parts[lv].parts[lv] for lv in runs},
+        level_texts=texts,
+        bases=bases,
+    )
