@@ -122,3 +122,38 @@ def test_recover_levels_option_names_a_bad_level(capsys):
         main(["recover", "--levels", "d,practice"])
     assert exc.value.code == 2
     assert "practice" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_second_recovery_reads_the_bank_and_a_changed_level_rebuilds_it(tmp_path):
+    from soclab.analysis.fit.bank_store import BankStore
+
+    def study(limit: float) -> str:
+        path = tmp_path / f"study{limit}.toml"
+        path.write_text(
+            '[study]\nid = "tiny"\n[[blocks]]\nname = "m"\nlevels = ["c"]\n'
+            'factors = { input_noise = ["none", "strong"] }\n'
+            f'set = {{ "level.time_limit" = {limit} }}\n'
+        )
+        return str(path)
+
+    store = BankStore(tmp_path / "bank")
+    s = FitSettings(sim_reps=2, starts=1, popsize=2, maxiter=1)
+
+    def recover(path: str) -> dict:
+        return run_recovery(
+            2, [2], n_baseline=1, settings=s, study=path, precompute=False, store=store
+        )
+
+    first = recover(study(6.0))
+    assert first["n_simulated_runs"] > 0 and first["bank"]["level_points_read"] == 0
+    # the two trials of level c share its two runs per candidate
+    assert first["bank"]["runs_per_candidate"] == 2
+    again = recover(study(6.0))
+    # the same protocol: every candidate read from the store, none simulated, same fits
+    assert again["n_simulated_runs"] == 0
+    assert again["bank"]["level_points_read"] == 2 * first["lattice_points_simulated"]
+    assert again["by_reps"][0]["participants"] == first["by_reps"][0]["participants"]
+    # a changed level (another time limit) has another key: simulated afresh
+    changed = recover(study(6.5))
+    assert changed["bank"]["level_points_read"] == 0 and changed["n_simulated_runs"] > 0
