@@ -9,6 +9,9 @@ the objective is a deterministic function of θ, differences between candidates 
 swamped by seed noise, and a simulated θ can be cached (:class:`SimBank`) and shared by
 every participant fitted with the same seeds (recovery does). θ lives on a lattice of
 step 1/40 in [0, 1]², which makes the cache exact (why 1/40: :mod:`analysis.fit.optimise`).
+R is per base level: a study's trial levels share their base level's R in proportion
+to the participant's runs (:func:`allocate_reps`), so a fit's cost follows its runs,
+not its number of distinct trials.
 
 Synthetic participants for recovery are simulated here too, with seeds that never meet
 a fit's CRN seeds (:func:`analysis.fit.synthetic.participant_seeds`).

@@ -15,6 +15,14 @@ cell can have little or no spread (model NOTES "Sensorimotor noise"):
 Statistics and levels are independent given θ; the log-likelihood is the sum over
 observed runs: Wood's (2010) synthetic likelihood with a count distribution.
 
+**Study trials.** The trial levels of one base level (a study's level × conditions)
+share the base level's R runs per candidate (analysis/fit/bank.py ``allocate_reps``),
+often one or two each. Each trial keeps its own simulated mean; the variance is
+var = φ·μ with one dispersion index φ pooled over the base level's trials, and the
+mean floor is 0.5 over the base level's runs (:func:`count_moments`,
+:func:`floor_reps`; docs/design.md §7, "simulation budget"). A level alone in its base
+(every paper level) is scored exactly as above.
+
 **Drift excursion (``--stats counts+drift``).** Per level, the R simulated excursions
 (:func:`analysis.drift_response.drift_response`) give a mean and an SD (ddof 1), and an
 observed excursion is scored by that normal (Wood's Gaussian synthetic likelihood);
