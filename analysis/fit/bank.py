@@ -188,7 +188,7 @@ class SimBank:
     ``stats(indices)`` returns (M, L, R, S) counts for lattice indices (or ``None`` for
     the baseline), ``drift(indices)`` the (M, L, R) drift excursions of the same runs,
     ``parts(indices)`` their probe-answer parts, simulating the points a level lacks as
-    one batch per level (split into ``chunk`` points per task) on ``runner``. With a
+    one batch per level (split into tasks of ``chunk`` × ``reps`` runs) on ``runner``. With a
     ``store`` (:class:`analysis.fit.bank_store.BankStore`) each level's points are read
     from disk first and :meth:`save` writes the new ones back, so a level is simulated
     once per model version, seeds and lattice, whichever participant needs it.
@@ -269,9 +269,11 @@ class SimBank:
         for lv in self.level_ids:
             have = self._by_level[lv]
             missing = [i for i in wanted if i not in have]
-            # tasks of equal size, at most ``chunk`` points (no small remainder batch:
-            # a batch's cost per run falls with its size)
-            size = -(-len(missing) // max(1, -(-len(missing) // self.chunk))) if missing else 1
+            # tasks of equal size, at most ``chunk`` points of ``reps`` runs each, so a
+            # level with fewer runs per point takes more points per task (no small
+            # remainder batch: a batch's cost per run falls with its size)
+            most = max(1, self.chunk * self.reps // self.level_reps[lv])
+            size = -(-len(missing) // max(1, -(-len(missing) // most))) if missing else 1
             for a in range(0, len(missing), size):
                 part = missing[a : a + size]
                 tasks.append(

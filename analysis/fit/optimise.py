@@ -222,8 +222,10 @@ def fit_observed(
             evaluated.update(zip(todo, ll.tolist(), strict=True))
         return np.array([evaluated[i] for i in indices])
 
-    # 1. the grid: starting points and the approximate posterior
+    # 1. the grid: starting points and the approximate posterior (simulated in one
+    # batch per level with the baseline, which step 3 scores)
     grid = _grid_indices()
+    bank.ensure([*grid, None])
     ll_grid = loglik_of(grid)
     if s.smooth:
         ll_grid = _smoothed_grid_loglik(observed, bank, grid, s.use_drift)
