@@ -129,6 +129,11 @@ class CountBank:
     def __init__(self, level_ids: list[str], reps: int, slope: float) -> None:
         self.level_ids, self.reps, self.slope = level_ids, reps, slope
         self.n_simulated_runs = 0
+        self.rep_counts = np.full(len(level_ids), reps)  # every level its own base, R runs
+        self.groups = np.arange(len(level_ids))
+
+    def ensure(self, indices) -> None:
+        """Nothing to simulate: the counts are drawn when asked for."""
 
     def stats(self, indices):
         out = []
