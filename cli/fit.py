@@ -333,7 +333,8 @@ def _print_fit(doc: dict[str, Any]) -> None:
     b = doc["bank"]
     print(
         f"  preferred by AIC: {doc['preferred_by_aic']}; {doc['n_simulated_runs']} simulated runs"
-        f" ({b['points_read']} level points read from the bank{' in ' + b['dir'] if b['dir'] else ''})"
+        f" ({b['runs_per_candidate']} per candidate; {b['points_read']} level points read from"
+        f" the bank{' in ' + b['dir'] if b['dir'] else ''})"
     )
     if doc.get("ratings"):
         _print_ratings(doc)
