@@ -11,7 +11,9 @@ finer step cannot be identified, and the lattice makes caching exact.
    simulated as one batch per level, ``polish=False``: the objective is piecewise
    constant, a gradient polish would be meaningless) is started from each of the
    ``starts`` best distinct grid points, each start with its own seed from the fit's
-   SeedSequence.
+   SeedSequence. The starts run in lockstep (:mod:`analysis.fit.lockstep`): the
+   generations of all starts are simulated as one batch per level, and each start
+   visits what it would visit alone.
 3. The estimate is the best lattice point evaluated anywhere (grid or DE).
 
 **Uncertainty.** The likelihood on the grid, normalised under a flat prior, is an
@@ -54,6 +56,7 @@ from soclab.analysis.fit.likelihood import (
     smooth_grid,
     synthetic_loglik,
 )
+from soclab.analysis.fit.lockstep import run_in_lockstep
 from soclab.common.errors import BadInput
 from soclab.common.validation import Flag, InputModel, Whole, validate
 
@@ -253,26 +256,40 @@ def fit_observed(
     ss = np.random.SeedSequence([s.seed, zlib.crc32(observed.participant.encode())])
     start_info = []
 
-    def objective(x: np.ndarray) -> np.ndarray:
+    def lattice_points(x: np.ndarray) -> list[tuple[int, int]]:
         xx = np.atleast_2d(np.asarray(x).T) if np.ndim(x) == 2 else np.atleast_2d(x)
-        idx = [(int(round(a)), int(round(b))) for a, b in xx]
-        return -loglik_of(idx)
+        return [(int(round(a)), int(round(b))) for a, b in xx]
 
-    for start, child in zip(start_points, ss.spawn(len(start_points)), strict=True):
-        res = optimize.differential_evolution(
-            objective,
-            bounds=[(0, LATTICE), (0, LATTICE)],
-            integrality=[True, True],
-            x0=np.array(start, dtype=float),
-            popsize=s.popsize,
-            maxiter=s.maxiter,
-            tol=0.0,
-            atol=1e-9,
-            polish=False,
-            vectorized=True,
-            updating="deferred",
-            seed=np.random.Generator(np.random.PCG64(child)),
-        )
+    def evaluate(xs: list[np.ndarray]) -> list[np.ndarray]:
+        """One generation of every running start, simulated as one batch."""
+        idx = [lattice_points(x) for x in xs]
+        loglik_of([i for ii in idx for i in ii])
+        return [-np.array([evaluated[i] for i in ii]) for ii in idx]
+
+    def search(start: tuple[int, int], child: np.random.SeedSequence) -> Any:
+        def run(objective: Any) -> Any:
+            return optimize.differential_evolution(
+                objective,
+                bounds=[(0, LATTICE), (0, LATTICE)],
+                integrality=[True, True],
+                x0=np.array(start, dtype=float),
+                popsize=s.popsize,
+                maxiter=s.maxiter,
+                tol=0.0,
+                atol=1e-9,
+                polish=False,
+                vectorized=True,
+                updating="deferred",
+                seed=np.random.Generator(np.random.PCG64(child)),
+            )
+
+        return run
+
+    children = ss.spawn(len(start_points))
+    found = run_in_lockstep(
+        evaluate, [search(st, ch) for st, ch in zip(start_points, children, strict=True)]
+    )
+    for start, res in zip(start_points, found, strict=True):
         best = (int(round(res.x[0])), int(round(res.x[1])))
         start_info.append(
             {
