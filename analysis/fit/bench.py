@@ -53,3 +53,51 @@ def bench_fit(workers: int = 2, stats: str = "counts") -> dict:
         "fit_lattice_points": res.n_evaluations,
         "fit_target_seconds": 180,
     }
+
+
+def bench_fit_study(workers: int = 2) -> dict:
+    """First fit of a participant of the factorial study (36 runs on 33 trial levels)
+    against the first fit of a participant with as many runs on the six paper levels.
+
+    Both synthetic (K = 0.3, threshold = 0.8), both with the default settings of
+    ``soclab fit`` from an empty bank on ``workers`` local processes. Wall time and CPU
+    time (this process and its workers), simulated runs and runs per candidate. The
+    target: the study's fit takes no longer than the paper levels' fit.
+    """
+    import resource
+
+    from soclab.analysis.fit.bank_store import BankStore
+    from soclab.analysis.fit.io import fit_with_bank
+    from soclab.analysis.fit.optimise import FitSettings
+    from soclab.analysis.fit.synthetic import study_participant, synthetic_observed
+    from soclab.analysis.scaleout import TaskRunner
+    from soclab.levels.registry import PAPER_LEVELS
+    from soclab.model.params import ModelParams
+
+    params = ModelParams.full(k=0.3, threshold=0.8)
+    study = study_participant("bench-study", params, "factorial", "B01", 11)
+    paper = synthetic_observed("bench-paper", params, PAPER_LEVELS, 6, 11)
+    out: dict = {}
+    for name, obs in (("factorial", study), ("paper", paper)):
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu0 = time.process_time() + children.ru_utime + children.ru_stime
+        t0 = time.perf_counter()
+        with TaskRunner(None, workers) as runner:
+            res, bank = fit_with_bank(obs, FitSettings(), runner, BankStore(None))
+        seconds = time.perf_counter() - t0
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = time.process_time() + children.ru_utime + children.ru_stime - cpu0
+        out |= {
+            f"fit_study_{name}_seconds": round(seconds, 2),
+            f"fit_study_{name}_cpu_seconds": round(cpu, 2),
+            f"fit_study_{name}_runs": int(sum(obs.runs.values())),
+            f"fit_study_{name}_levels": len(obs.level_ids),
+            f"fit_study_{name}_simulated_runs": res.n_simulated_runs,
+            f"fit_study_{name}_lattice_points": len(bank),
+            f"fit_study_{name}_runs_per_candidate": res.runs_per_candidate,
+        }
+    out["fit_study_seconds_ratio"] = round(
+        out["fit_study_factorial_seconds"] / out["fit_study_paper_seconds"], 3
+    )
+    out["fit_study_target_ratio"] = 1.0
+    return out

@@ -11,7 +11,9 @@ finer step cannot be identified, and the lattice makes caching exact.
    simulated as one batch per level, ``polish=False``: the objective is piecewise
    constant, a gradient polish would be meaningless) is started from each of the
    ``starts`` best distinct grid points, each start with its own seed from the fit's
-   SeedSequence.
+   SeedSequence. The starts run in lockstep (:mod:`analysis.fit.lockstep`): the
+   generations of all starts are simulated as one batch per level, and each start
+   visits what it would visit alone.
 3. The estimate is the best lattice point evaluated anywhere (grid or DE).
 
 **Uncertainty.** The likelihood on the grid, normalised under a flat prior, is an
@@ -50,9 +52,11 @@ from soclab.analysis.fit.likelihood import (
     drift_loglik,
     drift_loglik_from_moments,
     drift_moments,
+    floor_reps,
     smooth_grid,
     synthetic_loglik,
 )
+from soclab.analysis.fit.lockstep import run_in_lockstep
 from soclab.common.errors import BadInput
 from soclab.common.validation import Flag, InputModel, Whole, validate
 
@@ -126,6 +130,8 @@ class FitResult:
     #: the ratings log-likelihood, the baseline's mapping, and the counts-only fit's
     #: K, threshold, AIC and BIC (the comparison "without the ratings")
     ratings: dict[str, Any] | None = None
+    #: simulated runs per candidate, summed over levels (analysis/fit/bank.py allocate_reps)
+    runs_per_candidate: int = 0
 
     @property
     def preferred(self) -> str:
@@ -153,13 +159,14 @@ def _smoothed_grid_loglik(
     """
     g = GRID_INDEX.size
     counts = bank.stats(grid)
-    mu, var = count_moments(counts)
+    mu, var = count_moments(counts, bank.rep_counts, bank.groups)
     shape = mu.shape
     mu = smooth_grid(mu.reshape(g, g, *shape[1:])).reshape(shape)
     var = smooth_grid(var.reshape(g, g, *shape[1:])).reshape(shape)
-    ll = count_loglik(observed, bank.level_ids, mu, var, reps=counts.shape[2])
+    reps = floor_reps(bank.rep_counts, bank.groups)
+    ll = count_loglik(observed, bank.level_ids, mu, var, reps=reps)
     if use_drift:
-        dmu, dsd, nfin = drift_moments(bank.drift(grid))
+        dmu, dsd, nfin = drift_moments(bank.drift(grid), bank.groups)
         lshape = dmu.shape
         n = nfin.reshape(g, g, -1).astype(float)
         dmu = smooth_grid(dmu.reshape(g, g, -1), n).reshape(lshape)
@@ -202,9 +209,11 @@ def fit_observed(
         term = RatingsTerm(data, bank)
 
     def total_loglik(indices: Sequence[tuple[int, int] | None]) -> np.ndarray:
-        ll = synthetic_loglik(observed, bank.level_ids, bank.stats(indices))
+        ll = synthetic_loglik(
+            observed, bank.level_ids, bank.stats(indices), bank.rep_counts, bank.groups
+        )
         if s.use_drift:
-            ll = ll + drift_loglik(observed, bank.level_ids, bank.drift(indices))
+            ll = ll + drift_loglik(observed, bank.level_ids, bank.drift(indices), bank.groups)
         if term is not None:
             ll = ll + term.loglik(indices)
         return ll
@@ -216,8 +225,10 @@ def fit_observed(
             evaluated.update(zip(todo, ll.tolist(), strict=True))
         return np.array([evaluated[i] for i in indices])
 
-    # 1. the grid: starting points and the approximate posterior
+    # 1. the grid: starting points and the approximate posterior (simulated in one
+    # batch per level with the baseline, which step 3 scores)
     grid = _grid_indices()
+    bank.ensure([*grid, None])
     ll_grid = loglik_of(grid)
     if s.smooth:
         ll_grid = _smoothed_grid_loglik(observed, bank, grid, s.use_drift)
@@ -245,26 +256,40 @@ def fit_observed(
     ss = np.random.SeedSequence([s.seed, zlib.crc32(observed.participant.encode())])
     start_info = []
 
-    def objective(x: np.ndarray) -> np.ndarray:
+    def lattice_points(x: np.ndarray) -> list[tuple[int, int]]:
         xx = np.atleast_2d(np.asarray(x).T) if np.ndim(x) == 2 else np.atleast_2d(x)
-        idx = [(int(round(a)), int(round(b))) for a, b in xx]
-        return -loglik_of(idx)
+        return [(int(round(a)), int(round(b))) for a, b in xx]
 
-    for start, child in zip(start_points, ss.spawn(len(start_points)), strict=True):
-        res = optimize.differential_evolution(
-            objective,
-            bounds=[(0, LATTICE), (0, LATTICE)],
-            integrality=[True, True],
-            x0=np.array(start, dtype=float),
-            popsize=s.popsize,
-            maxiter=s.maxiter,
-            tol=0.0,
-            atol=1e-9,
-            polish=False,
-            vectorized=True,
-            updating="deferred",
-            seed=np.random.Generator(np.random.PCG64(child)),
-        )
+    def evaluate(xs: list[np.ndarray]) -> list[np.ndarray]:
+        """One generation of every running start, simulated as one batch."""
+        idx = [lattice_points(x) for x in xs]
+        loglik_of([i for ii in idx for i in ii])
+        return [-np.array([evaluated[i] for i in ii]) for ii in idx]
+
+    def search(start: tuple[int, int], child: np.random.SeedSequence) -> Any:
+        def run(objective: Any) -> Any:
+            return optimize.differential_evolution(
+                objective,
+                bounds=[(0, LATTICE), (0, LATTICE)],
+                integrality=[True, True],
+                x0=np.array(start, dtype=float),
+                popsize=s.popsize,
+                maxiter=s.maxiter,
+                tol=0.0,
+                atol=1e-9,
+                polish=False,
+                vectorized=True,
+                updating="deferred",
+                seed=np.random.Generator(np.random.PCG64(child)),
+            )
+
+        return run
+
+    children = ss.spawn(len(start_points))
+    found = run_in_lockstep(
+        evaluate, [search(st, ch) for st, ch in zip(start_points, children, strict=True)]
+    )
+    for start, res in zip(start_points, found, strict=True):
         best = (int(round(res.x[0])), int(round(res.x[1])))
         start_info.append(
             {
@@ -334,4 +359,5 @@ def fit_observed(
         n_drift_values=n_drift,
         n_ratings=n_ratings,
         ratings=ratings,
+        runs_per_candidate=int(bank.rep_counts.sum()),
     )
