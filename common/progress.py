@@ -4,6 +4,11 @@
 watches a terminal. When their output goes to a file, a pipe or a program (``--json``,
 CI logs, ``| tee``), a bar's carriage returns would only garble it, so nothing extra
 is written at all.
+
+A bar is built with the termination signals deferred (:func:`soclab.common.signals.deferred`):
+a SIGTERM that landed inside tqdm's constructor would leave a half-built bar whose
+finaliser fails ("Exception ignored in tqdm.__del__") on the way out. The signal is
+raised as soon as the bar is complete.
 """
 
 from __future__ import annotations
@@ -11,6 +16,8 @@ from __future__ import annotations
 import os
 import sys
 from typing import Any
+
+from soclab.common import signals
 
 
 def wanted(json_output: bool = False) -> bool:
@@ -35,7 +42,8 @@ def bar(enabled: bool, **kwargs: Any) -> Any:
         kwargs.setdefault("nrows", 24)
     else:
         kwargs.setdefault("dynamic_ncols", True)
-    return tqdm(disable=not enabled, file=sys.stderr, **kwargs)
+    with signals.deferred():
+        return tqdm(disable=not enabled, file=sys.stderr, **kwargs)
 
 
 def _columns() -> int:

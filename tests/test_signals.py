@@ -85,6 +85,31 @@ def test_progress_bars_never_in_json_or_off_a_terminal(capsys):
     assert capsys.readouterr() == ("", "")
 
 
+def test_a_sigterm_while_a_bar_is_built_stops_after_it_and_leaves_no_half_built_bar(monkeypatch):
+    """SIGTERM inside tqdm's constructor, before it sets the bar's position: the signal
+    is raised once the bar is whole, so its finaliser has nothing to trip over."""
+    import gc
+
+    from tqdm import tqdm
+
+    free_pos = tqdm._get_free_pos.__func__
+
+    def signalled_free_pos(cls, instance=None):
+        os.kill(os.getpid(), signal.SIGTERM)  # lands here, inside tqdm.__init__
+        return free_pos(cls, instance)
+
+    unraisable = []
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    monkeypatch.setattr(tqdm, "_get_free_pos", classmethod(signalled_free_pos))
+    with pytest.raises(signals.Terminated) as exc, signals.handling_signals():
+        progress.bar(True, total=3, desc="x")
+        time.sleep(5)  # not reached: the signal is raised as the bar is complete
+    assert exc.value.signum == signal.SIGTERM
+    del exc
+    gc.collect()  # the bar's finaliser has run
+    assert [u.exc_value for u in unraisable] == []
+
+
 # ------------------------------------------------------------------ whole commands
 def _env() -> dict[str, str]:
     e = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")

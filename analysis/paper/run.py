@@ -207,8 +207,8 @@ def run_grid(
     ``workers`` processes (default: the machine's cores); 1 runs in this process.
     A tqdm bar on stderr counts finished runs when ``progress``.
     """
+    from soclab.common.progress import bar as progress_bar
     from soclab.levels.registry import PAPER_LEVELS
-    from tqdm import tqdm
 
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
         raise BadInput(f"paper: --seeds must be a whole number >= 1, got {n_seeds!r}")
@@ -221,7 +221,7 @@ def run_grid(
     tasks = make_tasks(n_seeds, master_seed, workers, conditions, levels)
     total = len(levels) * len(conditions) * n_seeds
     parts: list[pd.DataFrame] = []
-    bar = tqdm(total=total, unit="run", desc="paper grid", disable=not progress, leave=False)
+    bar = progress_bar(progress, total=total, unit="run", desc="paper grid")
     try:
         if workers == 1 or len(tasks) == 1:
             for task in tasks:
