@@ -4,7 +4,10 @@ Timing works like an experiment program, not like a game loop: the game clock is
 fixed 60 Hz tick (docs/design.md §1) fed by a real-time accumulator, so rendering
 never speeds up or slows down the game. Each rendered frame's interval is recorded;
 one longer than 1.2 refresh periods counts as dropped. Keys are sampled at every
-tick from the app's own key state (:mod:`soclab.experiment.screens`).
+tick from the app's own key state (:mod:`soclab.experiment.screens`). Unpaced
+(``--fast``, simulated participants only) the ticks run as fast as the machine allows,
+and the window shows at most one of them per refresh period: drawing every tick
+would cost more than playing it.
 
 The app is three layers, one job each: :mod:`~soclab.experiment.display` (the
 window, frame pacing, text drawing), :mod:`~soclab.experiment.screens` (input and
@@ -127,7 +130,9 @@ class App(Screens):
         probe of the same name at the level end (a study's ``after_trial``) is that
         question, so it is asked there once, not also as a momentary probe.
         """
-        # No garbage-collector pauses inside a level: collect between levels instead.
+        if not self.cfg.paced:  # no frame timing to protect: the collector may run
+            return self._play_level(level, run_id, seed, label, end_probe)
+        # No garbage-collector pauses inside a paced level: collect between levels instead.
         gc.collect()
         gc.disable()
         try:
@@ -161,7 +166,7 @@ class App(Screens):
             signals.checkpoint()  # a signal is raised here if it could not be at once
             self.handle_events(in_level=True)
             now = time.perf_counter()
-            # Unpaced (--fast): one tick per frame, whatever the time it took.
+            # Unpaced (--fast): one tick per pass, whatever the time it took.
             acc += now - last if self.cfg.paced else DT
             last = now
             ticks_now = 0
@@ -215,6 +220,8 @@ class App(Screens):
                     last = time.perf_counter()
                     acc = 0.0
                     self.restart_pacing()
+            if not (self.cfg.paced or done or self.frame_due()):
+                continue  # unpaced: the window shows at most one frame per refresh
             game_frame = renderer.draw(
                 float(engine.x[0]),
                 float(engine.y[0]),

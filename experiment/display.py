@@ -105,6 +105,10 @@ class Display:
         """Start the frame schedule afresh (after a screen that stopped the game clock)."""
         self._last_flip = self._deadline = time.perf_counter()
 
+    def frame_due(self) -> bool:
+        """Whether a refresh period has passed since the last frame was shown."""
+        return time.perf_counter() - self._last_flip >= 1.0 / self.refresh_hz
+
     def flip(self) -> float:
         """Show the frame; pace to the refresh when the display does not. Returns the interval in ms.
 
