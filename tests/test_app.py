@@ -38,22 +38,43 @@ direction = "right"
 strength = 30
 marker = "{marker}"
 [[probes]]
-y = 500
+y = {py}
 """
 
 
-def write_levels(tmp: Path, n: int, length: int = 900) -> list[str]:
+def write_levels(
+    tmp: Path, n: int, length: int = 900, lengths: list[int] | None = None
+) -> list[str]:
+    """``n`` short levels of ``length`` px (or of ``lengths``, one each; at least 450),
+    a probe at y = 500 or at the end, whichever comes first."""
     paths = []
-    for i in range(n):
+    for i, ln in enumerate(lengths or [length] * n):
         p = tmp / f"lv{i}.toml"
         marker = "yellow" if i % 2 == 0 else "none"
         p.write_text(
             LEVEL.format(
-                id=f"short_{i}", length=length, oy=length - 300, dy1=length - 100, marker=marker
+                id=f"short_{i}",
+                length=ln,
+                oy=ln - 300,
+                dy1=ln - 100,
+                py=min(500, ln),
+                marker=marker,
             )
         )
         paths.append(str(p))
     return paths
+
+
+def write_stopped_levels(tmp: Path, code: str, second: int = 1200) -> list[str]:
+    """Three levels for a session of ``code`` stopped in the second one it plays (in its
+    counterbalanced order): that one ``second`` px long, the others 130 ticks.
+
+    1200 px are 400 ticks, of which the session plays 120 (seen flushed in the database)
+    before it is stopped; where no paced replay of the level follows, 6000 px (33 s)
+    leave a loaded machine no chance to end the level before the test has seen them."""
+    ids = [f"short_{i}" for i in range(3)]
+    _, order = level_order(ids, participant_number(code))
+    return write_levels(tmp, 3, lengths=[second if i == order[1] else 450 for i in ids])
 
 
 def env() -> dict[str, str]:
@@ -86,7 +107,7 @@ def play(db: str, code: str, levels: list[str], *extra: str, **kw) -> subprocess
 @pytest.mark.slow
 def test_bot_session_over_two_levels_is_recorded_completely(tmp_path):
     db = f"sqlite:///{tmp_path / 'app.sqlite'}"
-    levels = write_levels(tmp_path, 2)
+    levels = write_levels(tmp_path, 2, length=500)
     proc = play(db, "P007", levels)
     assert proc.returncode == 0, proc.stderr
     sess = read.sessions(db)
@@ -100,7 +121,7 @@ def test_bot_session_over_two_levels_is_recorded_completely(tmp_path):
     assert list(runs["level_id"]) == order and set(runs["status"]) == {"completed"}
     for _, run in runs.iterrows():
         frames = read.frames(int(run["id"]), db=db)
-        assert len(frames) == run["summary"]["ticks"] > 250
+        assert len(frames) == run["summary"]["ticks"] > 120
         assert list(frames["tick"]) == list(range(1, len(frames) + 1))  # no tick lost
         assert {"dropped_frames", "frame_intervals_ms"} <= set(run["summary"])
         assert len(run["summary"]["frame_intervals_ms"]) == run["summary"]["frames"]
@@ -143,7 +164,7 @@ def _wait_db(cond, proc: subprocess.Popen, what: str, timeout: float = 180.0) ->
 @pytest.mark.slow
 def test_kill_mid_level_then_resume_at_the_unfinished_level(tmp_path):
     db = f"sqlite:///{tmp_path / 'kill.sqlite'}"
-    levels = write_levels(tmp_path, 3, length=1500)
+    levels = write_stopped_levels(tmp_path, "P011", second=6000)
     cmd = play_cmd(db, "P011", levels)
     proc = subprocess.Popen(
         cmd, cwd=REPO, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
@@ -170,8 +191,9 @@ def test_kill_mid_level_then_resume_at_the_unfinished_level(tmp_path):
     first = runs.iloc[0]
     assert len(read.frames(int(first["id"]), db=db)) == first["summary"]["ticks"]
 
-    # The next start marks the dead session aborted and resumes at the second level.
-    proc = play(db, "P011", levels)
+    # The next start marks the dead session aborted and resumes at the second level
+    # (unpaced: the 2000 ticks of the level take a second, not 33).
+    proc = play(db, "P011", levels, "--fast")
     assert proc.returncode == 0, proc.stderr
     assert "resuming session" in proc.stdout and "at level 2 of 3" in proc.stdout
     read.dispose()
@@ -197,7 +219,7 @@ def _signal_mid_level_then_resume(
     """Send ``sig`` during the second level; check the stop, then (``resume``) that the
     same command resumes there. Returns the seconds from the signal to the process's exit."""
     db = f"sqlite:///{tmp_path / 'sig.sqlite'}"
-    levels = write_levels(tmp_path, 3, length=1200)
+    levels = write_stopped_levels(tmp_path, "P012", second=1200 if resume else 6000)
     cmd = play_cmd(db, "P012", levels)
     proc = subprocess.Popen(
         cmd, cwd=REPO, env=environ, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
@@ -380,7 +402,7 @@ def test_bad_input_one_line_exit_2_before_any_window(tmp_path, args, expect):
 def test_completed_code_is_refused(tmp_path):
     db = f"sqlite:///{tmp_path / 'done.sqlite'}"
     levels = write_levels(tmp_path, 1, length=500)
-    argv = play_cmd(db, "P020", levels)[3:]  # the same command, run in this process
+    argv = play_cmd(db, "P020", levels, "--fast")[3:]  # the same command, in this process
     assert soclab_here(*argv).returncode == 0
     again = soclab_here(*argv)
     read.dispose()
@@ -542,13 +564,16 @@ def test_real_window_with_xdotool_keys(tmp_path):
 
 @pytest.mark.xvfb
 @pytest.mark.slow
-def test_sigterm_in_a_real_window_stops_within_a_second_and_resumes(tmp_path):
-    """SDL turns SIGTERM into a window close; the app must still stop as on Ctrl-C."""
+def test_sigterm_in_a_real_window_stops_within_a_second_and_marks_the_session_aborted(
+    tmp_path,
+):
+    """SDL turns SIGTERM into a window close; the app must still stop as on Ctrl-C and
+    leave a resumable session (resuming it is the same with or without a window)."""
     display, server = _xvfb_display()
     e = dict(os.environ, DISPLAY=display, SDL_AUDIODRIVER="dummy")
     e.pop("SDL_VIDEODRIVER", None)
     try:
-        took = _signal_mid_level_then_resume(tmp_path, signal.SIGTERM, e)
+        took = _signal_mid_level_then_resume(tmp_path, signal.SIGTERM, e, resume=False)
     finally:
         if server is not None:
             server.terminate()
@@ -569,7 +594,8 @@ def test_model_through_the_app_plays_exactly_as_the_model_alone(tmp_path):
 
     db = f"sqlite:///{tmp_path / 'm.sqlite'}"
     levels = write_levels(tmp_path, 1)
-    cmd = play_cmd(db, "M05", levels, "--k", "0.5", "--threshold", "0.7", agent="model")
+    # Unpaced: the model decides once per tick whatever the pacing.
+    cmd = play_cmd(db, "M05", levels, "--k", "0.5", "--threshold", "0.7", "--fast", agent="model")
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
     run = read.runs(db).iloc[0]
