@@ -220,7 +220,8 @@ def test_bad_replay_arguments_exit_2(bot_run, capsys):
 def test_bot_session_played_through_the_app_replays_bit_exactly(tmp_path):
     db = f"sqlite:///{tmp_path / 'app.sqlite'}"
     levels = write_levels(tmp_path, 1, length=700)
-    cmd = play_cmd(db, "P001", levels)
+    # Unpaced: the recorded ticks are those of a paced session (test_study_play shows it).
+    cmd = play_cmd(db, "P001", levels, "--fast")
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env(), timeout=120)
     assert proc.returncode == 0, proc.stderr
     rid = int(read.runs(db).iloc[0]["id"])

@@ -205,8 +205,11 @@ def test_study_options_that_conflict_exit_2_with_one_line(tmp_path, capsys, extr
 
 @pytest.mark.slow
 def test_fast_play_records_the_same_ticks_as_paced_play(tmp_path):
-    """--fast drops the 60 Hz pacing only: the bot's frames and ratings are the same."""
-    path = write_study(tmp_path, STUDY.split('[[blocks]]\nname = "cut"')[0])
+    """--fast drops the 60 Hz pacing only: the bot's frames and ratings are the same.
+
+    One level with the drift on and off (two trials; the paced one plays in real time)."""
+    main_block = STUDY.split('[[blocks]]\nname = "cut"')[0]
+    path = write_study(tmp_path, main_block.replace('["lv0.toml", "lv1.toml"]', '["lv0.toml"]'))
     out = {}
     for paced in (True, False):
         opts = options(tmp_path / str(paced), "P015", path, paced=paced)
@@ -220,7 +223,7 @@ def test_fast_play_records_the_same_ticks_as_paced_play(tmp_path):
             [s["paced"] for s in runs["summary"]],
         )
         read.dispose()
-    assert out[True][2] == [True] * 4 and out[False][2] == [False] * 4
+    assert out[True][2] == [True] * 2 and out[False][2] == [False] * 2
     assert out[True][1] == out[False][1]
     for a, b in zip(out[True][0], out[False][0], strict=True):
         assert a.equals(b)
