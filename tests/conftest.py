@@ -84,3 +84,14 @@ def db_url(request):
     """Run a data-layer test once on SQLite and once on a real PostgreSQL server."""
     name = "sqlite_url" if request.param == "sqlite" else "pg_url"
     return request.getfixturevalue(name)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist, the tests marked slow run first.
+
+    The suite's wall time is that of its busiest worker: started first, the long tests
+    spread over the workers while there is still a queue of short ones to even out
+    their finish. Without workers the order stays the files' (for ``-x`` runs).
+    """
+    if hasattr(config, "workerinput"):
+        items.sort(key=lambda item: item.get_closest_marker("slow") is None)
