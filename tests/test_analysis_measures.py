@@ -285,7 +285,7 @@ def test_same_function_on_a_soclab_play_bot_session(tmp_path):
     db = f"sqlite:///{tmp_path / 'play.sqlite'}"
     cmd = [sys.executable, "-m", "soclab.cli.main", "--db", db, "play", "--participant", "P003",
            "--pilot", "--agent", "bot", "--levels", str(level), "--no-practice",
-           "--break-seconds", "0"]  # fmt: skip
+           "--break-seconds", "0", "--fast"]  # fmt: skip
     env = {"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "PATH": "/usr/bin:/bin"}
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
