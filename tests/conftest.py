@@ -86,6 +86,17 @@ def db_url(request):
     return request.getfixturevalue(name)
 
 
+def pytest_configure(config):
+    """Under pytest-xdist's default scheduling, a worker is handed one test at a time.
+
+    By default each worker gets a quarter of its share of the tests at once, in
+    collection order, so the slow tests (first, see below) would all go to the first
+    worker. One at a time, whichever worker is free takes the next test.
+    """
+    if getattr(config.option, "dist", "no") == "load" and config.option.maxschedchunk is None:
+        config.option.maxschedchunk = 1
+
+
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist, the tests marked slow run first.
 
