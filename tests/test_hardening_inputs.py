@@ -33,11 +33,13 @@ def expected(path: Path) -> str:
 
 
 def run(argv: list[str]) -> tuple[int, str, float]:
+    """Exit status, one-line problem text and the CPU seconds the command took (CPU,
+    not wall time: a loaded machine must not fail a check on how much work a refusal is)."""
     out, err = io.StringIO(), io.StringIO()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(argv)
-    return code, problem_text(err.getvalue()), time.perf_counter() - t0
+    return code, problem_text(err.getvalue()), time.process_time() - t0
 
 
 def assert_refused(argv: list[str], fragment: str) -> str:
@@ -47,7 +49,7 @@ def assert_refused(argv: list[str], fragment: str) -> str:
     assert len(lines) == 1 and "Traceback" not in err, err
     assert lines[0].startswith("soclab: error: "), lines
     assert fragment in lines[0], (fragment, lines[0])
-    assert seconds < 10, f"{argv}: took {seconds:.1f} s to refuse"
+    assert seconds < 10, f"{argv}: took {seconds:.1f} s of CPU to refuse"
     return lines[0]
 
 
