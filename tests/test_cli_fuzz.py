@@ -11,7 +11,9 @@ run); the slow part runs a few real commands end to end.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import functools
 import io
 import os
 import subprocess
@@ -68,12 +70,19 @@ values = st.one_of(
 )
 
 
+@functools.cache
+def parser() -> argparse.ArgumentParser:
+    """``soclab``'s parser, built once: parsing keeps no state in it, and building it for
+    each of the 2000 examples took longer than parsing them."""
+    return build_parser()
+
+
 def outcome(argv: list[str]) -> tuple[int, str]:
     """Parse ``argv`` as ``soclab`` would and run its up-front checks; nothing else."""
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         try:
-            args = build_parser().parse_args(argv)
+            args = parser().parse_args(argv)
             for check in getattr(args, "checks", ()):
                 check(args)
         except SystemExit as exc:
