@@ -180,6 +180,10 @@ def test_simulate_leaves_the_participants_database_untouched(tmp_path, monkeypat
 
 @pytest.mark.slow
 def test_paper_leaves_the_participants_database_untouched(tmp_path, monkeypatch, capsys):
+    """``paper`` records in the simulations' database; with one noise setting its report
+    rules on that setting alone."""
+    import pandas as pd
+
     people = _participants_db(tmp_path, monkeypatch)
     before = _digest(people)
     args = ["paper", "--seeds", "1", "--noise", "off", "--no-progress", "--out", "pout"]
@@ -189,6 +193,15 @@ def test_paper_leaves_the_participants_database_untouched(tmp_path, monkeypatch,
     n_sessions, n_runs = _counts(sims)
     assert n_sessions >= 10 and n_runs >= 60  # the grid: ten setups on six levels
     assert f"recorded in {sims}" in capsys.readouterr().out
+    # one noise setting: a one-setting report, figures and tables
+    out = tmp_path / "pout"
+    report = (out / "report.md").read_text()
+    assert "--noise off" in report and "| # | claim (paper §4.2) | Noise-free |" in report
+    assert "Default noise" not in report and "results.png" not in report
+    assert (out / "results-noise-free.png").exists() and not (out / "results.png").exists()
+    cells = pd.read_csv(out / "cells.csv")
+    assert set(cells["noise"]) == {"off"} and len(cells) == 60
+    assert len(pd.read_csv(out / "k_effect.csv")) == 6 * 3
 
 
 # ------------------------------------------------------------------ start line

@@ -407,19 +407,6 @@ def test_no_noise_is_noise_off_and_both_is_the_default():
 
 
 @pytest.mark.slow
-def test_one_noise_setting_gives_a_one_setting_report(tmp_path):
-    doc = paper.run_paper(1, tmp_path, workers=1, record=False, progress=False, noise="off")
-    assert doc["noise"] == ["off"] and doc["n_runs"] == 60 and set(doc["claims"]) == {"off"}
-    report = (tmp_path / "report.md").read_text()
-    assert "--noise off" in report and "| # | claim (paper §4.2) | Noise-free |" in report
-    assert "Default noise" not in report and "results.png" not in report
-    assert (tmp_path / "results-noise-free.png").exists()
-    assert not (tmp_path / "results.png").exists()
-    assert set(pd.read_csv(tmp_path / "cells.csv")["noise"]) == {"off"}
-    assert len(pd.read_csv(tmp_path / "k_effect.csv")) == 6 * 3
-
-
-@pytest.mark.slow
 def test_ccl_both_rules_on_each_ccl_setting_side_by_side(tmp_path):
     doc = paper.run_paper(
         1, tmp_path, workers=1, record=False, progress=False, noise="on", ccl="both"
