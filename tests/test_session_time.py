@@ -118,6 +118,7 @@ def test_fast_session_has_no_breaks_and_no_frame_timing(tmp_path, capsys):
     read.dispose()
 
 
+@pytest.mark.slow  # three trials and two breaks in real time: about 13 s
 def test_paced_session_keeps_the_study_breaks_and_says_how_long(tmp_path, capsys):
     path = write_study(tmp_path, STUDY)
     db = f"sqlite:///{tmp_path / 'paced.sqlite'}"
