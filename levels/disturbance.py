@@ -13,7 +13,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.signal import lfilter
 from soclab.common.seeding import stream_seed
 from soclab.levels.level import Level
 
@@ -35,6 +34,10 @@ def noise_modifiers(
     60 Hz independent draws average out within a few ticks. All draws come from
     ``rng`` in one call, so a ship's modifiers do not depend on its batch.
     """
+    # Imported here: scipy.signal costs about a second of start-up, which every `play`
+    # would pay although only a level with stochastic input noise needs the filter.
+    from scipy.signal import lfilter
+
     z = rng.standard_normal(n_ticks)
     a = float(np.exp(-dt / tau)) if tau > 0 else 0.0
     b = float(np.sqrt(1.0 - a * a))
