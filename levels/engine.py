@@ -2,7 +2,9 @@
 
 Every agent — a person at the keyboard, the scripted bot, the model — drives
 :meth:`Engine.step`. A participant is a batch of one; a simulation grid is a batch
-of a thousand. The hot path has no per-ship Python loop, and each ship's state
+of a thousand. The hot path has no per-ship Python loop: by default one compiled kernel
+call per step and per observation (levels/engine_kernels.py), with the numpy version as
+the reference they equal bit for bit (levels/engine_reference.py). Each ship's state
 depends only on its own seed and inputs, so a ship's trajectory is bit-identical
 whether it runs alone or among 999 others (docs/design.md §3).
 
@@ -32,8 +34,11 @@ from collections.abc import Sequence
 
 import numpy as np
 from soclab.common.clock import DT, TICK_HZ
+from soclab.common.kernels import use_compiled
+from soclab.levels import engine_kernels as kern
 from soclab.levels.disturbance import drift_tables, input_noise_table
-from soclab.levels.geometry import ObstacleSet, WallProfile, rect_hits_walls
+from soclab.levels.engine_reference import ReferenceStep
+from soclab.levels.geometry import ObstacleSet, WallProfile
 from soclab.levels.level import MARKER_CODES, Level
 from soclab.levels.observation import Observation, StepResult
 
@@ -44,15 +49,24 @@ OBS_ROW_STEP = 20.0
 LEFT, NONE, RIGHT = -1, 0, 1
 
 
-class Engine:
+class Engine(ReferenceStep):
     """A batch of ships on one level. Call :meth:`reset`, then :meth:`step` per tick."""
 
     metadata = {"tick_hz": TICK_HZ}
 
-    def __init__(self, level: Level, n_ships: int = 1, *, input_noise: bool | None = None) -> None:
+    def __init__(
+        self,
+        level: Level,
+        n_ships: int = 1,
+        *,
+        input_noise: bool | None = None,
+        compiled: bool | None = None,
+    ) -> None:
         if n_ships < 1:
             raise ValueError("n_ships must be >= 1")
         self.level = level
+        #: the compiled step and observation (levels/engine_kernels.py), else the numpy reference
+        self.compiled = use_compiled(compiled)
         self.n = n_ships
         self.dt = DT
         self.use_input_noise = level.input_noise_enabled if input_noise is None else input_noise
@@ -92,6 +106,21 @@ class Engine:
         self._rows = np.arange(self.n)
         self.seeds: list[np.random.SeedSequence] = []
         self.tick = 0
+        # what the kernels take, packed once (level constants do not change in a run)
+        self._kwalls = (self.left.ys, self.left.xs, self.right.ys, self.right.xs)
+        ob = self.obstacles
+        self._kobst = (ob.x, ob.y, ob.r, ob.max_candidates)
+        self._kvis = (self._vis.x, self._vis.y, self._vis.r, self._vis.order, self._vis.r_max)
+        c = np.zeros(8)
+        c[kern.C_STEER], c[kern.C_DT], c[kern.C_DY] = level.steer_speed, self.dt, self._c_dy
+        c[kern.C_LENGTH], c[kern.C_HALF_W], c[kern.C_HALF_H] = (
+            level.length,
+            self.half_w,
+            self.half_h,
+        )
+        c[kern.C_SUSPEND], c[kern.C_REACH] = level.suspend_after_crash, ob.reach
+        self._kconst = c
+        self._no_noise_row = np.zeros(0)
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -137,7 +166,8 @@ class Engine:
         self._no_probe.setflags(write=False)
         self._all_false = np.zeros(self.n, dtype=bool)
         self._all_false.setflags(write=False)
-        self.zone = self._zone_of_piece()
+        # (a copy: the compiled step updates the zone and the piece's zone apart, in place)
+        self.zone = self._zone_of_piece().copy()
         return self.observe()
 
     def _markers_at(self, rows_y: np.ndarray) -> np.ndarray:
@@ -177,154 +207,114 @@ class Engine:
         self._flat_bounds = self._bounds.ravel()
         self._flat_values = self._values.ravel()
         self._flat_zones = self._zone_ids.ravel()
-
-    def _advance_pieces(self) -> bool:
-        """Move each ship's piece pointer to the piece containing its y; True if any moved.
-
-        The piece's drift (``_drift``), zone (``_piece_zone``) and the y where the next
-        piece starts (``_next_bound``) are looked up only when a pointer moves.
-        """
-        moved = False
-        while True:
-            move = self.y >= self._next_bound
-            if not np.count_nonzero(move):
-                break
-            self._piece += move
-            flat = self._row_base + self._piece
-            self._next_bound = self._flat_bounds[flat + 1]
-            moved = True
-        if moved:
-            self._drift = self._flat_values[flat]
-            self._piece_zone = self._flat_zones[flat]
-        return moved
-
-    def _zone_of_piece(self) -> np.ndarray:
-        return self._piece_zone
+        self._ktables = (self._flat_bounds, self._flat_values, self._flat_zones, width)
 
     # ------------------------------------------------------------------- step
     def step(self, action: np.ndarray | Sequence[int] | int) -> StepResult:
         """Advance every ship one tick with inputs in {-1, 0, +1} (left, none, right)."""
-        lv = self.level
         u = np.asarray(action, dtype=np.int64)
         if u.ndim == 0:
             u = np.full(self.n, int(u), dtype=np.int64)
-        # (ufunc reductions: the ndarray.min/max methods add a Python wrapper per call)
-        if u.shape != (self.n,) or np.minimum.reduce(u) < -1 or np.maximum.reduce(u) > 1:
-            raise ValueError(f"action must be {self.n} values in {{-1, 0, 1}}")
-        # Ships that have finished stand still; while none has (the usual case) the
-        # masks are skipped, which matters for small batches.
-        all_active = not np.count_nonzero(self.done)
-        drift = self._drift
-        if not all_active:
-            active = ~self.done
-            u = np.where(active, u, 0)
-            drift = np.where(active, drift, 0.0)
-        steer = u * self._c_steer
-        if self.use_input_noise and self._noise_y.size:
-            k = np.searchsorted(self._noise_y, self.y, side="right") - 1
-            steer = steer * np.where(k >= 0, self._noise_m[np.maximum(k, 0)], 1.0)
+        if self.compiled:
+            return self._step_compiled(u)
+        return self._step_numpy(u)
+
+    def _step_compiled(self, u: np.ndarray) -> StepResult:
+        """:meth:`_step_numpy` as one kernel call (levels/engine_kernels.py), the same numbers."""
+        n = self.n
+        if u.shape != (n,):
+            raise ValueError(f"action must be {n} values in {{-1, 0, 1}}")
+        out_f, out_i, out_b = np.empty((3, n)), np.empty((3, n), np.int64), np.empty((5, n), bool)
+        noise_row = self._no_noise_row
         if self.noise_sd > 0:
-            steer = steer * self._noise_tn[min(self.tick, self._noise_ticks - 1)]
-        self.x = self.x + (steer + drift) * self._c_dt
-        if all_active:
-            self.y = self.y + self._c_dy
-        else:
-            self.y = np.where(active, self.y + lv.descent_speed * self.dt, self.y)
+            noise_row = self._noise_tn[min(self.tick, self._noise_ticks - 1)]
+        time_up = (self.tick + 1) * self.dt >= self.level.time_limit
+        ok = kern.step_ships(
+            u,
+            self.x,
+            self.y,
+            self.suspended_until,
+            self.crashes,
+            self.done,
+            self._piece,
+            self._next_bound,
+            self._drift,
+            self._piece_zone,
+            self._next_probe,
+            self._next_probe_y,
+            self.zone,
+            self._kwalls,
+            self._kobst,
+            self._noise_y if self.use_input_noise else self._no_noise_row,
+            self._noise_m,
+            noise_row,
+            self._ktables,
+            self._probe_y_inf,
+            self._kconst,
+            time_up,
+            out_f,
+            out_i,
+            out_b,
+        )
+        if not ok:
+            raise ValueError(f"action must be {n} values in {{-1, 0, 1}}")
         self.tick += 1
-
-        suspended = self.y < self.suspended_until
-        hit = rect_hits_walls(self.left, self.right, self.x, self.y, self.half_w, self.half_h)
-        if self.obstacles.n:
-            hit |= self.obstacles.hits_rect(self.x, self.y, self.half_w, self.half_h)
-        crashed = hit & ~suspended
-        if not all_active:
-            crashed &= active
-        if np.count_nonzero(crashed):
-            middle = 0.5 * (self.left.x_at(self.y) + self.right.x_at(self.y))
-            self.x = np.where(crashed, middle, self.x)
-            self.suspended_until = np.where(
-                crashed, self.y + lv.suspend_after_crash, self.suspended_until
-            )
-            self.crashes = self.crashes + crashed
-            suspended = suspended | crashed
-
-        probe = self._no_probe
-        if self._probe_y.size:
-            due = self.y >= self._next_probe_y
-            if not all_active:
-                due &= active
-            if np.count_nonzero(due):
-                probe = np.where(due, self._next_probe, -1)
-                self._next_probe = self._next_probe + due
-                self._next_probe_y = self._probe_y_inf[self._next_probe]
-
-        if self._advance_pieces():
-            zone = self._zone_of_piece()
-            zone_changed = zone != self.zone
-            self.zone = zone
-            if not all_active:
-                zone_changed &= active
-        else:  # no ship entered a new piece, so none changed zones
-            zone = self.zone
-            zone_changed = self._all_false
-        terminated = self.y >= self._c_length
-        truncated = ~terminated if self.tick * self.dt >= lv.time_limit else self._all_false
-        if not all_active:
-            terminated &= active
-            truncated = truncated & active
-        self.done = self.done | terminated
-        if truncated is not self._all_false:
-            self.done |= truncated
+        # the state's positions are the step's (fresh arrays, as the reference returns)
+        self.x, self.y = out_f[kern.F_X], out_f[kern.F_Y]
         return StepResult(
             tick=self.tick,
             t=self.tick * self.dt,
             x=self.x,
             y=self.y,
-            input=u,
-            drift=drift,
-            crash=crashed,
-            suspended=suspended,
-            probe=probe,
-            zone=zone,
-            zone_changed=zone_changed,
-            terminated=terminated,
-            truncated=truncated,
+            input=out_i[kern.I_INPUT],
+            drift=out_f[kern.F_DRIFT],
+            crash=out_b[kern.B_CRASH],
+            suspended=out_b[kern.B_SUSPENDED],
+            probe=out_i[kern.I_PROBE],
+            zone=out_i[kern.I_ZONE],
+            zone_changed=out_b[kern.B_ZONE_CHANGED],
+            terminated=out_b[kern.B_TERMINATED],
+            truncated=out_b[kern.B_TRUNCATED],
         )
 
     # ---------------------------------------------------------------- observe
     def observe(self) -> Observation:
         """What each ship sees now: walls, obstacles and markers in its field of view."""
-        lv = self.level
-        rows_y = self.y[:, None] + self.rows_dy
-        x_col = self.x[:, None]
-        wl = self.left.x_at(rows_y) - x_col
-        wr = self.right.x_at(rows_y) - x_col
-        if self._zone_y0.size:  # = self._markers_at(rows_y), by table (_build_marker_table)
-            marker = self._mk_codes.take(self._mk_bounds.searchsorted(rows_y, side="right"))
+        if self.compiled:
+            return self._observe_compiled()
+        return self._observe_numpy()
+
+    def _observe_compiled(self) -> Observation:
+        """:meth:`_observe_numpy` as one kernel call (levels/engine_kernels.py), the same numbers."""
+        n, lv, rows = self.n, self.level, self.rows_dy.size
+        m = max(self._vis.max_candidates, 1)
+        marker = (
+            np.empty((n, rows), np.int8) if self._zone_y0.size else np.zeros((n, rows), np.int8)
+        )
+        if self._vis.n:
+            obs, mask, ids = np.empty((n, m, 3)), np.empty((n, m), bool), np.empty((n, m), np.int64)
         else:
-            marker = np.zeros(rows_y.shape, dtype=np.int8)
-        vis = self._vis
-        m = max(vis.max_candidates, 1)
-        obs = np.zeros((self.n, m, 3))
-        mask = np.zeros((self.n, m), dtype=bool)
-        ids = np.empty((self.n, m), dtype=np.int64)
-        ids.fill(-1)
-        if vis.n:
-            top = self.y - lv.view_above
-            bottom = self.y + lv.fov
-            i = np.searchsorted(vis.y, top - vis.r_max, side="left")
-            for k in range(m):
-                j = np.minimum(i + k, vis.n - 1)
-                ok = (
-                    ((i + k) < vis.n)
-                    & (vis.y[j] + vis.r[j] >= top)
-                    & (vis.y[j] - vis.r[j] <= bottom)
-                )
-                obs[:, k, 0] = np.where(ok, vis.x[j] - self.x, 0.0)
-                obs[:, k, 1] = np.where(ok, vis.y[j] - self.y, 0.0)
-                obs[:, k, 2] = np.where(ok, vis.r[j], 0.0)
-                mask[:, k] = ok
-                ids[:, k] = np.where(ok, vis.order[j], -1)
+            obs, mask, ids = np.zeros((n, m, 3)), np.zeros((n, m), bool), np.full((n, m), -1)
+        wl, wr, suspended = np.empty((n, rows)), np.empty((n, rows)), np.empty(n, bool)
+        kern.observe_ships(
+            self.x,
+            self.y,
+            self.suspended_until,
+            self.rows_dy,
+            self._kwalls,
+            self._mk_bounds,
+            self._mk_codes,
+            self._kvis,
+            float(lv.view_above),
+            float(lv.fov),
+            wl,
+            wr,
+            marker,
+            obs,
+            mask,
+            ids,
+            suspended,
+        )
         return Observation(
             tick=self.tick,
             x=self.x.copy(),
@@ -336,7 +326,7 @@ class Engine:
             obstacle_mask=mask,
             obstacle_id=ids,
             marker=marker,
-            suspended=self.y < self.suspended_until,
+            suspended=suspended,
         )
 
     def corridor_middle(self, y: np.ndarray | float) -> np.ndarray:

@@ -8,7 +8,9 @@ over the hull's y-span; for a piecewise-linear wall that supremum is attained at
 the span's ends or at a vertex inside it. That makes the test exact (no sampling)
 and cheap: two interpolations and a handful of vertex look-ups per ship.
 
-``tests/test_geometry.py`` cross-checks both tests against pymunk's shape queries.
+``tests/test_geometry.py`` cross-checks both tests against pymunk's shape queries. The
+engine's compiled step has per-ship versions of both (levels/engine_kernels.py) that give
+the same results bit for bit.
 """
 
 from __future__ import annotations
