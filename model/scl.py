@@ -43,6 +43,7 @@ callers import those names from there.
 from __future__ import annotations
 
 import numpy as np
+from soclab.common.kernels import use_compiled
 from soclab.model import belief
 from soclab.model.control_window import ControlWindow, kernel_variance
 from soclab.model.drift_filter import DriftFilter
@@ -56,6 +57,7 @@ from soclab.model.movement import (
 )
 from soclab.model.noise import MOTOR_STREAM, PERCEPTION_STREAM, NoiseBank
 from soclab.model.params import ModelParams
+from soclab.model.scl_kernels import infer_compiled
 
 
 class SCL:
@@ -67,8 +69,12 @@ class SCL:
         dt: float,
         steer_speed: float,
         seeds: list[np.random.SeedSequence] | None = None,
+        *,
+        compiled: bool | None = None,
     ) -> None:
         p0 = params[0]
+        #: infer (eq. 1-4) in the compiled kernel (model/scl_kernels.py), else in numpy
+        self.compiled = use_compiled(compiled)
         self.n = len(params)
         self.dt = dt
         self.steer = float(steer_speed)
@@ -129,6 +135,11 @@ class SCL:
         reach = 3.0 * self.n_half
         self._table = MovementTable(self.move_sigma, self.hyp, reach)
         self._table_wide = MovementTable(self.move_sigma * STOCHASTIC_WIDENING, self.hyp, reach)
+        tab = self._table
+        self._ktables = (tab.p, tab.logp, self._table_wide.p)
+        self._kscalars = np.array(
+            [1.0 / self.approach_s, self.vmax, self._inv_bin_speed, tab.STEPS, tab._offset]
+        )
 
     # ------------------------------------------------------------------ reset
     def reset(self, x: np.ndarray) -> None:
@@ -246,6 +257,8 @@ class SCL:
     # 2 -------------------------------------------------------------- infer
     def infer(self, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
         """Strategy P⁺ and reaction P⁻ over the movements, F, π, K (eq. 2–4), posterior (eq. 1)."""
+        if self.compiled:  # the same numbers, per agent in one call
+            return infer_compiled(self, goal, bias, strategy_x)
         n, tab = self.n, self._table
         if not self.all_strategy:  # the baseline's goal is its own course
             goal = np.where(self.has_strategy, goal, self.course)

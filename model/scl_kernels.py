@@ -1,0 +1,255 @@
+"""The SCL's inference step (eq. 1–4), compiled: one loop over the agents per tick.
+
+:meth:`soclab.model.scl.SCL.infer` is the reference, in numpy on whole arrays with the
+equation functions of :mod:`model.belief` and :mod:`model.movement`; unless told
+otherwise (``SCL(compiled=False)`` or ``SOCLAB_KERNELS=numpy``) it hands the tick to
+:func:`infer_compiled`, which does per agent what the reference does per array, in the
+same order of float64 operations — a sum over the 61 hypotheses is numpy's pairwise sum
+(:func:`pairwise_sum`) — so both give the same numbers bit for bit
+(tests/test_model_compiled.py). Each equation is one small function here, named after
+its reference and citing its number; no number of one agent depends on another agent.
+
+numba keeps the compiled kernels (``cache=True``) in the package's ``__pycache__``, else
+in the user's cache directory, or where ``NUMBA_CACHE_DIR`` points. Its cache notices a
+change only in the file of the function it compiled, so every function the kernel calls
+lives in this file.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+from soclab.model.belief import SMOOTHING, VAR_FLOOR
+from soclab.model.movement import BIAS_STOCHASTIC
+
+if TYPE_CHECKING:
+    from soclab.model.scl import SCL
+
+#: Rows of the kernel's per-agent float outputs.
+O_V_INT, O_V_STRAT, O_V_REACT, O_K, O_F, O_PI, O_V_COMMAND = range(7)
+
+
+@njit(cache=True, error_model="numpy")
+def pairwise_sum(a: np.ndarray) -> float:
+    """Σ a as numpy's ``add.reduce`` sums a contiguous row: 8 interleaved partial sums,
+    pairwise above 128 entries (the same rounding, so the same float64 result)."""
+    return _pairwise(a, 0, a.size)
+
+
+@njit(cache=True, error_model="numpy")
+def _pairwise(a: np.ndarray, lo: int, n: int) -> float:
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            j = lo + i
+            r0, r1, r2, r3 = r0 + a[j], r1 + a[j + 1], r2 + a[j + 2], r3 + a[j + 3]
+            r4, r5, r6, r7 = r4 + a[j + 4], r5 + a[j + 5], r6 + a[j + 6], r7 + a[j + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
+
+
+@njit(cache=True, error_model="numpy")
+def intended_velocity_1(goal: float, x: float, inv_approach: float, vmax: float) -> float:
+    """:func:`model.movement.intended_velocity` for one agent: (goal − x) / T, saturated."""
+    v = (goal - x) * inv_approach
+    return min(max(v, -vmax), vmax)
+
+
+@njit(cache=True, error_model="numpy")
+def table_index_1(mu_bins: float, steps: float, offset: float, last: int) -> int:
+    """:meth:`model.movement.MovementTable.index` for one mean."""
+    i = np.int64(np.rint(mu_bins * steps - offset))
+    return min(max(i, 0), last)
+
+
+@njit(cache=True, error_model="numpy")
+def compensation_bias_1(bias: int, drift_felt: float, colour_speeds: np.ndarray) -> float:
+    """:func:`model.movement.compensation_bias` for one agent."""
+    speed = colour_speeds[bias]
+    if abs(drift_felt) >= speed * 0.5:
+        return -np.sign(drift_felt) * speed
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def free_energy_4(p_top: np.ndarray, log_p_bottom: np.ndarray, work: np.ndarray) -> float:
+    """Eq. 4, F = H(P⁺) + D_KL(P⁺ ‖ P⁻) = −Σ P⁺ ln P⁻ (:func:`model.belief.free_energy`)."""
+    for h in range(p_top.size):
+        work[h] = p_top[h] * log_p_bottom[h]
+    return -pairwise_sum(work)
+
+
+@njit(cache=True, error_model="numpy")
+def precision_3(var: float) -> float:
+    """Eq. 3, π = ln(1 / σ²(P⁻ − P⁺)), σ² floored (:func:`model.belief.precision`)."""
+    return -np.log(max(var, VAR_FLOOR))
+
+
+@njit(cache=True, error_model="numpy")
+def kalman_gain_2(F: float, pi: float) -> float:
+    """Eq. 2, K = F / (F + π) in [0, 1], 0.5 for F + π = 0 (:func:`model.belief.kalman_gain`)."""
+    den = F + pi
+    k = 0.5 if den == 0 else F / den
+    return min(max(k, 0.0), 1.0)
+
+
+@njit(cache=True, error_model="numpy")
+def update_1(p_top: np.ndarray, p_bottom: np.ndarray, K: float, out: np.ndarray) -> None:
+    """Eq. 1, P = P⁺ + K (P⁻ − P⁺), smoothed and renormalised (:func:`model.belief.update`)."""
+    k = min(max(K, 0.0), 1.0)
+    for h in range(p_top.size):
+        out[h] = (p_bottom[h] - p_top[h]) * k + p_top[h] + SMOOTHING
+    s = pairwise_sum(out)
+    for h in range(out.size):
+        out[h] /= s
+
+
+@njit(cache=True, error_model="numpy")
+def infer_agents(
+    goal: np.ndarray,
+    x_hat: np.ndarray,
+    strategy_x: np.ndarray,
+    drift_hat: np.ndarray,
+    bias: np.ndarray,
+    has_strategy: np.ndarray,
+    dynamic: np.ndarray,
+    k_fixed: np.ndarray,
+    post_prev: np.ndarray,
+    tables: tuple,
+    scalars: np.ndarray,
+    last: int,
+    colour_speeds: np.ndarray,
+    marked: bool,
+    pool_sq: np.ndarray,
+    pool_total: np.ndarray,
+    slot: int,
+    pool_scale: float,
+    bin_speeds: np.ndarray,
+    p_top: np.ndarray,
+    p_bottom: np.ndarray,
+    post: np.ndarray,
+    i_react: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:meth:`SCL.infer` for every agent (the strategy P⁺ or the empirical prior, the
+    reaction P⁻, the error pool, eq. 4, 3, 2 and 1, the posterior mean movement).
+
+    ``goal`` is the goal already resolved (the baseline's own course). Writes ``p_top``,
+    ``p_bottom``, ``post`` (N, H), ``i_react`` and the rows of ``out`` (``O_*``); adds
+    each agent's squared error to its slot of the pool (``pool_sq``, ``pool_total``).
+    """
+    p_tab, logp_tab, p_wide = tables
+    inv_approach, vmax, inv_bin, steps, offset = (
+        scalars[0],
+        scalars[1],
+        scalars[2],
+        scalars[3],
+        scalars[4],
+    )
+    n_hyp = bin_speeds.size
+    work = np.empty(n_hyp)
+    for i in range(goal.size):
+        v_int = intended_velocity_1(goal[i], x_hat[i], inv_approach, vmax)
+        v_react = v_int - drift_hat[i]  # reaction: compensating the inferred force
+        ir = table_index_1(v_react * inv_bin, steps, offset, last)
+        i_react[i] = ir
+        p_bottom[i] = p_tab[ir]
+        v_strat = np.nan
+        if has_strategy[i]:
+            v_strat = intended_velocity_1(goal[i], strategy_x[i], inv_approach, vmax)
+            if marked:  # strategy: plus the CCL's compensation bias for the marker
+                v_strat += compensation_bias_1(bias[i], drift_hat[i], colour_speeds)
+            i_s = table_index_1(v_strat * inv_bin, steps, offset, last)
+            if marked and bias[i] == BIAS_STOCHASTIC:
+                p_top[i] = p_wide[i_s]
+            else:
+                p_top[i] = p_tab[i_s]
+        else:  # no CCL: the empirical prior (the SCL's last posterior)
+            p_top[i] = post_prev[i]
+        # the prediction error's squares into the pool (eq. 3's variance)
+        for h in range(n_hyp):
+            d = p_bottom[i, h] - p_top[i, h]
+            work[h] = d * d
+        sq = pairwise_sum(work)
+        pool_total[i] += sq - pool_sq[i, slot]
+        pool_sq[i, slot] = sq
+        F = pi = np.nan
+        K = k_fixed[i]
+        if dynamic[i]:
+            F = free_energy_4(p_top[i], logp_tab[ir], work)  # eq. 4
+            pi = precision_3(pool_total[i] * pool_scale)  # eq. 3
+            K = kalman_gain_2(F, pi)  # eq. 2
+        update_1(p_top[i], p_bottom[i], K, post[i])  # eq. 1
+        for h in range(n_hyp):
+            work[h] = post[i, h] * bin_speeds[h]
+        out[O_V_INT, i], out[O_V_STRAT, i], out[O_V_REACT, i] = v_int, v_strat, v_react
+        out[O_K, i], out[O_F, i], out[O_PI, i] = K, F, pi
+        out[O_V_COMMAND, i] = pairwise_sum(work)  # the posterior mean movement
+
+
+def infer_compiled(scl: SCL, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
+    """:meth:`SCL.infer` through :func:`infer_agents`; sets the same attributes of ``scl``."""
+    n, tab = scl.n, scl._table
+    if not scl.all_strategy:  # the baseline's goal is its own course
+        goal = np.where(scl.has_strategy, goal, scl.course)
+    scl.goal = goal
+    pool = scl._pool
+    slot = scl.t % pool.history
+    if pool.count < pool.history:  # (the pool's bookkeeping, as ErrorPool.push keeps it)
+        pool.count += 1
+        pool._scale = 1.0 / (pool.count * scl.n_hyp)
+    h = scl.n_hyp
+    dists = np.empty((3, n, h))
+    out = np.empty((7, n))
+    i_react = np.empty(n, dtype=np.int64)
+    infer_agents(
+        goal,
+        scl.x_hat,
+        strategy_x,
+        scl.drift_hat,
+        np.asarray(bias, dtype=np.int64),
+        scl.has_strategy,
+        scl.dynamic,
+        scl.k_fixed,
+        scl.post,
+        scl._ktables,
+        scl._kscalars,
+        tab.last,
+        scl.colour_speeds,
+        bool(np.count_nonzero(bias)) and scl.any_strategy,
+        pool.sq,
+        pool.total,
+        slot,
+        pool._scale,
+        scl._bin_speeds,
+        dists[0],
+        dists[1],
+        dists[2],
+        i_react,
+        out,
+    )
+    scl.p_top, scl.p_bottom, scl.post, scl._i_react = dists[0], dists[1], dists[2], i_react
+    scl.v_intended, scl.v_reaction = out[O_V_INT], out[O_V_REACT]
+    if scl.any_strategy:
+        scl.v_strategy = out[O_V_STRAT]
+    scl.k, scl.v_command = out[O_K], out[O_V_COMMAND]
+    # F and π of the agents with a dynamic K; a fixed K's are computed when first asked
+    scl._F = scl._pi = None
+    if scl.all_dynamic:
+        scl._F, scl._pi = out[O_F], out[O_PI]
