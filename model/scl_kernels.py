@@ -32,36 +32,63 @@ O_V_INT, O_V_STRAT, O_V_REACT, O_K, O_F, O_PI, O_V_COMMAND = range(7)
 
 
 @njit(cache=True, error_model="numpy")
-def pairwise_sum(a: np.ndarray) -> float:
-    """Σ a as numpy's ``add.reduce`` sums a contiguous row: 8 interleaved partial sums,
-    pairwise above 128 entries (the same rounding, so the same float64 result)."""
-    return _pairwise(a, 0, a.size)
-
-
-@njit(cache=True, error_model="numpy")
-def _pairwise(a: np.ndarray, lo: int, n: int) -> float:
+def _pairwise_block(a: np.ndarray, lo: int, n: int) -> float:
+    """numpy's sum of a[lo : lo + n] for n <= 128: 8 interleaved partial sums, then the rest."""
     if n < 8:
         res = 0.0
         for i in range(n):
             res += a[lo + i]
         return res
-    if n <= 128:
-        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-        i = 8
-        while i < n - (n % 8):
-            j = lo + i
-            r0, r1, r2, r3 = r0 + a[j], r1 + a[j + 1], r2 + a[j + 2], r3 + a[j + 3]
-            r4, r5, r6, r7 = r4 + a[j + 4], r5 + a[j + 5], r6 + a[j + 6], r7 + a[j + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[lo + i]
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        j = lo + i
+        r0, r1, r2, r3 = r0 + a[j], r1 + a[j + 1], r2 + a[j + 2], r3 + a[j + 3]
+        r4, r5, r6, r7 = r4 + a[j + 4], r5 + a[j + 5], r6 + a[j + 6], r7 + a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, error_model="numpy")
+def pairwise_sum(a: np.ndarray) -> float:
+    """Σ a as numpy's ``add.reduce`` sums a contiguous row (the same rounding, so the same
+    float64 result): blocks of up to 128 entries, above that the two halves (a multiple of
+    8 first) summed apart and added. The halving runs on an explicit stack: numba's cache
+    cannot hold a recursive function."""
+    n = a.size
+    if n <= 128:  # (the SCL's 61 hypotheses)
+        return _pairwise_block(a, 0, n)
+    depth = 64  # halvings of at most 2**63 entries
+    lo_s = np.empty(depth, dtype=np.int64)
+    n_s = np.empty(depth, dtype=np.int64)
+    stage = np.zeros(depth, dtype=np.int64)  # 0 new, 1 left half summed, 2 both
+    left = np.empty(depth)
+    top, lo_s[0], n_s[0], result = 0, 0, n, 0.0
+    while top >= 0:
+        m = n_s[top]
+        if m <= 128 or stage[top] == 2:
+            val = _pairwise_block(a, lo_s[top], m) if m <= 128 else left[top] + result
+            top -= 1
+            if top >= 0 and stage[top] == 1:  # the left half: keep it, sum the right one
+                left[top], stage[top] = val, 2
+                n2 = n_s[top] // 2
+                n2 -= n2 % 8
+                top += 1
+                lo_s[top], n_s[top], stage[top] = lo_s[top - 1] + n2, n_s[top - 1] - n2, 0
+            else:
+                result = val
+        else:  # split: sum the left half first
+            n2 = m // 2
+            n2 -= n2 % 8
+            stage[top] = 1
+            top += 1
+            lo_s[top], n_s[top], stage[top] = lo_s[top - 1], n2, 0
+    return result
 
 
 @njit(cache=True, error_model="numpy")

@@ -1,0 +1,85 @@
+"""The compiled model step equals the numpy reference, bit for bit, tick for tick.
+
+On the six paper levels, noise-free and with the model's sensorimotor noise, a mixed batch
+(the full model with a fixed K and with the dynamic K of eq. 2, and the baseline) and a
+lone dynamic-K agent run once with the numpy reference (``SOCLAB_KERNELS=numpy``: engine
+and SCL) and once compiled; every per-tick internal (design §4.5), every engine frame, the
+events and the probe answers must be equal, value for value. The equation kernels are
+checked against the reference functions of model/belief.py on their own, too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from soclab.common.kernels import ENV
+from soclab.levels.registry import PAPER_LEVELS, load_level
+from soclab.model import belief
+from soclab.model import scl_kernels as sk
+from soclab.model.params import ModelParams
+from soclab.model.simulation import simulate
+
+MIXED = [ModelParams.full(k=0.5), ModelParams.baseline(), ModelParams.full(k=None)]
+
+
+def run(level, params, seeds, kernels: str, monkeypatch):
+    monkeypatch.setenv(ENV, kernels)
+    return simulate(level, params, seeds, record_internals=True, record_frames=True)
+
+
+@pytest.mark.parametrize("noise", [False, True], ids=["noise-free", "noise"])
+@pytest.mark.parametrize("level_id", PAPER_LEVELS)
+def test_compiled_model_equals_the_numpy_model_tick_for_tick(level_id, noise, monkeypatch):
+    level = load_level(level_id)
+    for params, seeds in ((MIXED, [0, 1, 2]), (MIXED[2], [5])):
+        if not noise:
+            params = (
+                [p.without_noise() for p in params]
+                if isinstance(params, list)
+                else params.without_noise()
+            )
+        ref = run(level, params, seeds, "numpy", monkeypatch)
+        fast = run(level, params, seeds, "compiled", monkeypatch)
+        assert set(ref.traces) == set(fast.traces)
+        for k, v in ref.traces.items():
+            np.testing.assert_array_equal(fast.traces[k], v, err_msg=f"trace {k}")
+        for k, v in ref.frames.items():
+            np.testing.assert_array_equal(fast.frames[k], v, err_msg=f"frame {k}")
+        assert fast.events == ref.events and fast.probes == ref.probes
+        assert fast.summary() == ref.summary()
+        # the runs do decide: keys are pressed and the SoC moves
+        assert np.count_nonzero(ref.frames["input"]) > 0
+        assert np.ptp(ref.traces["ll_soc"]) > 0
+
+
+@pytest.mark.parametrize("n", [1, 5, 8, 61, 128, 129, 300])
+def test_pairwise_sum_is_numpys_sum(n):
+    a = (
+        np.random.Generator(np.random.PCG64(n)).random((50, n))
+        * 10.0 ** np.arange(-25, 25)[:, None]
+    )
+    ref = np.add.reduce(a, axis=1)
+    assert all(sk.pairwise_sum(row) == ref[i] for i, row in enumerate(a))
+
+
+def test_equation_kernels_equal_their_reference_functions():
+    rng = np.random.Generator(np.random.PCG64(4))
+    p = rng.random((40, 2, 61))
+    p /= p.sum(axis=2, keepdims=True)
+    top, bottom = p[:, 0], p[:, 1]
+    logb = np.log(bottom)
+    work = np.empty(61)
+    F = belief.free_energy(top, bottom, logb)
+    assert all(sk.free_energy_4(top[i], logb[i], work) == F[i] for i in range(40))  # eq. 4
+    var = rng.random(40) * 1e-3
+    var[0] = 0.0  # the floor
+    pi = belief.precision(var)
+    assert all(sk.precision_3(var[i]) == pi[i] for i in range(40))  # eq. 3
+    K = belief.kalman_gain(np.append(F, [0.0, -1.0]), np.append(pi, [0.0, 0.5]))
+    Fx, pix = np.append(F, [0.0, -1.0]), np.append(pi, [0.0, 0.5])
+    assert all(sk.kalman_gain_2(Fx[i], pix[i]) == K[i] for i in range(42))  # eq. 2
+    post = belief.update(top, bottom, K[:40])
+    out = np.empty(61)
+    for i in range(40):  # eq. 1
+        sk.update_1(top[i], bottom[i], K[i], out)
+        assert np.array_equal(out, post[i])
