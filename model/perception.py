@@ -15,6 +15,8 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
+from numba import njit
+from soclab.common.kernels import use_compiled
 from soclab.levels.observation import Observation
 
 #: Lanes of the situated state (design §4.3): left / centre / right thirds of the corridor.
@@ -55,12 +57,44 @@ def lane_of(x_rel: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return (x_rel >= lo + third).astype(np.int64) + (x_rel > hi - third)
 
 
+@njit(cache=True, error_model="numpy")
+def _clip_goal_agents(
+    x: np.ndarray,
+    wall_left: np.ndarray,
+    wall_right: np.ndarray,
+    r0: int,
+    r1: int,
+    pad: float,
+    goal: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:meth:`Vision.clip_goal` per agent (compiled; the same numbers): rows r0 .. r1 - 1."""
+    for i in range(x.size):
+        lo, hi = wall_left[i, r0], wall_right[i, r0]
+        for r in range(r0 + 1, r1):
+            lo, hi = max(lo, wall_left[i, r]), min(hi, wall_right[i, r])
+        lo, hi = (x[i] + lo) + pad, (x[i] + hi) - pad
+        out[i] = 0.5 * (lo + hi) if lo > hi else min(max(goal[i], lo), hi)
+
+
 class Vision:
-    """Perception of one level's observations (rows fixed by the level)."""
+    """Perception of one level's observations (rows fixed by the level).
+
+    ``compiled`` (default: ``SOCLAB_KERNELS``, on) runs :meth:`clip_goal`, which the agent
+    calls every tick, as one compiled call per batch; the numpy version is the reference.
+    """
 
     def __init__(
-        self, rows_dy: np.ndarray, lookahead: float, half_w: float, half_h: float, margin: float
+        self,
+        rows_dy: np.ndarray,
+        lookahead: float,
+        half_w: float,
+        half_h: float,
+        margin: float,
+        *,
+        compiled: bool | None = None,
     ) -> None:
+        self.compiled = use_compiled(compiled)
         rows_dy = np.asarray(rows_dy, dtype=np.float64)
         if np.any(np.diff(rows_dy) <= 0):
             raise ValueError("observation rows must be increasing")
@@ -87,6 +121,20 @@ class Vision:
 
         If the corridor is narrower than the hull plus margins, its middle is used.
         """
+        rows = obs.wall_left.shape[1]
+        if self.compiled and self.near.start < rows:
+            out = np.empty(obs.x.shape)
+            _clip_goal_agents(
+                obs.x,
+                obs.wall_left,
+                obs.wall_right,
+                self.near.start,
+                min(self.near.stop, rows),
+                float(self._pad),
+                np.asarray(goal, dtype=np.float64),
+                out,
+            )
+            return out
         lo, hi = self.corridor_near(obs)
         pad = self._pad
         lo = (obs.x + lo) + pad

@@ -57,7 +57,7 @@ from soclab.model.movement import (
 )
 from soclab.model.noise import MOTOR_STREAM, PERCEPTION_STREAM, NoiseBank
 from soclab.model.params import ModelParams
-from soclab.model.scl_kernels import infer_compiled
+from soclab.model.scl_kernels import infer_compiled, perceive_compiled
 
 
 class SCL:
@@ -73,7 +73,7 @@ class SCL:
         compiled: bool | None = None,
     ) -> None:
         p0 = params[0]
-        #: infer (eq. 1-4) in the compiled kernel (model/scl_kernels.py), else in numpy
+        #: perceive and infer (eq. 1-4) in compiled kernels (model/scl_kernels.py), else numpy
         self.compiled = use_compiled(compiled)
         self.n = len(params)
         self.dt = dt
@@ -233,6 +233,8 @@ class SCL:
 
         ``crashed`` marks the agents just put back after a crash (None: no agent was).
         """
+        if self.compiled:  # the same numbers, per agent in one call
+            return perceive_compiled(self, x, crashed)
         if self._pnoise is not None:
             x = x + self._pnoise.at(self.t)  # (the bank holds sigma * N(0, 1))
         self.perceived_x = x

@@ -1,9 +1,10 @@
-"""The SCL's inference step (eq. 1–4), compiled: one loop over the agents per tick.
+"""The SCL's perception and inference (eq. 1–4), compiled: one loop over the agents each.
 
-:meth:`soclab.model.scl.SCL.infer` is the reference, in numpy on whole arrays with the
-equation functions of :mod:`model.belief` and :mod:`model.movement`; unless told
-otherwise (``SCL(compiled=False)`` or ``SOCLAB_KERNELS=numpy``) it hands the tick to
-:func:`infer_compiled`, which does per agent what the reference does per array, in the
+:meth:`soclab.model.scl.SCL.perceive` and :meth:`~soclab.model.scl.SCL.infer` are the
+reference, in numpy on whole arrays with the equation functions of :mod:`model.belief`
+and :mod:`model.movement`; unless told otherwise (``SCL(compiled=False)`` or
+``SOCLAB_KERNELS=numpy``) they hand the tick to :func:`perceive_compiled` and
+:func:`infer_compiled`, which do per agent what the reference does per array, in the
 same order of float64 operations — a sum over the 61 hypotheses is numpy's pairwise sum
 (:func:`pairwise_sum`) — so both give the same numbers bit for bit
 (tests/test_model_compiled.py). Each equation is one small function here, named after
@@ -27,8 +28,11 @@ from soclab.model.movement import BIAS_STOCHASTIC
 if TYPE_CHECKING:
     from soclab.model.scl import SCL
 
-#: Rows of the kernel's per-agent float outputs.
+#: Rows of the inference kernel's per-agent float outputs.
 O_V_INT, O_V_STRAT, O_V_REACT, O_K, O_F, O_PI, O_V_COMMAND = range(7)
+#: Rows of the perception kernel's outputs.
+P_PERCEIVED, P_ERROR, P_X_HAT, P_DRIFT_HAT = range(4)
+_NONE_F, _NONE_B = np.zeros(0), np.zeros(0, dtype=bool)
 
 
 @njit(cache=True, error_model="numpy")
@@ -148,6 +152,41 @@ def update_1(p_top: np.ndarray, p_bottom: np.ndarray, K: float, out: np.ndarray)
 
 
 @njit(cache=True, error_model="numpy")
+def perceive_agents(
+    x: np.ndarray,
+    noise: np.ndarray,
+    crashed: np.ndarray,
+    efference_key: np.ndarray,
+    x_hat: np.ndarray,
+    drift_hat: np.ndarray,
+    course: np.ndarray,
+    key_step: float,
+    dt: float,
+    k0: float,
+    k1: float,
+    out: np.ndarray,
+) -> None:
+    """:meth:`SCL.perceive` for every agent: the perceived x, the forward model's prediction
+    from the efference copy, its error and the drift filter's correction (gains k0, k1).
+
+    ``noise`` is this tick's perception noise (empty: none), ``crashed`` the agents just
+    put back (empty: none; their jump is no evidence of a force, and their course is
+    where they were put). Writes the rows of ``out`` (``P_*``); ``course`` in place.
+    """
+    has_noise, has_crash = noise.size > 0, crashed.size > 0
+    for i in range(x.size):
+        xi = x[i] + noise[i] if has_noise else x[i]
+        x_pred = efference_key[i] * key_step + x_hat[i] + drift_hat[i] * dt
+        err = xi - x_pred
+        if has_crash and crashed[i]:
+            err, x_pred = 0.0, xi
+            course[i] = xi
+        out[P_PERCEIVED, i], out[P_ERROR, i] = xi, err
+        out[P_X_HAT, i] = err * k0 + x_pred
+        out[P_DRIFT_HAT, i] = err * k1 + drift_hat[i]
+
+
+@njit(cache=True, error_model="numpy")
 def infer_agents(
     goal: np.ndarray,
     x_hat: np.ndarray,
@@ -228,6 +267,31 @@ def infer_agents(
         out[O_V_INT, i], out[O_V_STRAT, i], out[O_V_REACT, i] = v_int, v_strat, v_react
         out[O_K, i], out[O_F, i], out[O_PI, i] = K, F, pi
         out[O_V_COMMAND, i] = pairwise_sum(work)  # the posterior mean movement
+
+
+def perceive_compiled(scl: SCL, x: np.ndarray, crashed: np.ndarray | None) -> None:
+    """:meth:`SCL.perceive` through :func:`perceive_agents`; sets the same attributes."""
+    noise = scl._pnoise.at(scl.t) if scl._pnoise is not None else _NONE_F
+    if crashed is not None:
+        scl._keys.restart(crashed)
+    k0, k1 = scl._filter.gains()
+    out = np.empty((4, scl.n))
+    perceive_agents(
+        np.asarray(x, dtype=np.float64),
+        noise,
+        _NONE_B if crashed is None else crashed,
+        scl.efference_key,
+        scl.x_hat,
+        scl.drift_hat,
+        scl.course,
+        scl._key_step,
+        scl.dt,
+        float(k0),
+        float(k1),
+        out,
+    )
+    scl.perceived_x, scl.error = out[P_PERCEIVED], out[P_ERROR]
+    scl.x_hat, scl.drift_hat = out[P_X_HAT], out[P_DRIFT_HAT]
 
 
 def infer_compiled(scl: SCL, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
