@@ -10,6 +10,7 @@ caller asks for the reference or the environment sets ``SOCLAB_KERNELS=numpy``.
 from __future__ import annotations
 
 import os
+from typing import Any
 
 from soclab.common.errors import BadInput
 
@@ -26,3 +27,30 @@ def use_compiled(flag: bool | None = None) -> bool:
     if value not in CHOICES:
         raise BadInput(f"{ENV}: must be 'compiled' or 'numpy', got {value!r}")
     return value == "compiled"
+
+
+class BoundKernel:
+    """A numba kernel called through the compiled entry point its first call chose.
+
+    numba's dispatcher works out the types of every argument on every call (about 0.15
+    µs an array, several µs for a kernel of 20 arguments), while the call sites in the
+    hot path always pass the same types: arrays they made themselves, of fixed dtype and
+    C order. One ``BoundKernel`` per call site (per engine or layer, not shared) lets
+    the dispatcher choose, compile or load once and then calls that machine code
+    directly. A call site must keep its argument types; where an array comes from a
+    caller it is made C-ordered of the right dtype first (``np.ascontiguousarray``).
+    """
+
+    def __init__(self, dispatcher: Any) -> None:
+        self._dispatcher = dispatcher
+        self._entry: Any = None
+
+    def __call__(self, *args: Any) -> Any:
+        if self._entry is not None:
+            return self._entry(*args)
+        out = self._dispatcher(*args)
+        sig = tuple(self._dispatcher.typeof_pyval(a) for a in args)
+        overload = self._dispatcher.overloads.get(sig)
+        if overload is not None:  # (else the dispatcher keeps choosing, as without this)
+            self._entry = overload.entry_point
+        return out

@@ -34,7 +34,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from soclab.common.clock import DT, TICK_HZ
-from soclab.common.kernels import use_compiled
+from soclab.common.kernels import BoundKernel, use_compiled
 from soclab.levels import engine_kernels as kern
 from soclab.levels.disturbance import drift_tables, input_noise_table
 from soclab.levels.engine_reference import ReferenceStep
@@ -121,6 +121,8 @@ class Engine(ReferenceStep):
         c[kern.C_SUSPEND], c[kern.C_REACH] = level.suspend_after_crash, ob.reach
         self._kconst = c
         self._no_noise_row = np.zeros(0)
+        self._k_step = BoundKernel(kern.step_ships)
+        self._k_observe = BoundKernel(kern.observe_ships)
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -224,12 +226,13 @@ class Engine(ReferenceStep):
         n = self.n
         if u.shape != (n,):
             raise ValueError(f"action must be {n} values in {{-1, 0, 1}}")
+        u = np.ascontiguousarray(u)  # (the bound kernel takes C-ordered int64 only)
         out_f, out_i, out_b = np.empty((3, n)), np.empty((3, n), np.int64), np.empty((5, n), bool)
         noise_row = self._no_noise_row
         if self.noise_sd > 0:
             noise_row = self._noise_tn[min(self.tick, self._noise_ticks - 1)]
         time_up = (self.tick + 1) * self.dt >= self.level.time_limit
-        ok = kern.step_ships(
+        ok = self._k_step(
             u,
             self.x,
             self.y,
@@ -296,7 +299,7 @@ class Engine(ReferenceStep):
         else:
             obs, mask, ids = np.zeros((n, m, 3)), np.zeros((n, m), bool), np.full((n, m), -1)
         wl, wr, suspended = np.empty((n, rows)), np.empty((n, rows)), np.empty(n, bool)
-        kern.observe_ships(
+        self._k_observe(
             self.x,
             self.y,
             self.suspended_until,

@@ -16,7 +16,7 @@ from functools import cache
 
 import numpy as np
 from numba import njit
-from soclab.common.kernels import use_compiled
+from soclab.common.kernels import BoundKernel, use_compiled
 from soclab.levels.observation import Observation
 
 #: Lanes of the situated state (design §4.3): left / centre / right thirds of the corridor.
@@ -95,6 +95,7 @@ class Vision:
         compiled: bool | None = None,
     ) -> None:
         self.compiled = use_compiled(compiled)
+        self._k_clip = BoundKernel(_clip_goal_agents)
         rows_dy = np.asarray(rows_dy, dtype=np.float64)
         if np.any(np.diff(rows_dy) <= 0):
             raise ValueError("observation rows must be increasing")
@@ -124,14 +125,15 @@ class Vision:
         rows = obs.wall_left.shape[1]
         if self.compiled and self.near.start < rows:
             out = np.empty(obs.x.shape)
-            _clip_goal_agents(
-                obs.x,
-                obs.wall_left,
-                obs.wall_right,
+            f64 = np.float64  # (the bound kernel checks no type: C-ordered float64 in)
+            self._k_clip(
+                np.ascontiguousarray(obs.x, dtype=f64),
+                np.ascontiguousarray(obs.wall_left, dtype=f64),
+                np.ascontiguousarray(obs.wall_right, dtype=f64),
                 self.near.start,
                 min(self.near.stop, rows),
                 float(self._pad),
-                np.asarray(goal, dtype=np.float64),
+                np.ascontiguousarray(goal, dtype=f64),
                 out,
             )
             return out

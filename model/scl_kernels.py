@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
+from soclab.common.kernels import BoundKernel
 from soclab.model.belief import SMOOTHING, VAR_FLOOR
 from soclab.model.movement import BIAS_STOCHASTIC
 
@@ -269,18 +270,34 @@ def infer_agents(
         out[O_V_COMMAND, i] = pairwise_sum(work)  # the posterior mean movement
 
 
+def _bound(scl: SCL) -> tuple[BoundKernel, BoundKernel]:
+    """The layer's own bound perception and inference kernels (made at its first tick)."""
+    kernels = scl.__dict__.get("_bound_kernels")
+    if kernels is None:
+        kernels = scl._bound_kernels = (BoundKernel(perceive_agents), BoundKernel(infer_agents))
+    return kernels
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 def perceive_compiled(scl: SCL, x: np.ndarray, crashed: np.ndarray | None) -> None:
-    """:meth:`SCL.perceive` through :func:`perceive_agents`; sets the same attributes."""
+    """:meth:`SCL.perceive` through :func:`perceive_agents`; sets the same attributes.
+
+    What comes from outside the layer (positions, crash marks, the motor's efference
+    copy) is made C-ordered of the kernel's dtype first: the bound kernel checks no type.
+    """
     noise = scl._pnoise.at(scl.t) if scl._pnoise is not None else _NONE_F
     if crashed is not None:
         scl._keys.restart(crashed)
     k0, k1 = scl._filter.gains()
     out = np.empty((4, scl.n))
-    perceive_agents(
-        np.asarray(x, dtype=np.float64),
+    _bound(scl)[0](
+        _f64(x),
         noise,
-        _NONE_B if crashed is None else crashed,
-        scl.efference_key,
+        _NONE_B if crashed is None else np.ascontiguousarray(crashed, dtype=np.bool_),
+        np.ascontiguousarray(scl.efference_key, dtype=np.int64),
         scl.x_hat,
         scl.drift_hat,
         scl.course,
@@ -309,12 +326,12 @@ def infer_compiled(scl: SCL, goal: np.ndarray, bias: np.ndarray, strategy_x: np.
     dists = np.empty((3, n, h))
     out = np.empty((7, n))
     i_react = np.empty(n, dtype=np.int64)
-    infer_agents(
-        goal,
+    _bound(scl)[1](
+        _f64(goal),
         scl.x_hat,
-        strategy_x,
+        _f64(strategy_x),
         scl.drift_hat,
-        np.asarray(bias, dtype=np.int64),
+        np.ascontiguousarray(bias, dtype=np.int64),
         scl.has_strategy,
         scl.dynamic,
         scl.k_fixed,
