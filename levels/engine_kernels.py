@@ -32,10 +32,12 @@ B_CRASH, B_SUSPENDED, B_ZONE_CHANGED, B_TERMINATED, B_TRUNCATED = range(5)
 # levels/geometry.py's tests for one ship at a time. Each follows the vectorised version
 # operation for operation, so that both give the same float64 results bit for bit. They
 # live in this module with the kernels that call them because numba's cache notices a
-# change only in the file of the function it compiled, not in the files of its callees.
+# change only in the file of the function it compiled, not in the files of its callees;
+# they are inlined into the kernels (inline="always": a call each would cost a third of
+# the step at a batch of 1000).
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def search_left(a: np.ndarray, v: float) -> int:
     """np.searchsorted(a, v, side="left") for sorted a: the first i with a[i] >= v."""
     lo, hi = 0, a.size
@@ -48,7 +50,7 @@ def search_left(a: np.ndarray, v: float) -> int:
     return lo
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def search_right(a: np.ndarray, v: float) -> int:
     """np.searchsorted(a, v, side="right") for sorted a: the first i with a[i] > v."""
     lo, hi = 0, a.size
@@ -61,7 +63,7 @@ def search_right(a: np.ndarray, v: float) -> int:
     return lo
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def wall_walk(y: float, ys: np.ndarray, j: int) -> int:
     """The last vertex at or below y (-1: none), walking up from vertex j (at or below it)."""
     n = ys.size
@@ -70,7 +72,7 @@ def wall_walk(y: float, ys: np.ndarray, j: int) -> int:
     return j
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def wall_x_seg(y: float, ys: np.ndarray, xs: np.ndarray, j: int) -> float:
     """x of the wall at y, given j = :func:`wall_walk` (y): the formula of np.interp."""
     n = ys.size
@@ -89,13 +91,13 @@ def wall_x_seg(y: float, ys: np.ndarray, xs: np.ndarray, j: int) -> float:
     return slope * (y - ys[j]) + xs[j]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def wall_x(y: float, ys: np.ndarray, xs: np.ndarray) -> float:
     """:meth:`WallProfile.x_at` for one y, computed as np.interp computes it."""
     return wall_x_seg(y, ys, xs, search_right(ys, y) - 1)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def wall_extreme(y0: float, y1: float, ys: np.ndarray, xs: np.ndarray, take_max: bool) -> float:
     """:meth:`WallProfile.extreme_over` for one span [y0, y1]."""
     j0 = search_right(ys, y0) - 1
@@ -108,7 +110,7 @@ def wall_extreme(y0: float, y1: float, ys: np.ndarray, xs: np.ndarray, take_max:
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def hull_hits(
     cx: float,
     cy: float,
@@ -145,7 +147,7 @@ def hull_hits(
     return False
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def step_ships(
     u: np.ndarray,
     x: np.ndarray,

@@ -36,7 +36,7 @@ P_PERCEIVED, P_ERROR, P_X_HAT, P_DRIFT_HAT = range(4)
 _NONE_F, _NONE_B = np.zeros(0), np.zeros(0, dtype=bool)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _pairwise_block(a: np.ndarray, lo: int, n: int) -> float:
     """numpy's sum of a[lo : lo + n] for n <= 128: 8 interleaved partial sums, then the rest."""
     if n < 8:
@@ -59,15 +59,21 @@ def _pairwise_block(a: np.ndarray, lo: int, n: int) -> float:
     return res
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def pairwise_sum(a: np.ndarray) -> float:
     """Σ a as numpy's ``add.reduce`` sums a contiguous row (the same rounding, so the same
     float64 result): blocks of up to 128 entries, above that the two halves (a multiple of
-    8 first) summed apart and added. The halving runs on an explicit stack: numba's cache
-    cannot hold a recursive function."""
+    8 first) summed apart and added (:func:`_pairwise_tree`)."""
+    if a.size <= 128:  # (the SCL's 61 hypotheses)
+        return _pairwise_block(a, 0, a.size)
+    return _pairwise_tree(a)
+
+
+@njit(cache=True, error_model="numpy")
+def _pairwise_tree(a: np.ndarray) -> float:
+    """:func:`pairwise_sum` above 128 entries. The halving runs on an explicit stack: numba's
+    cache cannot hold a recursive function."""
     n = a.size
-    if n <= 128:  # (the SCL's 61 hypotheses)
-        return _pairwise_block(a, 0, n)
     depth = 64  # halvings of at most 2**63 entries
     lo_s = np.empty(depth, dtype=np.int64)
     n_s = np.empty(depth, dtype=np.int64)
@@ -96,21 +102,21 @@ def pairwise_sum(a: np.ndarray) -> float:
     return result
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def intended_velocity_1(goal: float, x: float, inv_approach: float, vmax: float) -> float:
     """:func:`model.movement.intended_velocity` for one agent: (goal − x) / T, saturated."""
     v = (goal - x) * inv_approach
     return min(max(v, -vmax), vmax)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def table_index_1(mu_bins: float, steps: float, offset: float, last: int) -> int:
     """:meth:`model.movement.MovementTable.index` for one mean."""
     i = np.int64(np.rint(mu_bins * steps - offset))
     return min(max(i, 0), last)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def compensation_bias_1(bias: int, drift_felt: float, colour_speeds: np.ndarray) -> float:
     """:func:`model.movement.compensation_bias` for one agent."""
     speed = colour_speeds[bias]
@@ -119,7 +125,7 @@ def compensation_bias_1(bias: int, drift_felt: float, colour_speeds: np.ndarray)
     return 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def free_energy_4(p_top: np.ndarray, log_p_bottom: np.ndarray, work: np.ndarray) -> float:
     """Eq. 4, F = H(P⁺) + D_KL(P⁺ ‖ P⁻) = −Σ P⁺ ln P⁻ (:func:`model.belief.free_energy`)."""
     for h in range(p_top.size):
@@ -127,13 +133,13 @@ def free_energy_4(p_top: np.ndarray, log_p_bottom: np.ndarray, work: np.ndarray)
     return -pairwise_sum(work)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def precision_3(var: float) -> float:
     """Eq. 3, π = ln(1 / σ²(P⁻ − P⁺)), σ² floored (:func:`model.belief.precision`)."""
     return -np.log(max(var, VAR_FLOOR))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def kalman_gain_2(F: float, pi: float) -> float:
     """Eq. 2, K = F / (F + π) in [0, 1], 0.5 for F + π = 0 (:func:`model.belief.kalman_gain`)."""
     den = F + pi
@@ -141,7 +147,7 @@ def kalman_gain_2(F: float, pi: float) -> float:
     return min(max(k, 0.0), 1.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def update_1(p_top: np.ndarray, p_bottom: np.ndarray, K: float, out: np.ndarray) -> None:
     """Eq. 1, P = P⁺ + K (P⁻ − P⁺), smoothed and renormalised (:func:`model.belief.update`)."""
     k = min(max(K, 0.0), 1.0)
@@ -152,7 +158,7 @@ def update_1(p_top: np.ndarray, p_bottom: np.ndarray, K: float, out: np.ndarray)
         out[h] /= s
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def perceive_agents(
     x: np.ndarray,
     noise: np.ndarray,
