@@ -15,9 +15,9 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
-from numba import njit
 from soclab.common.kernels import BoundKernel, use_compiled
 from soclab.levels.observation import Observation
+from soclab.model import perception_kernels as pk
 
 #: Lanes of the situated state (design §4.3): left / centre / right thirds of the corridor.
 LANE_LEFT, LANE_CENTRE, LANE_RIGHT = 0, 1, 2
@@ -57,31 +57,12 @@ def lane_of(x_rel: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return (x_rel >= lo + third).astype(np.int64) + (x_rel > hi - third)
 
 
-@njit(cache=True, error_model="numpy")
-def _clip_goal_agents(
-    x: np.ndarray,
-    wall_left: np.ndarray,
-    wall_right: np.ndarray,
-    r0: int,
-    r1: int,
-    pad: float,
-    goal: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """:meth:`Vision.clip_goal` per agent (compiled; the same numbers): rows r0 .. r1 - 1."""
-    for i in range(x.size):
-        lo, hi = wall_left[i, r0], wall_right[i, r0]
-        for r in range(r0 + 1, r1):
-            lo, hi = max(lo, wall_left[i, r]), min(hi, wall_right[i, r])
-        lo, hi = (x[i] + lo) + pad, (x[i] + hi) - pad
-        out[i] = 0.5 * (lo + hi) if lo > hi else min(max(goal[i], lo), hi)
-
-
 class Vision:
     """Perception of one level's observations (rows fixed by the level).
 
-    ``compiled`` (default: ``SOCLAB_KERNELS``, on) runs :meth:`clip_goal`, which the agent
-    calls every tick, as one compiled call per batch; the numpy version is the reference.
+    ``compiled`` (default: ``SOCLAB_KERNELS``, on) runs :meth:`clip_goal` (every tick),
+    :meth:`marker_ahead` and :meth:`formation` (every CCL cycle) as one compiled call per
+    batch each (model/perception_kernels.py); the numpy versions are the reference.
     """
 
     def __init__(
@@ -95,7 +76,11 @@ class Vision:
         compiled: bool | None = None,
     ) -> None:
         self.compiled = use_compiled(compiled)
-        self._k_clip = BoundKernel(_clip_goal_agents)
+        self._k_clip = BoundKernel(pk.clip_goal_agents)
+        self._k_marker = BoundKernel(pk.marker_ahead_agents)
+        self._k_formation = BoundKernel(pk.formation_agents)
+        consts = [*_LANE_CENTRES, *_LANE_BITS, FORMATION_DY, CONE_NARROWING, FORMATION_CONE]
+        self._formation_consts = np.array(consts, dtype=np.float64)
         rows_dy = np.asarray(rows_dy, dtype=np.float64)
         if np.any(np.diff(rows_dy) <= 0):
             raise ValueError("observation rows must be increasing")
@@ -150,6 +135,10 @@ class Vision:
     # ---------------------------------------------------------- situation
     def marker_ahead(self, obs: Observation) -> np.ndarray:
         """Marker code (0 none … 4 purple) of the nearest marked row at or ahead of the ship."""
+        if self.compiled and obs.marker.dtype == np.int8:
+            out = np.empty(obs.x.shape, dtype=np.int64)
+            self._k_marker(np.ascontiguousarray(obs.marker), self.i0, out)
+            return out
         mk = obs.marker[:, self.ahead]
         first = (mk > 0).argmax(axis=1)  # 0 if none is marked, and then mk[., 0] == 0
         return mk[_arange(mk.shape[0]), first].astype(np.int64)
@@ -183,6 +172,8 @@ class Vision:
         rightmost obstacle x (absolute; the ship's x when there is none), and the x
         of the free lane nearest to the ship (the cone's gap in a cone).
         """
+        if self.compiled and self.i0 < obs.wall_left.shape[1]:
+            return self._formation_compiled(obs)
         n = obs.x.shape[0]
         rows = _arange(n)
         ob = obs.obstacles
@@ -216,6 +207,8 @@ class Vision:
         hi = obs.wall_right[rows, ri]
         lanes = lane_of(dx, lo[:, None], hi[:, None])
         code = np.bitwise_or.reduce(np.where(member, _LANE_BITS[lanes], 0), axis=1)
+        # (an agent with nothing ahead has every entry "member" here: its code is 0, as alone)
+        code = np.where(has_obst, code, 0)
         xmin = obs.x + np.where(member, dx, np.inf).min(axis=1)
         xmax = obs.x + np.where(member, dx, -np.inf).max(axis=1)
         centres = lo[:, None] + (hi - lo)[:, None] * _LANE_CENTRES
@@ -229,4 +222,32 @@ class Vision:
             "xmin": np.where(has_obst, xmin, obs.x),
             "xmax": np.where(has_obst, xmax, obs.x),
             "free_x": np.where(cone, gap_x, free_x),
+        }
+
+    def _formation_compiled(self, obs: Observation) -> dict[str, np.ndarray]:
+        """:meth:`formation` in one kernel call (model/perception_kernels.py), the same numbers."""
+        n = obs.x.shape[0]
+        out_f, out_i = np.empty((3, n)), np.empty((2, n), dtype=np.int64)
+        f64 = np.float64  # (the bound kernel checks no type: C-ordered arrays of its dtypes)
+        self._k_formation(
+            np.ascontiguousarray(obs.x, dtype=f64),
+            np.ascontiguousarray(obs.wall_left, dtype=f64),
+            np.ascontiguousarray(obs.wall_right, dtype=f64),
+            np.ascontiguousarray(obs.obstacles, dtype=f64),
+            np.ascontiguousarray(obs.obstacle_mask, dtype=np.bool_),
+            np.ascontiguousarray(obs.obstacle_id, dtype=np.int64),
+            self.rows_dy,
+            self.i0,
+            self.ship_row,
+            self.half_h,
+            self._formation_consts,
+            out_f,
+            out_i,
+        )
+        return {
+            "code": out_i[pk.I_CODE],
+            "lead_id": out_i[pk.I_LEAD],
+            "xmin": out_f[pk.F_XMIN],
+            "xmax": out_f[pk.F_XMAX],
+            "free_x": out_f[pk.F_FREE_X],
         }

@@ -83,3 +83,43 @@ def test_equation_kernels_equal_their_reference_functions():
     for i in range(40):  # eq. 1
         sk.update_1(top[i], bottom[i], K[i], out)
         assert np.array_equal(out, post[i])
+
+
+@pytest.mark.parametrize("level_id", ["b", "d", "a"])
+def test_compiled_perception_equals_numpy_for_ships_anywhere(level_id):
+    """Ships at random heights and positions (so that in one batch some see obstacles
+    ahead and others not): every Vision reading equals the reference, and each ship's
+    reading equals the one it gets alone."""
+    from soclab.levels.engine import Engine
+    from soclab.model.perception import Vision
+
+    level = load_level(level_id)
+    n = 400
+    e = Engine(level, n)
+    e.reset(list(range(n)))
+    rng = np.random.Generator(np.random.PCG64(7))
+    e.y = rng.uniform(level.start_y, level.length, n)
+    e.x = 0.5 * (e.left.x_at(e.y) + e.right.x_at(e.y)) + rng.uniform(-80, 80, n)
+    obs = e.observe()
+    args = (obs.rows_dy, 150.0, level.hull_width / 2, level.hull_height / 2, 10.0)
+    ref, fast = Vision(*args, compiled=False), Vision(*args, compiled=True)
+    goal = obs.x + rng.uniform(-300, 300, n)
+    np.testing.assert_array_equal(fast.clip_goal(obs, goal), ref.clip_goal(obs, goal))
+    np.testing.assert_array_equal(fast.marker_ahead(obs), ref.marker_ahead(obs))
+    f_ref, f_fast = ref.formation(obs), fast.formation(obs)
+    for k in f_ref:
+        np.testing.assert_array_equal(f_fast[k], f_ref[k], err_msg=k)
+        assert f_fast[k].dtype == f_ref[k].dtype, k
+    if level.obstacles:
+        lead = f_ref["lead_id"]
+        assert (lead >= 0).any() and (lead < 0).any()  # both kinds of ship in the batch
+    for i in rng.choice(n, 25, replace=False):  # each ship alone reads what it read in the batch
+        one = type(obs)(
+            **{
+                f: (v[i : i + 1] if isinstance(v, np.ndarray) and f != "rows_dy" else v)
+                for f, v in vars(obs).items()
+            }
+        )
+        alone = ref.formation(one)
+        for k in f_ref:
+            assert alone[k][0] == f_ref[k][i], (k, i)
