@@ -4,8 +4,9 @@ On the six paper levels, as they are and with input noise (deterministic segment
 stochastic modifier), a batch of ships under random keys is stepped by both
 implementations; every field of every step result and observation must be equal in value
 and dtype. Random keys crash ships often, so the crash, suspension and reset paths are
-compared too, and the batch is stepped to the end (termination) and, on a level with a
-short time limit, to truncation.
+compared too; one ship is stopped early (a finished ship stands still), and the batch
+is stepped to the end (termination) and, on a level with a short time limit, to
+truncation.
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ def step_both(level, n: int, seed: int) -> tuple[int, np.ndarray]:
     keys = np.random.Generator(np.random.PCG64(seed)).integers(-1, 2, size=(4000, n))
     t = 0
     while not ref.done.all():
+        if t == 200:  # one ship stops early: the masks of finished ships are compared too
+            ref.done[0] = fast.done[0] = True
         assert_same(ref.step(keys[t]), fast.step(keys[t]), f"step {t}")
         assert_same(ref.observe(), fast.observe(), f"observe {t}")
         t += 1
