@@ -57,7 +57,7 @@ from soclab.model.movement import (
 )
 from soclab.model.noise import MOTOR_STREAM, PERCEPTION_STREAM, NoiseBank
 from soclab.model.params import ModelParams
-from soclab.model.scl_kernels import infer_compiled, perceive_compiled
+from soclab.model.scl_kernels import infer_compiled, kernel_scalars, perceive_compiled
 
 
 class SCL:
@@ -137,8 +137,8 @@ class SCL:
         self._table_wide = MovementTable(self.move_sigma * STOCHASTIC_WIDENING, self.hyp, reach)
         tab = self._table
         self._ktables = (tab.p, tab.logp, self._table_wide.p)
-        self._kscalars = np.array(
-            [1.0 / self.approach_s, self.vmax, self._inv_bin_speed, tab.STEPS, tab._offset]
+        self._kscalars = kernel_scalars(
+            self.approach_s, self.vmax, self._inv_bin_speed, tab.STEPS, tab._offset
         )
 
     # ------------------------------------------------------------------ reset

@@ -31,6 +31,11 @@ if TYPE_CHECKING:
 
 #: Rows of the inference kernel's per-agent float outputs.
 O_V_INT, O_V_STRAT, O_V_REACT, O_K, O_F, O_PI, O_V_COMMAND = range(7)
+#: Entries of the inference kernel's scalars (:func:`kernel_scalars`). The constants of
+#: model/belief.py and model/movement.py go in as values: numba's cache would keep a
+#: module constant of another file as it was when it compiled.
+S_INV_APPROACH, S_VMAX, S_INV_BIN, S_STEPS, S_OFFSET, S_SMOOTHING, S_VAR_FLOOR = range(7)
+S_WIDE_CLASS = 7
 #: Rows of the perception kernel's outputs.
 P_PERCEIVED, P_ERROR, P_X_HAT, P_DRIFT_HAT = range(4)
 _NONE_F, _NONE_B = np.zeros(0), np.zeros(0, dtype=bool)
@@ -134,9 +139,9 @@ def free_energy_4(p_top: np.ndarray, log_p_bottom: np.ndarray, work: np.ndarray)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def precision_3(var: float) -> float:
+def precision_3(var: float, floor: float) -> float:
     """Eq. 3, π = ln(1 / σ²(P⁻ − P⁺)), σ² floored (:func:`model.belief.precision`)."""
-    return -np.log(max(var, VAR_FLOOR))
+    return -np.log(max(var, floor))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -148,11 +153,13 @@ def kalman_gain_2(F: float, pi: float) -> float:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def update_1(p_top: np.ndarray, p_bottom: np.ndarray, K: float, out: np.ndarray) -> None:
+def update_1(
+    p_top: np.ndarray, p_bottom: np.ndarray, K: float, smoothing: float, out: np.ndarray
+) -> None:
     """Eq. 1, P = P⁺ + K (P⁻ − P⁺), smoothed and renormalised (:func:`model.belief.update`)."""
     k = min(max(K, 0.0), 1.0)
     for h in range(p_top.size):
-        out[h] = (p_bottom[h] - p_top[h]) * k + p_top[h] + SMOOTHING
+        out[h] = (p_bottom[h] - p_top[h]) * k + p_top[h] + smoothing
     s = pairwise_sum(out)
     for h in range(out.size):
         out[h] /= s
@@ -228,13 +235,10 @@ def infer_agents(
     each agent's squared error to its slot of the pool (``pool_sq``, ``pool_total``).
     """
     p_tab, logp_tab, p_wide = tables
-    inv_approach, vmax, inv_bin, steps, offset = (
-        scalars[0],
-        scalars[1],
-        scalars[2],
-        scalars[3],
-        scalars[4],
-    )
+    inv_approach, vmax, inv_bin = scalars[S_INV_APPROACH], scalars[S_VMAX], scalars[S_INV_BIN]
+    steps, offset = scalars[S_STEPS], scalars[S_OFFSET]
+    smoothing, var_floor = scalars[S_SMOOTHING], scalars[S_VAR_FLOOR]
+    wide_class = np.int64(scalars[S_WIDE_CLASS])
     n_hyp = bin_speeds.size
     work = np.empty(n_hyp)
     for i in range(goal.size):
@@ -249,7 +253,7 @@ def infer_agents(
             if marked:  # strategy: plus the CCL's compensation bias for the marker
                 v_strat += compensation_bias_1(bias[i], drift_hat[i], colour_speeds)
             i_s = table_index_1(v_strat * inv_bin, steps, offset, last)
-            if marked and bias[i] == BIAS_STOCHASTIC:
+            if marked and bias[i] == wide_class:
                 p_top[i] = p_wide[i_s]
             else:
                 p_top[i] = p_tab[i_s]
@@ -266,14 +270,25 @@ def infer_agents(
         K = k_fixed[i]
         if dynamic[i]:
             F = free_energy_4(p_top[i], logp_tab[ir], work)  # eq. 4
-            pi = precision_3(pool_total[i] * pool_scale)  # eq. 3
+            pi = precision_3(pool_total[i] * pool_scale, var_floor)  # eq. 3
             K = kalman_gain_2(F, pi)  # eq. 2
-        update_1(p_top[i], p_bottom[i], K, post[i])  # eq. 1
+        update_1(p_top[i], p_bottom[i], K, smoothing, post[i])  # eq. 1
         for h in range(n_hyp):
             work[h] = post[i, h] * bin_speeds[h]
         out[O_V_INT, i], out[O_V_STRAT, i], out[O_V_REACT, i] = v_int, v_strat, v_react
         out[O_K, i], out[O_F, i], out[O_PI, i] = K, F, pi
         out[O_V_COMMAND, i] = pairwise_sum(work)  # the posterior mean movement
+
+
+def kernel_scalars(
+    approach_s: float, vmax: float, inv_bin: float, steps: int, offset: float
+) -> np.ndarray:
+    """The inference kernel's scalars (``S_*``) for a layer with these settings."""
+    out = np.zeros(8)
+    out[S_INV_APPROACH], out[S_VMAX], out[S_INV_BIN] = 1.0 / approach_s, vmax, inv_bin
+    out[S_STEPS], out[S_OFFSET] = steps, offset
+    out[S_SMOOTHING], out[S_VAR_FLOOR], out[S_WIDE_CLASS] = SMOOTHING, VAR_FLOOR, BIAS_STOCHASTIC
+    return out
 
 
 def _bound(scl: SCL) -> tuple[BoundKernel, BoundKernel]:

@@ -74,14 +74,14 @@ def test_equation_kernels_equal_their_reference_functions():
     var = rng.random(40) * 1e-3
     var[0] = 0.0  # the floor
     pi = belief.precision(var)
-    assert all(sk.precision_3(var[i]) == pi[i] for i in range(40))  # eq. 3
+    assert all(sk.precision_3(var[i], belief.VAR_FLOOR) == pi[i] for i in range(40))  # eq. 3
     K = belief.kalman_gain(np.append(F, [0.0, -1.0]), np.append(pi, [0.0, 0.5]))
     Fx, pix = np.append(F, [0.0, -1.0]), np.append(pi, [0.0, 0.5])
     assert all(sk.kalman_gain_2(Fx[i], pix[i]) == K[i] for i in range(42))  # eq. 2
     post = belief.update(top, bottom, K[:40])
     out = np.empty(61)
     for i in range(40):  # eq. 1
-        sk.update_1(top[i], bottom[i], K[i], out)
+        sk.update_1(top[i], bottom[i], K[i], belief.SMOOTHING, out)
         assert np.array_equal(out, post[i])
 
 
