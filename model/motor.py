@@ -37,7 +37,11 @@ class HoldKeys:
     ship toward its target needs no key). A key that is down stays down for at least
     ``min_press`` ticks and until the movement is made after that drift: under a steady
     drift a press overshoots by what the drift takes back before the next correction can
-    start. The key of a tick depends only on the agent's own state.
+    start. With ``max_press`` set, a press is one submovement of at most that many
+    ticks: it ends then even if the movement is not made, and the rest of the movement
+    is a new press once the refractory period has passed (intermittent control: each
+    open-loop segment is planned anew from a fresh sample). The key of a tick depends
+    only on the agent's own state.
     """
 
     def __init__(
@@ -49,15 +53,20 @@ class HoldKeys:
         refractory: int,
         delay: int,
         dt: float,
+        max_press: int | None = None,
     ) -> None:
         self.n = n
         self.step, self.tol = np.array(step), np.array(tol)
         self.min_press, self.refractory = min_press, refractory
+        #: the longest submovement (ticks), None for none
+        self.max_press = max_press
         self.refractory_s = np.array(refractory * dt)
         self.delay = delay
         self.key = np.zeros(n, dtype=np.int64)
         #: the first tick at which each agent's key may change again
         self.ready_at = np.zeros(n, dtype=np.int64)
+        #: the tick at which each agent's submovement must end (its key goes up)
+        self.end_at = np.zeros(n, dtype=np.int64)
         self._next_ready = 0  # the earliest of them (only to skip ticks with nothing to do)
         self.ring = np.zeros((n, max(delay, 1)), dtype=np.int64)  # the last `delay` keys issued
         self.inflight = np.zeros(n, dtype=np.int64)  # their sum: movement still to land
@@ -104,6 +113,8 @@ class HoldKeys:
             # the movement is made once what remains after the drift of the refractory
             # period does not lie in the key's direction
             release = rest * key <= _ZERO
+            if self.max_press is not None:  # the submovement has run its course
+                release |= self.end_at <= t
             release &= ready
             if n_down < self.n:
                 release &= down
@@ -113,9 +124,12 @@ class HoldKeys:
             self._next_ready = t + 1
             return key
         changed = new != key
-        wait = np.where(new != 0, self.min_press, self.refractory)
+        pressed = new != 0
+        wait = np.where(pressed, self.min_press, self.refractory)
         wait += t
         self.ready_at = np.where(changed, wait, self.ready_at)
+        if self.max_press is not None:
+            self.end_at = np.where(changed & pressed, t + self.max_press, self.end_at)
         self._next_ready = max(int(self.ready_at.min()), t + 1)
         return new
 

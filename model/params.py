@@ -84,6 +84,9 @@ class ModelParams:
     press_tolerance: float = 5.0  # px of movement still to make before a key goes down
     min_press_s: float = 0.1  # a press lasts at least this long (keystroke dwell, ~100 ms)
     refractory_s: float = 0.2  # no new press sooner than this after a release (s)
+    # the longest submovement (s): a press ends after it and the movement goes on with a
+    # new press after the refractory period; None = a press lasts until the movement is made
+    max_press_s: float | None = None
 
     def __post_init__(self) -> None:
         # a JSON round trip (the session's parameter record) turns the tuple into a list

@@ -49,6 +49,7 @@ RULES: dict[str, Any] = {
     "motor_jitter": Unit,
     "depletion_penalty": Unit,
     "colour_speeds": tuple[Positive, Positive, Positive],
+    "max_press_s": Positive | None,
     **dict.fromkeys(
         ("move_sigma", "soc_sigma", "approach_s", "drift_q", "press_tolerance"), Positive
     ),
@@ -87,6 +88,11 @@ class _ParamsInput(InputModel):
             raise ValueError(
                 "field 'motor_jitter': a key change can land a tick early only after a delay; "
                 f"needs motor_delay_ticks >= 1, got {self.motor_delay_ticks!r}"
+            )
+        if self.max_press_s is not None and self.max_press_s < self.min_press_s:
+            raise ValueError(
+                "field 'max_press_s': a submovement cannot end before the shortest press; "
+                f"needs max_press_s >= min_press_s = {self.min_press_s!r}, got {self.max_press_s!r}"
             )
         return self
 

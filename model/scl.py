@@ -112,6 +112,7 @@ class SCL:
             p0.press_tolerance,
             max(1, int(round(p0.min_press_s / dt))),
             int(round(p0.refractory_s / dt)),
+            None if p0.max_press_s is None else max(1, int(round(p0.max_press_s / dt))),
         )
         self._c_lead_delay = np.array(self.delay * dt)
         self._c_approach = np.array(self.approach_s)
@@ -156,7 +157,7 @@ class SCL:
         self.goal = x.copy()
         self.error = np.zeros(n)
         self._keys = (
-            HoldKeys(n, self._key_step, *self._press, self.delay, self.dt)
+            HoldKeys(n, self._key_step, *self._press[:3], self.delay, self.dt, self._press[3])
             if self.key_hold
             else PulseKeys(n, self._key_step, self._acc_bounded)
         )

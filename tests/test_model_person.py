@@ -97,6 +97,27 @@ def test_presses_last_and_wait_as_a_persons(strength: float) -> None:
     assert s_slow.median_s > s.median_s, (s, s_slow)
 
 
+def test_submovements_split_a_long_move() -> None:
+    """max_press_s: a long move (level b, noise-free, past the obstacles) is made as
+    submovements of at most that long, each after the refractory period, so there are
+    more and shorter presses (measured: 0.05 -> 0.09 presses/s, median 0.43 -> 0.22 s at
+    0.25 s), and the ship still ends where the single long presses put it (the goal of
+    the last strategy) within the press tolerance."""
+    lv = load_level("b")
+    p = ModelParams.full(k=0.5, threshold=0.5).without_noise()
+    long, split = run(lv, p), run(lv, p.replace(max_press_s=0.25))
+    u_long = long.traces["motor_command"][: long.ticks[0], 0]
+    u = split.traces["motor_command"][: split.ticks[0], 0]
+    presses, gaps = _presses_and_gaps(u)
+    assert presses.max() <= 15 and gaps.min() >= round(p.refractory_s * 60)
+    s_long, s = keypress_stats([u_long]), keypress_stats([u])
+    assert s.presses_per_s > 1.5 * s_long.presses_per_s, (s_long, s)
+    assert s.median_s < s_long.median_s, (s_long, s)
+    x_long, x = long.frames["x"][long.ticks[0] - 1, 0], split.frames["x"][split.ticks[0] - 1, 0]
+    assert abs(x - x_long) <= p.press_tolerance
+    assert split.crashes[0] == 0
+
+
 def test_one_tick_keys_remain_as_a_variant() -> None:
     """key_hold = False: the pulse-density keys (most presses one tick long)."""
     lv = drift_level(strength=60)
@@ -111,6 +132,8 @@ def test_bad_key_parameters_raise_one_line_badinput() -> None:
         ({"min_press_s": -1.0}, "min_press_s"),
         ({"refractory_s": float("nan")}, "refractory_s"),
         ({"key_hold": 1}, "key_hold"),
+        ({"max_press_s": 0.05}, "max_press_s"),
+        ({"max_press_s": 0.0}, "max_press_s"),
     ):
         with pytest.raises(BadInput, match=field):
             ModelParams.full(**kw)
