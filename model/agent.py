@@ -90,6 +90,7 @@ class SoCAgent:
         level: Level,
         params: ModelParams | Sequence[ModelParams],
         seeds: Sequence[int | np.random.SeedSequence] | int,
+        log_precision: bool = True,
     ) -> None:
         if isinstance(seeds, int | np.integer | np.random.SeedSequence):
             seeds = [seeds]
@@ -106,7 +107,14 @@ class SoCAgent:
         self.ccl_on = np.array([p.uses_ccl for p in self.params])
         self.any_ccl = bool(self.ccl_on.any())
         self.all_ccl = bool(self.ccl_on.all())
-        self.scl = SCL(self.params, DT, level.steer_speed, [agent_seed(s) for s in self.seeds])
+        # (log_precision=False: no internals are read, a fixed K skips eq. 3's error pool)
+        self.scl = SCL(
+            self.params,
+            DT,
+            level.steer_speed,
+            [agent_seed(s) for s in self.seeds],
+            log_precision=log_precision,
+        )
         self.vision: perception.Vision | None = None
         self.ccl: CCL | None = None
         self._obs: Observation | None = None
@@ -153,10 +161,8 @@ class SoCAgent:
 
         goal = self.goal
         bias = self.bias
-        strategy_x = None
         if self.ccl is not None:
             self.ccl.tick(obs, self.scl.ll_soc, crashed)
-            strategy_x = self.ccl.seen_x
             if self.all_ccl:
                 goal, bias = self.ccl.goal_x, self.ccl.bias
             else:
@@ -164,7 +170,7 @@ class SoCAgent:
                 bias = np.where(self.ccl_on, self.ccl.bias, BIAS_NONE)
         if self.any_ccl:  # (the baseline's goal is its own course, which the SCL keeps)
             goal = self.vision.clip_goal(obs, goal)
-        u = self.scl.step(obs.x, crashed, goal, bias, strategy_x)
+        u = self.scl.step(obs.x, crashed, goal, bias)
         self.goal, self.bias = self.scl.goal, bias
         self._remember(crashed)
         self.tick += 1

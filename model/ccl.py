@@ -174,8 +174,6 @@ class CCL:
         self.strategy = np.full(n, NO_CODE, dtype=np.int64)
         self.goal_x = obs.x.copy()
         self.bias = np.zeros(n, dtype=np.int64)
-        #: the ship x the CCL perceived at its last cycle: its strategy's view of the ship
-        self.seen_x = obs.x.copy()
         self.last_selection = np.full(n, -np.inf)
         self.n_selections = np.zeros(n, dtype=np.int64)
         #: agents whose goal was set this tick (a strategy selected; valid if has_events)
@@ -212,7 +210,6 @@ class CCL:
 
     def _cycle(self, obs, ll_soc: np.ndarray) -> None:
         now = self.time
-        self.seen_x = obs.x.copy()
         self.hl_units = hl_soc_update(self.hl_units, ll_soc)
         state = self.state
 

@@ -63,6 +63,15 @@ class ControlWindow:
         crashed: np.ndarray | None,
     ) -> None:
         """Restart on a new goal; eq. 6 and eq. 5 for every complete window (or crash)."""
+        if self.n == 1 and crashed is None:
+            # a batch of one on the usual tick, in Python floats (the same comparisons)
+            if abs(float(goal[0]) - float(self.goal[0])) > float(key_step):
+                self.restart(perceived_x, np.ones(1, dtype=bool))
+            self.goal = goal
+            if int(self.age[0]) < self.W:
+                return
+            self._complete(perceived_x, k, np.ones(1, dtype=bool), None)
+            return
         jump = goal - self.goal
         new_goal = np.abs(jump, out=jump) > key_step
         if np.count_nonzero(new_goal):
@@ -73,6 +82,12 @@ class ControlWindow:
             due |= crashed
         if not np.count_nonzero(due):
             return
+        self._complete(perceived_x, k, due, crashed)
+
+    def _complete(
+        self, perceived_x: np.ndarray, k: np.ndarray, due: np.ndarray, crashed: np.ndarray | None
+    ) -> None:
+        """Eq. 6 and eq. 5 for the agents whose window is ``due``, then new windows."""
         m_perceived = perceived_x - self.x_start
         sigma = self._sigma
         if self.timing_noise:

@@ -60,6 +60,11 @@ class HoldKeys:
         self.min_press, self.refractory = min_press, refractory
         #: the longest submovement (ticks), None for none
         self.max_press = max_press
+        self.half_min_move = np.array(0.5 * min_press * step)
+        # the same constants as Python floats, for a batch of one (:meth:`_decide_one`)
+        self._step_f, self._tol_f = float(step), float(tol)
+        self._half_f = float(self.half_min_move)
+        self._refractory_sf = refractory * dt
         self.refractory_s = np.array(refractory * dt)
         self.delay = delay
         self.key = np.zeros(n, dtype=np.int64)
@@ -76,7 +81,8 @@ class HoldKeys:
         """This tick's key (-1, 0, +1) per agent; ``drift`` is the inferred drift (px/s)."""
         key = self.key
         if t >= self._next_ready:
-            new = self._decide(t, key, lead, drift)
+            decide = self._decide_one if self.n == 1 else self._decide
+            new = decide(t, key, lead, drift)
             if new is not key:
                 self.key = key = new
                 self._last_change = t
@@ -104,6 +110,9 @@ class HoldKeys:
             sign = np.sign(e).astype(np.int64)
             press = e * sign > self.tol
             press &= rest * sign > self.tol
+            # and the shortest press lands nearer the target than no press (else a
+            # correction overshoots the band it corrects into and calls for the next)
+            press &= e * sign > self.half_min_move
             press &= ready
             if n_down:
                 press &= ~down
@@ -132,6 +141,32 @@ class HoldKeys:
             self.end_at = np.where(changed & pressed, t + self.max_press, self.end_at)
         self._next_ready = max(int(self.ready_at.min()), t + 1)
         return new
+
+    def _decide_one(
+        self, t: int, key: np.ndarray, lead: np.ndarray, drift: np.ndarray
+    ) -> np.ndarray:
+        """:meth:`_decide` for a batch of one, in Python floats (the same IEEE arithmetic,
+        without a numpy call per comparison): bit-identical keys, ready and end ticks."""
+        k = int(key[0])
+        e = float(lead[0]) - int(self.inflight[0]) * self._step_f
+        rest = e - float(drift[0]) * self._refractory_sf
+        ready = int(self.ready_at[0]) <= t
+        new = k
+        if ready and k == 0:
+            sign = (e > 0.0) - (e < 0.0)
+            if e * sign > self._tol_f and rest * sign > self._tol_f and e * sign > self._half_f:
+                new = sign
+        elif ready and k != 0:
+            if rest * k <= 0.0 or (self.max_press is not None and int(self.end_at[0]) <= t):
+                new = 0
+        if new == k:
+            self._next_ready = t + 1
+            return key
+        self.ready_at[0] = t + (self.min_press if new != 0 else self.refractory)
+        if self.max_press is not None and new != 0:
+            self.end_at[0] = t + self.max_press
+        self._next_ready = max(int(self.ready_at[0]), t + 1)
+        return np.array([new], dtype=np.int64)
 
     def restart(self, mask: np.ndarray) -> None:
         """Nothing: a press in progress continues after the ship is put back."""
@@ -170,7 +205,7 @@ class MotorQueue:
     """The last ``delay`` + 2 ticks of key commands of N agents, and when each lands."""
 
     def __init__(self, n: int, delay: int, bank: NoiseBank | None) -> None:
-        self.delay, self.bank = delay, bank
+        self.n, self.delay, self.bank = n, delay, bank
         # the commands in flight (with the intended movement that goes with each) and
         # whether each (a key change) lands early or late
         L = delay + 2
@@ -198,6 +233,8 @@ class MotorQueue:
         (a forward model of its own latency) but not the jitter: it expects the
         command of t - D, with the intended movement that went with it.
         """
+        if self.n == 1:
+            return self._execute_one(t, u, intended)
         L, D = self.delay + 2, self.delay
         cmd = self.cmd
         cmd[:, t % L] = u
@@ -226,4 +263,37 @@ class MotorQueue:
             executed = np.where(self._late[:, s0], cmd[:, sm], executed)
         if self._early_any[s1]:
             executed = np.where(self._early[:, s1], cmd[:, s1], executed)
+        return executed, expected, intended_now
+
+    def _execute_one(
+        self, t: int, u: np.ndarray, intended: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`execute` for a batch of one, by element (no numpy call per test):
+        the same slots, flags and keys."""
+        L, D = self.delay + 2, self.delay
+        slot, s0 = t % L, (t - D) % L
+        cmd = self.cmd
+        cmd[0, slot] = u[0]
+        self.intended[0, slot] = intended[0]
+        expected = cmd[:, s0].copy()
+        intended_now = self.intended[:, s0].copy()
+        if self.bank is None:
+            return expected, expected, intended_now
+        bank = self.bank
+        bank.at(t)
+        i = t % NOISE_BLOCK
+        change = u[0] != self._prev_cmd[0]
+        self._prev_cmd = u
+        if change:  # (only a key change can land early or late)
+            early, late = bool(bank.early[i, 0]), bool(bank.late[i, 0])
+            self._early[0, slot], self._late[0, slot] = early, late
+            self._early_any[slot], self._late_any[slot] = early, late
+        else:
+            self._early_any[slot] = self._late_any[slot] = False
+        s1, sm = (t - D + 1) % L, (t - D - 1) % L
+        executed = expected
+        if self._late_any[s0]:
+            executed = cmd[:, sm].copy()
+        if self._early_any[s1]:
+            executed = cmd[:, s1].copy()
         return executed, expected, intended_now

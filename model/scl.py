@@ -67,8 +67,11 @@ class SCL:
         dt: float,
         steer_speed: float,
         seeds: list[np.random.SeedSequence] | None = None,
+        log_precision: bool = True,
     ) -> None:
         p0 = params[0]
+        #: whether π (eq. 3) is kept for every tick even where a fixed K does not use it
+        self.log_precision = log_precision
         self.n = len(params)
         self.dt = dt
         self.steer = float(steer_speed)
@@ -146,7 +149,10 @@ class SCL:
         self.post = self._table.p[self._table.index(np.zeros(n))]
         self.p_top = self.post
         self.p_bottom = self.post
-        self._pool = belief.ErrorPool(n, self.history)  # prediction errors for eq. 3
+        # prediction errors for eq. 3: needed by a dynamic K, or to log π (a fixed K
+        # does not use them)
+        track = self.any_dynamic or self.log_precision
+        self._pool = belief.ErrorPool(n, self.history) if track else None
         self.k = np.where(self.dynamic, 0.5, self.k_fixed)
         self._F = np.zeros(n)
         self._pi = np.zeros(n)
@@ -199,19 +205,16 @@ class SCL:
         crashed: np.ndarray,
         goal: np.ndarray,
         bias: np.ndarray,
-        strategy_x: np.ndarray | None = None,
     ) -> np.ndarray:
         """One tick for all agents: perceive → infer (eq. 1–4) → evaluate (eq. 5–6) → keys.
 
         ``x`` is each ship's observed position, ``crashed`` marks ships that were
         just put back after a crash, ``goal`` the movement goal (absolute x) and
-        ``bias`` the disturbance class of the CCL's strategy. ``strategy_x`` is the
-        ship position the CCL last perceived (its slower loop, one production per
-        50 ms); it defaults to ``x``.
+        ``bias`` the disturbance class of the CCL's strategy.
         """
         crash = crashed if np.count_nonzero(crashed) else None  # (None: no crash, the usual)
         self.perceive(x, crash)
-        self.infer(goal, bias, x if strategy_x is None else strategy_x)
+        self.infer(goal, bias)
         self.evaluate_control(crash)
         u = self.plan_motor()
         self.t += 1
@@ -245,29 +248,30 @@ class SCL:
         self.x_hat, self.drift_hat = x_hat, drift_hat
 
     # 2 -------------------------------------------------------------- infer
-    def infer(self, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
-        """Strategy P⁺ and reaction P⁻ over the movements, F, π, K (eq. 2–4), posterior (eq. 1)."""
-        n, tab = self.n, self._table
+    def infer(self, goal: np.ndarray, bias: np.ndarray) -> None:
+        """Strategy P⁺ and reaction P⁻ over the movements, F, π, K (eq. 2–4), posterior (eq. 1).
+
+        Both serve the same movement goal from the SCL's own position estimate; they
+        differ in their compensation: the reaction counters the inferred drift, the
+        strategy carries the CCL's bias for the disturbance class it assumes (§4.1: K
+        "weighs the influence of CCL's compensation strategies against the automatic
+        compensation"; model/NOTES.md item 8).
+        """
+        tab = self._table
         if not self.all_strategy:  # the baseline's goal is its own course
             goal = np.where(self.has_strategy, goal, self.course)
         self.goal = goal
+        n = self.n
+        v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
+        v_react = v_int - self.drift_hat  # reaction: compensating the inferred force
         if self.any_strategy:
-            # the movement toward the goal from the SCL's position estimate (reaction) and
-            # from the ship position the CCL last saw (strategy), in one call
-            v = intended_velocity(
-                np.concatenate((goal, goal)),
-                np.concatenate((self.x_hat, strategy_x)),
-                self.approach_s,
-                self.vmax,
-            )
-            v_int, v_strat, v_react = v[:n].copy(), v[n:], v[:n]
-            v_react -= self.drift_hat  # reaction: compensating the inferred force
+            v_strat = v_int  # the strategy's movement: the goal-directed one, ...
             marked = np.count_nonzero(bias)
-            if marked:  # strategy: plus the CCL's compensation bias for the marker
-                v_strat += compensation_bias(bias, self.drift_hat, self.colour_speeds)
-            idx = tab.index(v * self._c_inv_bin)
-            i_react, i_strat = idx[:n], idx[n:]
+            if marked:  # ... plus the CCL's compensation bias for the assumed class
+                v_strat = v_int + compensation_bias(bias, self.drift_hat, self.colour_speeds)
             # both distributions in one look-up: reaction rows first, then strategy rows
+            idx = tab.index(np.concatenate((v_react, v_strat)) * self._c_inv_bin)
+            i_react, i_strat = idx[:n], idx[n:]
             p_both = tab.p.take(idx, axis=0)
             p_bottom, p_strategy = p_both[:n], p_both[n:]
             if marked:
@@ -282,14 +286,13 @@ class SCL:
                 p_top = np.where(self.has_strategy[:, None], p_strategy, self.post)
                 self.v_strategy = np.where(self.has_strategy, v_strat, np.nan)
         else:
-            v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
-            v_react = v_int - self.drift_hat  # reaction: compensating the inferred force
             i_react = tab.index(v_react * self._c_inv_bin)
-            p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
             p_bottom = tab.p.take(i_react, axis=0)
+            p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
         self.v_intended, self.v_reaction = v_int, v_react
         self.p_top, self.p_bottom, self._i_react = p_top, p_bottom, i_react
-        self._pool.push(p_top, p_bottom, self.t)
+        if self._pool is not None:
+            self._pool.push(p_top, p_bottom, self.t)
         self._F = self._pi = None
         if self.any_dynamic:
             K = belief.kalman_gain(self.free_energy, self.precision)  # eq. 2 (of eq. 3, 4)
@@ -313,6 +316,8 @@ class SCL:
     def precision(self) -> np.ndarray:
         """π of this tick, eq. 3, of the prediction errors pooled over ``history`` ticks."""
         if self._pi is None:  # (a fixed K does not use it either)
+            if self._pool is None:
+                raise RuntimeError("SCL.precision: built with log_precision=False")
             self._pi = belief.precision(self._pool.variance())
         return self._pi
 

@@ -119,7 +119,7 @@ def simulate(
         seeds = [seeds]
     seeds = list(seeds)
     n = len(seeds)
-    agent = SoCAgent(level, params, seeds)
+    agent = SoCAgent(level, params, seeds, log_precision=record_internals)
     run = LevelRun(level, seeds, agent)
     eng = run.engine
     limit = max_ticks if max_ticks is not None else int(np.ceil(level.time_limit / DT)) + 2

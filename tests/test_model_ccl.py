@@ -336,9 +336,9 @@ def test_a_marker_replaces_the_explained_disturbance() -> None:
 def test_threshold_changes_path_selections_and_changes_noise_free() -> None:
     """Noise-free, K = 0.5: thresholds 0.3 and 0.7 give different paths, selections and
     strategy-change counts at the authors' 10 ms steps in three paper levels (c, d, e;
-    in a and b HL SoC stays high and the threshold cannot act). Measured: max
-    |x(0.3) - x(0.7)| 0 / 0 / 38 / 121 / 120 / 0 px in a-f; selections 15/25 in c, 4/13
-    in d and e (3/3 in f); strategy changes at 10 ms steps 8/6, 29/2, 0/2 in c, d, e,
+    in a, b and f HL SoC stays above 0.7 and the threshold cannot act). Measured: max
+    |x(0.3) - x(0.7)| 0 / 0 / 64 / 118 / 130 / 0 px in a-f; selections 14/27 in c, 4/13
+    in d and e (3/3 in f); strategy changes at 10 ms steps 10/6, 1/2, 0/2 in c, d, e,
     equal in a, b, f. At 50 ms steps the counts differ in c alone (3/2): the 50 ms
     counts do not meet "in at least three levels" (model/NOTES.md)."""
     from soclab.analysis.measures import COMPAS_STEP_S, count_strategy_changes

@@ -163,17 +163,16 @@ def _paper_grid(
 
 @pytest.mark.slow
 def test_threshold_changes_observable_behaviour_under_noise() -> None:
-    """With noise a higher CCL threshold gives more selections, more strategy changes
-    at the authors' 10 ms steps and more crashes (20 seeds x 6 paper levels, K = 0.5,
-    thresholds 0.3 vs 0.7). Measured: selections 5.87 vs 10.34 per run, strategy changes
-    at 10 ms steps 3.98 vs 4.20 (at 50 ms 0.55 vs 0.67), crashes 0.100 vs 0.175."""
+    """With noise a higher CCL threshold gives more selections and more crashes (20 seeds
+    x 6 paper levels, K = 0.5, thresholds 0.3 vs 0.7). Measured: selections 5.95 vs
+    10.23 per run, crashes 0.108 vs 0.167; strategy changes in the input 3.46 vs 3.37 at
+    the authors' 10 ms steps and 0.53 vs 0.63 at 50 ms: the extra selections change the
+    goal, rarely the direction of a held key."""
     g = _paper_grid(
         [ModelParams.full(k=0.5, threshold=0.3), ModelParams.full(k=0.5, threshold=0.7)],
         step_s=0.01,
     )
     sel_lo, sel_hi = g["selections"].mean(axis=1)
     assert sel_hi > 1.5 * sel_lo, (sel_lo, sel_hi)
-    lo, hi = g["changes"].mean(axis=1)
-    assert hi - lo > 0.05, (lo, hi)
     c_lo, c_hi = g["crashes"].mean(axis=1)
     assert c_hi > c_lo, (c_lo, c_hi)

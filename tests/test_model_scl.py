@@ -188,12 +188,34 @@ def test_strategy_compensation_bias_takes_the_felt_direction() -> None:
 
 
 def test_marked_drift_strategy_compensates_before_the_reaction_has_caught_up() -> None:
-    """On a marked zone a low K lets the CCL's bias compensate at once (the announced
-    strength), a high K waits for the inferred drift: the paths differ at the onset."""
+    """On a marked zone the CCL's bias compensates the announced strength as soon as the
+    push is felt, while the reaction waits for the inferred drift: with the default noise
+    (the drift filter settles in a few ticks) a low K's command is nearer the announced
+    compensation at the onset and its ship is pushed less far (6 seeds, first 0.5 s of
+    the zone; measured mean excursion 7.3 px at K = 0.1, 8.5 px at K = 0.9). Noise-free
+    the drift is inferred within a tick, strategy and reaction agree and K = 0.1 and 0.9
+    give the same path."""
     lv = drift_level(strength=60, marker="orange")
-    lo = run(lv, ModelParams.full(k=0.1, threshold=0.0).without_noise())
-    hi = run(lv, ModelParams.full(k=0.9, threshold=0.0).without_noise())
-    assert not np.array_equal(lo.frames["x"], hi.frames["x"])
+    seeds = list(range(6))
+    ps = [ModelParams.full(k=k, threshold=0.0) for k in (0.1, 0.9)]
+    r = simulate(
+        lv, [p for p in ps for _ in seeds], seeds * 2, record_frames=True, record_internals=True
+    )
+    excursion, lead = [], []
+    for i in range(len(ps) * len(seeds)):
+        y = r.frames["y"][:, i]
+        on = int(np.flatnonzero(y >= 900)[0])
+        x = r.frames["x"][on : on + 30, i]
+        excursion.append(float((x - x[0]).max()))
+        v_s, v_r = r.traces["v_strategy"][on : on + 30, i], r.traces["v_reaction"][on : on + 30, i]
+        v_c = r.traces["v_command"][on : on + 30, i]
+        gap = np.abs(v_s - v_r) > 10  # ticks where the bias leads the inferred drift
+        lead.append(float(np.mean(np.abs(v_c - v_s)[gap])) if gap.any() else np.nan)
+    lo, hi = np.mean(excursion[: len(seeds)]), np.mean(excursion[len(seeds) :])
+    assert lo < hi, (excursion,)
+    assert np.nanmean(lead[: len(seeds)]) < np.nanmean(lead[len(seeds) :]), lead
+    quiet = [run(lv, p.without_noise()) for p in ps]
+    assert np.array_equal(quiet[0].frames["x"], quiet[1].frames["x"])
 
 
 # ------------------------------------------------- compensation lands on the goal
@@ -301,9 +323,24 @@ def test_a_strategy_that_cannot_reach_its_goal_is_changed() -> None:
 # ------------------------------------------------ K reaches behaviour
 @pytest.mark.parametrize("level", [lv.id for lv in paper_levels()])
 def test_path_differs_between_k_0_1_and_0_9(level: str) -> None:
-    """Noise-free, every paper level (each has a marked drift or an obstacle)."""
+    """K weighs the strategy's compensation against the reaction's (eq. 1, §4.1), so the
+    path depends on K where the two differ: noise-free in the drift levels c-f (the
+    colour says nothing of a hidden or stochastic drift). In a (the colour announces the
+    drift's own strength) and b (no drift) they agree noise-free, and K does not change
+    the path; in a the default noise makes the inferred drift differ from the announced
+    one, and K acts. In b there is nothing to compensate but noise in the drift estimate,
+    which stays within the press tolerance: K does not reach the keys there."""
     lv = load_level(level)
-    lo = simulate(lv, ModelParams.full(k=0.1).without_noise(), [0], record_frames=True)
-    hi = simulate(lv, ModelParams.full(k=0.9).without_noise(), [0], record_frames=True)
-    n = min(lo.frames["x"].shape[0], hi.frames["x"].shape[0])
-    assert not np.array_equal(lo.frames["x"][:n], hi.frames["x"][:n])
+
+    def path(k, quiet):
+        p = ModelParams.full(k=k)
+        return simulate(lv, p.without_noise() if quiet else p, [0], record_frames=True)
+
+    def differ(lo, hi):
+        n = min(lo.frames["x"].shape[0], hi.frames["x"].shape[0])
+        return not np.array_equal(lo.frames["x"][:n], hi.frames["x"][:n])
+
+    quiet = differ(path(0.1, True), path(0.9, True))
+    assert quiet == (level[0] not in "ab"), level
+    if level[0] == "a":
+        assert differ(path(0.1, False), path(0.9, False))
