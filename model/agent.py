@@ -32,6 +32,7 @@ from soclab.model import judgement, perception
 from soclab.model.ccl import CCL
 from soclab.model.memory import STRATEGY_NAMES
 from soclab.model.movement import BIAS_NAMES, BIAS_NONE
+from soclab.model.npfast import count_nonzero
 from soclab.model.params import ModelParams
 from soclab.model.scl import SCL
 
@@ -186,12 +187,12 @@ class SoCAgent:
                 setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
             self._hl[t:] = np.nan
         self._ll[t] = self.scl.ll_soc
-        if np.count_nonzero(crashed):
+        if count_nonzero(crashed):
             self._crash[t] = crashed
         ccl = self.ccl
         if ccl is not None:
             self._hl[t] = ccl.hl_soc
-            if ccl.has_events and np.count_nonzero(ccl.selected):
+            if ccl.has_events and count_nonzero(ccl.selected):
                 sel = ccl.selected
                 # the first selection sets a strategy; only later ones change it
                 self._switch[t] = sel & (self._n_selected > 0)

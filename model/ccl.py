@@ -67,6 +67,7 @@ from soclab.model.monitoring import (
     monitor_triggers,
     selection_boost,
 )
+from soclab.model.npfast import count_nonzero
 from soclab.model.params import ModelParams
 
 S_AO, S_OA, S_AOO, S_OOA, S_OAO, S_A, S_STAY = (STRATEGY_CODES[s] for s in STRATEGY_NAMES)
@@ -128,7 +129,7 @@ class CCL:
         self.boost_units = np.rint(
             HL_UNITS * p0.soc_boost * np.maximum(self.threshold, 0.0)
         ).astype(np.int64)
-        self.boosts = bool(np.count_nonzero(self.boost_units))
+        self.boosts = bool(count_nonzero(self.boost_units))
         self.penalty_units = int(round(HL_UNITS * p0.depletion_penalty))
         self.explains = bool(p0.escalate_disturbance)
         self.seeds = seeds
@@ -195,7 +196,7 @@ class CCL:
     # ------------------------------------------------------------------- tick
     def tick(self, obs, ll_soc: np.ndarray, crashed: np.ndarray) -> None:
         """Advance one engine tick; on every ``cycle``-th tick one production fires."""
-        if np.count_nonzero(crashed):
+        if count_nonzero(crashed):
             self.crash_flag |= crashed
         if self.has_events:
             self.selected = np.zeros(self.n, dtype=bool)
@@ -225,7 +226,7 @@ class CCL:
             | (disturbance != self.sit_disturbance)
             | self.crash_flag
         )
-        any_changed = np.count_nonzero(changed)
+        any_changed = count_nonzero(changed)
         if any_changed:
             self.sit_formation = np.where(changed, code, self.sit_formation)
             self.sit_lead = np.where(changed, form["lead_id"], self.sit_lead)
@@ -244,10 +245,10 @@ class CCL:
         # production 5: monitor-soc
         since = now - self.last_selection
         monitor = monitor_triggers(self.hl_soc, self.threshold, since, self.window)
-        if not any_changed and not np.count_nonzero(state):
+        if not any_changed and not count_nonzero(state):
             # the usual cycle: nothing new and every agent idle, so only monitor-soc can
             # fire (the masks below would all be empty; skipping them changes nothing)
-            if np.count_nonzero(monitor):
+            if count_nonzero(monitor):
                 self.state = np.where(monitor, self._after_monitor(), state)
                 self.intention_reason = np.where(monitor, BY_MONITOR, self.intention_reason)
             return
@@ -262,17 +263,17 @@ class CCL:
         # production 6: explain-soc
         explain = rest & (state == EXPLAIN)
 
-        if np.count_nonzero(build):
+        if count_nonzero(build):
             self._build_field(build)
         new_state = state.copy()
-        if np.count_nonzero(explain):
+        if count_nonzero(explain):
             # the strategy failed without a visible cause: assume the next stronger
             # hidden disturbance; the next strategy from the field will carry it
             self.assumed = np.where(explain, escalate_disturbance(self.assumed), self.assumed)
             new_state = np.where(explain, SELECT, new_state)
             self._ev_explained = explain & self.enabled
             self.has_events = True
-        if np.count_nonzero(select):
+        if count_nonzero(select):
             empty = select & (self.field_n == 0)
             take = select & ~empty
             first = self.field[:, 0]
@@ -284,11 +285,11 @@ class CCL:
             # regenerate an empty field (paper §3.4.1, solution 1), at a cost to HL SoC
             new_state = np.where(empty, RETRIEVING, new_state)
             self.intention_reason = np.where(empty, BY_REGENERATE, self.intention_reason)
-            if self.penalty_units and np.count_nonzero(empty):
+            if self.penalty_units and count_nonzero(empty):
                 self.hl_units = np.where(
                     empty, depletion_penalty(self.hl_units, self.penalty_units), self.hl_units
                 )
-        if np.count_nonzero(execute):
+        if count_nonzero(execute):
             goal = strategy_goal(
                 self.intention, self.sit_xmin, self.sit_xmax, self.sit_free, obs.x, self.offset
             )

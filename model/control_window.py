@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 from soclab.model.movement import ll_soc_likelihood, ll_soc_update
+from soclab.model.npfast import count_nonzero
 
 
 def kernel_variance(
@@ -54,6 +55,13 @@ class ControlWindow:
         if changes is not None:
             self.n_changes += changes
 
+    def add_one(self, intended: float, changes: int | None) -> None:
+        """:meth:`add` for a batch of one (element updates, no numpy call)."""
+        self.i_sum[0] += intended
+        self.age[0] += 1
+        if changes is not None:
+            self.n_changes[0] += changes
+
     def evaluate(
         self,
         perceived_x: np.ndarray,
@@ -74,13 +82,13 @@ class ControlWindow:
             return
         jump = goal - self.goal
         new_goal = np.abs(jump, out=jump) > key_step
-        if np.count_nonzero(new_goal):
+        if count_nonzero(new_goal):
             self.restart(perceived_x, new_goal)
         self.goal = goal
         due = self.age >= self.W
         if crashed is not None:
             due |= crashed
-        if not np.count_nonzero(due):
+        if not count_nonzero(due):
             return
         self._complete(perceived_x, k, due, crashed)
 
@@ -100,7 +108,7 @@ class ControlWindow:
         if crashed is not None:
             p = np.where(crashed, 0.0, p)  # a crash is a movement nobody intended
         ll = ll_soc_update(self.ll_soc, k, p)  # eq. 5
-        if np.count_nonzero(due) == self.n:
+        if count_nonzero(due) == self.n:
             self.p_move, self.ll_soc = p, ll
         else:
             self.p_move = np.where(due, p, self.p_move)
@@ -109,7 +117,7 @@ class ControlWindow:
 
     def restart(self, x: np.ndarray, mask: np.ndarray) -> None:
         """Start a new window at x for the agents in ``mask``."""
-        if np.count_nonzero(mask) == self.n:
+        if count_nonzero(mask) == self.n:
             self.x_start = x.copy()
             self.i_sum = np.zeros(self.n)
             self.n_changes = np.zeros(self.n, dtype=np.int64)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 from soclab.model.noise import NOISE_BLOCK, NoiseBank
+from soclab.model.npfast import count_nonzero
 
 _ZERO = np.array(0.0)
 
@@ -102,7 +103,7 @@ class HoldKeys:
         np.subtract(e, rest, out=rest)
         ready = self.ready_at <= t
         down = key != 0
-        n_down = np.count_nonzero(down)
+        n_down = count_nonzero(down)
         new = key
         if n_down < self.n:
             # a key goes down when the movement exceeds the tolerance, now and after the
@@ -116,7 +117,7 @@ class HoldKeys:
             press &= ready
             if n_down:
                 press &= ~down
-            if np.count_nonzero(press):
+            if count_nonzero(press):
                 new = np.where(press, sign, new)
         if n_down:
             # the movement is made once what remains after the drift of the refractory
@@ -127,7 +128,7 @@ class HoldKeys:
             release &= ready
             if n_down < self.n:
                 release &= down
-            if np.count_nonzero(release):
+            if count_nonzero(release):
                 new = np.where(release, 0, new)
         if new is key:  # (some agent was ready: it may change next tick)
             self._next_ready = t + 1
@@ -250,11 +251,11 @@ class MotorQueue:
         change = u != self._prev_cmd
         self._prev_cmd = u
         slot = t % L
-        if np.count_nonzero(change):  # (only a key change can land early or late)
+        if count_nonzero(change):  # (only a key change can land early or late)
             early_now = np.logical_and(change, bank.early[i], out=self._early[:, slot])
             late_now = np.logical_and(change, bank.late[i], out=self._late[:, slot])
-            self._early_any[slot] = bool(np.count_nonzero(early_now))
-            self._late_any[slot] = bool(np.count_nonzero(late_now))
+            self._early_any[slot] = bool(count_nonzero(early_now))
+            self._late_any[slot] = bool(count_nonzero(late_now))
         else:
             self._early_any[slot] = self._late_any[slot] = False
         s1, sm = (t - D + 1) % L, (t - D - 1) % L

@@ -30,6 +30,7 @@ from soclab.levels.observation import Observation, StepResult
 from soclab.levels.study import END_OF_TRIAL
 from soclab.model import judgement
 from soclab.model.agent import TRIAL_PROBES, SoCAgent
+from soclab.model.npfast import count_nonzero
 
 #: The two periods a probe question can be about (docs/design.md §4.6).
 SCOPES = ("since_last", "trial")
@@ -100,17 +101,17 @@ class LevelRun:
         res = self.res
         due = np.flatnonzero(res.probe >= 0) if res.probe.max() >= 0 else ()
         asked = [(int(i), int(res.probe[i])) for i in due]
-        if self._end_probe is not None and np.count_nonzero(res.truncated):
+        if self._end_probe is not None and count_nonzero(res.truncated):
             asked += [(int(i), self._end_probe) for i in np.flatnonzero(res.truncated)]
         return asked
 
     def retire(self) -> bool:
         """Runs that ended this tick stop being active; True when none is left."""
         ended = self.res.terminated | self.res.truncated
-        if np.count_nonzero(ended):
+        if count_nonzero(ended):
             self.active = self.active & ~ended
             self.all_active = False
-            return not np.count_nonzero(self.active)
+            return not count_nonzero(self.active)
         return False
 
 

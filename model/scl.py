@@ -55,6 +55,7 @@ from soclab.model.movement import (
     intended_velocity,
 )
 from soclab.model.noise import MOTOR_STREAM, PERCEPTION_STREAM, NoiseBank
+from soclab.model.npfast import count_nonzero
 from soclab.model.params import ModelParams
 
 
@@ -117,7 +118,8 @@ class SCL:
             int(round(p0.refractory_s / dt)),
             None if p0.max_press_s is None else max(1, int(round(p0.max_press_s / dt))),
         )
-        self._c_lead_delay = np.array(self.delay * dt)
+        self._lead_delay_s = self.delay * dt
+        self._c_lead_delay = np.array(self._lead_delay_s)
         self._c_approach = np.array(self.approach_s)
         self.seeds = seeds
         if (self.perception_sigma > 0 or self.jitter > 0) and (
@@ -212,7 +214,7 @@ class SCL:
         just put back after a crash, ``goal`` the movement goal (absolute x) and
         ``bias`` the disturbance class of the CCL's strategy.
         """
-        crash = crashed if np.count_nonzero(crashed) else None  # (None: no crash, the usual)
+        crash = crashed if count_nonzero(crashed) else None  # (None: no crash, the usual)
         self.perceive(x, crash)
         self.infer(goal, bias)
         self.evaluate_control(crash)
@@ -229,6 +231,15 @@ class SCL:
         if self._pnoise is not None:
             x = x + self._pnoise.at(self.t)  # (the bank holds sigma * N(0, 1))
         self.perceived_x = x
+        if self.n == 1 and crashed is None:  # a batch of one: the same arithmetic in floats
+            k0, k1 = self._filter.gains()
+            pred = int(self.efference_key[0]) * self._key_step + float(self.x_hat[0])
+            pred += float(self.drift_hat[0]) * self.dt
+            e = float(x[0]) - pred
+            self.error = np.array([e])
+            self.x_hat = np.array([e * float(k0) + pred])
+            self.drift_hat = np.array([e * float(k1) + float(self.drift_hat[0])])
+            return
         # the forward model: where the key the SCL believes it pressed put the ship
         x_pred = self.efference_key * self._c_key_step
         x_pred += self.x_hat
@@ -266,7 +277,7 @@ class SCL:
         v_react = v_int - self.drift_hat  # reaction: compensating the inferred force
         if self.any_strategy:
             v_strat = v_int  # the strategy's movement: the goal-directed one, ...
-            marked = np.count_nonzero(bias)
+            marked = count_nonzero(bias)
             if marked:  # ... plus the CCL's compensation bias for the assumed class
                 v_strat = v_int + compensation_bias(bias, self.drift_hat, self.colour_speeds)
             # both distributions in one look-up: reaction rows first, then strategy rows
@@ -276,7 +287,7 @@ class SCL:
             p_bottom, p_strategy = p_both[:n], p_both[n:]
             if marked:
                 wide = bias == BIAS_STOCHASTIC
-                if np.count_nonzero(wide):  # an unpredictable disturbance: a less precise one
+                if count_nonzero(wide):  # an unpredictable disturbance: a less precise one
                     wide_p = self._table_wide.p.take(i_strat, axis=0)
                     p_strategy = np.where(wide[:, None], wide_p, p_strategy)
             if self.all_strategy:
@@ -342,6 +353,8 @@ class SCL:
     # 4 -------------------------------------------------------- plan motor
     def plan_motor(self) -> np.ndarray:
         """Keys for the commanded movement (model/motor.py); then motor delay and jitter."""
+        if self.n == 1 and self.key_hold:
+            return self._plan_motor_one()
         step = self._c_key_step  # px per tick of a pressed key
         if self.key_hold:
             # the movement still to make: from where the drift alone puts the ship before a
@@ -365,6 +378,27 @@ class SCL:
             executed = expected = u
         changes = np.abs(expected - self.efference_key) if self._mnoise is not None else None
         self._window.add(intended, changes)
+        self.efference_key = expected
+        self.action = executed
+        return executed
+
+    def _plan_motor_one(self) -> np.ndarray:
+        """:meth:`plan_motor` with held keys for a batch of one, its arithmetic in floats."""
+        vc, vi, d = float(self.v_command[0]), float(self.v_intended[0]), float(self.drift_hat[0])
+        lead = ((vc - vi) + d) * self.approach_s + float(self.goal[0])  # goal_c
+        lead = (lead - float(self.x_hat[0])) - d * self._lead_delay_s
+        u = self._keys.plan(self.t, np.array([lead]), self.drift_hat)
+        self.command = u
+        intended = (vi - vc) * self.dt + int(u[0]) * self._key_step
+        if self.delay or self._mnoise is not None:
+            executed, expected, i_arr = self._execute(u, np.array([intended]))
+            intended = float(i_arr[0])
+        else:
+            executed = expected = u
+        changes = None
+        if self._mnoise is not None:
+            changes = abs(int(expected[0]) - int(self.efference_key[0]))
+        self._window.add_one(intended, changes)
         self.efference_key = expected
         self.action = executed
         return executed

@@ -172,10 +172,10 @@ def test_keypress_table_on_the_paper_levels(noise: bool) -> None:
     is at most 0.3 s where the keys compensate a light drift (a, f) and at most 0.35 s
     under the stochastic drift of c (3 seeds: up to 0.32 s at K = 0.7 with noise); where
     the presses are the few long moves past an obstacle it is longer, at most 0.5 s.
-    Measured with 10 seeds (docs/paper/keypress.md): 0.05-1.02 presses per second, no
-    press under 2 ticks, median 0.13-0.27 s on a, c, f, 0.43-0.45 s on b, 0.29-0.35 s on
-    d, 0.17-0.31 s on e. The median-press criterion of 0.1-0.3 s on every level does not
-    hold (b, d; c with 3 seeds)."""
+    Measured with 10 seeds (docs/paper/keypress.md): 0.05-0.96 presses per second, no
+    press under 2 ticks, median 0.13-0.28 s on a, c, f, 0.42-0.45 s on b, 0.30-0.35 s on
+    d, 0.27-0.32 s on e. The median-press criterion of 0.1-0.3 s on every level does not
+    hold (b, d, e noise-free)."""
     rows = keypress_table(seeds=(0, 1, 2), noise=noise)
     assert len(rows) == 18
     for r in rows:
@@ -208,9 +208,9 @@ def test_the_baseline_holds_its_course() -> None:
 def test_the_baseline_crashes_more_than_the_full_model() -> None:
     """Default noise, 20 seeds per paper level: averaged over the six levels the
     baseline crashes more than the full model at each K (threshold 0.5). Measured
-    (seeds SeedSequence(99, (level, seed))): baseline 0.33, K = 0.3 / 0.5 / 0.7
-    0.22 / 0.11 / 0.11 crashes per run; over all nine full-model conditions 0.13
-    (0.03-0.25 each)."""
+    (seeds SeedSequence(99, (level, seed))): baseline 0.333, K = 0.3 / 0.5 / 0.7
+    0.225 / 0.100 / 0.083 crashes per run; over all nine full-model conditions 0.136
+    (0.033-0.233 each)."""
     conds = [ModelParams.baseline()] + [
         ModelParams.full(k=k, threshold=0.5) for k in (0.3, 0.5, 0.7)
     ]
