@@ -63,10 +63,14 @@ def test_the_answer_is_the_peak_end_judgement_of_the_models_own_traces():
 
 
 def test_a_crash_lowers_the_answer_long_after_it_while_the_snapshot_forgot_it():
-    """A snapshot answer moves ~0.01 points for a crash that passed before the probe came."""
+    """A snapshot answer moves ~0.01 points for a crash that passed before the probe came.
+
+    Level d at K = 0.3, a paper value, where some of the 12 runs crash and some do not
+    (measured: 9 crash; judgement 0.15 lower after a crash, HL SoC at the probe 0.01).
+    """
     lv = load_level("d")
     seeds = list(range(12))
-    r = simulate(lv, ModelParams.full(k=0.0, threshold=0.5), seeds, record_frames=True)
+    r = simulate(lv, ModelParams.full(k=0.3, threshold=0.5), seeds, record_frames=True)
     crashed = r.crashes > 0
     assert crashed.any() and (~crashed).any()
     j = np.array([r.probes[i][-1]["judgement"] for i in range(len(seeds))])
