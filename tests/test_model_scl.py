@@ -153,7 +153,7 @@ def test_offset_and_ll_soc_under_a_hidden_drift_follow_k() -> None:
     K d and the spring settles (1 - K) d T off the goal (T = approach_s): the ship's
     mean offset shrinks with K and lies within the press tolerance of (1 - K) d T. LL SoC
     (eq. 5-6) measures the part not compensated, so it grows with K, graded (measured
-    0.39 / 0.51 / 0.71 / 0.88 / 0.99 at 30 px/s, 0.10 / 0.06 / 0.23 / 0.59 / 0.94 at 60)."""
+    0.39 / 0.51 / 0.71 / 0.88 / 0.98 at 30 px/s, 0.10 / 0.06 / 0.22 / 0.59 / 0.94 at 60)."""
     p0 = ModelParams()
     for strength in (30, 60):
         lv = drift_level(strength=strength)
