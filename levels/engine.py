@@ -35,7 +35,6 @@ from collections.abc import Sequence
 import numpy as np
 from soclab.common.clock import DT, TICK_HZ
 from soclab.common.kernels import BoundKernel, use_compiled
-from soclab.levels import engine_kernels as kern
 from soclab.levels.disturbance import drift_tables, input_noise_table
 from soclab.levels.engine_reference import ReferenceStep
 from soclab.levels.geometry import ObstacleSet, WallProfile
@@ -111,6 +110,18 @@ class Engine(ReferenceStep):
         ob = self.obstacles
         self._kobst = (ob.x, ob.y, ob.r, ob.max_candidates)
         self._kvis = (self._vis.x, self._vis.y, self._vis.r, self._vis.order, self._vis.r_max)
+        self._no_noise_row = np.zeros(0)
+        if self.compiled:
+            self._bind_kernels()
+
+    def _bind_kernels(self) -> None:
+        """The compiled step and observation and their packed constants. numba is imported
+        here, at the first compiled engine, so a command that never steps one (``--help``,
+        ``db``, ``levels check``) does not load it."""
+        from soclab.levels import engine_kernels as kern
+
+        level, ob = self.level, self.obstacles
+        self._kern = kern
         c = np.zeros(8)
         c[kern.C_STEER], c[kern.C_DT], c[kern.C_DY] = level.steer_speed, self.dt, self._c_dy
         c[kern.C_LENGTH], c[kern.C_HALF_W], c[kern.C_HALF_H] = (
@@ -120,7 +131,6 @@ class Engine(ReferenceStep):
         )
         c[kern.C_SUSPEND], c[kern.C_REACH] = level.suspend_after_crash, ob.reach
         self._kconst = c
-        self._no_noise_row = np.zeros(0)
         self._k_step = BoundKernel(kern.step_ships)
         self._k_observe = BoundKernel(kern.observe_ships)
 
@@ -223,7 +233,7 @@ class Engine(ReferenceStep):
 
     def _step_compiled(self, u: np.ndarray) -> StepResult:
         """:meth:`_step_numpy` as one kernel call (levels/engine_kernels.py), the same numbers."""
-        n = self.n
+        n, kern = self.n, self._kern
         if u.shape != (n,):
             raise ValueError(f"action must be {n} values in {{-1, 0, 1}}")
         u = np.ascontiguousarray(u)  # (the bound kernel takes C-ordered int64 only)

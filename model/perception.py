@@ -17,7 +17,6 @@ from functools import cache
 import numpy as np
 from soclab.common.kernels import BoundKernel, use_compiled
 from soclab.levels.observation import Observation
-from soclab.model import perception_kernels as pk
 
 #: Lanes of the situated state (design §4.3): left / centre / right thirds of the corridor.
 LANE_LEFT, LANE_CENTRE, LANE_RIGHT = 0, 1, 2
@@ -76,11 +75,15 @@ class Vision:
         compiled: bool | None = None,
     ) -> None:
         self.compiled = use_compiled(compiled)
-        self._k_clip = BoundKernel(pk.clip_goal_agents)
-        self._k_marker = BoundKernel(pk.marker_ahead_agents)
-        self._k_formation = BoundKernel(pk.formation_agents)
-        consts = [*_LANE_CENTRES, *_LANE_BITS, FORMATION_DY, CONE_NARROWING, FORMATION_CONE]
-        self._formation_consts = np.array(consts, dtype=np.float64)
+        if self.compiled:  # (numba is imported at the first compiled Vision, not before)
+            from soclab.model import perception_kernels as pk
+
+            self._pk = pk
+            self._k_clip = BoundKernel(pk.clip_goal_agents)
+            self._k_marker = BoundKernel(pk.marker_ahead_agents)
+            self._k_formation = BoundKernel(pk.formation_agents)
+            consts = [*_LANE_CENTRES, *_LANE_BITS, FORMATION_DY, CONE_NARROWING, FORMATION_CONE]
+            self._formation_consts = np.array(consts, dtype=np.float64)
         rows_dy = np.asarray(rows_dy, dtype=np.float64)
         if np.any(np.diff(rows_dy) <= 0):
             raise ValueError("observation rows must be increasing")
@@ -226,7 +229,7 @@ class Vision:
 
     def _formation_compiled(self, obs: Observation) -> dict[str, np.ndarray]:
         """:meth:`formation` in one kernel call (model/perception_kernels.py), the same numbers."""
-        n = obs.x.shape[0]
+        n, pk = obs.x.shape[0], self._pk
         out_f, out_i = np.empty((3, n)), np.empty((2, n), dtype=np.int64)
         f64 = np.float64  # (the bound kernel checks no type: C-ordered arrays of its dtypes)
         self._k_formation(

@@ -25,6 +25,7 @@ from numba import njit
 from soclab.common.kernels import BoundKernel
 from soclab.model.belief import SMOOTHING, VAR_FLOOR
 from soclab.model.movement import BIAS_STOCHASTIC
+from soclab.model.npfast import count_nonzero
 
 if TYPE_CHECKING:
     from soclab.model.scl import SCL
@@ -38,7 +39,7 @@ S_INV_APPROACH, S_VMAX, S_INV_BIN, S_STEPS, S_OFFSET, S_SMOOTHING, S_VAR_FLOOR =
 S_WIDE_CLASS = 7
 #: Rows of the perception kernel's outputs.
 P_PERCEIVED, P_ERROR, P_X_HAT, P_DRIFT_HAT = range(4)
-_NONE_F, _NONE_B = np.zeros(0), np.zeros(0, dtype=bool)
+_NONE_F, _NONE_B, _NONE_SQ = np.zeros(0), np.zeros(0, dtype=bool), np.zeros((0, 0))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -204,7 +205,6 @@ def perceive_agents(
 def infer_agents(
     goal: np.ndarray,
     x_hat: np.ndarray,
-    strategy_x: np.ndarray,
     drift_hat: np.ndarray,
     bias: np.ndarray,
     has_strategy: np.ndarray,
@@ -216,6 +216,7 @@ def infer_agents(
     last: int,
     colour_speeds: np.ndarray,
     marked: bool,
+    track: bool,
     pool_sq: np.ndarray,
     pool_total: np.ndarray,
     slot: int,
@@ -231,8 +232,9 @@ def infer_agents(
     reaction P⁻, the error pool, eq. 4, 3, 2 and 1, the posterior mean movement).
 
     ``goal`` is the goal already resolved (the baseline's own course). Writes ``p_top``,
-    ``p_bottom``, ``post`` (N, H), ``i_react`` and the rows of ``out`` (``O_*``); adds
-    each agent's squared error to its slot of the pool (``pool_sq``, ``pool_total``).
+    ``p_bottom``, ``post`` (N, H), ``i_react`` and the rows of ``out`` (``O_*``); if
+    ``track``, adds each agent's squared error to its slot of the pool (``pool_sq``,
+    ``pool_total``; a fixed K without logged π keeps no pool and never reads them).
     """
     p_tab, logp_tab, p_wide = tables
     inv_approach, vmax, inv_bin = scalars[S_INV_APPROACH], scalars[S_VMAX], scalars[S_INV_BIN]
@@ -249,9 +251,9 @@ def infer_agents(
         p_bottom[i] = p_tab[ir]
         v_strat = np.nan
         if has_strategy[i]:
-            v_strat = intended_velocity_1(goal[i], strategy_x[i], inv_approach, vmax)
-            if marked:  # strategy: plus the CCL's compensation bias for the marker
-                v_strat += compensation_bias_1(bias[i], drift_hat[i], colour_speeds)
+            v_strat = v_int  # the strategy's movement: the goal-directed one, ...
+            if marked:  # ... plus the CCL's compensation bias for the assumed class
+                v_strat = v_int + compensation_bias_1(bias[i], drift_hat[i], colour_speeds)
             i_s = table_index_1(v_strat * inv_bin, steps, offset, last)
             if marked and bias[i] == wide_class:
                 p_top[i] = p_wide[i_s]
@@ -259,13 +261,13 @@ def infer_agents(
                 p_top[i] = p_tab[i_s]
         else:  # no CCL: the empirical prior (the SCL's last posterior)
             p_top[i] = post_prev[i]
-        # the prediction error's squares into the pool (eq. 3's variance)
-        for h in range(n_hyp):
-            d = p_bottom[i, h] - p_top[i, h]
-            work[h] = d * d
-        sq = pairwise_sum(work)
-        pool_total[i] += sq - pool_sq[i, slot]
-        pool_sq[i, slot] = sq
+        if track:  # the prediction error's squares into the pool (eq. 3's variance)
+            for h in range(n_hyp):
+                d = p_bottom[i, h] - p_top[i, h]
+                work[h] = d * d
+            sq = pairwise_sum(work)
+            pool_total[i] += sq - pool_sq[i, slot]
+            pool_sq[i, slot] = sq
         F = pi = np.nan
         K = k_fixed[i]
         if dynamic[i]:
@@ -332,17 +334,21 @@ def perceive_compiled(scl: SCL, x: np.ndarray, crashed: np.ndarray | None) -> No
     scl.x_hat, scl.drift_hat = out[P_X_HAT], out[P_DRIFT_HAT]
 
 
-def infer_compiled(scl: SCL, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
+def infer_compiled(scl: SCL, goal: np.ndarray, bias: np.ndarray) -> None:
     """:meth:`SCL.infer` through :func:`infer_agents`; sets the same attributes of ``scl``."""
     n, tab = scl.n, scl._table
     if not scl.all_strategy:  # the baseline's goal is its own course
         goal = np.where(scl.has_strategy, goal, scl.course)
     scl.goal = goal
     pool = scl._pool
-    slot = scl.t % pool.history
-    if pool.count < pool.history:  # (the pool's bookkeeping, as ErrorPool.push keeps it)
-        pool.count += 1
-        pool._scale = 1.0 / (pool.count * scl.n_hyp)
+    if pool is not None:
+        slot, pool_sq, pool_total = scl.t % pool.history, pool.sq, pool.total
+        if pool.count < pool.history:  # (the pool's bookkeeping, as ErrorPool.push keeps it)
+            pool.count += 1
+            pool._scale = 1.0 / (pool.count * scl.n_hyp)
+        pool_scale = pool._scale
+    else:  # (a fixed K, π not logged: no pool; the kernel reads none of these)
+        slot, pool_sq, pool_total, pool_scale = 0, _NONE_SQ, _NONE_F, 0.0
     h = scl.n_hyp
     dists = np.empty((3, n, h))
     out = np.empty((7, n))
@@ -350,7 +356,6 @@ def infer_compiled(scl: SCL, goal: np.ndarray, bias: np.ndarray, strategy_x: np.
     _bound(scl)[1](
         _f64(goal),
         scl.x_hat,
-        _f64(strategy_x),
         scl.drift_hat,
         np.ascontiguousarray(bias, dtype=np.int64),
         scl.has_strategy,
@@ -361,11 +366,12 @@ def infer_compiled(scl: SCL, goal: np.ndarray, bias: np.ndarray, strategy_x: np.
         scl._kscalars,
         tab.last,
         scl.colour_speeds,
-        bool(np.count_nonzero(bias)) and scl.any_strategy,
-        pool.sq,
-        pool.total,
+        bool(count_nonzero(bias)) and scl.any_strategy,
+        pool is not None,
+        pool_sq,
+        pool_total,
         slot,
-        pool._scale,
+        pool_scale,
         scl._bin_speeds,
         dists[0],
         dists[1],

@@ -5,7 +5,8 @@ On the six paper levels, noise-free and with the model's sensorimotor noise, a m
 lone dynamic-K agent run once with the numpy reference (``SOCLAB_KERNELS=numpy``: engine
 and SCL) and once compiled; every per-tick internal (design §4.5), every engine frame, the
 events and the probe answers must be equal, value for value. The equation kernels are
-checked against the reference functions of model/belief.py on their own, too.
+checked against the reference functions of model/belief.py on their own, too; and runs
+without recorded internals, where a fixed K keeps no error pool.
 """
 
 from __future__ import annotations
@@ -50,6 +51,25 @@ def test_compiled_model_equals_the_numpy_model_tick_for_tick(level_id, noise, mo
         # the runs do decide: keys are pressed and the SoC moves
         assert np.count_nonzero(ref.frames["input"]) > 0
         assert np.ptp(ref.traces["ll_soc"]) > 0
+
+
+@pytest.mark.parametrize("level_id", PAPER_LEVELS)
+def test_compiled_model_without_internals_equals_numpy(level_id, monkeypatch):
+    """Without recorded internals a fixed K keeps no error pool (eq. 3 is not needed): a
+    batch and a lone agent of fixed K, noisy, run the same frames, events and summary."""
+    level = load_level(level_id)
+    fixed = [ModelParams.full(k=0.3), ModelParams.full(k=0.7)]
+    for params, seeds in ((fixed, [3, 4]), (fixed[0], [6])):
+        out = {}
+        for kernels in ("numpy", "compiled"):
+            monkeypatch.setenv(ENV, kernels)
+            out[kernels] = simulate(level, params, seeds, record_frames=True)
+        ref, fast = out["numpy"], out["compiled"]
+        for k, v in ref.frames.items():
+            np.testing.assert_array_equal(fast.frames[k], v, err_msg=f"frame {k}")
+        assert fast.events == ref.events and fast.probes == ref.probes
+        assert fast.summary() == ref.summary()
+        assert np.count_nonzero(ref.frames["input"]) > 0
 
 
 @pytest.mark.parametrize("n", [1, 5, 8, 61, 128, 129, 300])
