@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 from soclab.model.noise import NOISE_BLOCK, NoiseBank
+from soclab.model.npfast import count_nonzero
 
 _ZERO = np.array(0.0)
 
@@ -37,7 +38,11 @@ class HoldKeys:
     ship toward its target needs no key). A key that is down stays down for at least
     ``min_press`` ticks and until the movement is made after that drift: under a steady
     drift a press overshoots by what the drift takes back before the next correction can
-    start. The key of a tick depends only on the agent's own state.
+    start. With ``max_press`` set, a press is one submovement of at most that many
+    ticks: it ends then even if the movement is not made, and the rest of the movement
+    is a new press once the refractory period has passed (intermittent control: each
+    open-loop segment is planned anew from a fresh sample). The key of a tick depends
+    only on the agent's own state.
     """
 
     def __init__(
@@ -49,15 +54,25 @@ class HoldKeys:
         refractory: int,
         delay: int,
         dt: float,
+        max_press: int | None = None,
     ) -> None:
         self.n = n
         self.step, self.tol = np.array(step), np.array(tol)
         self.min_press, self.refractory = min_press, refractory
+        #: the longest submovement (ticks), None for none
+        self.max_press = max_press
+        self.half_min_move = np.array(0.5 * min_press * step)
+        # the same constants as Python floats, for a batch of one (:meth:`_decide_one`)
+        self._step_f, self._tol_f = float(step), float(tol)
+        self._half_f = float(self.half_min_move)
+        self._refractory_sf = refractory * dt
         self.refractory_s = np.array(refractory * dt)
         self.delay = delay
         self.key = np.zeros(n, dtype=np.int64)
         #: the first tick at which each agent's key may change again
         self.ready_at = np.zeros(n, dtype=np.int64)
+        #: the tick at which each agent's submovement must end (its key goes up)
+        self.end_at = np.zeros(n, dtype=np.int64)
         self._next_ready = 0  # the earliest of them (only to skip ticks with nothing to do)
         self.ring = np.zeros((n, max(delay, 1)), dtype=np.int64)  # the last `delay` keys issued
         self.inflight = np.zeros(n, dtype=np.int64)  # their sum: movement still to land
@@ -67,7 +82,8 @@ class HoldKeys:
         """This tick's key (-1, 0, +1) per agent; ``drift`` is the inferred drift (px/s)."""
         key = self.key
         if t >= self._next_ready:
-            new = self._decide(t, key, lead, drift)
+            decide = self._decide_one if self.n == 1 else self._decide
+            new = decide(t, key, lead, drift)
             if new is not key:
                 self.key = key = new
                 self._last_change = t
@@ -87,7 +103,7 @@ class HoldKeys:
         np.subtract(e, rest, out=rest)
         ready = self.ready_at <= t
         down = key != 0
-        n_down = np.count_nonzero(down)
+        n_down = count_nonzero(down)
         new = key
         if n_down < self.n:
             # a key goes down when the movement exceeds the tolerance, now and after the
@@ -95,29 +111,63 @@ class HoldKeys:
             sign = np.sign(e).astype(np.int64)
             press = e * sign > self.tol
             press &= rest * sign > self.tol
+            # and the shortest press lands nearer the target than no press (else a
+            # correction overshoots the band it corrects into and calls for the next)
+            press &= e * sign > self.half_min_move
             press &= ready
             if n_down:
                 press &= ~down
-            if np.count_nonzero(press):
+            if count_nonzero(press):
                 new = np.where(press, sign, new)
         if n_down:
             # the movement is made once what remains after the drift of the refractory
             # period does not lie in the key's direction
             release = rest * key <= _ZERO
+            if self.max_press is not None:  # the submovement has run its course
+                release |= self.end_at <= t
             release &= ready
             if n_down < self.n:
                 release &= down
-            if np.count_nonzero(release):
+            if count_nonzero(release):
                 new = np.where(release, 0, new)
         if new is key:  # (some agent was ready: it may change next tick)
             self._next_ready = t + 1
             return key
         changed = new != key
-        wait = np.where(new != 0, self.min_press, self.refractory)
+        pressed = new != 0
+        wait = np.where(pressed, self.min_press, self.refractory)
         wait += t
         self.ready_at = np.where(changed, wait, self.ready_at)
+        if self.max_press is not None:
+            self.end_at = np.where(changed & pressed, t + self.max_press, self.end_at)
         self._next_ready = max(int(self.ready_at.min()), t + 1)
         return new
+
+    def _decide_one(
+        self, t: int, key: np.ndarray, lead: np.ndarray, drift: np.ndarray
+    ) -> np.ndarray:
+        """:meth:`_decide` for a batch of one, in Python floats (the same IEEE arithmetic,
+        without a numpy call per comparison): bit-identical keys, ready and end ticks."""
+        k = int(key[0])
+        e = float(lead[0]) - int(self.inflight[0]) * self._step_f
+        rest = e - float(drift[0]) * self._refractory_sf
+        ready = int(self.ready_at[0]) <= t
+        new = k
+        if ready and k == 0:
+            sign = (e > 0.0) - (e < 0.0)
+            if e * sign > self._tol_f and rest * sign > self._tol_f and e * sign > self._half_f:
+                new = sign
+        elif ready and k != 0:
+            if rest * k <= 0.0 or (self.max_press is not None and int(self.end_at[0]) <= t):
+                new = 0
+        if new == k:
+            self._next_ready = t + 1
+            return key
+        self.ready_at[0] = t + (self.min_press if new != 0 else self.refractory)
+        if self.max_press is not None and new != 0:
+            self.end_at[0] = t + self.max_press
+        self._next_ready = max(int(self.ready_at[0]), t + 1)
+        return np.array([new], dtype=np.int64)
 
     def restart(self, mask: np.ndarray) -> None:
         """Nothing: a press in progress continues after the ship is put back."""
@@ -156,7 +206,7 @@ class MotorQueue:
     """The last ``delay`` + 2 ticks of key commands of N agents, and when each lands."""
 
     def __init__(self, n: int, delay: int, bank: NoiseBank | None) -> None:
-        self.delay, self.bank = delay, bank
+        self.n, self.delay, self.bank = n, delay, bank
         # the commands in flight (with the intended movement that goes with each) and
         # whether each (a key change) lands early or late
         L = delay + 2
@@ -184,6 +234,8 @@ class MotorQueue:
         (a forward model of its own latency) but not the jitter: it expects the
         command of t - D, with the intended movement that went with it.
         """
+        if self.n == 1:
+            return self._execute_one(t, u, intended)
         L, D = self.delay + 2, self.delay
         cmd = self.cmd
         cmd[:, t % L] = u
@@ -199,11 +251,11 @@ class MotorQueue:
         change = u != self._prev_cmd
         self._prev_cmd = u
         slot = t % L
-        if np.count_nonzero(change):  # (only a key change can land early or late)
+        if count_nonzero(change):  # (only a key change can land early or late)
             early_now = np.logical_and(change, bank.early[i], out=self._early[:, slot])
             late_now = np.logical_and(change, bank.late[i], out=self._late[:, slot])
-            self._early_any[slot] = bool(np.count_nonzero(early_now))
-            self._late_any[slot] = bool(np.count_nonzero(late_now))
+            self._early_any[slot] = bool(count_nonzero(early_now))
+            self._late_any[slot] = bool(count_nonzero(late_now))
         else:
             self._early_any[slot] = self._late_any[slot] = False
         s1, sm = (t - D + 1) % L, (t - D - 1) % L
@@ -212,4 +264,37 @@ class MotorQueue:
             executed = np.where(self._late[:, s0], cmd[:, sm], executed)
         if self._early_any[s1]:
             executed = np.where(self._early[:, s1], cmd[:, s1], executed)
+        return executed, expected, intended_now
+
+    def _execute_one(
+        self, t: int, u: np.ndarray, intended: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`execute` for a batch of one, by element (no numpy call per test):
+        the same slots, flags and keys."""
+        L, D = self.delay + 2, self.delay
+        slot, s0 = t % L, (t - D) % L
+        cmd = self.cmd
+        cmd[0, slot] = u[0]
+        self.intended[0, slot] = intended[0]
+        expected = cmd[:, s0].copy()
+        intended_now = self.intended[:, s0].copy()
+        if self.bank is None:
+            return expected, expected, intended_now
+        bank = self.bank
+        bank.at(t)
+        i = t % NOISE_BLOCK
+        change = u[0] != self._prev_cmd[0]
+        self._prev_cmd = u
+        if change:  # (only a key change can land early or late)
+            early, late = bool(bank.early[i, 0]), bool(bank.late[i, 0])
+            self._early[0, slot], self._late[0, slot] = early, late
+            self._early_any[slot], self._late_any[slot] = early, late
+        else:
+            self._early_any[slot] = self._late_any[slot] = False
+        s1, sm = (t - D + 1) % L, (t - D - 1) % L
+        executed = expected
+        if self._late_any[s0]:
+            executed = cmd[:, sm].copy()
+        if self._early_any[s1]:
+            executed = cmd[:, s1].copy()
         return executed, expected, intended_now

@@ -15,6 +15,7 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
+from soclab.common.kernels import BoundKernel, use_compiled
 from soclab.levels.observation import Observation
 
 #: Lanes of the situated state (design §4.3): left / centre / right thirds of the corridor.
@@ -56,11 +57,33 @@ def lane_of(x_rel: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 class Vision:
-    """Perception of one level's observations (rows fixed by the level)."""
+    """Perception of one level's observations (rows fixed by the level).
+
+    ``compiled`` (default: ``SOCLAB_KERNELS``, on) runs :meth:`clip_goal` (every tick),
+    :meth:`marker_ahead` and :meth:`formation` (every CCL cycle) as one compiled call per
+    batch each (model/perception_kernels.py); the numpy versions are the reference.
+    """
 
     def __init__(
-        self, rows_dy: np.ndarray, lookahead: float, half_w: float, half_h: float, margin: float
+        self,
+        rows_dy: np.ndarray,
+        lookahead: float,
+        half_w: float,
+        half_h: float,
+        margin: float,
+        *,
+        compiled: bool | None = None,
     ) -> None:
+        self.compiled = use_compiled(compiled)
+        if self.compiled:  # (numba is imported at the first compiled Vision, not before)
+            from soclab.model import perception_kernels as pk
+
+            self._pk = pk
+            self._k_clip = BoundKernel(pk.clip_goal_agents)
+            self._k_marker = BoundKernel(pk.marker_ahead_agents)
+            self._k_formation = BoundKernel(pk.formation_agents)
+            consts = [*_LANE_CENTRES, *_LANE_BITS, FORMATION_DY, CONE_NARROWING, FORMATION_CONE]
+            self._formation_consts = np.array(consts, dtype=np.float64)
         rows_dy = np.asarray(rows_dy, dtype=np.float64)
         if np.any(np.diff(rows_dy) <= 0):
             raise ValueError("observation rows must be increasing")
@@ -87,6 +110,21 @@ class Vision:
 
         If the corridor is narrower than the hull plus margins, its middle is used.
         """
+        rows = obs.wall_left.shape[1]
+        if self.compiled and self.near.start < rows:
+            out = np.empty(obs.x.shape)
+            f64 = np.float64  # (the bound kernel checks no type: C-ordered float64 in)
+            self._k_clip(
+                np.ascontiguousarray(obs.x, dtype=f64),
+                np.ascontiguousarray(obs.wall_left, dtype=f64),
+                np.ascontiguousarray(obs.wall_right, dtype=f64),
+                self.near.start,
+                min(self.near.stop, rows),
+                float(self._pad),
+                np.ascontiguousarray(goal, dtype=f64),
+                out,
+            )
+            return out
         lo, hi = self.corridor_near(obs)
         pad = self._pad
         lo = (obs.x + lo) + pad
@@ -100,6 +138,10 @@ class Vision:
     # ---------------------------------------------------------- situation
     def marker_ahead(self, obs: Observation) -> np.ndarray:
         """Marker code (0 none … 4 purple) of the nearest marked row at or ahead of the ship."""
+        if self.compiled and obs.marker.dtype == np.int8:
+            out = np.empty(obs.x.shape, dtype=np.int64)
+            self._k_marker(np.ascontiguousarray(obs.marker), self.i0, out)
+            return out
         mk = obs.marker[:, self.ahead]
         first = (mk > 0).argmax(axis=1)  # 0 if none is marked, and then mk[., 0] == 0
         return mk[_arange(mk.shape[0]), first].astype(np.int64)
@@ -133,6 +175,8 @@ class Vision:
         rightmost obstacle x (absolute; the ship's x when there is none), and the x
         of the free lane nearest to the ship (the cone's gap in a cone).
         """
+        if self.compiled and self.i0 < obs.wall_left.shape[1]:
+            return self._formation_compiled(obs)
         n = obs.x.shape[0]
         rows = _arange(n)
         ob = obs.obstacles
@@ -166,6 +210,8 @@ class Vision:
         hi = obs.wall_right[rows, ri]
         lanes = lane_of(dx, lo[:, None], hi[:, None])
         code = np.bitwise_or.reduce(np.where(member, _LANE_BITS[lanes], 0), axis=1)
+        # (an agent with nothing ahead has every entry "member" here: its code is 0, as alone)
+        code = np.where(has_obst, code, 0)
         xmin = obs.x + np.where(member, dx, np.inf).min(axis=1)
         xmax = obs.x + np.where(member, dx, -np.inf).max(axis=1)
         centres = lo[:, None] + (hi - lo)[:, None] * _LANE_CENTRES
@@ -179,4 +225,32 @@ class Vision:
             "xmin": np.where(has_obst, xmin, obs.x),
             "xmax": np.where(has_obst, xmax, obs.x),
             "free_x": np.where(cone, gap_x, free_x),
+        }
+
+    def _formation_compiled(self, obs: Observation) -> dict[str, np.ndarray]:
+        """:meth:`formation` in one kernel call (model/perception_kernels.py), the same numbers."""
+        n, pk = obs.x.shape[0], self._pk
+        out_f, out_i = np.empty((3, n)), np.empty((2, n), dtype=np.int64)
+        f64 = np.float64  # (the bound kernel checks no type: C-ordered arrays of its dtypes)
+        self._k_formation(
+            np.ascontiguousarray(obs.x, dtype=f64),
+            np.ascontiguousarray(obs.wall_left, dtype=f64),
+            np.ascontiguousarray(obs.wall_right, dtype=f64),
+            np.ascontiguousarray(obs.obstacles, dtype=f64),
+            np.ascontiguousarray(obs.obstacle_mask, dtype=np.bool_),
+            np.ascontiguousarray(obs.obstacle_id, dtype=np.int64),
+            self.rows_dy,
+            self.i0,
+            self.ship_row,
+            self.half_h,
+            self._formation_consts,
+            out_f,
+            out_i,
+        )
+        return {
+            "code": out_i[pk.I_CODE],
+            "lead_id": out_i[pk.I_LEAD],
+            "xmin": out_f[pk.F_XMIN],
+            "xmax": out_f[pk.F_XMAX],
+            "free_x": out_f[pk.F_FREE_X],
         }

@@ -1,0 +1,390 @@
+"""The SCL's perception and inference (eq. 1–4), compiled: one loop over the agents each.
+
+:meth:`soclab.model.scl.SCL.perceive` and :meth:`~soclab.model.scl.SCL.infer` are the
+reference, in numpy on whole arrays with the equation functions of :mod:`model.belief`
+and :mod:`model.movement`; unless told otherwise (``SCL(compiled=False)`` or
+``SOCLAB_KERNELS=numpy``) they hand the tick to :func:`perceive_compiled` and
+:func:`infer_compiled`, which do per agent what the reference does per array, in the
+same order of float64 operations — a sum over the 61 hypotheses is numpy's pairwise sum
+(:func:`pairwise_sum`) — so both give the same numbers bit for bit
+(tests/test_model_compiled.py). Each equation is one small function here, named after
+its reference and citing its number; no number of one agent depends on another agent.
+
+numba keeps the compiled kernels (``cache=True``) in the package's ``__pycache__``, else
+in the user's cache directory, or where ``NUMBA_CACHE_DIR`` points. Its cache notices a
+change only in the file of the function it compiled, so every function the kernel calls
+lives in this file.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+from soclab.common.kernels import BoundKernel
+from soclab.model.belief import SMOOTHING, VAR_FLOOR
+from soclab.model.movement import BIAS_STOCHASTIC
+from soclab.model.npfast import count_nonzero
+
+if TYPE_CHECKING:
+    from soclab.model.scl import SCL
+
+#: Rows of the inference kernel's per-agent float outputs.
+O_V_INT, O_V_STRAT, O_V_REACT, O_K, O_F, O_PI, O_V_COMMAND = range(7)
+#: Entries of the inference kernel's scalars (:func:`kernel_scalars`). The constants of
+#: model/belief.py and model/movement.py go in as values: numba's cache would keep a
+#: module constant of another file as it was when it compiled.
+S_INV_APPROACH, S_VMAX, S_INV_BIN, S_STEPS, S_OFFSET, S_SMOOTHING, S_VAR_FLOOR = range(7)
+S_WIDE_CLASS = 7
+#: Rows of the perception kernel's outputs.
+P_PERCEIVED, P_ERROR, P_X_HAT, P_DRIFT_HAT = range(4)
+_NONE_F, _NONE_B, _NONE_SQ = np.zeros(0), np.zeros(0, dtype=bool), np.zeros((0, 0))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pairwise_block(a: np.ndarray, lo: int, n: int) -> float:
+    """numpy's sum of a[lo : lo + n] for n <= 128: 8 interleaved partial sums, then the rest."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        j = lo + i
+        r0, r1, r2, r3 = r0 + a[j], r1 + a[j + 1], r2 + a[j + 2], r3 + a[j + 3]
+        r4, r5, r6, r7 = r4 + a[j + 4], r5 + a[j + 5], r6 + a[j + 6], r7 + a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def pairwise_sum(a: np.ndarray) -> float:
+    """Σ a as numpy's ``add.reduce`` sums a contiguous row (the same rounding, so the same
+    float64 result): blocks of up to 128 entries, above that the two halves (a multiple of
+    8 first) summed apart and added (:func:`_pairwise_tree`)."""
+    if a.size <= 128:  # (the SCL's 61 hypotheses)
+        return _pairwise_block(a, 0, a.size)
+    return _pairwise_tree(a)
+
+
+@njit(cache=True, error_model="numpy")
+def _pairwise_tree(a: np.ndarray) -> float:
+    """:func:`pairwise_sum` above 128 entries. The halving runs on an explicit stack: numba's
+    cache cannot hold a recursive function."""
+    n = a.size
+    depth = 64  # halvings of at most 2**63 entries
+    lo_s = np.empty(depth, dtype=np.int64)
+    n_s = np.empty(depth, dtype=np.int64)
+    stage = np.zeros(depth, dtype=np.int64)  # 0 new, 1 left half summed, 2 both
+    left = np.empty(depth)
+    top, lo_s[0], n_s[0], result = 0, 0, n, 0.0
+    while top >= 0:
+        m = n_s[top]
+        if m <= 128 or stage[top] == 2:
+            val = _pairwise_block(a, lo_s[top], m) if m <= 128 else left[top] + result
+            top -= 1
+            if top >= 0 and stage[top] == 1:  # the left half: keep it, sum the right one
+                left[top], stage[top] = val, 2
+                n2 = n_s[top] // 2
+                n2 -= n2 % 8
+                top += 1
+                lo_s[top], n_s[top], stage[top] = lo_s[top - 1] + n2, n_s[top - 1] - n2, 0
+            else:
+                result = val
+        else:  # split: sum the left half first
+            n2 = m // 2
+            n2 -= n2 % 8
+            stage[top] = 1
+            top += 1
+            lo_s[top], n_s[top], stage[top] = lo_s[top - 1], n2, 0
+    return result
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def intended_velocity_1(goal: float, x: float, inv_approach: float, vmax: float) -> float:
+    """:func:`model.movement.intended_velocity` for one agent: (goal − x) / T, saturated."""
+    v = (goal - x) * inv_approach
+    return min(max(v, -vmax), vmax)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def table_index_1(mu_bins: float, steps: float, offset: float, last: int) -> int:
+    """:meth:`model.movement.MovementTable.index` for one mean."""
+    i = np.int64(np.rint(mu_bins * steps - offset))
+    return min(max(i, 0), last)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def compensation_bias_1(bias: int, drift_felt: float, colour_speeds: np.ndarray) -> float:
+    """:func:`model.movement.compensation_bias` for one agent."""
+    speed = colour_speeds[bias]
+    if abs(drift_felt) >= speed * 0.5:
+        return -np.sign(drift_felt) * speed
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def free_energy_4(p_top: np.ndarray, log_p_bottom: np.ndarray, work: np.ndarray) -> float:
+    """Eq. 4, F = H(P⁺) + D_KL(P⁺ ‖ P⁻) = −Σ P⁺ ln P⁻ (:func:`model.belief.free_energy`)."""
+    for h in range(p_top.size):
+        work[h] = p_top[h] * log_p_bottom[h]
+    return -pairwise_sum(work)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def precision_3(var: float, floor: float) -> float:
+    """Eq. 3, π = ln(1 / σ²(P⁻ − P⁺)), σ² floored (:func:`model.belief.precision`)."""
+    return -np.log(max(var, floor))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def kalman_gain_2(F: float, pi: float) -> float:
+    """Eq. 2, K = F / (F + π) in [0, 1], 0.5 for F + π = 0 (:func:`model.belief.kalman_gain`)."""
+    den = F + pi
+    k = 0.5 if den == 0 else F / den
+    return min(max(k, 0.0), 1.0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def update_1(
+    p_top: np.ndarray, p_bottom: np.ndarray, K: float, smoothing: float, out: np.ndarray
+) -> None:
+    """Eq. 1, P = P⁺ + K (P⁻ − P⁺), smoothed and renormalised (:func:`model.belief.update`)."""
+    k = min(max(K, 0.0), 1.0)
+    for h in range(p_top.size):
+        out[h] = (p_bottom[h] - p_top[h]) * k + p_top[h] + smoothing
+    s = pairwise_sum(out)
+    for h in range(out.size):
+        out[h] /= s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def perceive_agents(
+    x: np.ndarray,
+    noise: np.ndarray,
+    crashed: np.ndarray,
+    efference_key: np.ndarray,
+    x_hat: np.ndarray,
+    drift_hat: np.ndarray,
+    course: np.ndarray,
+    key_step: float,
+    dt: float,
+    k0: float,
+    k1: float,
+    out: np.ndarray,
+) -> None:
+    """:meth:`SCL.perceive` for every agent: the perceived x, the forward model's prediction
+    from the efference copy, its error and the drift filter's correction (gains k0, k1).
+
+    ``noise`` is this tick's perception noise (empty: none), ``crashed`` the agents just
+    put back (empty: none; their jump is no evidence of a force, and their course is
+    where they were put). Writes the rows of ``out`` (``P_*``); ``course`` in place.
+    """
+    has_noise, has_crash = noise.size > 0, crashed.size > 0
+    for i in range(x.size):
+        xi = x[i] + noise[i] if has_noise else x[i]
+        x_pred = efference_key[i] * key_step + x_hat[i] + drift_hat[i] * dt
+        err = xi - x_pred
+        if has_crash and crashed[i]:
+            err, x_pred = 0.0, xi
+            course[i] = xi
+        out[P_PERCEIVED, i], out[P_ERROR, i] = xi, err
+        out[P_X_HAT, i] = err * k0 + x_pred
+        out[P_DRIFT_HAT, i] = err * k1 + drift_hat[i]
+
+
+@njit(cache=True, error_model="numpy")
+def infer_agents(
+    goal: np.ndarray,
+    x_hat: np.ndarray,
+    drift_hat: np.ndarray,
+    bias: np.ndarray,
+    has_strategy: np.ndarray,
+    dynamic: np.ndarray,
+    k_fixed: np.ndarray,
+    post_prev: np.ndarray,
+    tables: tuple,
+    scalars: np.ndarray,
+    last: int,
+    colour_speeds: np.ndarray,
+    marked: bool,
+    track: bool,
+    pool_sq: np.ndarray,
+    pool_total: np.ndarray,
+    slot: int,
+    pool_scale: float,
+    bin_speeds: np.ndarray,
+    p_top: np.ndarray,
+    p_bottom: np.ndarray,
+    post: np.ndarray,
+    i_react: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:meth:`SCL.infer` for every agent (the strategy P⁺ or the empirical prior, the
+    reaction P⁻, the error pool, eq. 4, 3, 2 and 1, the posterior mean movement).
+
+    ``goal`` is the goal already resolved (the baseline's own course). Writes ``p_top``,
+    ``p_bottom``, ``post`` (N, H), ``i_react`` and the rows of ``out`` (``O_*``); if
+    ``track``, adds each agent's squared error to its slot of the pool (``pool_sq``,
+    ``pool_total``; a fixed K without logged π keeps no pool and never reads them).
+    """
+    p_tab, logp_tab, p_wide = tables
+    inv_approach, vmax, inv_bin = scalars[S_INV_APPROACH], scalars[S_VMAX], scalars[S_INV_BIN]
+    steps, offset = scalars[S_STEPS], scalars[S_OFFSET]
+    smoothing, var_floor = scalars[S_SMOOTHING], scalars[S_VAR_FLOOR]
+    wide_class = np.int64(scalars[S_WIDE_CLASS])
+    n_hyp = bin_speeds.size
+    work = np.empty(n_hyp)
+    for i in range(goal.size):
+        v_int = intended_velocity_1(goal[i], x_hat[i], inv_approach, vmax)
+        v_react = v_int - drift_hat[i]  # reaction: compensating the inferred force
+        ir = table_index_1(v_react * inv_bin, steps, offset, last)
+        i_react[i] = ir
+        p_bottom[i] = p_tab[ir]
+        v_strat = np.nan
+        if has_strategy[i]:
+            v_strat = v_int  # the strategy's movement: the goal-directed one, ...
+            if marked:  # ... plus the CCL's compensation bias for the assumed class
+                v_strat = v_int + compensation_bias_1(bias[i], drift_hat[i], colour_speeds)
+            i_s = table_index_1(v_strat * inv_bin, steps, offset, last)
+            if marked and bias[i] == wide_class:
+                p_top[i] = p_wide[i_s]
+            else:
+                p_top[i] = p_tab[i_s]
+        else:  # no CCL: the empirical prior (the SCL's last posterior)
+            p_top[i] = post_prev[i]
+        if track:  # the prediction error's squares into the pool (eq. 3's variance)
+            for h in range(n_hyp):
+                d = p_bottom[i, h] - p_top[i, h]
+                work[h] = d * d
+            sq = pairwise_sum(work)
+            pool_total[i] += sq - pool_sq[i, slot]
+            pool_sq[i, slot] = sq
+        F = pi = np.nan
+        K = k_fixed[i]
+        if dynamic[i]:
+            F = free_energy_4(p_top[i], logp_tab[ir], work)  # eq. 4
+            pi = precision_3(pool_total[i] * pool_scale, var_floor)  # eq. 3
+            K = kalman_gain_2(F, pi)  # eq. 2
+        update_1(p_top[i], p_bottom[i], K, smoothing, post[i])  # eq. 1
+        for h in range(n_hyp):
+            work[h] = post[i, h] * bin_speeds[h]
+        out[O_V_INT, i], out[O_V_STRAT, i], out[O_V_REACT, i] = v_int, v_strat, v_react
+        out[O_K, i], out[O_F, i], out[O_PI, i] = K, F, pi
+        out[O_V_COMMAND, i] = pairwise_sum(work)  # the posterior mean movement
+
+
+def kernel_scalars(
+    approach_s: float, vmax: float, inv_bin: float, steps: int, offset: float
+) -> np.ndarray:
+    """The inference kernel's scalars (``S_*``) for a layer with these settings."""
+    out = np.zeros(8)
+    out[S_INV_APPROACH], out[S_VMAX], out[S_INV_BIN] = 1.0 / approach_s, vmax, inv_bin
+    out[S_STEPS], out[S_OFFSET] = steps, offset
+    out[S_SMOOTHING], out[S_VAR_FLOOR], out[S_WIDE_CLASS] = SMOOTHING, VAR_FLOOR, BIAS_STOCHASTIC
+    return out
+
+
+def _bound(scl: SCL) -> tuple[BoundKernel, BoundKernel]:
+    """The layer's own bound perception and inference kernels (made at its first tick)."""
+    kernels = scl.__dict__.get("_bound_kernels")
+    if kernels is None:
+        kernels = scl._bound_kernels = (BoundKernel(perceive_agents), BoundKernel(infer_agents))
+    return kernels
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def perceive_compiled(scl: SCL, x: np.ndarray, crashed: np.ndarray | None) -> None:
+    """:meth:`SCL.perceive` through :func:`perceive_agents`; sets the same attributes.
+
+    What comes from outside the layer (positions, crash marks, the motor's efference
+    copy) is made C-ordered of the kernel's dtype first: the bound kernel checks no type.
+    """
+    noise = scl._pnoise.at(scl.t) if scl._pnoise is not None else _NONE_F
+    if crashed is not None:
+        scl._keys.restart(crashed)
+    k0, k1 = scl._filter.gains()
+    out = np.empty((4, scl.n))
+    _bound(scl)[0](
+        _f64(x),
+        noise,
+        _NONE_B if crashed is None else np.ascontiguousarray(crashed, dtype=np.bool_),
+        np.ascontiguousarray(scl.efference_key, dtype=np.int64),
+        scl.x_hat,
+        scl.drift_hat,
+        scl.course,
+        scl._key_step,
+        scl.dt,
+        float(k0),
+        float(k1),
+        out,
+    )
+    scl.perceived_x, scl.error = out[P_PERCEIVED], out[P_ERROR]
+    scl.x_hat, scl.drift_hat = out[P_X_HAT], out[P_DRIFT_HAT]
+
+
+def infer_compiled(scl: SCL, goal: np.ndarray, bias: np.ndarray) -> None:
+    """:meth:`SCL.infer` through :func:`infer_agents`; sets the same attributes of ``scl``."""
+    n, tab = scl.n, scl._table
+    if not scl.all_strategy:  # the baseline's goal is its own course
+        goal = np.where(scl.has_strategy, goal, scl.course)
+    scl.goal = goal
+    pool = scl._pool
+    if pool is not None:
+        slot, pool_sq, pool_total = scl.t % pool.history, pool.sq, pool.total
+        if pool.count < pool.history:  # (the pool's bookkeeping, as ErrorPool.push keeps it)
+            pool.count += 1
+            pool._scale = 1.0 / (pool.count * scl.n_hyp)
+        pool_scale = pool._scale
+    else:  # (a fixed K, π not logged: no pool; the kernel reads none of these)
+        slot, pool_sq, pool_total, pool_scale = 0, _NONE_SQ, _NONE_F, 0.0
+    h = scl.n_hyp
+    dists = np.empty((3, n, h))
+    out = np.empty((7, n))
+    i_react = np.empty(n, dtype=np.int64)
+    _bound(scl)[1](
+        _f64(goal),
+        scl.x_hat,
+        scl.drift_hat,
+        np.ascontiguousarray(bias, dtype=np.int64),
+        scl.has_strategy,
+        scl.dynamic,
+        scl.k_fixed,
+        scl.post,
+        scl._ktables,
+        scl._kscalars,
+        tab.last,
+        scl.colour_speeds,
+        bool(count_nonzero(bias)) and scl.any_strategy,
+        pool is not None,
+        pool_sq,
+        pool_total,
+        slot,
+        pool_scale,
+        scl._bin_speeds,
+        dists[0],
+        dists[1],
+        dists[2],
+        i_react,
+        out,
+    )
+    scl.p_top, scl.p_bottom, scl.post, scl._i_react = dists[0], dists[1], dists[2], i_react
+    scl.v_intended, scl.v_reaction = out[O_V_INT], out[O_V_REACT]
+    if scl.any_strategy:
+        scl.v_strategy = out[O_V_STRAT]
+    scl.k, scl.v_command = out[O_K], out[O_V_COMMAND]
+    # F and π of the agents with a dynamic K; a fixed K's are computed when first asked
+    scl._F = scl._pi = None
+    if scl.all_dynamic:
+        scl._F, scl._pi = out[O_F], out[O_PI]
