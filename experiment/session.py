@@ -35,6 +35,7 @@ from soclab.experiment.session_setup import (
 )
 from soclab.experiment.study_plan import SessionPlan
 from soclab.experiment.texts import ParticipantTexts
+from soclab.levels.engine import warm_up
 from soclab.levels.level import Level
 from soclab.levels.registry import PRACTICE_LEVEL
 
@@ -104,6 +105,7 @@ def run_session(opts: PlayOptions) -> int:
         paced=opts.paced,
     )
     app = App(cfg, agent, rec, texts)
+    warm_up(plan.levels[order[0]])  # the kernels' one-time load, before any screen or run
     title = "soclab" + (" - PILOT" if opts.pilot else "")
     display = app.open(title)
     # --agent bot is rehearsal data: its own participant kind, never counted as a person

@@ -347,3 +347,17 @@ class Engine(ReferenceStep):
         return 0.5 * (
             self.left.x_at(np.asarray(y, dtype=float)) + self.right.x_at(np.asarray(y, dtype=float))
         )
+
+
+def warm_up(level: Level) -> None:
+    """Load the compiled kernels now (on a fresh install, compile them: about 20 s of CPU
+    once), by resetting and stepping a one-ship engine on ``level``.
+
+    The app calls it before its first screen, so that the first level a participant plays
+    does not open with that pause, and a recorded run's first tick follows its start.
+    Nothing of the throwaway engine is kept; with the numpy reference it costs a step.
+    """
+    engine = Engine(level, n_ships=1)
+    engine.reset([0])
+    engine.step(0)
+    engine.observe()

@@ -12,6 +12,7 @@ truncation.
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -88,3 +89,22 @@ def test_kernels_are_chosen_by_flag_or_environment(monkeypatch):
     monkeypatch.setenv(ENV, "fast")
     with pytest.raises(BadInput, match="SOCLAB_KERNELS: must be 'compiled' or 'numpy', got 'fast'"):
         use_compiled()
+
+
+def test_warm_up_loads_the_kernels_before_any_run():
+    """The app's warm-up leaves the step and observation kernels loaded, in a fresh process
+    where no engine has stepped yet (so the first recorded tick follows a run's start)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import soclab.levels.engine_kernels as k\n"
+        "from soclab.levels.engine import warm_up\n"
+        "from soclab.levels.registry import load_level\n"
+        "assert not k.step_ships.overloads and not k.observe_ships.overloads\n"
+        "warm_up(load_level('a'))\n"
+        "assert k.step_ships.overloads and k.observe_ships.overloads\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != ENV}
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr

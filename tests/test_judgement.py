@@ -153,12 +153,13 @@ def test_bad_periods_and_forms_are_refused():
 @pytest.mark.slow
 def test_on_the_model_the_chosen_form_separates_crash_trials_more_than_the_snapshot():
     """On 72 trials of the factorial study the peak-end judgement rates crash trials
-    far lower than the others (measured d = -2.76) and separates them more than the
-    snapshot of HL SoC at the probe (d = -1.19), which forgets a crash the ship has
-    recovered from by the end of the trial."""
+    far lower than the others (measured d = -2.71) and separates them more than the
+    snapshot of HL SoC at the probe (d = 0.15), which forgets a crash the ship has
+    recovered from by the end of the trial. K = 0.3 crashes in 4 of the 72 trials
+    (K = 0.5 in 2, too few to compare)."""
     from soclab.model.judgement_compare import compare
 
-    doc = compare(participants=2)  # 72 trials of the factorial study
+    doc = compare(participants=2, k=0.3)  # 72 trials of the factorial study
     assert doc["crash_trials"] >= 3
     table = doc["table"]
     d_chosen = table[J.DEFAULT_FORM]["crash"]["d"]
