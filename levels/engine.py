@@ -328,19 +328,7 @@ class Engine(ReferenceStep):
             ids,
             suspended,
         )
-        return Observation(
-            tick=self.tick,
-            x=self.x.copy(),
-            y=self.y.copy(),
-            rows_dy=self.rows_dy,
-            wall_left=wl,
-            wall_right=wr,
-            obstacles=obs,
-            obstacle_mask=mask,
-            obstacle_id=ids,
-            marker=marker,
-            suspended=suspended,
-        )
+        return self._observation(wl, wr, obs, mask, ids, marker, suspended)
 
     def corridor_middle(self, y: np.ndarray | float) -> np.ndarray:
         """Middle of the corridor at y (where a crashed ship is put back)."""

@@ -160,6 +160,10 @@ class ReferenceStep:
                 obs[:, k, 2] = np.where(ok, vis.r[j], 0.0)
                 mask[:, k] = ok
                 ids[:, k] = np.where(ok, vis.order[j], -1)
+        return self._observation(wl, wr, obs, mask, ids, marker, self.y < self.suspended_until)
+
+    def _observation(self, wl, wr, obs, mask, ids, marker, suspended) -> Observation:
+        """The observation of this tick from its parts (both implementations build it so)."""
         return Observation(
             tick=self.tick,
             x=self.x.copy(),
@@ -171,5 +175,5 @@ class ReferenceStep:
             obstacle_mask=mask,
             obstacle_id=ids,
             marker=marker,
-            suspended=self.y < self.suspended_until,
+            suspended=suspended,
         )
