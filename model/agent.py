@@ -32,6 +32,7 @@ from soclab.model import judgement, perception
 from soclab.model.ccl import CCL
 from soclab.model.memory import STRATEGY_NAMES
 from soclab.model.movement import BIAS_NAMES, BIAS_NONE
+from soclab.model.npfast import count_nonzero
 from soclab.model.params import ModelParams
 from soclab.model.scl import SCL
 
@@ -90,6 +91,7 @@ class SoCAgent:
         level: Level,
         params: ModelParams | Sequence[ModelParams],
         seeds: Sequence[int | np.random.SeedSequence] | int,
+        log_precision: bool = True,
     ) -> None:
         if isinstance(seeds, int | np.integer | np.random.SeedSequence):
             seeds = [seeds]
@@ -106,7 +108,14 @@ class SoCAgent:
         self.ccl_on = np.array([p.uses_ccl for p in self.params])
         self.any_ccl = bool(self.ccl_on.any())
         self.all_ccl = bool(self.ccl_on.all())
-        self.scl = SCL(self.params, DT, level.steer_speed, [agent_seed(s) for s in self.seeds])
+        # (log_precision=False: no internals are read, a fixed K skips eq. 3's error pool)
+        self.scl = SCL(
+            self.params,
+            DT,
+            level.steer_speed,
+            [agent_seed(s) for s in self.seeds],
+            log_precision=log_precision,
+        )
         self.vision: perception.Vision | None = None
         self.ccl: CCL | None = None
         self._obs: Observation | None = None
@@ -153,10 +162,8 @@ class SoCAgent:
 
         goal = self.goal
         bias = self.bias
-        strategy_x = None
         if self.ccl is not None:
             self.ccl.tick(obs, self.scl.ll_soc, crashed)
-            strategy_x = self.ccl.seen_x
             if self.all_ccl:
                 goal, bias = self.ccl.goal_x, self.ccl.bias
             else:
@@ -164,7 +171,7 @@ class SoCAgent:
                 bias = np.where(self.ccl_on, self.ccl.bias, BIAS_NONE)
         if self.any_ccl:  # (the baseline's goal is its own course, which the SCL keeps)
             goal = self.vision.clip_goal(obs, goal)
-        u = self.scl.step(obs.x, crashed, goal, bias, strategy_x)
+        u = self.scl.step(obs.x, crashed, goal, bias)
         self.goal, self.bias = self.scl.goal, bias
         self._remember(crashed)
         self.tick += 1
@@ -180,12 +187,12 @@ class SoCAgent:
                 setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
             self._hl[t:] = np.nan
         self._ll[t] = self.scl.ll_soc
-        if np.count_nonzero(crashed):
+        if count_nonzero(crashed):
             self._crash[t] = crashed
         ccl = self.ccl
         if ccl is not None:
             self._hl[t] = ccl.hl_soc
-            if ccl.has_events and np.count_nonzero(ccl.selected):
+            if ccl.has_events and count_nonzero(ccl.selected):
                 sel = ccl.selected
                 # the first selection sets a strategy; only later ones change it
                 self._switch[t] = sel & (self._n_selected > 0)

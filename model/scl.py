@@ -55,6 +55,7 @@ from soclab.model.movement import (
     intended_velocity,
 )
 from soclab.model.noise import MOTOR_STREAM, PERCEPTION_STREAM, NoiseBank
+from soclab.model.npfast import count_nonzero
 from soclab.model.params import ModelParams
 
 
@@ -67,8 +68,11 @@ class SCL:
         dt: float,
         steer_speed: float,
         seeds: list[np.random.SeedSequence] | None = None,
+        log_precision: bool = True,
     ) -> None:
         p0 = params[0]
+        #: whether π (eq. 3) is kept for every tick even where a fixed K does not use it
+        self.log_precision = log_precision
         self.n = len(params)
         self.dt = dt
         self.steer = float(steer_speed)
@@ -112,8 +116,10 @@ class SCL:
             p0.press_tolerance,
             max(1, int(round(p0.min_press_s / dt))),
             int(round(p0.refractory_s / dt)),
+            None if p0.max_press_s is None else max(1, int(round(p0.max_press_s / dt))),
         )
-        self._c_lead_delay = np.array(self.delay * dt)
+        self._lead_delay_s = self.delay * dt
+        self._c_lead_delay = np.array(self._lead_delay_s)
         self._c_approach = np.array(self.approach_s)
         self.seeds = seeds
         if (self.perception_sigma > 0 or self.jitter > 0) and (
@@ -145,7 +151,10 @@ class SCL:
         self.post = self._table.p[self._table.index(np.zeros(n))]
         self.p_top = self.post
         self.p_bottom = self.post
-        self._pool = belief.ErrorPool(n, self.history)  # prediction errors for eq. 3
+        # prediction errors for eq. 3: needed by a dynamic K, or to log π (a fixed K
+        # does not use them)
+        track = self.any_dynamic or self.log_precision
+        self._pool = belief.ErrorPool(n, self.history) if track else None
         self.k = np.where(self.dynamic, 0.5, self.k_fixed)
         self._F = np.zeros(n)
         self._pi = np.zeros(n)
@@ -156,7 +165,7 @@ class SCL:
         self.goal = x.copy()
         self.error = np.zeros(n)
         self._keys = (
-            HoldKeys(n, self._key_step, *self._press, self.delay, self.dt)
+            HoldKeys(n, self._key_step, *self._press[:3], self.delay, self.dt, self._press[3])
             if self.key_hold
             else PulseKeys(n, self._key_step, self._acc_bounded)
         )
@@ -198,19 +207,16 @@ class SCL:
         crashed: np.ndarray,
         goal: np.ndarray,
         bias: np.ndarray,
-        strategy_x: np.ndarray | None = None,
     ) -> np.ndarray:
         """One tick for all agents: perceive → infer (eq. 1–4) → evaluate (eq. 5–6) → keys.
 
         ``x`` is each ship's observed position, ``crashed`` marks ships that were
         just put back after a crash, ``goal`` the movement goal (absolute x) and
-        ``bias`` the disturbance class of the CCL's strategy. ``strategy_x`` is the
-        ship position the CCL last perceived (its slower loop, one production per
-        50 ms); it defaults to ``x``.
+        ``bias`` the disturbance class of the CCL's strategy.
         """
-        crash = crashed if np.count_nonzero(crashed) else None  # (None: no crash, the usual)
+        crash = crashed if count_nonzero(crashed) else None  # (None: no crash, the usual)
         self.perceive(x, crash)
-        self.infer(goal, bias, x if strategy_x is None else strategy_x)
+        self.infer(goal, bias)
         self.evaluate_control(crash)
         u = self.plan_motor()
         self.t += 1
@@ -225,6 +231,15 @@ class SCL:
         if self._pnoise is not None:
             x = x + self._pnoise.at(self.t)  # (the bank holds sigma * N(0, 1))
         self.perceived_x = x
+        if self.n == 1 and crashed is None:  # a batch of one: the same arithmetic in floats
+            k0, k1 = self._filter.gains()
+            pred = int(self.efference_key[0]) * self._key_step + float(self.x_hat[0])
+            pred += float(self.drift_hat[0]) * self.dt
+            e = float(x[0]) - pred
+            self.error = np.array([e])
+            self.x_hat = np.array([e * float(k0) + pred])
+            self.drift_hat = np.array([e * float(k1) + float(self.drift_hat[0])])
+            return
         # the forward model: where the key the SCL believes it pressed put the ship
         x_pred = self.efference_key * self._c_key_step
         x_pred += self.x_hat
@@ -244,34 +259,35 @@ class SCL:
         self.x_hat, self.drift_hat = x_hat, drift_hat
 
     # 2 -------------------------------------------------------------- infer
-    def infer(self, goal: np.ndarray, bias: np.ndarray, strategy_x: np.ndarray) -> None:
-        """Strategy P⁺ and reaction P⁻ over the movements, F, π, K (eq. 2–4), posterior (eq. 1)."""
-        n, tab = self.n, self._table
+    def infer(self, goal: np.ndarray, bias: np.ndarray) -> None:
+        """Strategy P⁺ and reaction P⁻ over the movements, F, π, K (eq. 2–4), posterior (eq. 1).
+
+        Both serve the same movement goal from the SCL's own position estimate; they
+        differ in their compensation: the reaction counters the inferred drift, the
+        strategy carries the CCL's bias for the disturbance class it assumes (§4.1: K
+        "weighs the influence of CCL's compensation strategies against the automatic
+        compensation"; model/NOTES.md item 8).
+        """
+        tab = self._table
         if not self.all_strategy:  # the baseline's goal is its own course
             goal = np.where(self.has_strategy, goal, self.course)
         self.goal = goal
+        n = self.n
+        v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
+        v_react = v_int - self.drift_hat  # reaction: compensating the inferred force
         if self.any_strategy:
-            # the movement toward the goal from the SCL's position estimate (reaction) and
-            # from the ship position the CCL last saw (strategy), in one call
-            v = intended_velocity(
-                np.concatenate((goal, goal)),
-                np.concatenate((self.x_hat, strategy_x)),
-                self.approach_s,
-                self.vmax,
-            )
-            v_int, v_strat, v_react = v[:n].copy(), v[n:], v[:n]
-            v_react -= self.drift_hat  # reaction: compensating the inferred force
-            marked = np.count_nonzero(bias)
-            if marked:  # strategy: plus the CCL's compensation bias for the marker
-                v_strat += compensation_bias(bias, self.drift_hat, self.colour_speeds)
-            idx = tab.index(v * self._c_inv_bin)
-            i_react, i_strat = idx[:n], idx[n:]
+            v_strat = v_int  # the strategy's movement: the goal-directed one, ...
+            marked = count_nonzero(bias)
+            if marked:  # ... plus the CCL's compensation bias for the assumed class
+                v_strat = v_int + compensation_bias(bias, self.drift_hat, self.colour_speeds)
             # both distributions in one look-up: reaction rows first, then strategy rows
+            idx = tab.index(np.concatenate((v_react, v_strat)) * self._c_inv_bin)
+            i_react, i_strat = idx[:n], idx[n:]
             p_both = tab.p.take(idx, axis=0)
             p_bottom, p_strategy = p_both[:n], p_both[n:]
             if marked:
                 wide = bias == BIAS_STOCHASTIC
-                if np.count_nonzero(wide):  # an unpredictable disturbance: a less precise one
+                if count_nonzero(wide):  # an unpredictable disturbance: a less precise one
                     wide_p = self._table_wide.p.take(i_strat, axis=0)
                     p_strategy = np.where(wide[:, None], wide_p, p_strategy)
             if self.all_strategy:
@@ -281,14 +297,13 @@ class SCL:
                 p_top = np.where(self.has_strategy[:, None], p_strategy, self.post)
                 self.v_strategy = np.where(self.has_strategy, v_strat, np.nan)
         else:
-            v_int = intended_velocity(goal, self.x_hat, self.approach_s, self.vmax)
-            v_react = v_int - self.drift_hat  # reaction: compensating the inferred force
             i_react = tab.index(v_react * self._c_inv_bin)
-            p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
             p_bottom = tab.p.take(i_react, axis=0)
+            p_top = self.post  # no CCL: the empirical prior (the SCL's last posterior)
         self.v_intended, self.v_reaction = v_int, v_react
         self.p_top, self.p_bottom, self._i_react = p_top, p_bottom, i_react
-        self._pool.push(p_top, p_bottom, self.t)
+        if self._pool is not None:
+            self._pool.push(p_top, p_bottom, self.t)
         self._F = self._pi = None
         if self.any_dynamic:
             K = belief.kalman_gain(self.free_energy, self.precision)  # eq. 2 (of eq. 3, 4)
@@ -312,6 +327,8 @@ class SCL:
     def precision(self) -> np.ndarray:
         """π of this tick, eq. 3, of the prediction errors pooled over ``history`` ticks."""
         if self._pi is None:  # (a fixed K does not use it either)
+            if self._pool is None:
+                raise RuntimeError("SCL.precision: built with log_precision=False")
             self._pi = belief.precision(self._pool.variance())
         return self._pi
 
@@ -336,6 +353,8 @@ class SCL:
     # 4 -------------------------------------------------------- plan motor
     def plan_motor(self) -> np.ndarray:
         """Keys for the commanded movement (model/motor.py); then motor delay and jitter."""
+        if self.n == 1 and self.key_hold:
+            return self._plan_motor_one()
         step = self._c_key_step  # px per tick of a pressed key
         if self.key_hold:
             # the movement still to make: from where the drift alone puts the ship before a
@@ -359,6 +378,27 @@ class SCL:
             executed = expected = u
         changes = np.abs(expected - self.efference_key) if self._mnoise is not None else None
         self._window.add(intended, changes)
+        self.efference_key = expected
+        self.action = executed
+        return executed
+
+    def _plan_motor_one(self) -> np.ndarray:
+        """:meth:`plan_motor` with held keys for a batch of one, its arithmetic in floats."""
+        vc, vi, d = float(self.v_command[0]), float(self.v_intended[0]), float(self.drift_hat[0])
+        lead = ((vc - vi) + d) * self.approach_s + float(self.goal[0])  # goal_c
+        lead = (lead - float(self.x_hat[0])) - d * self._lead_delay_s
+        u = self._keys.plan(self.t, np.array([lead]), self.drift_hat)
+        self.command = u
+        intended = (vi - vc) * self.dt + int(u[0]) * self._key_step
+        if self.delay or self._mnoise is not None:
+            executed, expected, i_arr = self._execute(u, np.array([intended]))
+            intended = float(i_arr[0])
+        else:
+            executed = expected = u
+        changes = None
+        if self._mnoise is not None:
+            changes = abs(int(expected[0]) - int(self.efference_key[0]))
+        self._window.add_one(intended, changes)
         self.efference_key = expected
         self.action = executed
         return executed

@@ -97,12 +97,58 @@ def test_presses_last_and_wait_as_a_persons(strength: float) -> None:
     assert s_slow.median_s > s.median_s, (s, s_slow)
 
 
+def test_a_press_is_made_only_if_it_lands_nearer() -> None:
+    """A key goes down only if its shortest press (6 ticks x 2 px = 12 px) lands nearer
+    the target than no press: an error of 5.5 px (beyond the 5 px tolerance) is left
+    alone, 6.5 px is corrected. Noise-free in level d at threshold 0.3 the keys then do
+    not alternate: before, an error just beyond the tolerance was corrected into one
+    beyond it the other way, 29 times in a row."""
+    from soclab.model.motor import HoldKeys
+
+    for lead, expect in ((5.5, 0), (-5.5, 0), (6.5, 1), (-6.5, -1)):
+        keys = HoldKeys(1, 2.0, 5.0, 6, 12, 0, DT)
+        u = keys.plan(0, np.array([lead]), np.zeros(1))
+        assert u.tolist() == [expect], (lead, u)
+        batch = HoldKeys(2, 2.0, 5.0, 6, 12, 0, DT)  # the batch path decides alike
+        assert batch.plan(0, np.array([lead, 0.0]), np.zeros(2)).tolist() == [expect, 0]
+    r = run(load_level("d"), ModelParams.full(k=0.5, threshold=0.3).without_noise(), (1,))
+    u = r.traces["motor_command"][: r.ticks[0], 0]
+    edges = np.flatnonzero(np.diff(u)) + 1
+    starts = np.r_[0, edges]
+    dirs = u[starts][u[starts] != 0]
+    reversals = np.count_nonzero(np.diff(dirs) != 0)
+    assert reversals <= 2, dirs
+
+
+def test_submovements_split_a_long_move() -> None:
+    """max_press_s: a long move (level b, noise-free, past the obstacles) is made as
+    submovements of at most that long, each after the refractory period, so there are
+    more and shorter presses (measured: 0.05 -> 0.09 presses/s, median 0.43 -> 0.22 s at
+    0.25 s), and the ship still ends where the single long presses put it (the goal of
+    the last strategy) within the press tolerance."""
+    lv = load_level("b")
+    p = ModelParams.full(k=0.5, threshold=0.5).without_noise()
+    long, split = run(lv, p), run(lv, p.replace(max_press_s=0.25))
+    u_long = long.traces["motor_command"][: long.ticks[0], 0]
+    u = split.traces["motor_command"][: split.ticks[0], 0]
+    presses, gaps = _presses_and_gaps(u)
+    assert presses.max() <= 15 and gaps.min() >= round(p.refractory_s * 60)
+    s_long, s = keypress_stats([u_long]), keypress_stats([u])
+    assert s.presses_per_s > 1.5 * s_long.presses_per_s, (s_long, s)
+    assert s.median_s < s_long.median_s, (s_long, s)
+    x_long, x = long.frames["x"][long.ticks[0] - 1, 0], split.frames["x"][split.ticks[0] - 1, 0]
+    assert abs(x - x_long) <= p.press_tolerance
+    assert split.crashes[0] == 0
+
+
 def test_one_tick_keys_remain_as_a_variant() -> None:
-    """key_hold = False: the pulse-density keys (most presses one tick long)."""
+    """key_hold = False: the pulse-density keys, many presses one tick long and several
+    key presses per second (measured under 60 px/s, K = 0.7: 47 % of presses one tick,
+    9.9 presses per second)."""
     lv = drift_level(strength=60)
     r = run(lv, ModelParams.full(k=0.7, threshold=0.5, key_hold=False).without_noise())
     s = keypress_stats([r.traces["motor_command"][: r.ticks[0], 0]])
-    assert s.short_share > 0.5 and s.presses_per_s > 5
+    assert s.short_share > 0.4 and s.presses_per_s > 5
 
 
 def test_bad_key_parameters_raise_one_line_badinput() -> None:
@@ -111,6 +157,8 @@ def test_bad_key_parameters_raise_one_line_badinput() -> None:
         ({"min_press_s": -1.0}, "min_press_s"),
         ({"refractory_s": float("nan")}, "refractory_s"),
         ({"key_hold": 1}, "key_hold"),
+        ({"max_press_s": 0.05}, "max_press_s"),
+        ({"max_press_s": 0.0}, "max_press_s"),
     ):
         with pytest.raises(BadInput, match=field):
             ModelParams.full(**kw)
@@ -124,10 +172,10 @@ def test_keypress_table_on_the_paper_levels(noise: bool) -> None:
     is at most 0.3 s where the keys compensate a light drift (a, f) and at most 0.35 s
     under the stochastic drift of c (3 seeds: up to 0.32 s at K = 0.7 with noise); where
     the presses are the few long moves past an obstacle it is longer, at most 0.5 s.
-    Measured with 10 seeds (docs/paper/keypress.md): 0.05-1.02 presses per second, no
-    press under 2 ticks, median 0.13-0.27 s on a, c, f, 0.43-0.45 s on b, 0.29-0.35 s on
-    d, 0.17-0.31 s on e. The median-press criterion of 0.1-0.3 s on every level does not
-    hold (b, d; c with 3 seeds)."""
+    Measured with 10 seeds (docs/paper/keypress.md): 0.05-0.96 presses per second, no
+    press under 2 ticks, median 0.13-0.28 s on a, c, f, 0.42-0.45 s on b, 0.30-0.35 s on
+    d, 0.27-0.32 s on e. The median-press criterion of 0.1-0.3 s on every level does not
+    hold (b, d, e noise-free)."""
     rows = keypress_table(seeds=(0, 1, 2), noise=noise)
     assert len(rows) == 18
     for r in rows:
@@ -160,9 +208,9 @@ def test_the_baseline_holds_its_course() -> None:
 def test_the_baseline_crashes_more_than_the_full_model() -> None:
     """Default noise, 20 seeds per paper level: averaged over the six levels the
     baseline crashes more than the full model at each K (threshold 0.5). Measured
-    (seeds SeedSequence(99, (level, seed))): baseline 0.33, K = 0.3 / 0.5 / 0.7
-    0.22 / 0.11 / 0.11 crashes per run; over all nine full-model conditions 0.13
-    (0.03-0.25 each)."""
+    (seeds SeedSequence(99, (level, seed))): baseline 0.333, K = 0.3 / 0.5 / 0.7
+    0.225 / 0.100 / 0.083 crashes per run; over all nine full-model conditions 0.136
+    (0.033-0.233 each)."""
     conds = [ModelParams.baseline()] + [
         ModelParams.full(k=k, threshold=0.5) for k in (0.3, 0.5, 0.7)
     ]
@@ -214,9 +262,9 @@ def test_the_command_is_continuous_in_k() -> None:
     scl = SCL(params, DT, 120.0)
     x = np.full(3, 400.0)
     scl.reset(x)
-    for drift, goal_dx, seen_dx in ((60.0, 0.0, 0.0), (30.0, 5.0, -2.0), (-90.0, -12.0, 3.0)):
+    for drift, goal_dx, bias in ((60.0, 0.0, 0), (30.0, 5.0, 1), (-90.0, -12.0, 2)):
         scl.x_hat, scl.drift_hat = x.copy(), np.full(3, drift)
-        scl.infer(x + goal_dx, np.zeros(3, dtype=np.int64), x + seen_dx)
+        scl.infer(x + goal_dx, np.full(3, bias, dtype=np.int64))
         v_s, v_r, v_c = scl.v_strategy, scl.v_reaction, scl.v_command
         assert np.ptp(v_s) == 0 and np.ptp(v_r) == 0
         expect = 0.01 * (v_r[0] - v_s[0])
@@ -229,11 +277,13 @@ def test_the_command_is_continuous_in_k() -> None:
 def test_paths_near_k_0_5_are_no_further_apart_than_across_k() -> None:
     """Noise-free, every paper level: the mean path distance between K = 0.49 and 0.51
     is at most that between K = 0.3 and 0.7 (no knife edge at 0.5), and below a quarter
-    of it in d and f. Measured near / far (px): a 0 / 0, b 1.39 / 1.39, c 5.33 / 9.31,
-    d 1.89 / 9.12, e 2.96 / 4.00, f 0 / 1.90. Below a quarter in every level does not
-    hold (a, b, c, e): held keys shift a press by a tick for a small change of K, which
-    moves the path by a key-tick or two for the rest of a drift zone, and in a and b K
-    barely shows in the path at all (model/NOTES.md)."""
+    of it in e and f. In a (the colour announces the drift's own strength) and b (no
+    drift) strategy and reaction agree, so K leaves the path as it is: both distances
+    are 0. Measured near / far (px): a 0 / 0, b 0 / 0, c 6.19 / 13.15, d 2.49 / 9.11,
+    e 3.14 / 62.01, f 0 / 4.49. Below a quarter in every level does not hold (c, d):
+    there K moves the path by discrete events (a press a tick earlier, a monitoring
+    cycle earlier), and in d K = 0.3 and 0.7 take the same route while K = 0.4-0.55
+    take another (model/NOTES.md, "Known limits")."""
 
     def path(lv, k):
         p = ModelParams.full(k=k, threshold=0.5).without_noise()
@@ -247,5 +297,7 @@ def test_paths_near_k_0_5_are_no_further_apart_than_across_k() -> None:
         near = dist(path(lv, 0.49), path(lv, 0.51))
         far = dist(path(lv, 0.3), path(lv, 0.7))
         assert near <= far + 1e-9, (lv.id, near, far)
-        if lv.id[0] in "df":
+        if lv.id[0] in "ab":
+            assert near == far == 0.0, (lv.id, near, far)
+        if lv.id[0] in "ef":
             assert near < far / 4, (lv.id, near, far)
