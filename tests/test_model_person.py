@@ -164,9 +164,86 @@ def test_bad_key_parameters_raise_one_line_badinput() -> None:
             ModelParams.full(**kw)
 
 
-@pytest.mark.slow
+# The paper levels played once per noise setting, every condition of the tests below in
+# one batch per level: a run does not depend on its batch (tests/test_model_agent.py,
+# batch invariance), so each condition's runs are those it would get alone, and a batch
+# of many agents costs little more than one of a few.
+KEY_KS, KEY_SEEDS = (0.3, 0.5, 0.7), (0, 1, 2)
+PATH_KS = (0.3, 0.49, 0.51, 0.7)
+CRASH_SEEDS = 20
+
+
+def _crash_seeds(i: int) -> list[np.random.SeedSequence]:
+    return [np.random.SeedSequence(99, spawn_key=(i, s)) for s in range(CRASH_SEEDS)]
+
+
+@pytest.fixture(scope="module")
+def paper_runs_noisy() -> list[tuple[object, list[str], object]]:
+    """Per paper level (default noise, threshold 0.5): the baseline and K = 0.3 / 0.5 /
+    0.7 on 20 crash seeds each, then the key-press conditions (K x seeds 0-2)."""
+    out = []
+    for i, lv in enumerate(paper_levels()):
+        conds = [("baseline", ModelParams.baseline())] + [
+            (f"k{k}", ModelParams.full(k=k, threshold=0.5)) for k in KEY_KS
+        ]
+        tags, params, seeds = [], [], []
+        for tag, p in conds:
+            tags += [f"crash-{tag}"] * CRASH_SEEDS
+            params += [p] * CRASH_SEEDS
+            seeds += _crash_seeds(i)
+        for k in KEY_KS:
+            tags += [f"key-{k}"] * len(KEY_SEEDS)
+            params += [ModelParams.full(k=k, threshold=0.5)] * len(KEY_SEEDS)
+            seeds += list(KEY_SEEDS)
+        out.append((lv, tags, simulate(lv, params, seeds, record_frames=True)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def paper_runs_noise_free() -> list[tuple[object, list[str], object]]:
+    """Per paper level, noise-free at threshold 0.5: K = 0.3 / 0.49 / 0.5 / 0.51 / 0.7
+    on seeds 0-2 (the key-press table's conditions and the paths of seed 0)."""
+    out = []
+    ks = sorted(set(KEY_KS) | set(PATH_KS))
+    for lv in paper_levels():
+        tags, params, seeds = [], [], []
+        for k in ks:
+            tags += [f"key-{k}"] * len(KEY_SEEDS)
+            params += [ModelParams.full(k=k, threshold=0.5).without_noise()] * len(KEY_SEEDS)
+            seeds += list(KEY_SEEDS)
+        out.append((lv, tags, simulate(lv, params, seeds, record_frames=True)))
+    return out
+
+
+def _inputs(res, tags: list[str], tag: str) -> list[np.ndarray]:
+    return [res.frames["input"][: res.ticks[i], i] for i, t in enumerate(tags) if t == tag]
+
+
+def _table(runs) -> list[dict[str, object]]:
+    """keypress_table's rows from the shared batches (the same runs it simulates)."""
+    rows = []
+    for lv, tags, res in runs:
+        for k in KEY_KS:
+            stats = keypress_stats(_inputs(res, tags, f"key-{k}")).as_dict()
+            rows.append({"level": lv.id, "k": k, **stats})
+    return rows
+
+
+def test_keypress_table_is_the_stats_of_its_runs(paper_runs_noise_free) -> None:
+    """keypress_table simulates each level and K on its own; its row is the statistics
+    of the same runs as in the shared batch (checked on level a, K = 0.5, noise-free)."""
+    lv, tags, res = paper_runs_noise_free[0]
+    (row,) = keypress_table(ks=(0.5,), seeds=KEY_SEEDS, noise=False, levels=[lv.id])
+    assert row["level"] == lv.id and row["k"] == 0.5 and row["noise"] is False
+    want = keypress_stats(_inputs(res, tags, "key-0.5")).as_dict()
+    assert {k: row[k] for k in want} == want
+    assert want["presses"] > 0
+
+
 @pytest.mark.parametrize("noise", [True, False])
-def test_keypress_table_on_the_paper_levels(noise: bool) -> None:
+def test_keypress_table_on_the_paper_levels(
+    noise: bool, paper_runs_noisy, paper_runs_noise_free
+) -> None:
     """Every paper level, K = 0.3 / 0.5 / 0.7, 3 seeds: at most 2 presses per second,
     fewer than 10 % of presses under 2 ticks, median press at least 0.1 s. The median
     is at most 0.3 s where the keys compensate a light drift (a, f) and at most 0.35 s
@@ -176,7 +253,7 @@ def test_keypress_table_on_the_paper_levels(noise: bool) -> None:
     press under 2 ticks, median 0.13-0.28 s on a, c, f, 0.42-0.45 s on b, 0.30-0.35 s on
     d, 0.27-0.32 s on e. The median-press criterion of 0.1-0.3 s on every level does not
     hold (b, d, e noise-free)."""
-    rows = keypress_table(seeds=(0, 1, 2), noise=noise)
+    rows = _table(paper_runs_noisy if noise else paper_runs_noise_free)
     assert len(rows) == 18
     for r in rows:
         assert r["presses_per_s"] <= 2.0, r
@@ -204,22 +281,19 @@ def test_the_baseline_holds_its_course() -> None:
     assert full.crashes[0] == 0
 
 
-@pytest.mark.slow
-def test_the_baseline_crashes_more_than_the_full_model() -> None:
+def test_the_baseline_crashes_more_than_the_full_model(paper_runs_noisy) -> None:
     """Default noise, 20 seeds per paper level: averaged over the six levels the
     baseline crashes more than the full model at each K (threshold 0.5). Measured
     (seeds SeedSequence(99, (level, seed))): baseline 0.333, K = 0.3 / 0.5 / 0.7
     0.225 / 0.100 / 0.083 crashes per run; over all nine full-model conditions 0.136
     (0.033-0.233 each)."""
-    conds = [ModelParams.baseline()] + [
-        ModelParams.full(k=k, threshold=0.5) for k in (0.3, 0.5, 0.7)
-    ]
     means = []
-    for p in conds:
+    for tag in ["baseline"] + [f"k{k}" for k in KEY_KS]:
         per_level = []
-        for i, lv in enumerate(paper_levels()):
-            seeds = [np.random.SeedSequence(99, spawn_key=(i, s)) for s in range(20)]
-            per_level.append(simulate(lv, p, seeds).crashes.mean())
+        for _lv, tags, res in paper_runs_noisy:
+            sel = [i for i, t in enumerate(tags) if t == f"crash-{tag}"]
+            assert len(sel) == CRASH_SEEDS
+            per_level.append(res.crashes[sel].mean())
         means.append(np.mean(per_level))
     assert all(means[0] > m for m in means[1:]), means
 
@@ -273,8 +347,7 @@ def test_the_command_is_continuous_in_k() -> None:
         np.testing.assert_allclose(v_c, (1 - scl.k) * v_s + scl.k * v_r, rtol=0.02, atol=1.0)
 
 
-@pytest.mark.slow
-def test_paths_near_k_0_5_are_no_further_apart_than_across_k() -> None:
+def test_paths_near_k_0_5_are_no_further_apart_than_across_k(paper_runs_noise_free) -> None:
     """Noise-free, every paper level: the mean path distance between K = 0.49 and 0.51
     is at most that between K = 0.3 and 0.7 (no knife edge at 0.5), and below a quarter
     of it in e and f. In a (the colour announces the drift's own strength) and b (no
@@ -285,17 +358,17 @@ def test_paths_near_k_0_5_are_no_further_apart_than_across_k() -> None:
     cycle earlier), and in d K = 0.3 and 0.7 take the same route while K = 0.4-0.55
     take another (model/NOTES.md, "Known limits")."""
 
-    def path(lv, k):
-        p = ModelParams.full(k=k, threshold=0.5).without_noise()
-        return simulate(lv, p, [0], record_frames=True).frames["x"][:, 0]
-
     def dist(a, b):
         n = min(len(a), len(b))
         return float(np.mean(np.abs(a[:n] - b[:n])))
 
-    for lv in paper_levels():
-        near = dist(path(lv, 0.49), path(lv, 0.51))
-        far = dist(path(lv, 0.3), path(lv, 0.7))
+    def path(tags, res, k):  # seed 0: the first run of each K
+        i = tags.index(f"key-{k}")
+        return res.frames["x"][: res.ticks[i], i]
+
+    for lv, tags, res in paper_runs_noise_free:
+        near = dist(path(tags, res, 0.49), path(tags, res, 0.51))
+        far = dist(path(tags, res, 0.3), path(tags, res, 0.7))
         assert near <= far + 1e-9, (lv.id, near, far)
         if lv.id[0] in "ab":
             assert near == far == 0.0, (lv.id, near, far)
