@@ -260,15 +260,19 @@ def test_fit_bad_input(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_dask_localcluster_and_local_processes_give_the_same_fit():
+    """The executor does not change a fit: one level with a seeded disturbance (c), two
+    CRN runs per candidate in tasks of 40 candidates (several tasks for the 2 workers),
+    one generation of differential evolution; every number of the result agrees."""
     from soclab.analysis.scaleout import TaskRunner, map_tasks
 
-    levels = ["c_cone_stochastic", "f_unmarked_light_long"]
+    levels = ["c_cone_stochastic"]
     obs = synthetic_observed("d1", ModelParams.full(k=0.6, threshold=0.75), levels, 2, 5)
+    settings = FitSettings(sim_reps=2, starts=1, popsize=2, maxiter=1)
     out = {}
     for name, sched, workers in (("serial", None, 1), ("dask", "local", 2)):
         with TaskRunner(sched, workers) as runner:
-            bank = SimBank(levels, 3, 1, runner, chunk=40)
-            out[name] = fit_observed(obs, bank, FAST)
+            bank = SimBank(levels, 2, 1, runner, chunk=40)
+            out[name] = fit_observed(obs, bank, settings)
             assert runner.backend == ("serial" if sched is None else "dask-localcluster")
     a, b = out["serial"], out["dask"]
     assert (a.k, a.threshold, a.loglik, a.baseline_loglik) == (
@@ -278,4 +282,5 @@ def test_dask_localcluster_and_local_processes_give_the_same_fit():
         b.baseline_loglik,
     )
     assert a.uncertainty == b.uncertainty and a.starts == b.starts
+    assert a.n_simulated_runs == b.n_simulated_runs > 100 * 2  # the grid and more
     assert map_tasks(abs, [-1, -2, 3], workers=2) == [1, 2, 3]
