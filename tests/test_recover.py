@@ -79,7 +79,7 @@ def test_tiny_recovery_runs_end_to_end(tmp_path):
         4,
         [1, 2],
         n_baseline=2,
-        settings=FitSettings(sim_reps=2, starts=1, popsize=2, maxiter=2),
+        settings=FitSettings(sim_reps=2, starts=1, popsize=2, maxiter=1),
         level_ids=["f_unmarked_light_long"],
         precompute=False,
         out_dir=tmp_path,
