@@ -16,7 +16,7 @@ from soclab.analysis.fit.bank import (
 )
 from soclab.analysis.fit.likelihood import drift_loglik, smooth_grid, synthetic_loglik
 from soclab.analysis.fit.optimise import FitSettings, fit_observed
-from soclab.analysis.fit.synthetic import participant_seeds, synthetic_observed
+from soclab.analysis.fit.synthetic import participant_seeds, synthetic_batch, synthetic_observed
 from soclab.cli.main import main
 from soclab.common.errors import BadInput
 from soclab.data import read
@@ -157,13 +157,20 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
     """
     levels = ["c_cone_stochastic", "d_unmarked_medium_long", "f_unmarked_light_long"]
     bank = SimBank(levels, 6, 3)
-    s = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=2, seed=3)
+    # participant "p", 5 runs per level, seed 9, at each true point: one batch per level
+    # (agents are batch-invariant, so each is the synthetic_observed of that point alone)
+    truths = [(0.1, 0.5), (0.3, 0.8), (0.7, 0.3)]
+    batch = synthetic_batch(
+        ["p"] * 3, [ModelParams.full(k=k, threshold=t) for k, t in truths], levels, 5, 9
+    )
+    participant = dict(zip(truths, batch, strict=True))
+    # the intervals come from the grid posterior, which the search does not change: one
+    # generation of differential evolution finds the best point the checks need
+    s = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=1, seed=3)
+    counts_fits = {}
     for k, threshold in ((0.3, 0.8), (0.7, 0.3)):
-        res = fit_observed(
-            synthetic_observed("p", ModelParams.full(k=k, threshold=threshold), levels, 5, 9),
-            bank,
-            s,
-        )
+        res = fit_observed(participant[k, threshold], bank, s)
+        counts_fits[k, threshold] = res
         lo, hi = res.uncertainty["threshold"]["ci95"]
         assert lo <= threshold <= hi and hi - lo < 0.9, (threshold, lo, hi)
         ci = res.uncertainty["k"]["ci95"]
@@ -173,10 +180,11 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
         )
         assert len(res.starts) == 1 and res.n_simulated_runs > 0
         assert res.loglik > res.baseline_loglik  # the full model explains them better
-    sd = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=2, seed=3, stats="counts+drift")
-    for k, threshold in ((0.1, 0.5), (0.3, 0.8), (0.7, 0.3)):
-        obs = synthetic_observed("p", ModelParams.full(k=k, threshold=threshold), levels, 5, 9)
-        counts_only = fit_observed(obs, bank, s)
+    sd = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=1, seed=3, stats="counts+drift")
+    for k, threshold in truths:
+        obs = participant[k, threshold]
+        # the same participant as above: its counts-only fit is that one
+        counts_only = counts_fits.get((k, threshold)) or fit_observed(obs, bank, s)
         res = fit_observed(obs, bank, sd)  # the same bank: the drift is cached with the counts
         ci = res.uncertainty["k"]["ci95"]  # on the grid of cell midpoints: +- half a cell
         assert ci[0] - 0.05 <= k <= ci[1] + 0.05, (k, ci)
@@ -218,7 +226,7 @@ def test_fit_cli_stores_full_and_baseline_rows(tmp_path, capsys):
             "--popsize",
             "2",
             "--maxiter",
-            "2",
+            "1",
             "--workers",
             "1",
             "--stats",
