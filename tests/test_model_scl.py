@@ -73,6 +73,17 @@ def run(level, params, seeds=(0,)):
     return simulate(level, params, list(seeds), record_internals=True, record_frames=True)
 
 
+def runs_over_k(level, ks, threshold: float = 0.0) -> list[dict[str, np.ndarray]]:
+    """The noise-free full model at each K on seed 0, as one batch (a run does not depend
+    on its batch, tests/test_model_agent.py): per K its frames and traces, to its end."""
+    ps = [ModelParams.full(k=k, threshold=threshold).without_noise() for k in ks]
+    r = run(level, ps, [0] * len(ks))
+    return [
+        {name: a[: r.ticks[i], i] for name, a in (r.traces | r.frames).items()}
+        for i in range(len(ks))
+    ]
+
+
 def test_the_hot_path_is_eq1_to_eq4_of_model_belief() -> None:
     """What the SCL logs (F, pi, K, the posterior) is eq. 1-4 of the top-down strategy and
     the bottom-up reaction it logs; pi is eq. 3 transcribed (ln 1/var over the last 30
@@ -116,13 +127,10 @@ def test_the_command_weighs_strategy_and_reaction_by_k() -> None:
     smoothing of eq. 1): K = 0.5 weighs both equally, 0.3 leans to the strategy, 0.7 to
     the reaction (paper §4.1)."""
     for strength, tol in ((30, 0.5), (60, 2.0)):
-        lv = drift_level(strength=strength)
-        for k in (0.3, 0.5, 0.7):
-            r = run(lv, ModelParams.full(k=k, threshold=0.0).without_noise())
-            y = r.frames["y"][:, 0]
-            zone = (y > 1300) & (y < 2600)
-            tr = r.traces
-            vs, vr, vc = (tr[name][zone, 0] for name in ("v_strategy", "v_reaction", "v_command"))
+        ks = (0.3, 0.5, 0.7)
+        for k, tr in zip(ks, runs_over_k(drift_level(strength=strength), ks), strict=True):
+            zone = (tr["y"] > 1300) & (tr["y"] < 2600)
+            vs, vr, vc = (tr[name][zone] for name in ("v_strategy", "v_reaction", "v_command"))
             assert np.abs(vs - vr).min() >= 0.5 * strength, "strategy and reaction must disagree"
             assert np.mean(np.abs(vc - ((1 - k) * vs + k * vr))) < tol, (strength, k)
             to_s, to_r = np.mean(np.abs(vc - vs)), np.mean(np.abs(vc - vr))
@@ -137,13 +145,10 @@ def test_command_distance_from_the_strategy_grows_with_k() -> None:
     movement is from the strategy's and the nearer to the reaction's (eq. 1 + MAP)."""
     lv = drift_level(strength=30)  # weak unmarked drift: the two overlap, so the mix is graded
     d_strat, d_react = [], []
-    for k in (0.1, 0.3, 0.5, 0.7, 0.9):
-        r = run(lv, ModelParams.full(k=k, threshold=0.0).without_noise())
-        y = r.frames["y"][:, 0]
-        zone = (y > 1300) & (y < 2600)
-        tr = r.traces
-        d_strat.append(np.mean(np.abs(tr["v_command"][zone, 0] - tr["v_strategy"][zone, 0])))
-        d_react.append(np.mean(np.abs(tr["v_command"][zone, 0] - tr["v_reaction"][zone, 0])))
+    for tr in runs_over_k(lv, (0.1, 0.3, 0.5, 0.7, 0.9)):
+        zone = (tr["y"] > 1300) & (tr["y"] < 2600)
+        d_strat.append(np.mean(np.abs(tr["v_command"][zone] - tr["v_strategy"][zone])))
+        d_react.append(np.mean(np.abs(tr["v_command"][zone] - tr["v_reaction"][zone])))
     assert np.all(np.diff(d_strat) > 0), d_strat
     assert np.all(np.diff(d_react) < 0), d_react
 
@@ -156,19 +161,17 @@ def test_offset_and_ll_soc_under_a_hidden_drift_follow_k() -> None:
     0.39 / 0.51 / 0.71 / 0.88 / 0.98 at 30 px/s, 0.10 / 0.06 / 0.22 / 0.59 / 0.94 at 60)."""
     p0 = ModelParams()
     for strength in (30, 60):
-        lv = drift_level(strength=strength)
         offsets, ll = [], []
-        for k in (0.1, 0.3, 0.5, 0.7, 0.9):
-            r = run(lv, ModelParams.full(k=k, threshold=0.0).without_noise())
-            y = r.frames["y"][:, 0]
-            zone = (y > 1500) & (y < 2600)
-            offset = np.mean(r.frames["x"][zone, 0] - r.traces["movement_goal_x"][zone, 0])
+        ks = (0.1, 0.3, 0.5, 0.7, 0.9)
+        for k, r in zip(ks, runs_over_k(drift_level(strength=strength), ks), strict=True):
+            zone = (r["y"] > 1500) & (r["y"] < 2600)
+            offset = np.mean(r["x"][zone] - r["movement_goal_x"][zone])
             assert abs(offset - (1 - k) * strength * p0.approach_s) < p0.press_tolerance, (
                 k,
                 offset,
             )
             offsets.append(offset)
-            ll.append(r.traces["ll_soc"][zone, 0].mean())
+            ll.append(r["ll_soc"][zone].mean())
         assert np.all(np.diff(offsets) < 0), offsets
         if strength == 30:  # graded: K = 0.5 is neither lost nor full control
             assert np.all(np.diff(ll) > 0) and 0.2 < ll[2] < 0.9, ll
