@@ -83,17 +83,19 @@ def test_batch_invariance_small() -> None:
         _assert_same_agent(alone, 0, big, i)
 
 
-@pytest.mark.slow
-def test_batch_invariance_1_vs_1000() -> None:
+def test_batch_invariance_1_vs_200() -> None:
+    """Alone == in a batch of 200: every one of the nine K x threshold pairs many times
+    over and a baseline among them (no code path depends on the batch size)."""
     lv = load_level("c")
-    seeds = list(range(1000))
+    n = 200
+    seeds = list(range(n))
     params = [
         ModelParams.full(k=(0.3, 0.5, 0.7)[i % 3], threshold=(0.3, 0.5, 0.7)[i // 3 % 3])
-        for i in range(1000)
+        for i in range(n)
     ]
-    params[500] = ModelParams.baseline()
+    params[100] = ModelParams.baseline()
     big = _run(lv, params, seeds)
-    for i in (0, 123, 500, 999):
+    for i in (0, 123, 100, n - 1):
         _assert_same_agent(_run(lv, params[i], [seeds[i]]), 0, big, i)
 
 
