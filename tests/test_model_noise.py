@@ -50,11 +50,14 @@ def test_without_noise_switches_every_random_element_off() -> None:
     for lv in paper_levels():
         if lv.id == "c_cone_stochastic":
             continue
-        for params in (p, ModelParams.baseline().without_noise()):
-            r = simulate(lv, params, [3, 4, 5], record_frames=True)
-            for i in (1, 2):
-                np.testing.assert_array_equal(r.frames["x"][:, 0], r.frames["x"][:, i], lv.id)
-                assert [(e["tick"], e["strategy"]) for e in r.selections[0]] == [
+        # the full model on seeds 3-5, then the baseline on them, in one batch (a run does
+        # not depend on its batch): the runs of each model must be alike
+        both = [p] * 3 + [ModelParams.baseline().without_noise()] * 3
+        r = simulate(lv, both, [3, 4, 5] * 2, record_frames=True)
+        for first in (0, 3):
+            for i in (first + 1, first + 2):
+                np.testing.assert_array_equal(r.frames["x"][:, first], r.frames["x"][:, i], lv.id)
+                assert [(e["tick"], e["strategy"]) for e in r.selections[first]] == [
                     (e["tick"], e["strategy"]) for e in r.selections[i]
                 ]
 
