@@ -16,7 +16,7 @@ from soclab.analysis.fit.bank import (
 )
 from soclab.analysis.fit.likelihood import drift_loglik, smooth_grid, synthetic_loglik
 from soclab.analysis.fit.optimise import FitSettings, fit_observed
-from soclab.analysis.fit.synthetic import participant_seeds, synthetic_observed
+from soclab.analysis.fit.synthetic import participant_seeds, synthetic_batch, synthetic_observed
 from soclab.cli.main import main
 from soclab.common.errors import BadInput
 from soclab.data import read
@@ -157,13 +157,20 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
     """
     levels = ["c_cone_stochastic", "d_unmarked_medium_long", "f_unmarked_light_long"]
     bank = SimBank(levels, 6, 3)
-    s = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=2, seed=3)
+    # participant "p", 5 runs per level, seed 9, at each true point: one batch per level
+    # (agents are batch-invariant, so each is the synthetic_observed of that point alone)
+    truths = [(0.1, 0.5), (0.3, 0.8), (0.7, 0.3)]
+    batch = synthetic_batch(
+        ["p"] * 3, [ModelParams.full(k=k, threshold=t) for k, t in truths], levels, 5, 9
+    )
+    participant = dict(zip(truths, batch, strict=True))
+    # the intervals come from the grid posterior, which the search does not change: one
+    # generation of differential evolution finds the best point the checks need
+    s = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=1, seed=3)
+    counts_fits = {}
     for k, threshold in ((0.3, 0.8), (0.7, 0.3)):
-        res = fit_observed(
-            synthetic_observed("p", ModelParams.full(k=k, threshold=threshold), levels, 5, 9),
-            bank,
-            s,
-        )
+        res = fit_observed(participant[k, threshold], bank, s)
+        counts_fits[k, threshold] = res
         lo, hi = res.uncertainty["threshold"]["ci95"]
         assert lo <= threshold <= hi and hi - lo < 0.9, (threshold, lo, hi)
         ci = res.uncertainty["k"]["ci95"]
@@ -173,10 +180,11 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
         )
         assert len(res.starts) == 1 and res.n_simulated_runs > 0
         assert res.loglik > res.baseline_loglik  # the full model explains them better
-    sd = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=2, seed=3, stats="counts+drift")
-    for k, threshold in ((0.1, 0.5), (0.3, 0.8), (0.7, 0.3)):
-        obs = synthetic_observed("p", ModelParams.full(k=k, threshold=threshold), levels, 5, 9)
-        counts_only = fit_observed(obs, bank, s)
+    sd = FitSettings(sim_reps=6, starts=1, popsize=2, maxiter=1, seed=3, stats="counts+drift")
+    for k, threshold in truths:
+        obs = participant[k, threshold]
+        # the same participant as above: its counts-only fit is that one
+        counts_only = counts_fits.get((k, threshold)) or fit_observed(obs, bank, s)
         res = fit_observed(obs, bank, sd)  # the same bank: the drift is cached with the counts
         ci = res.uncertainty["k"]["ci95"]  # on the grid of cell midpoints: +- half a cell
         assert ci[0] - 0.05 <= k <= ci[1] + 0.05, (k, ci)
@@ -218,7 +226,7 @@ def test_fit_cli_stores_full_and_baseline_rows(tmp_path, capsys):
             "--popsize",
             "2",
             "--maxiter",
-            "2",
+            "1",
             "--workers",
             "1",
             "--stats",
@@ -260,15 +268,19 @@ def test_fit_bad_input(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_dask_localcluster_and_local_processes_give_the_same_fit():
+    """The executor does not change a fit: one level with a seeded disturbance (c), two
+    CRN runs per candidate in tasks of 40 candidates (several tasks for the 2 workers),
+    one generation of differential evolution; every number of the result agrees."""
     from soclab.analysis.scaleout import TaskRunner, map_tasks
 
-    levels = ["c_cone_stochastic", "f_unmarked_light_long"]
+    levels = ["c_cone_stochastic"]
     obs = synthetic_observed("d1", ModelParams.full(k=0.6, threshold=0.75), levels, 2, 5)
+    settings = FitSettings(sim_reps=2, starts=1, popsize=2, maxiter=1)
     out = {}
     for name, sched, workers in (("serial", None, 1), ("dask", "local", 2)):
         with TaskRunner(sched, workers) as runner:
-            bank = SimBank(levels, 3, 1, runner, chunk=40)
-            out[name] = fit_observed(obs, bank, FAST)
+            bank = SimBank(levels, 2, 1, runner, chunk=40)
+            out[name] = fit_observed(obs, bank, settings)
             assert runner.backend == ("serial" if sched is None else "dask-localcluster")
     a, b = out["serial"], out["dask"]
     assert (a.k, a.threshold, a.loglik, a.baseline_loglik) == (
@@ -278,4 +290,5 @@ def test_dask_localcluster_and_local_processes_give_the_same_fit():
         b.baseline_loglik,
     )
     assert a.uncertainty == b.uncertainty and a.starts == b.starts
+    assert a.n_simulated_runs == b.n_simulated_runs > 100 * 2  # the grid and more
     assert map_tasks(abs, [-1, -2, 3], workers=2) == [1, 2, 3]
