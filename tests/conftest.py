@@ -10,7 +10,7 @@ import pytest
 # pygame must never try to open a real display or audio device in tests.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-# One BLAS/OpenMP thread per process: pytest-xdist already runs a worker per core or more,
+# One BLAS/OpenMP thread per process: pytest-xdist already runs one worker per core,
 # and OpenBLAS's spinning threads on the small matrices of the fits' L-BFGS-B steps
 # (analysis/fit/ratings.py) make them several times slower on a busy machine.
 # Set before numpy is first imported (here or in a subprocess a test starts).
@@ -95,16 +95,6 @@ def pytest_configure(config):
     """
     if getattr(config.option, "dist", "no") == "load" and config.option.maxschedchunk is None:
         config.option.maxschedchunk = 1
-
-
-def pytest_xdist_auto_num_workers(config):
-    """``-n auto`` starts two workers more than there are cores.
-
-    The app's tests play at the real 60 Hz clock and the signal tests wait for a
-    subprocess: a worker running one is mostly asleep, and with one worker per core a
-    core then idles. Two more workers keep the cores busy while those tests wait.
-    """
-    return (os.cpu_count() or 1) + 2
 
 
 def pytest_collection_modifyitems(config, items):
