@@ -24,6 +24,7 @@ from soclab.analysis.paper import report_sections as paper_report_sections
 from soclab.analysis.paper import run as paper
 from soclab.analysis.paper import stats as paper_stats
 from soclab.analysis.paper import tables as paper_tables
+from soclab.analysis.paper.wilcoxon import wilcoxon as paired_wilcoxon
 from soclab.common.errors import BadInput
 
 REPO = Path(__file__).resolve().parents[1]
@@ -366,11 +367,11 @@ def test_database_is_named_without_its_path():
 
 
 def test_wilcoxon_handles_ties_and_no_difference():
-    same = paper_stats.wilcoxon([1, 2, 3], [1, 2, 3])
+    same = paired_wilcoxon([1, 2, 3], [1, 2, 3])
     assert same["p"] == 1.0 and same["n_nonzero"] == 0
-    res = paper_stats.wilcoxon(np.arange(10) + 1.0, np.zeros(10))
+    res = paired_wilcoxon(np.arange(10) + 1.0, np.zeros(10))
     assert res["p"] < 0.01 and res["frac_a_gt_b"] == 1.0
-    nan = paper_stats.wilcoxon([1.0, np.nan, 3.0], [0.0, 1.0, np.nan])
+    nan = paired_wilcoxon([1.0, np.nan, 3.0], [0.0, 1.0, np.nan])
     assert nan["n"] == 1
 
 
