@@ -63,27 +63,27 @@ def _h(obj) -> str:
     return hashlib.sha256(data).hexdigest()[:16]
 
 
+def _add_run(out: dict[str, str], key: str, r) -> None:
+    """The fingerprints of one simulation's frames, traces, events and probes under ``key``."""
+    for k, v in sorted(r.frames.items()):
+        out[f"{key}/frame.{k}"] = _h(v)
+    for k, v in sorted(r.traces.items()):
+        out[f"{key}/trace.{k}"] = _h(v)
+    out[f"{key}/events"] = _h(r.events)
+    out[f"{key}/probes"] = _h(r.probes)
+
+
 def fingerprints() -> dict[str, str]:
     out: dict[str, str] = {}
     for lv in paper_levels():
         for name, params in param_sets().items():
             r = simulate(lv, params, SEEDS, record_internals=True, record_frames=True)
             key = f"{lv.id}/{name}"
-            for k, v in sorted(r.frames.items()):
-                out[f"{key}/frame.{k}"] = _h(v)
-            for k, v in sorted(r.traces.items()):
-                out[f"{key}/trace.{k}"] = _h(v)
-            out[f"{key}/events"] = _h(r.events)
-            out[f"{key}/probes"] = _h(r.probes)
+            _add_run(out, key, r)
             out[f"{key}/summary"] = _h(r.summary())
             if not isinstance(params, list):  # a batch of one (the speed benchmark's case)
                 r1 = simulate(lv, params, SEEDS[1:2], record_internals=True, record_frames=True)
-                for k, v in sorted(r1.frames.items()):
-                    out[f"{key}/single/frame.{k}"] = _h(v)
-                for k, v in sorted(r1.traces.items()):
-                    out[f"{key}/single/trace.{k}"] = _h(v)
-                out[f"{key}/single/events"] = _h(r1.events)
-                out[f"{key}/single/probes"] = _h(r1.probes)
+                _add_run(out, f"{key}/single", r1)
         # shadow replay: the K = 0.1 run's keys imposed on a K = 0.9 agent
         src = simulate(lv, ModelParams.full(k=0.1, threshold=0.5), [3], record_frames=True)
         keys = src.frames["input"][:, 0]
