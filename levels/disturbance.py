@@ -10,6 +10,7 @@ meets them again (docs/design.md §2, §3, §7).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -39,7 +40,7 @@ def noise_modifiers(
     from scipy.signal import lfilter
 
     z = rng.standard_normal(n_ticks)
-    a = float(np.exp(-dt / tau)) if tau > 0 else 0.0
+    a = math.exp(-dt / tau) if tau > 0 else 0.0
     b = float(np.sqrt(1.0 - a * a))
     e = np.empty(n_ticks)
     e[0] = sd * z[0]

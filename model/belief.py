@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from soclab.common import libm
 
 #: Floor of the prediction-error variance in eq. 3, so π stays finite (≤ ln 1e12 ≈ 27.6).
 #: Only a guard: a smoothed posterior (``SMOOTHING``) differs from the evidence it took
@@ -51,7 +52,7 @@ def free_energy(
     """
     p_top = _as_float(p_top)
     if log_p_bottom is None:
-        log_p_bottom = np.log(np.maximum(_as_float(p_bottom), _TINY))
+        log_p_bottom = libm.log(np.maximum(_as_float(p_bottom), _TINY))
     f = -(p_top * log_p_bottom).sum(axis=-1)
     return float(f) if np.ndim(f) == 0 else f
 
@@ -63,7 +64,7 @@ def precision(var: ArrayLike) -> NDArray[np.float64] | float:
     one error vector (:func:`error_variance`) or over the entries of the error vectors
     pooled over a short history (:class:`ErrorPool`, as the SCL and COMPAS do).
     """
-    pi = -np.log(np.maximum(_as_float(var), VAR_FLOOR))
+    pi = -libm.log(np.maximum(_as_float(var), VAR_FLOOR))
     return float(pi) if np.ndim(pi) == 0 else pi
 
 

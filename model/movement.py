@@ -12,6 +12,7 @@ hypotheses (:func:`movement_distribution`) and its precomputed table
 from __future__ import annotations
 
 import numpy as np
+from soclab.common import libm
 
 #: Disturbance classes the CCL can announce (design §4.3), by marker code.
 BIAS_NONE, BIAS_WEAK, BIAS_MEDIUM, BIAS_STRONG, BIAS_STOCHASTIC = 0, 1, 2, 3, 4
@@ -37,7 +38,7 @@ def ll_soc_likelihood(
     d *= d
     np.negative(d, out=d)
     d /= 2.0 * sigma * sigma
-    return np.exp(d, out=d)
+    return libm.exp(d, out=d)
 
 
 def ll_soc_update(s_prev: np.ndarray, K: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -63,7 +64,7 @@ def intended_velocity(
 def movement_distribution(mu_bins: np.ndarray, sigma: float, hyp: np.ndarray) -> np.ndarray:
     """A Gaussian over the movement hypotheses around ``mu_bins`` (N,), normalised per row."""
     d = (hyp - np.asarray(mu_bins, dtype=np.float64)[:, None]) / sigma
-    g = np.exp(-0.5 * d * d)
+    g = libm.exp(-0.5 * d * d)
     return g / g.sum(axis=1, keepdims=True)
 
 
@@ -83,7 +84,7 @@ class MovementTable:
         n = int(round(2 * reach * self.STEPS)) + 1
         mus = self.lo + np.arange(n) / self.STEPS
         self.p = movement_distribution(mus, sigma, hyp)
-        self.logp = np.log(np.maximum(self.p, 1e-300))
+        self.logp = libm.log(np.maximum(self.p, 1e-300))
         self.last = n - 1
         # 0-d arrays of the constants: numpy converts a Python number anew in every
         # call (~0.15 µs each at N = 1), a 0-d array not; the float64 arithmetic is the same
