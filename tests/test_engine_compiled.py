@@ -19,7 +19,9 @@ import pytest
 from soclab.common.errors import BadInput
 from soclab.common.kernels import ENV, use_compiled
 from soclab.levels.engine import Engine
-from soclab.levels.registry import PAPER_LEVELS, load_level
+from soclab.levels.registry import load_level
+
+from tests.cases import paper_level_cases
 
 
 def with_input_noise(level):
@@ -53,8 +55,11 @@ def step_both(level, n: int, seed: int) -> tuple[int, np.ndarray]:
     return t, ref.crashes
 
 
-@pytest.mark.parametrize("noise", [False, True], ids=["noise-free", "input-noise"])
-@pytest.mark.parametrize("level_id", PAPER_LEVELS)
+# quick subset: obstacles noise-free, the stochastic drift with input noise
+@pytest.mark.parametrize(
+    ("level_id", "noise"),
+    paper_level_cases({("b", False), ("c", True)}, ("noise-free", "input-noise")),
+)
 def test_compiled_step_equals_the_numpy_step(level_id, noise):
     level = load_level(level_id)
     if noise:

@@ -20,6 +20,8 @@ from soclab.model import scl_kernels as sk
 from soclab.model.params import ModelParams
 from soclab.model.simulation import simulate
 
+from tests.cases import paper_level_cases
+
 MIXED = [ModelParams.full(k=0.5), ModelParams.baseline(), ModelParams.full(k=None)]
 
 
@@ -28,8 +30,10 @@ def run(level, params, seeds, kernels: str, monkeypatch):
     return simulate(level, params, seeds, record_internals=True, record_frames=True)
 
 
-@pytest.mark.parametrize("noise", [False, True], ids=["noise-free", "noise"])
-@pytest.mark.parametrize("level_id", PAPER_LEVELS)
+# quick subset: the stochastic drift with noise, an unmarked drift noise-free
+@pytest.mark.parametrize(
+    ("level_id", "noise"), paper_level_cases({("c", True), ("e", False)}, ("noise-free", "noise"))
+)
 def test_compiled_model_equals_the_numpy_model_tick_for_tick(level_id, noise, monkeypatch):
     level = load_level(level_id)
     for params, seeds in ((MIXED, [0, 1, 2]), (MIXED[2], [5])):
@@ -53,7 +57,10 @@ def test_compiled_model_equals_the_numpy_model_tick_for_tick(level_id, noise, mo
         assert np.ptp(ref.traces["ll_soc"]) > 0
 
 
-@pytest.mark.parametrize("level_id", PAPER_LEVELS)
+@pytest.mark.parametrize(
+    "level_id",
+    [pytest.param(lv, marks=() if lv[0] == "d" else pytest.mark.slow) for lv in PAPER_LEVELS],
+)
 def test_compiled_model_without_internals_equals_numpy(level_id, monkeypatch):
     """Without recorded internals a fixed K keeps no error pool (eq. 3 is not needed): a
     batch and a lone agent of fixed K, noisy, run the same frames, events and summary."""
