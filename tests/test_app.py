@@ -253,7 +253,11 @@ def _signal_mid_level_then_resume(
     if not resume:
         return took
 
-    again = subprocess.run(cmd, cwd=REPO, env=environ, capture_output=True, text=True, timeout=300)
+    # the same command again, unpaced (--fast changes the pacing, not the session): the
+    # 400 ticks of the second level and the third level take a second, not nine
+    again = subprocess.run(
+        [*cmd, "--fast"], cwd=REPO, env=environ, capture_output=True, text=True, timeout=300
+    )
     assert again.returncode == 0, again.stderr
     assert "resuming session" in again.stdout and "at level 2 of 3" in again.stdout
     read.dispose()

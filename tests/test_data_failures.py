@@ -144,7 +144,7 @@ def test_storage_fault_at_level_end_rescues_next_to_db_and_marks(sqlite_url, fau
     from pathlib import Path
 
     from soclab.cli.main import main
-    from soclab.data import writer
+    from soclab.data import faults, writer
     from soclab.data.faults import StorageFault
     from sqlalchemy.exc import OperationalError
 
@@ -164,6 +164,10 @@ def test_storage_fault_at_level_end_rescues_next_to_db_and_marks(sqlite_url, fau
             raise OperationalError("INSERT", {}, Exception("database or disk is full"))
 
         monkeypatch.setattr(writer, "bulk_insert", full)
+        # it stays full: the end's wait and the writer's grace (1 s and 2 s) can only
+        # time out, and short ones give the same fault
+        rec.end_flush_s = 0.3
+        monkeypatch.setattr(faults, "FAULT_GRACE_S", 0.25)
     rec.record_probe(rid, tick=170, probe="p2", question="q", scale="1-7", rating=6)
     with pytest.raises(StorageFault) as info:
         rec.end_run(rid, status="completed", summary={"crashes": 0})

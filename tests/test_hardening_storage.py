@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 from soclab.cli.main import main
 from soclab.common.errors import BadInput
-from soclab.data import read, writer
+from soclab.data import faults, read, writer
 from soclab.data.db import parse_url
 from soclab.data.faults import StorageFault
 from soclab.data.recorder import Recorder
@@ -163,8 +163,12 @@ def faulty_level_end(url: str, code: str, monkeypatch, n: int = 120) -> tuple[in
     def full(*_a, **_k):
         raise OperationalError("INSERT", {}, Exception("database or disk is full"))
 
+    # the disk stays full: the end's wait and the writer's grace can only time out, so
+    # short ones give the same fault (1 s and 2 s by default)
+    rec.end_flush_s = 0.3
     with monkeypatch.context() as m:
         m.setattr(writer, "bulk_insert", full)
+        m.setattr(faults, "FAULT_GRACE_S", 0.25)
         with pytest.raises(StorageFault) as info:
             rec.end_run(rid, status="completed", summary={"crashes": 0})
     rec.close()

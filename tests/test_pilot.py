@@ -3,10 +3,13 @@
 The same commands as the README's section "A pilot with five participants", on a
 short variant of the fitting protocol (tests/studies/pilot_short.toml: two paper
 levels cut short, twice each, in two blocks with breaks). Each step runs the
-``soclab`` command in a fresh process in one project directory, so everything comes
-from one database: the sessions listed, the fits in one table, a report of one
-participant that holds only that participant's runs. One participant's terminal is
-a pipe whose reader has gone (``| head``): its session still completes.
+``soclab`` command from one project directory, so everything comes from one
+database: the sessions listed, the fits in one table, a report of one participant
+that holds only that participant's runs. The first steps run in fresh processes, as
+typed at a terminal (one participant's terminal is a pipe whose reader has gone,
+``| head``: its session still completes); the later ones run the same command line
+in the test's process (tests/clirun.py), which finds the project file from the
+working directory the same way and saves a fresh interpreter's start-up per step.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.clirun import soclab_here
+
 REPO = Path(__file__).resolve().parents[1]
 STUDY = REPO / "tests" / "studies" / "pilot_short.toml"
 CODES = [f"B{i:02d}" for i in range(1, 6)]
@@ -32,6 +37,18 @@ def database_of(res: subprocess.CompletedProcess) -> str:
     lines = [x for x in res.stderr.splitlines() if x.startswith("soclab: database: ")]
     assert len(lines) == 1, res.stderr
     return lines[0].removeprefix("soclab: database: ").split(" (")[0]
+
+
+def soclab_in(cwd: Path, *argv: str) -> subprocess.CompletedProcess:
+    """``soclab ARGV`` in this process, from ``cwd``, with no database in the environment."""
+    old, db = Path.cwd(), os.environ.pop("SOCLAB_DB", None)
+    os.chdir(cwd)
+    try:
+        return soclab_here(*argv)
+    finally:
+        os.chdir(old)
+        if db is not None:
+            os.environ["SOCLAB_DB"] = db
 
 
 def soclab(cwd: Path, *argv: str, closed_stdout: bool = False) -> subprocess.CompletedProcess:
@@ -61,8 +78,11 @@ def test_five_bots_through_the_readme_pilot(tmp_path):
 
     # 1-3. five participants play the study, one after the other
     for code in CODES:
-        play = ["play", "--participant", code, "--agent", "bot", "--fast"]
-        res = soclab(project, *play, "--study", str(STUDY), closed_stdout=code == "B02")
+        play = ["play", "--participant", code, "--agent", "bot", "--fast", "--study", str(STUDY)]
+        if code in ("B01", "B02"):  # fresh processes; B02's stdout is a closed pipe
+            res = soclab(project, *play, closed_stdout=code == "B02")
+        else:
+            res = soclab_in(project, *play)
         assert res.returncode == 0, res.stderr
         assert "Traceback" not in res.stderr
         used.add(database_of(res))
@@ -72,7 +92,7 @@ def test_five_bots_through_the_readme_pilot(tmp_path):
             assert "unpaced (--fast): no breaks" in first and "frames dropped" not in res.stdout
 
     # 4. the sessions, all completed, one per code
-    res = soclab(project, "db", "sessions", "--json")
+    res = soclab_in(project, "db", "sessions", "--json")
     used.add(database_of(res))
     sessions = json.loads(res.stdout)
     assert sorted(s["participant"] for s in sessions) == CODES
@@ -81,7 +101,7 @@ def test_five_bots_through_the_readme_pilot(tmp_path):
     # 5. everyone fitted, one table (bots are not people: named, as `fit --all` takes humans)
     table = project / "fits.csv"
     fit = ["fit", *CODES, *FIT_SMALL, "--workers", "1", "--out", str(table), "--json"]
-    res = soclab(project, *fit)
+    res = soclab_in(project, *fit)
     assert res.returncode == 0, res.stderr
     used.add(database_of(res))
     doc = json.loads(res.stdout)
@@ -93,10 +113,10 @@ def test_five_bots_through_the_readme_pilot(tmp_path):
     assert [r["code"] for r in rows] == CODES and all(r["k_mean"] for r in rows)
 
     # 6. the report of one participant holds only that participant's runs
-    res = soclab(project, "db", "runs", "--participant", "B03", "--json")
+    res = soclab_in(project, "db", "runs", "--participant", "B03", "--json")
     b03_runs = {r["run"] for r in json.loads(res.stdout) if r["level"] != "practice"}
     out = project / "report-B03"
-    res = soclab(project, "report", "--participant", "B03", "--out", str(out))
+    res = soclab_in(project, "report", "--participant", "B03", "--out", str(out))
     assert res.returncode == 0, res.stderr
     doc = json.loads((out / "report.json").read_text())
     assert doc["crashes"]["n_runs"] == 4 and doc["study_ratings"]["n_ratings"] == 4
