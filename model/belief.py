@@ -18,6 +18,8 @@ probability 0 (which would make the next KL divergence infinite and freeze the b
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -63,8 +65,15 @@ def precision(var: ArrayLike) -> NDArray[np.float64] | float:
     one error vector (:func:`error_variance`) or over the entries of the error vectors
     pooled over a short history (:class:`ErrorPool`, as the SCL and COMPAS do).
     """
-    pi = -np.log(np.maximum(_as_float(var), VAR_FLOOR))
-    return float(pi) if np.ndim(pi) == 0 else pi
+    v = np.maximum(_as_float(var), VAR_FLOOR)
+    if np.ndim(v) == 0:
+        return -math.log(float(v))
+    # the C library's log, element by element, as the compiled kernel's (model.scl_kernels):
+    # numpy's vectorised log differs from it in the last bit for some inputs, and a run
+    # must not depend on which path or batch computed it
+    return np.negative(np.fromiter(map(math.log, v.ravel().tolist()), float, v.size)).reshape(
+        v.shape
+    )
 
 
 def error_variance(p_top: ArrayLike, p_bottom: ArrayLike) -> NDArray[np.float64] | float:
