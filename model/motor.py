@@ -55,12 +55,20 @@ class HoldKeys:
         delay: int,
         dt: float,
         max_press: int | None = None,
+        rekey: int | None = None,
     ) -> None:
         self.n = n
         self.step, self.tol = np.array(step), np.array(tol)
         self.min_press, self.refractory = min_press, refractory
         #: the longest submovement (ticks), None for none
         self.max_press = max_press
+        #: the key-up (ticks) between two submovements of one movement (None: refractory)
+        self.rekey = refractory if rekey is None else rekey
+        if max_press is not None:
+            # a train of submovements and key-ups gains ground against a drift d (px/s, in
+            # the key's direction) iff step * max_press + d * dt * (max_press + rekey) > 0
+            self._train_gain = step * max_press
+            self._train_s = dt * (max_press + self.rekey)
         self.half_min_move = np.array(0.5 * min_press * step)
         # the same constants as Python floats, for a batch of one (:meth:`_decide_one`)
         self._step_f, self._tol_f = float(step), float(tol)
@@ -119,12 +127,18 @@ class HoldKeys:
                 press &= ~down
             if count_nonzero(press):
                 new = np.where(press, sign, new)
+        going_on = None
         if n_down:
             # the movement is made once what remains after the drift of the refractory
             # period does not lie in the key's direction
             release = rest * key <= _ZERO
             if self.max_press is not None:  # the submovement has run its course
-                release |= self.end_at <= t
+                going_on = ~release  # (the movement goes on with the next submovement)
+                # it ends only if the next key-up loses less than a submovement wins: a
+                # drift as fast as the steering is held against with the key kept down
+                ended = self.end_at <= t
+                ended &= drift * key * self._train_s + self._train_gain > _ZERO
+                release |= ended
             release &= ready
             if n_down < self.n:
                 release &= down
@@ -136,6 +150,8 @@ class HoldKeys:
         changed = new != key
         pressed = new != 0
         wait = np.where(pressed, self.min_press, self.refractory)
+        if going_on is not None and self.rekey != self.refractory:
+            wait = np.where(going_on & ~pressed, self.rekey, wait)
         wait += t
         self.ready_at = np.where(changed, wait, self.ready_at)
         if self.max_press is not None:
@@ -157,13 +173,21 @@ class HoldKeys:
             sign = (e > 0.0) - (e < 0.0)
             if e * sign > self._tol_f and rest * sign > self._tol_f and e * sign > self._half_f:
                 new = sign
-        elif ready and k != 0:
-            if rest * k <= 0.0 or (self.max_press is not None and int(self.end_at[0]) <= t):
+        going_on = False
+        if ready and k != 0:
+            if rest * k <= 0.0:
                 new = 0
+            elif (
+                self.max_press is not None
+                and int(self.end_at[0]) <= t
+                and float(drift[0]) * k * self._train_s + self._train_gain > 0.0
+            ):
+                new, going_on = 0, True
         if new == k:
             self._next_ready = t + 1
             return key
-        self.ready_at[0] = t + (self.min_press if new != 0 else self.refractory)
+        wait = self.min_press if new != 0 else (self.rekey if going_on else self.refractory)
+        self.ready_at[0] = t + wait
         if self.max_press is not None and new != 0:
             self.end_at[0] = t + self.max_press
         self._next_ready = max(int(self.ready_at[0]), t + 1)

@@ -84,9 +84,13 @@ class ModelParams:
     press_tolerance: float = 5.0  # px of movement still to make before a key goes down
     min_press_s: float = 0.1  # a press lasts at least this long (keystroke dwell, ~100 ms)
     refractory_s: float = 0.2  # no new press sooner than this after a release (s)
-    # the longest submovement (s): a press ends after it and the movement goes on with a
-    # new press after the refractory period; None = a press lasts until the movement is made
-    max_press_s: float | None = None
+    # the longest submovement (s; one evaluation window): a press ends after it and the
+    # movement goes on with a new press after the refractory period; None = one press per
+    # movement, lasting until the movement is made (the variant of NOTES.md item 13)
+    max_press_s: float | None = 0.25
+    # the key-up between two submovements of one movement (s): the key is let go and
+    # pressed again, one motor initiation later (ACT-R, 50 ms)
+    rekey_s: float = 0.05
 
     def __post_init__(self) -> None:
         # a JSON round trip (the session's parameter record) turns the tuple into a list

@@ -51,7 +51,8 @@ RULES: dict[str, Any] = {
     "colour_speeds": tuple[Positive, Positive, Positive],
     "max_press_s": Positive | None,
     **dict.fromkeys(
-        ("move_sigma", "soc_sigma", "approach_s", "drift_q", "press_tolerance"), Positive
+        ("move_sigma", "soc_sigma", "approach_s", "drift_q", "press_tolerance", "rekey_s"),
+        Positive,
     ),
     **dict.fromkeys(
         (

@@ -123,6 +123,7 @@ class SCL(MotorPlanning):
             max(1, int(round(p0.min_press_s / dt))),
             int(round(p0.refractory_s / dt)),
             None if p0.max_press_s is None else max(1, int(round(p0.max_press_s / dt))),
+            max(1, int(round(p0.rekey_s / dt))),
         )
         self._lead_delay_s = self.delay * dt
         self._c_lead_delay = np.array(self._lead_delay_s)
@@ -180,7 +181,7 @@ class SCL(MotorPlanning):
         self.goal = x.copy()
         self.error = np.zeros(n)
         self._keys = (
-            HoldKeys(n, self._key_step, *self._press[:3], self.delay, self.dt, self._press[3])
+            HoldKeys(n, self._key_step, *self._press[:3], self.delay, self.dt, *self._press[3:])
             if self.key_hold
             else PulseKeys(n, self._key_step, self._acc_bounded)
         )

@@ -124,15 +124,23 @@ def test_the_command_weighs_strategy_and_reaction_by_k() -> None:
     """Unmarked drift: the strategy (the CCL's goal, no bias for a hidden drift) and the
     reaction (the goal plus compensation of the felt drift) disagree. The command is the
     posterior mean of eq. 1's mix, so it lies at (1 - K) strategy + K reaction (up to the
-    smoothing of eq. 1): K = 0.5 weighs both equally, 0.3 leans to the strategy, 0.7 to
-    the reaction (paper §4.1)."""
-    for strength, tol in ((30, 0.5), (60, 2.0)):
+    smoothing of eq. 1) wherever both lie at least 2 sigma inside the +-120 px/s edge of
+    the hypotheses, which truncates a Gaussian beyond it (measured there: mean error
+    0.17 px/s at 30 px/s, 0.36-0.41 at 60; over all ticks at 60 px/s and K = 0.3 it is
+    2.57): K = 0.5 weighs both equally, 0.3 leans to the strategy, 0.7 to the reaction
+    (paper §4.1)."""
+    p0 = ModelParams()
+    edge = p0.n_half * 4.0 - 2 * p0.move_sigma * 4.0  # px/s (1 bin = 4 px/s)
+    for strength in (30, 60):
         ks = (0.3, 0.5, 0.7)
         for k, tr in zip(ks, runs_over_k(drift_level(strength=strength), ks), strict=True):
             zone = (tr["y"] > 1300) & (tr["y"] < 2600)
             vs, vr, vc = (tr[name][zone] for name in ("v_strategy", "v_reaction", "v_command"))
             assert np.abs(vs - vr).min() >= 0.5 * strength, "strategy and reaction must disagree"
-            assert np.mean(np.abs(vc - ((1 - k) * vs + k * vr))) < tol, (strength, k)
+            inner = np.maximum(np.abs(vs), np.abs(vr)) <= edge
+            assert inner.sum() > 0.1 * inner.size, (strength, k, inner.sum())
+            err = np.abs(vc - ((1 - k) * vs + k * vr))[inner]
+            assert np.mean(err) < 0.5, (strength, k)
             to_s, to_r = np.mean(np.abs(vc - vs)), np.mean(np.abs(vc - vr))
             if k == 0.5:
                 assert abs(to_s - to_r) < 0.1 * (to_s + to_r), (to_s, to_r)
@@ -250,7 +258,9 @@ def test_compensation_lands_on_the_goal(direction: str, strength: float) -> None
 def test_a_drift_as_fast_as_the_steering_is_held(direction: str) -> None:
     """At 120 px/s the key can only cancel the drift, not win ground back: the ship stops
     (x within one key-tick over the settled zone), held off its goal by what it lost at
-    the onset (measured 36-56 px), and does not crash."""
+    the onset (measured 36-56 px), and does not crash. A submovement (max_press_s) does
+    not end where the key-up would lose more than the next submovement wins, so the key
+    stays down (without that rule the ship lost 6 px per key-up and crashed 1-4 times)."""
     for params, marker in (
         (ModelParams.baseline(), "none"),
         (ModelParams.full(k=0.7, threshold=0.5), "none"),

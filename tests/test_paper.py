@@ -227,7 +227,11 @@ def test_example_run_is_the_grid_run_and_scored_by_the_shared_measure():
     n = int(ex.result.ticks[0])
     changes = strategy_changes(ex.result.traces["input"][:n, 0])
     assert row["strategy_changes"] == changes.size == ex.change_times.size
-    assert strategy_changes(ex.result.traces["input"][:n, 0], count_first=True).size >= 1
+    # (a held run to score: at 10 ms steps; at 50 ms no submovement of b is held)
+    held = strategy_changes(
+        ex.result.traces["input"][:n, 0], step_s=COMPAS_STEP_S, count_first=True
+    )
+    assert held.size >= 1
     assert row["mean_ll_soc"] == pytest.approx(float(ex.result.mean_ll_soc[0]))
     # the 10 ms count and the SoC around monitor-triggered selections are the shared
     # measures' too
