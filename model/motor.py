@@ -40,9 +40,12 @@ class HoldKeys:
     drift a press overshoots by what the drift takes back before the next correction can
     start. With ``max_press`` set, a press is one submovement of at most that many
     ticks: it ends then even if the movement is not made, and the rest of the movement
-    is a new press once the refractory period has passed (intermittent control: each
-    open-loop segment is planned anew from a fresh sample). The key of a tick depends
-    only on the agent's own state.
+    is a new press after a key-up of ``rekey`` ticks (intermittent control: each
+    open-loop segment is planned anew from a fresh sample, its refractory interval
+    counted from the previous trigger; ``rekey`` None = the refractory period). It does
+    not end where the key-up would lose more to the drift than the next submovement
+    wins (a drift as fast as the steering is held against with the key down). The key
+    of a tick depends only on the agent's own state.
     """
 
     def __init__(
