@@ -151,6 +151,10 @@ def test_submovements_split_a_long_move() -> None:
     x_long, x = long.frames["x"][long.ticks[0] - 1, 0], split.frames["x"][split.ticks[0] - 1, 0]
     assert abs(x - x_long) <= p.press_tolerance
     assert split.crashes[0] == 0
+    # a key-up of the refractory period between submovements instead (rekey_s = 0.2 s)
+    slow = run(lv, p.replace(rekey_s=p.refractory_s))
+    _, gaps_slow = _presses_and_gaps(slow.traces["motor_command"][: slow.ticks[0], 0])
+    assert gaps.min() < round(p.refractory_s * 60) <= gaps_slow.min(), (gaps, gaps_slow)
 
 
 def test_one_tick_keys_remain_as_a_variant() -> None:
