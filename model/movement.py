@@ -68,6 +68,10 @@ def movement_distribution(mu_bins: np.ndarray, sigma: float, hyp: np.ndarray) ->
     return g / g.sum(axis=1, keepdims=True)
 
 
+#: :meth:`MovementTable.shared`'s tables by (σ, reach, hypotheses); a few per process.
+_TABLES: dict[tuple[object, ...], MovementTable] = {}
+
+
 class MovementTable:
     """:func:`movement_distribution` precomputed on a grid of 1/``STEPS`` bin, with its log.
 
@@ -90,6 +94,22 @@ class MovementTable:
         # call (~0.15 µs each at N = 1), a 0-d array not; the float64 arithmetic is the same
         self._steps0, self._offset0 = np.array(float(self.STEPS)), np.array(self._offset)
         self._first0, self._last0 = np.array(0, dtype=np.int64), np.array(self.last)
+
+    @classmethod
+    def shared(cls, sigma: float, hyp: np.ndarray, reach: float) -> MovementTable:
+        """The table of these arguments, built once per process and read-only after.
+
+        Every SCL of a run's settings looks up the same table; a study of many short
+        batches would otherwise build it per batch (about 30 ms each, 390 000 exps).
+        """
+        key = (float(sigma), float(reach), hyp.shape, hyp.tobytes())
+        table = _TABLES.get(key)
+        if table is None:
+            table = cls(sigma, hyp, reach)
+            table.p.setflags(write=False)
+            table.logp.setflags(write=False)
+            _TABLES[key] = table
+        return table
 
     def index(self, mu_bins: np.ndarray) -> np.ndarray:
         """Row of the table nearest each mean (N,), clipped to the table."""

@@ -140,8 +140,10 @@ class SCL(MotorPlanning):
         self._window = ControlWindow(self.n, self.W, kernel, self.jitter * self._key_step**2)
         # movement distributions over a range wide enough for any goal pull and drift
         reach = 3.0 * self.n_half
-        self._table = MovementTable(self.move_sigma, self.hyp, reach)
-        self._table_wide = MovementTable(self.move_sigma * STOCHASTIC_WIDENING, self.hyp, reach)
+        self._table = MovementTable.shared(self.move_sigma, self.hyp, reach)
+        self._table_wide = MovementTable.shared(
+            self.move_sigma * STOCHASTIC_WIDENING, self.hyp, reach
+        )
         if self.compiled:  # (numba is imported at the first compiled SCL, not before)
             from soclab.model import scl_kernels
 
