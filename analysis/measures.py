@@ -29,17 +29,21 @@ are ``(ticks, N)``: pass ``traces["input"].T``.)
 that is then kept for at least 6 simulation steps"):
 
 1. The input u ∈ {−1, 0, +1} per tick is cut into simulation steps of ``step_s``.
-   The paper does not give the step's length. Two are supported: :data:`STEP_S`
-   = 50 ms, one ACT-R cycle and soclab's CCL cycle (3 ticks at 60 Hz; tick i
-   belongs to step ⌊i·dt/step_s⌋, a step's value is the mean input over the ticks it
-   holds, a last partial step averages the ticks it has), and :data:`COMPAS_STEP_S`
-   = 10 ms, the environment step of the authors' code (COMPAS ``actr.py``,
-   ``stepSize = 10``). A step shorter than a tick samples the tick it starts in
-   (the key held at that moment), so 6 steps of 10 ms are 60 ms of one key.
+   The paper does not give the step's length. The default, :data:`STEP_S` = 10 ms, is
+   the environment step of the authors' code (COMPAS ``actr.py``, ``stepSize = 10``):
+   the paper's "simulation steps" are the steps of their simulation. A step shorter
+   than a tick samples the tick it starts in (the key held at that moment), so 6 steps
+   of 10 ms are 60 ms of one key. The alternative, :data:`ACTR_STEP_S` = 50 ms, is
+   one ACT-R cycle and soclab's CCL cycle (3 ticks at 60 Hz; tick i belongs to step
+   ⌊i·dt/step_s⌋, a step's value is the mean input over the ticks it holds, a last
+   partial step averages the ticks it has); there 6 steps need a key down for about
+   0.3 s, longer than any of the model's submovements (at most 0.25 s) and than a
+   person's median press. The same default scores people and the model.
 2. A step is *directional* if |mean| ≥ ``significance`` (default 0.5: at least 2 of 3
    ticks pressed the same way, net); its direction is the sign, otherwise 0. So
    jitter (alternating keys) and light pulsing (e.g. 1 tick in 3, as when a weak
-   drift is compensated) are direction 0 at 50 ms steps.
+   drift is compensated) are direction 0 at 50 ms steps; at 10 ms steps each step is
+   one tick's key, so its direction is that key's.
 3. A *held run* is a maximal run of consecutive steps with the same non-zero
    direction that lasts ≥ ``min_hold`` steps (6). Shorter runs, and pauses
    (direction 0), are ignored: they neither count nor reset anything.
@@ -72,10 +76,13 @@ from soclab.analysis.strategy_steps import (
 from soclab.common.clock import DT
 from soclab.common.errors import BadInput
 
-#: The simulation step: one ACT-R cycle, soclab's CCL cycle (the default).
-STEP_S = 0.05
-#: The simulation step of the authors' code (COMPAS ``actr.py``: ``stepSize = 10`` ms).
-COMPAS_STEP_S = 0.01
+#: The simulation step, the default for people and the model alike: the environment
+#: step of the authors' code (COMPAS ``actr.py``: ``stepSize = 10`` ms), whose
+#: "simulation steps" the paper counts (§4.1).
+STEP_S = 0.01
+#: The alternative step: one ACT-R cycle, soclab's CCL cycle (3 ticks at 60 Hz); 6 of
+#: them need a key down for about 0.3 s.
+ACTR_STEP_S = 0.05
 #: Steps a new direction must be kept to count as a strategy change.
 MIN_HOLD = 6
 #: |mean input| over a step at which the step counts as directional.
@@ -343,9 +350,9 @@ def soc_around_monitor_selections(
 
 
 __all__ = [
+    "ACTR_STEP_S",
     "AFTER_S",
     "BEFORE_S",
-    "COMPAS_STEP_S",
     "DT",
     "MIN_HOLD",
     "SIGNIFICANCE",

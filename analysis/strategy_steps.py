@@ -81,8 +81,8 @@ def step_directions(
     ≥ ``significance``, else 0. ``lengths`` (per run) marks ticks at and after
     ``lengths[n]`` as not played: a step averages only played ticks, and a step with
     none is 0 — so a run padded into a batch scores exactly as it does alone. A step
-    shorter than a tick (``step_s < dt``, e.g. :data:`COMPAS_STEP_S`) takes the input
-    of the tick it starts in.
+    shorter than a tick (``step_s < dt``, e.g. the default
+    :data:`analysis.measures.STEP_S`) takes the input of the tick it starts in.
     """
     x = as_inputs(inputs)
     n, t = x.shape

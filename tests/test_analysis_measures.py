@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from soclab.analysis.measures import (
+    ACTR_STEP_S,
     DT,
+    STEP_S,
     count_strategy_changes,
     crashes,
     mean_soc_around_changes,
@@ -37,66 +40,77 @@ def seq(*parts: tuple[int, int]) -> np.ndarray:
     return np.concatenate([np.full(n * STEP, v, dtype=np.int8) for v, n in parts])
 
 
+# The hand-made inputs are written in 50 ms steps (``seq``) and scored at 50 ms steps,
+# where a step averages 3 ticks; the default 10 ms steps have a test of their own.
+changes50 = partial(strategy_changes, step_s=ACTR_STEP_S)
+count50 = partial(count_strategy_changes, step_s=ACTR_STEP_S)
+mask50 = partial(strategy_change_mask, step_s=ACTR_STEP_S)
+
+
 # ------------------------------------------------------------- hand-made inputs
 def test_reversal_held_six_steps_counts_at_its_onset():
     u = seq((0, 10), (1, 8), (-1, 6), (0, 4))
     # the reversal (left) at step 18 is the change; the first held run (right, step 10)
     # leaves the straight lead-in and is not a change unless asked for
-    np.testing.assert_allclose(strategy_changes(u), [18 * 0.05])
-    np.testing.assert_allclose(strategy_changes(u, count_first=True), [10 * 0.05, 18 * 0.05])
+    np.testing.assert_allclose(changes50(u), [18 * 0.05])
+    np.testing.assert_allclose(changes50(u, count_first=True), [10 * 0.05, 18 * 0.05])
 
 
 def test_the_first_held_run_is_not_a_change_by_default():
     # one held run only (the first reaction to the first obstacle): no change
     u = seq((0, 10), (1, 8), (0, 10))
-    assert strategy_changes(u).size == 0
-    assert count_strategy_changes(u)[0] == 0
-    assert strategy_change_mask(u)[0].sum() == 0
-    assert strategy_changes(u, count_first=True).size == 1
+    assert changes50(u).size == 0
+    assert count50(u)[0] == 0
+    assert mask50(u)[0].sum() == 0
+    assert changes50(u, count_first=True).size == 1
     # the first held run is the first *held* one: a short burst before it does not use it up
     u = seq((0, 4), (-1, 3), (0, 2), (1, 8), (-1, 7))
-    np.testing.assert_allclose(strategy_changes(u), [17 * 0.05])
+    np.testing.assert_allclose(changes50(u), [17 * 0.05])
 
 
-def test_ten_ms_steps_of_the_authors_code_work_on_60_hz_input():
-    from soclab.analysis.measures import COMPAS_STEP_S
-
+def test_the_default_step_is_the_authors_10_ms_on_60_hz_input():
+    assert STEP_S == 0.01 and ACTR_STEP_S == 0.05
     # 6 steps of 10 ms = 60 ms: 4 ticks of one key (66.7 ms) are held, 3 ticks (50 ms) not
     lead = np.zeros(30, dtype=np.int8)
     held = np.concatenate([lead, np.ones(20, np.int8), -np.ones(4, np.int8), np.zeros(20, np.int8)])
     short = np.concatenate(
         [lead, np.ones(20, np.int8), -np.ones(3, np.int8), np.zeros(20, np.int8)]
     )
-    t_held = strategy_changes(held, step_s=COMPAS_STEP_S)
+    t_held = strategy_changes(held)
     np.testing.assert_allclose(t_held, [50 * DT])  # the reversal's first tick
-    assert strategy_changes(short, step_s=COMPAS_STEP_S).size == 0
+    np.testing.assert_array_equal(t_held, strategy_changes(held, step_s=0.01))
+    assert strategy_changes(short).size == 0
     # ... where 50 ms steps see neither reversal (4 ticks < 6 steps of 3 ticks)
-    assert strategy_changes(held).size == 0
-    d, first_tick = step_directions(held, DT, COMPAS_STEP_S, 0.5)
-    assert d.shape[1] == int(np.ceil(held.size * DT / COMPAS_STEP_S - 1e-9))
+    assert changes50(held).size == 0
+    d, first_tick = step_directions(held, DT, STEP_S, 0.5)
+    assert d.shape[1] == int(np.ceil(held.size * DT / STEP_S - 1e-9))
     assert first_tick[0] == 0 and np.all(np.diff(first_tick) >= 0)
     # the batched forms and lengths agree with the single-run function at 10 ms too
     u = np.stack([held, np.concatenate([held[:60], np.zeros(14, np.int8)])])
-    counts = count_strategy_changes(u, step_s=COMPAS_STEP_S, lengths=[74, 60])
-    alone = [strategy_changes(held, step_s=COMPAS_STEP_S), strategy_changes(held[:60], step_s=0.01)]
-    assert counts.tolist() == [a.size for a in alone]
-    times = strategy_changes_batch(u, step_s=COMPAS_STEP_S, lengths=[74, 60])
+    counts = count_strategy_changes(u, lengths=[74, 60])
+    alone = [strategy_changes(held), strategy_changes(held[:60])]
+    assert counts.tolist() == [a.size for a in alone] == [1, 1]
+    times = strategy_changes_batch(u, lengths=[74, 60])
     for got, want in zip(times, alone, strict=True):
         np.testing.assert_allclose(got, want)
+    # a reversal held for 5 steps of 50 ms (15 ticks) counts at 10 ms, not at 50 ms
+    u = seq((0, 10), (1, 8), (-1, 5), (0, 10))
+    np.testing.assert_allclose(strategy_changes(u), [18 * 0.05])
+    assert changes50(u).size == 0
 
 
 def test_reversal_held_five_steps_does_not_count():
     u = seq((0, 10), (1, 8), (-1, 5), (0, 10))
-    assert strategy_changes(u).size == 0
-    np.testing.assert_allclose(strategy_changes(u, count_first=True), [0.5])
+    assert changes50(u).size == 0
+    np.testing.assert_allclose(changes50(u, count_first=True), [0.5])
     # ... and with a minimum hold of 5 it would
-    np.testing.assert_allclose(strategy_changes(u, min_hold=5), [18 * 0.05])
+    np.testing.assert_allclose(changes50(u, min_hold=5), [18 * 0.05])
 
 
 def test_reversal_cut_short_by_the_end_of_the_run_does_not_count():
     u = seq((0, 2), (1, 7), (-1, 5))
-    assert strategy_changes(u).size == 0
-    assert strategy_changes(seq((0, 2), (1, 7), (-1, 6))).size == 1
+    assert changes50(u).size == 0
+    assert changes50(seq((0, 2), (1, 7), (-1, 6))).size == 1
 
 
 def test_jitter_is_not_a_strategy_change():
@@ -107,21 +121,21 @@ def test_jitter_is_not_a_strategy_change():
     # random bursts of 1-4 steps, alternating direction: never held for 6 steps
     bursts = np.concatenate([np.full(STEP * int(rng.integers(1, 5)), (-1) ** i) for i in range(80)])
     for u in (per_tick, per_step, bursts):
-        assert strategy_changes(u).size == 0
+        assert changes50(u).size == 0
     # pulsing 1 tick in 3 (as when compensating a weak drift) is below significance
     pulse = np.tile([1, 0, 0], 100)
-    assert strategy_changes(pulse).size == 0
+    assert changes50(pulse).size == 0
     # 2 ticks in 3 is a significant direction, and held for 100 steps it is one held run
-    assert strategy_changes(np.tile([1, 1, 0], 100), count_first=True).size == 1
-    assert strategy_changes(np.concatenate([np.tile([1, 1, 0], 10), -np.ones(18)])).size == 1
+    assert changes50(np.tile([1, 1, 0], 100), count_first=True).size == 1
+    assert changes50(np.concatenate([np.tile([1, 1, 0], 10), -np.ones(18)])).size == 1
 
 
 def test_same_direction_after_a_pause_or_a_short_opposite_burst_is_one_strategy():
-    assert strategy_changes(seq((1, 6), (0, 20), (1, 6))).size == 0
-    assert strategy_changes(seq((1, 6), (-1, 3), (1, 6))).size == 0
+    assert changes50(seq((1, 6), (0, 20), (1, 6))).size == 0
+    assert changes50(seq((1, 6), (-1, 3), (1, 6))).size == 0
     # but a held opposite run in between makes both later runs changes
-    assert strategy_changes(seq((1, 6), (-1, 6), (1, 6))).size == 2
-    assert strategy_changes(seq((1, 6), (-1, 6), (1, 6)), count_first=True).size == 3
+    assert changes50(seq((1, 6), (-1, 6), (1, 6))).size == 2
+    assert changes50(seq((1, 6), (-1, 6), (1, 6)), count_first=True).size == 3
 
 
 def test_step_directions_use_mean_input_with_significance():
@@ -142,7 +156,8 @@ def test_general_step_length_and_times_use_t0():
     assert times.size == 1 and 1.0 + 12 * DT - 0.04 <= times[0] <= 1.0 + 12 * DT + 0.04
 
 
-def test_batched_detector_matches_the_single_run_function_and_honours_lengths():
+@pytest.mark.parametrize("step_s", [STEP_S, ACTR_STEP_S])
+def test_batched_detector_matches_the_single_run_function_and_honours_lengths(step_s):
     rng = np.random.default_rng(11)
     # piecewise-constant random steering, 60 runs of 20 s
     n, ticks = 60, 1200
@@ -153,15 +168,15 @@ def test_batched_detector_matches_the_single_run_function_and_honours_lengths():
         idx = np.searchsorted(seg[i], np.arange(ticks), side="right")
         u[i] = vals[i][np.minimum(idx, 199)]
     lengths = rng.integers(600, ticks + 1, size=n)
-    counts = count_strategy_changes(u, lengths=lengths)
-    times = strategy_changes_batch(u, lengths=lengths)
+    counts = count_strategy_changes(u, step_s=step_s, lengths=lengths)
+    times = strategy_changes_batch(u, step_s=step_s, lengths=lengths)
     for i in range(n):
-        alone = strategy_changes(u[i, : lengths[i]])
+        alone = strategy_changes(u[i, : lengths[i]], step_s=step_s)
         np.testing.assert_allclose(times[i], alone)
         assert counts[i] == alone.size
     assert counts.sum() > n  # the random steering does contain changes
-    mask, _ = strategy_change_mask(u)
-    np.testing.assert_array_equal(mask.sum(axis=1), count_strategy_changes(u))
+    mask, _ = strategy_change_mask(u, step_s=step_s)
+    np.testing.assert_array_equal(mask.sum(axis=1), count_strategy_changes(u, step_s=step_s))
 
 
 @pytest.mark.parametrize(

@@ -71,8 +71,10 @@ def test_common_random_numbers_same_seeds_for_every_candidate():
     )
     from soclab.analysis.measures import count_strategy_changes
 
+    # (at the measure's default 10 ms steps, as the participants' counts)
     np.testing.assert_array_equal(
-        sa[0, 0, :, 1], count_strategy_changes(res.frames["input"].T, lengths=res.ticks)
+        sa[0, 0, :, 1],
+        count_strategy_changes(res.frames["input"].T, step_s=0.01, lengths=res.ticks),
     )
     # the drift excursions of the same runs are cached alongside, batch-invariant too
     from soclab.analysis.fit.bank import run_drift

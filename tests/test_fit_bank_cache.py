@@ -36,6 +36,7 @@ def test_second_bank_on_the_same_protocol_simulates_nothing_and_gives_the_same_n
     manifest = json.loads((tmp_path / entries[0]).read_text())
     assert manifest["level_id"] == "short" and manifest["points"] == 3
     assert manifest["model"] == model_key() and manifest["reps"] == 2
+    assert manifest["measure"] == {"step_s": 0.01, "min_hold": 6, "significance": 0.5}
 
     second = _bank(BankStore(tmp_path))
     assert second.n_loaded_points == 3
@@ -70,6 +71,27 @@ def test_a_changed_level_model_or_seed_rebuilds_the_bank(tmp_path):
     assert _bank(BankStore(tmp_path)).n_loaded_points == 3
 
 
+def test_a_bank_counted_at_another_step_is_not_read(tmp_path, monkeypatch):
+    """A bank whose strategy changes were counted at 50 ms steps is not read by a fit
+    that counts at the default 10 ms, though the source that computed it is the same."""
+    from soclab.analysis import measures
+
+    monkeypatch.setattr(measures, "STEP_S", measures.ACTR_STEP_S)
+    at50 = _bank(BankStore(tmp_path))
+    counts50 = at50.stats(POINTS)
+    at50.save()
+    assert _bank(BankStore(tmp_path)).n_loaded_points == 3  # read back at 50 ms
+    monkeypatch.undo()
+    at10 = _bank(BankStore(tmp_path))
+    assert at10.n_loaded_points == 0
+    counts10 = at10.stats(POINTS)
+    assert at10.n_simulated_runs == 6
+    # the same runs, the same crashes, the changes counted anew at 10 ms
+    np.testing.assert_array_equal(counts10[..., 0], counts50[..., 0])
+    manifests = [json.loads(p.read_text()) for p in tmp_path.glob("*.json")]
+    assert [m["measure"]["step_s"] for m in manifests] == [0.05]
+
+
 def test_the_model_key_covers_the_model_source(monkeypatch, tmp_path):
     model_key.cache_clear()
     base = model_key()
@@ -77,6 +99,7 @@ def test_the_model_key_covers_the_model_source(monkeypatch, tmp_path):
     files = bank_store._source_files()
     names = {p.name for p in files}
     assert {"agent.py", "scl.py", "ccl.py", "engine.py", "measures.py"} <= names
+    assert "strategy_steps.py" in names  # the measure's steps and held runs
     edited = tmp_path / "scl.py"
     edited.write_text(next(p for p in files if p.name == "scl.py").read_text() + "\n# edit\n")
     monkeypatch.setattr(

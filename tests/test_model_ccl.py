@@ -336,14 +336,14 @@ def test_a_marker_replaces_the_explained_disturbance() -> None:
 def test_threshold_changes_path_selections_and_changes_noise_free() -> None:
     """Noise-free, K = 0.5: thresholds 0.3 and 0.7 give different paths and selections in
     three paper levels (c, d, e; in a, b and f HL SoC stays above 0.7 and the threshold
-    cannot act), and different strategy-change counts at the authors' 10 ms steps in two
-    (c, d). Measured: max |x(0.3) - x(0.7)| 0 / 0 / 34 / 117 / 113 / 0 px in a-f;
+    cannot act), and different strategy-change counts at the measure's default 10 ms
+    steps (the authors') in two (c, d). Measured: max |x(0.3) - x(0.7)| 0 / 0 / 34 / 117 / 113 / 0 px in a-f;
     selections 15/27 in c, 4/14 in d, 4/13 in e (3/3 in f); strategy changes at 10 ms
     steps 8/6 in c, 0/2 in d, 0/0 in e, 2/2 in f. At 50 ms steps no level has a change:
     no submovement (at most 0.25 s) is kept for 6 x 50 ms. "In at least three levels"
     does not hold for the counts at either step (model/NOTES.md, "The strategy-change
     measure"); with one press per movement (max_press_s None) it held at 10 ms (c, d, e)."""
-    from soclab.analysis.measures import COMPAS_STEP_S, count_strategy_changes
+    from soclab.analysis.measures import ACTR_STEP_S, count_strategy_changes
     from soclab.levels.registry import paper_levels
 
     path_differs, selections_differ, changes_differ, changes50_differ = [], [], [], []
@@ -355,10 +355,10 @@ def test_threshold_changes_path_selections_and_changes_noise_free() -> None:
             path_differs.append(lv.id)
         if r.strategy_selections[0] != r.strategy_selections[1]:
             selections_differ.append(lv.id)
-        c = count_strategy_changes(r.traces["input"].T, lengths=r.ticks, step_s=COMPAS_STEP_S)
+        c = count_strategy_changes(r.traces["input"].T, lengths=r.ticks)
         if c[0] != c[1]:
             changes_differ.append(lv.id)
-        c50 = count_strategy_changes(r.traces["input"].T, lengths=r.ticks)
+        c50 = count_strategy_changes(r.traces["input"].T, lengths=r.ticks, step_s=ACTR_STEP_S)
         if c50[0] != c50[1]:
             changes50_differ.append(lv.id)
     assert len(path_differs) >= 3, path_differs

@@ -144,7 +144,7 @@ def test_motor_delay_and_jitter_shift_key_changes() -> None:
 
 
 def _paper_grid(
-    params: list[ModelParams], n_seeds: int = 20, step_s: float = 0.05
+    params: list[ModelParams], n_seeds: int = 20, step_s: float = 0.01
 ) -> dict[str, np.ndarray]:
     """Crashes, strategy changes (input measure, steps of ``step_s``) and the model's own
     selections per run, for each parameter set."""
@@ -173,7 +173,6 @@ def test_threshold_changes_observable_behaviour_under_noise() -> None:
     goal, rarely the direction of a held key."""
     g = _paper_grid(
         [ModelParams.full(k=0.5, threshold=0.3), ModelParams.full(k=0.5, threshold=0.7)],
-        step_s=0.01,
     )
     sel_lo, sel_hi = g["selections"].mean(axis=1)
     assert sel_hi > 1.5 * sel_lo, (sel_lo, sel_hi)

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 from soclab.analysis.measures import (
-    COMPAS_STEP_S,
+    ACTR_STEP_S,
     finite_mean,
     soc_around_monitor_selections,
     strategy_changes,
@@ -93,10 +93,10 @@ def test_paper_seeds_2_smoke(tmp_path):
     assert "dynamics.png" in report and "dynamics-noise-free.png" in report
     # the claims table rules on every claim under both settings, side by side
     assert "| # | claim (paper §4.2) | Noise-free | Default noise |" in report
-    # every claim at 50 ms steps, then those that use strategy changes at 10 ms steps and
-    # around the model's monitor-triggered selections
+    # every claim at the default 10 ms steps, then those that use strategy changes at
+    # 50 ms steps and around the model's monitor-triggered selections
     assert [c["key"] for c in doc["claims"]["off"]] == [
-        "1", "2", "3", "4", "5", "6", "7", "2@10ms", "3@10ms", "4@10ms", "6@10ms", "7@10ms",
+        "1", "2", "3", "4", "5", "6", "7", "2@50ms", "3@50ms", "4@50ms", "6@50ms", "7@50ms",
         "2@monitor", "6@monitor", "7@monitor",
     ]  # fmt: skip
     for c_off, c_on in zip(doc["claims"]["off"], doc["claims"]["on"], strict=True):
@@ -107,7 +107,8 @@ def test_paper_seeds_2_smoke(tmp_path):
             f"{c_off['summary']} | **{c_on['verdict']}** — {c_on['summary']} |"
         )
         assert row in report
-    assert "| 4 (10 ms steps) |" in report and "| 2 (monitor-triggered selections) |" in report
+    assert "| 4 (50 ms steps) |" in report and "| 4 (10 ms steps) |" not in report
+    assert "| 2 (monitor-triggered selections) |" in report
     # each per-level table has one row per condition, in the grid's order, filled
     per_level = report.split("## Per level")[1].split("## Limits")[0]
     conditions = list(dict.fromkeys(cells.sort_values("condition_index")["condition"]))
@@ -225,18 +226,17 @@ def test_example_run_is_the_grid_run_and_scored_by_the_shared_measure():
     row = row[row["variant"] == "full"].iloc[0]
     assert row["seed"] == ex.seed
     n = int(ex.result.ticks[0])
-    changes = strategy_changes(ex.result.traces["input"][:n, 0])
-    assert row["strategy_changes"] == changes.size == ex.change_times.size
-    # (a held run to score: at 10 ms steps; at 50 ms no submovement of b is held)
-    held = strategy_changes(
-        ex.result.traces["input"][:n, 0], step_s=COMPAS_STEP_S, count_first=True
-    )
-    assert held.size >= 1
-    assert row["mean_ll_soc"] == pytest.approx(float(ex.result.mean_ll_soc[0]))
-    # the 10 ms count and the SoC around monitor-triggered selections are the shared
-    # measures' too
     u = ex.result.traces["input"][:n, 0]
-    assert row["strategy_changes_10ms"] == strategy_changes(u, step_s=COMPAS_STEP_S).size
+    changes = strategy_changes(u, step_s=0.01)
+    assert row["strategy_changes"] == changes.size == ex.change_times.size
+    np.testing.assert_allclose(ex.change_times, changes + paper.DT)
+    # (a held run to score at the default 10 ms steps; at 50 ms no submovement of b is held)
+    assert strategy_changes(u, count_first=True).size >= 1
+    assert strategy_changes(u, step_s=ACTR_STEP_S, count_first=True).size == 0
+    assert row["mean_ll_soc"] == pytest.approx(float(ex.result.mean_ll_soc[0]))
+    # the 50 ms count and the SoC around monitor-triggered selections are the shared
+    # measures' too
+    assert row["strategy_changes_50ms"] == strategy_changes(u, step_s=ACTR_STEP_S).size
     before, after = soc_around_monitor_selections(
         np.arange(1, n + 1), ex.result.traces["ll_soc"][:n, 0], ex.result.events[0]
     )
@@ -296,22 +296,23 @@ def verdicts(runs: pd.DataFrame) -> dict[int, dict]:
 
 def test_claims_on_another_basis_read_that_basis_columns():
     runs = synthetic_runs({0.3: 1.0, 0.5: 3.0, 0.7: 6.0}, {})
-    # at 10 ms steps the threshold has no effect and SoC falls after a change; around
-    # monitor selections SoC rises as on the 50 ms basis
-    runs["strategy_changes_10ms"] = 4
+    # at 50 ms steps the threshold has no effect and SoC falls after a change; around
+    # monitor selections SoC rises as on the main (10 ms) basis
+    runs["strategy_changes_50ms"] = 4
     runs["monitor_selections"] = runs["strategy_selections"]
     for layer in ("ll", "hl"):
-        runs[f"{layer}_soc_before_10ms"] = runs[f"{layer}_soc_after"]
-        runs[f"{layer}_soc_after_10ms"] = runs[f"{layer}_soc_before"]
+        runs[f"{layer}_soc_before_50ms"] = runs[f"{layer}_soc_after"]
+        runs[f"{layer}_soc_after_50ms"] = runs[f"{layer}_soc_before"]
         runs[f"{layer}_soc_before_monitor"] = runs[f"{layer}_soc_before"]
         runs[f"{layer}_soc_after_monitor"] = runs[f"{layer}_soc_after"]
     claims = {c["key"]: c for c in paper_bases.evaluate_all(runs)}
     assert claims["2"]["verdict"] == "holds" and claims["2@monitor"]["verdict"] == "holds"
-    assert claims["2@10ms"]["verdict"] == "does not hold"
+    assert claims["2@50ms"]["verdict"] == "does not hold"
     assert claims["3"]["extra"]["parts"]["more strategy changes"] == "holds"
-    assert claims["3@10ms"]["extra"]["parts"]["more strategy changes"] == "does not hold"
-    assert "3@monitor" not in claims and "5@10ms" not in claims
-    assert paper_bases.claim_label(claims["4@10ms"]) == "4 (10 ms steps)"
+    assert claims["3@50ms"]["extra"]["parts"]["more strategy changes"] == "does not hold"
+    assert "3@monitor" not in claims and "5@50ms" not in claims and "3@10ms" not in claims
+    assert paper_bases.claim_label(claims["4@50ms"]) == "4 (50 ms steps)"
+    assert paper_bases.claim_label(claims["4"]) == "4" and claims["4"]["basis"] == "10ms"
 
 
 def test_claim_rules_see_a_real_effect_and_refuse_a_missing_one():

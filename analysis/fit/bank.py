@@ -83,10 +83,11 @@ def crn_seeds(level_id: str, reps: int, seed: int) -> list[int]:
 
 
 def run_stats(inputs: np.ndarray, crashes: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """(N, len(STATS)) counts from (N, ticks) inputs: crashes, strategy changes."""
+    """(N, len(STATS)) counts from (N, ticks) inputs: crashes, strategy changes (at the
+    measure's step, ``analysis.measures.STEP_S``, which the bank's key records)."""
     from soclab.analysis import measures
 
-    changes = measures.count_strategy_changes(inputs, lengths=lengths)
+    changes = measures.count_strategy_changes(inputs, measures.DT, measures.STEP_S, lengths=lengths)
     return np.stack([np.asarray(crashes, dtype=np.int64), changes], axis=1)
 
 

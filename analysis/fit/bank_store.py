@@ -10,6 +10,10 @@ common-random-number runs of each point. What is in it depends only on
   functions), the parameter sets the bank simulates (the baseline and a full-model
   point, by their fields) and numpy's version. The package version is not
   enough while the model changes;
+* the **strategy-change measure's settings** (:func:`change_measure`: the step, the
+  steps a direction must be kept, the significance), which the bank's counts and the
+  participants' counts share; a bank counted at another step is not read, even where
+  the source that computes it is the same;
 * the **level**: its id (which seeds its CRN streams) and content hash;
 * the **CRN seeds** (from the fit's ``--seed`` and ``--sim-reps``) and the lattice.
 
@@ -62,7 +66,11 @@ def _source_files() -> list[Path]:
     for pkg in ("soclab.model", "soclab.levels"):
         root = Path(next(iter(find_spec(pkg).submodule_search_locations)))
         files += sorted(root.glob("*.py")) + sorted(root.glob("*.toml"))
-    for mod in ("soclab.analysis.measures", "soclab.analysis.drift_response"):
+    for mod in (
+        "soclab.analysis.measures",
+        "soclab.analysis.strategy_steps",
+        "soclab.analysis.drift_response",
+    ):
         files.append(Path(find_spec(mod).origin))
     return files
 
@@ -92,6 +100,18 @@ def model_key() -> str:
     h.update(repr(ModelParams.full(k=0.5, threshold=0.5)).encode())
     h.update(np.__version__.encode())
     return h.hexdigest()
+
+
+def change_measure() -> dict[str, float]:
+    """The settings the bank counts strategy changes with (``analysis.measures``: the
+    default step, read when the key is made, the hold and the significance)."""
+    from soclab.analysis import measures
+
+    return {
+        "step_s": float(measures.STEP_S),
+        "min_hold": int(measures.MIN_HOLD),
+        "significance": float(measures.SIGNIFICANCE),
+    }
 
 
 def default_dir(db: Any = None) -> Path:
@@ -124,6 +144,7 @@ class BankStore:
         return {
             "format": FORMAT,
             "model": self.model,
+            "measure": change_measure(),
             "level_id": level_id,
             "level_hash": level_hash,
             "seeds": hashlib.sha256(json.dumps(seeds).encode()).hexdigest(),

@@ -3,9 +3,11 @@ bases (Kahl et al. 2021, §4.1–4.2).
 
 The paper counts a strategy change as "a significant directional change that is then
 kept for at least 6 simulation steps" and does not give the step's length. The main
-verdicts (:func:`analysis.paper.stats.evaluate_claims`) read it at 50 ms steps; here
-the same rules are applied to the same runs with the changes at the authors' 10 ms
-steps (``analysis.measures.COMPAS_STEP_S``), and with the model's own
+verdicts (:func:`analysis.paper.stats.evaluate_claims`) read it at the measure's
+default 10 ms steps, the environment step of the authors' code
+(``analysis.measures.STEP_S``); here the same rules are applied to the same runs with
+the changes at 50 ms steps, one ACT-R cycle (``analysis.measures.ACTR_STEP_S``), and
+with the model's own
 monitor-triggered strategy selections in place of the changes in the input
 (model-internal; a person has none). A basis is a renaming of the run columns
 (:data:`constants.CHANGE_BASES`), so the rules are the very same code.
@@ -16,12 +18,12 @@ from __future__ import annotations
 from typing import Any
 
 import pandas as pd
-from soclab.analysis.paper.constants import BASIS_CLAIMS, BASIS_LABELS, CHANGE_BASES
+from soclab.analysis.paper.constants import BASIS_CLAIMS, BASIS_LABELS, CHANGE_BASES, MAIN_BASIS
 
 
 def basis_view(runs: pd.DataFrame, basis: str) -> pd.DataFrame:
     """The runs with the strategy-change columns read on ``basis`` (a key of
-    :data:`CHANGE_BASES`): e.g. on ``"10ms"`` ``strategy_changes`` holds the 10 ms count."""
+    :data:`CHANGE_BASES`): e.g. on ``"50ms"`` ``strategy_changes`` holds the 50 ms count."""
     mapping = CHANGE_BASES[basis]
     if not mapping:
         return runs
@@ -32,8 +34,8 @@ def basis_view(runs: pd.DataFrame, basis: str) -> pd.DataFrame:
 
 
 def evaluate_all(runs: pd.DataFrame) -> list[dict[str, Any]]:
-    """Every claim on the 50 ms basis, then the claims of :data:`BASIS_CLAIMS` on each
-    other basis. Each claim carries ``basis`` and ``key`` (``"3"``, ``"3@10ms"``)."""
+    """Every claim on the main (10 ms) basis, then the claims of :data:`BASIS_CLAIMS` on
+    each other basis. Each claim carries ``basis`` and ``key`` (``"3"``, ``"3@50ms"``)."""
     from soclab.analysis.paper.stats import evaluate_claims
 
     out = []
@@ -47,8 +49,9 @@ def evaluate_all(runs: pd.DataFrame) -> list[dict[str, Any]]:
 
 
 def claim_label(claim: dict[str, Any]) -> str:
-    """How a claim's row is named in the report: its number, and the basis unless 50 ms."""
-    basis = claim.get("basis", "50ms")
-    if basis == "50ms":
+    """How a claim's row is named in the report: its number, and the basis unless it is
+    the main one (10 ms)."""
+    basis = claim.get("basis", MAIN_BASIS)
+    if basis == MAIN_BASIS:
         return str(claim["id"])
     return f"{claim['id']} ({BASIS_LABELS[basis]})"

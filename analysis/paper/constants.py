@@ -52,15 +52,16 @@ EXAMPLES = (
     ("b", "e_unmarked_medium_short", 0.5, 0.7, 0),
 )
 
-#: Strategy changes at the authors' 10 ms steps (``analysis.measures.COMPAS_STEP_S``)
+#: Strategy changes at 50 ms steps (one ACT-R cycle, ``analysis.measures.ACTR_STEP_S``)
 #: and the SoC around them, and the model's own monitor-triggered selections and the
-#: SoC around them: per-run columns beside the 50 ms ones of :data:`MAIN_MEASURES`.
+#: SoC around them: per-run columns beside the ones of :data:`MAIN_MEASURES`, which
+#: count at the measure's default 10 ms steps (``analysis.measures.STEP_S``).
 EXTRA_MEASURES = (
-    "strategy_changes_10ms",
-    "ll_soc_before_10ms",
-    "ll_soc_after_10ms",
-    "hl_soc_before_10ms",
-    "hl_soc_after_10ms",
+    "strategy_changes_50ms",
+    "ll_soc_before_50ms",
+    "ll_soc_after_50ms",
+    "hl_soc_before_50ms",
+    "hl_soc_after_50ms",
     "monitor_selections",
     "ll_soc_before_monitor",
     "ll_soc_after_monitor",
@@ -82,12 +83,12 @@ MAIN_MEASURES = (
 #: Every per-run measure column.
 MEASURES = (*MAIN_MEASURES, *EXTRA_MEASURES)
 #: How the measures around a strategy change are read on each basis the claims are
-#: ruled on: the 50 ms steps (the measure's default, the column names themselves),
-#: the 10 ms steps, and the model's monitor-triggered selections in place of the
+#: ruled on: the 10 ms steps (the measure's default, the column names themselves),
+#: the 50 ms steps, and the model's monitor-triggered selections in place of the
 #: changes in the input (model-internal; a person has none).
 CHANGE_BASES = {
-    "50ms": {},
-    "10ms": {m: f"{m}_10ms" for m in (
+    "10ms": {},
+    "50ms": {m: f"{m}_50ms" for m in (
         "strategy_changes", "ll_soc_before", "ll_soc_after", "hl_soc_before", "hl_soc_after"
     )},
     "monitor": {"strategy_changes": "monitor_selections", **{m: f"{m}_monitor" for m in (
@@ -96,9 +97,11 @@ CHANGE_BASES = {
 }  # fmt: skip
 #: How a basis is named in the report.
 BASIS_LABELS = {
-    "50ms": "50 ms steps",
     "10ms": "10 ms steps",
+    "50ms": "50 ms steps",
     "monitor": "monitor-triggered selections",
 }
 #: The claims that use strategy changes, ruled on again on each other basis.
-BASIS_CLAIMS = {"10ms": (2, 3, 4, 6, 7), "monitor": (2, 6, 7)}
+BASIS_CLAIMS = {"50ms": (2, 3, 4, 6, 7), "monitor": (2, 6, 7)}
+#: The basis the main verdicts are read on (the measure's default step).
+MAIN_BASIS = "10ms"

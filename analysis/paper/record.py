@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 _COUNTS = {
     "crashes",
     "strategy_changes",
-    "strategy_changes_10ms",
+    "strategy_changes_50ms",
     "strategy_selections",
     "monitor_selections",
     "ticks",

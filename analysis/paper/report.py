@@ -5,7 +5,7 @@ our runs show it (**holds** / **does not hold** / **not testable**), with the nu
 and the test (see :mod:`analysis.paper.stats` for the units and the rule), once per
 setting and side by side: per CCL setting (with COMPAS's mechanisms, then without),
 noise-free first, then with the default noise. The claims that use strategy changes
-are ruled on again at 10 ms steps and around the model's monitor-triggered selections
+are ruled on at the measure's default 10 ms steps, again at 50 ms steps and around the model's monitor-triggered selections
 (:mod:`analysis.paper.bases`). It never hides a failed claim, and it lists what limits
 the comparison with the paper.
 It names no machine path (figures by file name, the database by backend and file
@@ -181,8 +181,10 @@ def write_report(
         w(f"| {claim_label(c)} | {c['claim']} | " + " | ".join(cols) + " |")
     w("")
     w(
-        "Rows *(10 ms steps)* rule on the same claim with strategy changes counted at the "
-        "authors' 10 ms simulation step (COMPAS `actr.py`) instead of 50 ms; rows "
+        "Rows without a basis count strategy changes at the measure's default 10 ms steps, "
+        "the simulation step of the authors' code (COMPAS `actr.py`); rows *(50 ms steps)* "
+        "rule on the same claim with the changes counted at 50 ms steps (one ACT-R cycle), "
+        "where a key must be down for about 0.3 s to count; rows "
         "*(monitor-triggered selections)* with the model's own strategy selections that "
         "action monitoring triggered (HL SoC below the threshold) in place of the changes in "
         "the input, SoC 150 ms before and 600 ms after each (model-internal; a person has "
@@ -298,11 +300,11 @@ def write_report(
         w("")
         w(sec.condition_markdown(condition_table(results[s]["runs"])))
         w("")
-    w("## Strategy changes at 10 ms steps and the model's monitor-triggered selections")
+    w("## Strategy changes at 50 ms steps and the model's monitor-triggered selections")
     w("")
     w(
-        f"Mean over six levels ± 95 % CI over {n_seeds} seeds (t): strategy changes at the "
-        "authors' 10 ms steps and the SoC 150 ms before / 600 ms after them, and the model's "
+        f"Mean over six levels ± 95 % CI over {n_seeds} seeds (t): strategy changes at 50 ms "
+        "steps (one ACT-R cycle) and the SoC 150 ms before / 600 ms after them, and the model's "
         "own monitor-triggered selections with the SoC over the same windows (runs with ≥ 1 "
         "change or selection)."
     )
@@ -341,10 +343,11 @@ def write_report(
         w(line)
     w(
         "- **Strategy changes (input measure) vs CCL selections.** The measure (docs/design.md "
-        "§5) counts the onsets of held (≥ 6 × 50 ms, or 6 × 10 ms on the 10 ms basis) steering "
+        "§5) counts the onsets of held (≥ 6 × 10 ms, or 6 × 50 ms on the 50 ms basis) steering "
         "runs whose direction differs from the previous held run; the first held run, which "
-        "leaves the straight lead-in, is not a change. A step with a key down at least 2 ticks "
-        "in 3 counts as a direction. A CCL selection that keeps "
+        "leaves the straight lead-in, is not a change. A 10 ms step takes the key of the tick it "
+        "starts in; a 50 ms step counts as a direction with a key down at least 2 ticks in 3. "
+        "A CCL selection that keeps "
         "the ship on its path (e.g. `stay`) leaves no trace in the input, so the two counts "
         "differ; the paper's claims about strategy changes are judged on the measure, which is "
         "what a human study can observe."

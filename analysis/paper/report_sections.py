@@ -32,11 +32,11 @@ LABELS = {
     "ll_soc_after": "LL after",
     "hl_soc_before": "HL before",
     "hl_soc_after": "HL after",
-    "strategy_changes_10ms": "changes (10 ms)",
-    "ll_soc_before_10ms": "LL before (10 ms)",
-    "ll_soc_after_10ms": "LL after (10 ms)",
-    "hl_soc_before_10ms": "HL before (10 ms)",
-    "hl_soc_after_10ms": "HL after (10 ms)",
+    "strategy_changes_50ms": "changes (50 ms)",
+    "ll_soc_before_50ms": "LL before (50 ms)",
+    "ll_soc_after_50ms": "LL after (50 ms)",
+    "hl_soc_before_50ms": "HL before (50 ms)",
+    "hl_soc_after_50ms": "HL after (50 ms)",
     "monitor_selections": "monitor selections",
     "ll_soc_before_monitor": "LL before (monitor)",
     "ll_soc_after_monitor": "LL after (monitor)",
@@ -44,7 +44,7 @@ LABELS = {
     "hl_soc_after_monitor": "HL after (monitor)",
 }
 #: Count measures (2 decimals in the tables; SoC gets 3).
-COUNTS = ("crashes", "strategy_changes", "strategy_selections", "strategy_changes_10ms",
+COUNTS = ("crashes", "strategy_changes", "strategy_selections", "strategy_changes_50ms",
           "monitor_selections")  # fmt: skip
 #: Decimals per measure in the tables (counts get 2, SoC 3).
 DECIMALS = {m: (2 if m in COUNTS else 3) for m in MEASURES}

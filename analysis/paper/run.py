@@ -31,7 +31,8 @@ same master seed gives identical results whatever the number of workers.
 **Measures** per run are the shared ones of :mod:`analysis.measures` — the very
 functions that score participants — applied to the model's per-tick input and its
 LL/HL SoC traces: crashes, strategy changes (onsets of held direction changes in
-the input, at 50 ms steps and at the authors' 10 ms steps), mean LL and HL SoC, LL/HL
+the input, at the measure's default 10 ms steps, the authors' simulation step, and at
+50 ms steps, one ACT-R cycle), mean LL and HL SoC, LL/HL
 SoC over 150 ms before and 600 ms after each change. The CCL's own strategy
 *selections* are kept as well, and the SoC over the same windows around the
 selections that action monitoring triggered (model-internal; a person has none).
@@ -56,7 +57,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 from soclab.analysis.measures import (
-    COMPAS_STEP_S,
+    ACTR_STEP_S,
     finite_mean,
     mean_soc_around_changes,
     soc_around_monitor_selections,
@@ -94,13 +95,13 @@ def measure_runs(result: Any) -> dict[str, np.ndarray]:
     lengths = np.asarray(result.ticks, dtype=np.int64)
     n = lengths.size
     times = strategy_changes_batch(tr["input"].T, lengths=lengths, t0=DT)
-    times10 = strategy_changes_batch(tr["input"].T, step_s=COMPAS_STEP_S, lengths=lengths, t0=DT)
+    times50 = strategy_changes_batch(tr["input"].T, step_s=ACTR_STEP_S, lengths=lengths, t0=DT)
     ticks_all = np.arange(1, tr["input"].shape[0] + 1)
     t_all = ticks_all * DT
     out = {name: np.full(n, np.nan) for name in MEASURES}
     out["crashes"] = np.asarray(result.crashes, dtype=float)
     out["strategy_changes"] = np.array([tc.size for tc in times], dtype=float)
-    out["strategy_changes_10ms"] = np.array([tc.size for tc in times10], dtype=float)
+    out["strategy_changes_50ms"] = np.array([tc.size for tc in times50], dtype=float)
     out["strategy_selections"] = np.asarray(result.strategy_selections, dtype=float)
     out["mean_ll_soc"] = np.asarray(result.mean_ll_soc, dtype=float)
     out["mean_hl_soc"] = np.asarray(result.mean_hl_soc, dtype=float)
@@ -110,7 +111,7 @@ def measure_runs(result: Any) -> dict[str, np.ndarray]:
         events = result.events[i]
         for name in ("ll", "hl"):
             soc = tr[f"{name}_soc"][:m, i]
-            for suffix, tc in (("", times[i]), ("_10ms", times10[i])):
+            for suffix, tc in (("", times[i]), ("_50ms", times50[i])):
                 before, after = mean_soc_around_changes(t, soc, tc)
                 out[f"{name}_soc_before{suffix}"][i] = before
                 out[f"{name}_soc_after{suffix}"][i] = after
