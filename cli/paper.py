@@ -16,8 +16,8 @@ database (``data/soclab-sim.sqlite`` beside the participants' one, or the projec
 file's ``simulations``; see :mod:`data.database`), and
 writes into DIR (default ``paper-out``): ``report.md`` (each claim ruled on per noise
 setting, side by side, strategy changes at 10 ms steps; the claims that use them also
-at 50 ms steps and around the model's monitor-triggered selections), ``cells.csv``, ``k_effect.csv``,
-``runs.csv`` (all with ``noise`` and ``ccl`` columns), and per setting
+at 50 ms steps and around the model's monitor-triggered selections), ``cells.csv``,
+``k_effect.csv``, ``runs.csv`` (all with ``noise`` and ``ccl`` columns), and per setting
 ``results.png/svg`` and ``dynamics.png/svg`` (``-noise-free`` appended to the
 noise-free figures' names, ``-paper-ccl`` to those without COMPAS's mechanisms).
 """

@@ -4,10 +4,10 @@ The report states, for each qualitative claim of Kahl et al. (2021) §4.2, wheth
 our runs show it (**holds** / **does not hold** / **not testable**), with the numbers
 and the test (see :mod:`analysis.paper.stats` for the units and the rule), once per
 setting and side by side: per CCL setting (with COMPAS's mechanisms, then without),
-noise-free first, then with the default noise. The claims that use strategy changes
-are ruled on at the measure's default 10 ms steps, again at 50 ms steps and around the model's monitor-triggered selections
-(:mod:`analysis.paper.bases`). It never hides a failed claim, and it lists what limits
-the comparison with the paper.
+noise-free first, then with the default noise. Strategy changes are counted at the
+measure's default 10 ms steps; the claims that use them are ruled on again at 50 ms
+steps and around the model's monitor-triggered selections (:mod:`analysis.paper.bases`).
+It never hides a failed claim, and it lists what limits the comparison with the paper.
 It names no machine path (figures by file name, the database by backend and file
 name) and cites the paper and ``docs/design.md``.
 """
