@@ -523,8 +523,11 @@ def test_real_window_with_xdotool_keys(tmp_path):
         wait_for_event(db, "level_end")
         key("key", "Return", wait=0.2)
         wait_for(lambda: read.sessions(db).iloc[0]["status"] == "completed")
-        key("key", "space", wait=1.2)  # the end screen accepts keys after 1 s
-        key("key", "space", wait=0.2)
+        # the end screen takes keys once it has shown for 1 s, and when it shows depends
+        # on the machine's load: press space until the app has ended
+        deadline = time.monotonic() + 60
+        while app.poll() is None and time.monotonic() < deadline:
+            key("key", "space", wait=0.5)
         out, err = app.communicate(timeout=20)
     finally:
         if app.poll() is None:
