@@ -16,8 +16,6 @@ import contextlib
 import functools
 import io
 import os
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
@@ -26,6 +24,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from soclab.cli.main import build_parser
 from soclab.common.errors import BadInput
+
+from tests.clirun import soclab_here
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -156,16 +156,17 @@ FAST_COMMANDS = [
     value=st.sampled_from(NUMBER_WORDS[:14] + ["12", "0.3", "4000", "3.5"]), which=st.integers(0, 1)
 )
 def test_real_commands_end_in_0_or_one_line_2(tmp_path, base, options, value, which):
-    """End to end: a value the parser accepts must also run; one it refuses stops at once."""
+    """End to end: a value the parser accepts must also run; one it refuses stops at once.
+
+    The command runs in this process (tests/clirun.py), from ``tmp_path``: an exception
+    that main() does not turn into a one-line exit propagates and fails the test."""
     argv = [a.replace("{tmp}", str(tmp_path)) for a in base] + [f"{options[which]}={value}"]
-    proc = subprocess.run(
-        [sys.executable, "-m", "soclab.cli.main", *argv],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        timeout=300,
-        env={**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"},
-    )
+    old = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        proc = soclab_here(*argv)
+    finally:
+        os.chdir(old)
     assert "Traceback" not in proc.stderr, proc.stderr
     assert proc.returncode in (0, 2), proc.stderr
     if proc.returncode == 2:
