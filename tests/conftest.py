@@ -107,25 +107,3 @@ def pytest_collection_modifyitems(config, items):
     if hasattr(config, "workerinput"):
         items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
-
-def pytest_sessionstart(session):
-    """Compile the kernels once, in the controlling process, before any test runs.
-
-    On a fresh checkout numba has no cached kernels yet, and every process that steps
-    the engine or the model compiles them (about 20 s of CPU) until one has written the
-    cache: the workers and the commands the first tests start would each pay it at
-    once. Compiled here first, every later process loads them from the cache (about
-    0.5 s). Nothing is compiled with ``SOCLAB_KERNELS=numpy``.
-    """
-    from soclab.common.kernels import use_compiled
-
-    if hasattr(session.config, "workerinput") or not use_compiled():
-        return
-    from soclab.levels.registry import load_level
-    from soclab.model.params import ModelParams
-    from soclab.model.simulation import simulate
-
-    level = load_level("c")
-    # a lone agent with the dynamic K (eq. 2-4) and a mixed batch: the kernels' signatures
-    simulate(level, ModelParams.full(k=None), [0], record_internals=True, record_frames=True)
-    simulate(level, [ModelParams.full(k=0.5), ModelParams.baseline()], [1, 2], record_frames=True)

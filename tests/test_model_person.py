@@ -246,6 +246,7 @@ def _table(runs) -> list[dict[str, object]]:
     return rows
 
 
+@pytest.mark.slow  # the shared batches of the six paper levels: about 10 s
 def test_keypress_table_is_the_stats_of_its_runs(paper_runs_noise_free) -> None:
     """keypress_table simulates each level and K on its own; its row is the statistics
     of the same runs as in the shared batch (checked on level a, K = 0.5, noise-free)."""
@@ -257,6 +258,7 @@ def test_keypress_table_is_the_stats_of_its_runs(paper_runs_noise_free) -> None:
     assert want["presses"] > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("noise", [True, False])
 def test_keypress_table_on_the_paper_levels(
     noise: bool, paper_runs_noisy, paper_runs_noise_free
@@ -292,6 +294,7 @@ def test_the_baseline_holds_its_course() -> None:
     assert full.crashes[0] == 0
 
 
+@pytest.mark.slow  # the shared batches of the six paper levels: about 10 s
 def test_the_baseline_crashes_more_than_the_full_model(paper_runs_noisy) -> None:
     """Default noise, 20 seeds per paper level: averaged over the six levels the
     baseline crashes more than the full model at each K (threshold 0.5). Measured
@@ -358,6 +361,7 @@ def test_the_command_is_continuous_in_k() -> None:
         np.testing.assert_allclose(v_c, (1 - scl.k) * v_s + scl.k * v_r, rtol=0.02, atol=1.0)
 
 
+@pytest.mark.slow  # the shared batches of the six paper levels: about 10 s
 def test_paths_near_k_0_5_are_no_further_apart_than_across_k(paper_runs_noise_free) -> None:
     """Noise-free, every paper level but e: the mean path distance between K = 0.49 and
     0.51 is at most that between K = 0.3 and 0.7 (no knife edge at 0.5), and below a
