@@ -106,4 +106,3 @@ def pytest_collection_modifyitems(config, items):
     """
     if hasattr(config, "workerinput"):
         items.sort(key=lambda item: item.get_closest_marker("slow") is None)
-
