@@ -186,7 +186,8 @@ def test_paper_leaves_the_participants_database_untouched(tmp_path, monkeypatch,
 
     people = _participants_db(tmp_path, monkeypatch)
     before = _digest(people)
-    args = ["paper", "--seeds", "1", "--noise", "off", "--no-progress", "--out", "pout"]
+    args = ["paper", "--seeds", "1", "--noise", "off", "--workers", "1", "--no-progress"]
+    args += ["--out", "pout"]
     assert main(args) == 0
     assert _digest(people) == before
     sims = f"sqlite:///{tmp_path / 'data' / 'soclab-sim.sqlite'}"

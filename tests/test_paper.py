@@ -60,7 +60,10 @@ def test_paper_seeds_2_smoke(tmp_path):
     """The CI smoke test: the whole pipeline on 2 seeds per cell, both noise settings."""
     db = f"sqlite:///{tmp_path / 'paper.sqlite'}"
     out = tmp_path / "out"
-    proc = soclab("--db", db, "paper", "--seeds", "2", "--out", str(out), "--json", cwd=tmp_path)
+    # one worker: the pool's results do not depend on its size (the test below), and two
+    # pool processes would each start soclab and load its kernels beside the suite's workers
+    argv = ["paper", "--seeds", "2", "--workers", "1", "--out", str(out), "--json"]
+    proc = soclab("--db", db, *argv, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["noise"] == ["off", "on"] and doc["ccl"] == ["compas"]

@@ -84,6 +84,7 @@ def test_tiny_recovery_runs_end_to_end(tmp_path):
         precompute=False,
         out_dir=tmp_path,
         replications=2,
+        workers=1,  # a pool's size does not change the fits (tests/test_fit.py)
     )
     assert [e["reps"] for e in doc["by_reps"]] == [1, 2]
     # each replication has new participants and new CRN seeds; the first is reported in full
@@ -142,7 +143,7 @@ def test_a_second_recovery_reads_the_bank_and_a_changed_level_rebuilds_it(tmp_pa
 
     def recover(path: str) -> dict:
         return run_recovery(
-            2, [2], n_baseline=1, settings=s, study=path, precompute=False, store=store
+            2, [2], n_baseline=1, settings=s, study=path, precompute=False, store=store, workers=1
         )
 
     first = recover(study(6.0))

@@ -47,7 +47,14 @@ def test_recovery_with_ratings_reports_r_for_k_threshold_and_the_mapping(tmp_pat
     )
     s = FitSettings(sim_reps=2, starts=1, popsize=2, maxiter=2, stats="counts+ratings")
     doc = run_recovery(
-        3, [4], n_baseline=0, settings=s, study=str(study), precompute=False, out_dir=tmp_path
+        3,
+        [4],
+        n_baseline=0,
+        settings=s,
+        study=str(study),
+        precompute=False,
+        out_dir=tmp_path,
+        workers=1,
     )
     e = doc["by_reps"][0]
     assert doc["study"] == str(study) and len(doc["levels"]) == 2
