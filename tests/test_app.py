@@ -505,9 +505,20 @@ def test_real_window_with_xdotool_keys(tmp_path):
             timeout=30,
         )
         assert found.stdout.strip(), "no soclab window appeared"
-        time.sleep(0.8)
-        key("key", "y")  # consent
-        wait_for(lambda: len(read.sessions(db)) == 1, timeout=60)  # consent recorded
+
+        # consent: a key sent while the window is still being mapped is lost, and when it
+        # can take keys depends on the machine's load; Y until the session is recorded
+        # (Y means nothing on the instructions screen that follows)
+        def sessions() -> int:
+            try:
+                return len(read.sessions(db))
+            except Exception:  # the file may not exist or be mid-migration yet
+                return 0
+
+        deadline = time.monotonic() + 60
+        while sessions() == 0:
+            assert time.monotonic() < deadline and app.poll() is None, "consent not taken"
+            key("key", "y", wait=1.0)
         key("key", "space")  # instructions
         # the level is running (its start is in the database) before any steering key
         wait_for(lambda: (read.events(db=db)["kind"] == "level_start").any(), timeout=60)
