@@ -48,10 +48,10 @@ def _log(x: float) -> float:
 
 def exp(x: Any, out: np.ndarray | None = None) -> np.ndarray:
     """eˣ per element, as the C library's ``exp`` (and ``math.exp``) gives it."""
-    return _ufuncs()[0](x) if out is None else _ufuncs()[0](x, out=out)
+    return _ufuncs()[0](x, out=out)
 
 
 def log(x: Any, out: np.ndarray | None = None) -> np.ndarray:
     """ln x per element, as the C library's ``log`` (and ``math.log``) gives it; x ≤ 0
     gives −inf or nan, as ``np.log`` does."""
-    return _ufuncs()[1](x) if out is None else _ufuncs()[1](x, out=out)
+    return _ufuncs()[1](x, out=out)

@@ -11,17 +11,22 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 import subprocess
 
 
-def soclab_here(*args: str) -> subprocess.CompletedProcess[str]:
-    """Run ``soclab ARGS`` in this process; an exception other than an exit propagates."""
+def soclab_here(
+    *args: str, cwd: str | os.PathLike[str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    """Run ``soclab ARGS`` in this process (from ``cwd`` if given, as a command started
+    there would); an exception other than an exit propagates."""
     from soclab.cli.main import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(list(args))
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        with contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext():
+            try:
+                code = main(list(args))
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     return subprocess.CompletedProcess(["soclab", *args], code, out.getvalue(), err.getvalue())

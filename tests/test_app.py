@@ -496,6 +496,14 @@ def test_real_window_with_xdotool_keys(tmp_path):
         subprocess.run(["xdotool", *a], env=e, check=True)
         time.sleep(wait)
 
+    def press_until(name: str, done, what: str, wait: float) -> None:
+        """Press ``name`` every ``wait`` s until ``done()``: when a screen takes keys
+        depends on the machine's load, and a key it is not ready for is lost."""
+        deadline = time.monotonic() + 60
+        while not done():
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            key("key", name, wait=wait)
+
     try:
         found = subprocess.run(
             ["xdotool", "search", "--sync", "--class", "soclab"],
@@ -506,19 +514,16 @@ def test_real_window_with_xdotool_keys(tmp_path):
         )
         assert found.stdout.strip(), "no soclab window appeared"
 
-        # consent: a key sent while the window is still being mapped is lost, and when it
-        # can take keys depends on the machine's load; Y until the session is recorded
-        # (Y means nothing on the instructions screen that follows)
-        def sessions() -> int:
+        def consented() -> bool:
+            assert app.poll() is None, "the app ended before the consent"
             try:
-                return len(read.sessions(db))
+                return len(read.sessions(db)) > 0
             except Exception:  # the file may not exist or be mid-migration yet
-                return 0
+                return False
 
-        deadline = time.monotonic() + 60
-        while sessions() == 0:
-            assert time.monotonic() < deadline and app.poll() is None, "consent not taken"
-            key("key", "y", wait=1.0)
+        # consent: a key sent while the window is still being mapped is lost (Y means
+        # nothing on the instructions screen that follows)
+        press_until("y", consented, "the consent", wait=1.0)
         key("key", "space")  # instructions
         # the level is running (its start is in the database) before any steering key
         wait_for(lambda: (read.events(db=db)["kind"] == "level_start").any(), timeout=60)
@@ -534,11 +539,8 @@ def test_real_window_with_xdotool_keys(tmp_path):
         wait_for_event(db, "level_end")
         key("key", "Return", wait=0.2)
         wait_for(lambda: read.sessions(db).iloc[0]["status"] == "completed")
-        # the end screen takes keys once it has shown for 1 s, and when it shows depends
-        # on the machine's load: press space until the app has ended
-        deadline = time.monotonic() + 60
-        while app.poll() is None and time.monotonic() < deadline:
-            key("key", "space", wait=0.5)
+        # the end screen takes keys once it has shown for 1 s
+        press_until("space", lambda: app.poll() is not None, "the app's end", wait=0.5)
         out, err = app.communicate(timeout=20)
     finally:
         if app.poll() is None:

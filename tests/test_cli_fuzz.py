@@ -161,12 +161,7 @@ def test_real_commands_end_in_0_or_one_line_2(tmp_path, base, options, value, wh
     The command runs in this process (tests/clirun.py), from ``tmp_path``: an exception
     that main() does not turn into a one-line exit propagates and fails the test."""
     argv = [a.replace("{tmp}", str(tmp_path)) for a in base] + [f"{options[which]}={value}"]
-    old = os.getcwd()
-    os.chdir(tmp_path)
-    try:
-        proc = soclab_here(*argv)
-    finally:
-        os.chdir(old)
+    proc = soclab_here(*argv, cwd=tmp_path)
     assert "Traceback" not in proc.stderr, proc.stderr
     assert proc.returncode in (0, 2), proc.stderr
     if proc.returncode == 2:

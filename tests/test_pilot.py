@@ -41,12 +41,10 @@ def database_of(res: subprocess.CompletedProcess) -> str:
 
 def soclab_in(cwd: Path, *argv: str) -> subprocess.CompletedProcess:
     """``soclab ARGV`` in this process, from ``cwd``, with no database in the environment."""
-    old, db = Path.cwd(), os.environ.pop("SOCLAB_DB", None)
-    os.chdir(cwd)
+    db = os.environ.pop("SOCLAB_DB", None)
     try:
-        return soclab_here(*argv)
+        return soclab_here(*argv, cwd=cwd)
     finally:
-        os.chdir(old)
         if db is not None:
             os.environ["SOCLAB_DB"] = db
 
