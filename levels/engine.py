@@ -80,12 +80,10 @@ class Engine(ReferenceStep):
         self._vis = ObstacleSet(xyr, (level.view_above + level.fov) / 2)
         self.rows_dy = np.arange(-level.view_above, level.fov + 1e-9, OBS_ROW_STEP)
         self._probe_y = np.array([p.y for p in level.probes], dtype=float)
-        self._noise_y = (
-            np.ascontiguousarray(level.input_noise[:, 0]) if level.input_noise.size else np.zeros(0)
-        )
-        self._noise_m = (
-            np.ascontiguousarray(level.input_noise[:, 1]) if level.input_noise.size else np.zeros(0)
-        )
+        # own, writable copies: a view of the level's read-only table (one segment is a
+        # contiguous view) would be another type to the compiled step, a second compile
+        self._noise_y = np.array(level.input_noise[:, 0], dtype=np.float64).reshape(-1)
+        self._noise_m = np.array(level.input_noise[:, 1], dtype=np.float64).reshape(-1)
         self.noise_sd = level.input_noise_sd if self.use_input_noise else 0.0
         # Ticks a ship can play (the time limit ends every run before this).
         self._noise_ticks = int(np.ceil(level.time_limit / DT)) + 2

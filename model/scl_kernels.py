@@ -13,7 +13,10 @@ its reference and citing its number; no number of one agent depends on another a
 numba keeps the compiled kernels (``cache=True``) in the package's ``__pycache__``, else
 in the user's cache directory, or where ``NUMBA_CACHE_DIR`` points. Its cache notices a
 change only in the file of the function it compiled, so every function the kernel calls
-lives in this file.
+lives in this file. The helpers are left to LLVM to inline, not inlined by numba
+(``inline="always"``), and rows are copied element by element: numba's own inlining and
+a row assigned whole (whose shape-mismatch error message numba compiles) took the cold
+compile of a fresh install from about 9 to 14 s of CPU, for no measurable gain per tick.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ P_PERCEIVED, P_ERROR, P_X_HAT, P_DRIFT_HAT = range(4)
 _NONE_F, _NONE_B, _NONE_SQ = np.zeros(0), np.zeros(0, dtype=bool), np.zeros((0, 0))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _pairwise_block(a: np.ndarray, lo: int, n: int) -> float:
     """numpy's sum of a[lo : lo + n] for n <= 128: 8 interleaved partial sums, then the rest."""
     if n < 8:
@@ -65,7 +68,7 @@ def _pairwise_block(a: np.ndarray, lo: int, n: int) -> float:
     return res
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def pairwise_sum(a: np.ndarray) -> float:
     """Σ a as numpy's ``add.reduce`` sums a contiguous row (the same rounding, so the same
     float64 result): blocks of up to 128 entries, above that the two halves (a multiple of
@@ -108,21 +111,29 @@ def _pairwise_tree(a: np.ndarray) -> float:
     return result
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
+def copy_row(src: np.ndarray, j: int, dst: np.ndarray, i: int) -> None:
+    """dst[i] = src[j], element by element: a row assigned whole compiles numba's
+    shape-mismatch error message, several seconds of every cold start."""
+    for h in range(dst.shape[1]):
+        dst[i, h] = src[j, h]
+
+
+@njit(cache=True, error_model="numpy")
 def intended_velocity_1(goal: float, x: float, inv_approach: float, vmax: float) -> float:
     """:func:`model.movement.intended_velocity` for one agent: (goal − x) / T, saturated."""
     v = (goal - x) * inv_approach
     return min(max(v, -vmax), vmax)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def table_index_1(mu_bins: float, steps: float, offset: float, last: int) -> int:
     """:meth:`model.movement.MovementTable.index` for one mean."""
     i = np.int64(np.rint(mu_bins * steps - offset))
     return min(max(i, 0), last)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def compensation_bias_1(bias: int, drift_felt: float, colour_speeds: np.ndarray) -> float:
     """:func:`model.movement.compensation_bias` for one agent."""
     speed = colour_speeds[bias]
@@ -131,7 +142,7 @@ def compensation_bias_1(bias: int, drift_felt: float, colour_speeds: np.ndarray)
     return 0.0
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def free_energy_4(p_top: np.ndarray, log_p_bottom: np.ndarray, work: np.ndarray) -> float:
     """Eq. 4, F = H(P⁺) + D_KL(P⁺ ‖ P⁻) = −Σ P⁺ ln P⁻ (:func:`model.belief.free_energy`)."""
     for h in range(p_top.size):
@@ -139,13 +150,13 @@ def free_energy_4(p_top: np.ndarray, log_p_bottom: np.ndarray, work: np.ndarray)
     return -pairwise_sum(work)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def precision_3(var: float, floor: float) -> float:
     """Eq. 3, π = ln(1 / σ²(P⁻ − P⁺)), σ² floored (:func:`model.belief.precision`)."""
     return -np.log(max(var, floor))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def kalman_gain_2(F: float, pi: float) -> float:
     """Eq. 2, K = F / (F + π) in [0, 1], 0.5 for F + π = 0 (:func:`model.belief.kalman_gain`)."""
     den = F + pi
@@ -153,7 +164,7 @@ def kalman_gain_2(F: float, pi: float) -> float:
     return min(max(k, 0.0), 1.0)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def update_1(
     p_top: np.ndarray, p_bottom: np.ndarray, K: float, smoothing: float, out: np.ndarray
 ) -> None:
@@ -166,7 +177,7 @@ def update_1(
         out[h] /= s
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def perceive_agents(
     x: np.ndarray,
     noise: np.ndarray,
@@ -248,7 +259,7 @@ def infer_agents(
         v_react = v_int - drift_hat[i]  # reaction: compensating the inferred force
         ir = table_index_1(v_react * inv_bin, steps, offset, last)
         i_react[i] = ir
-        p_bottom[i] = p_tab[ir]
+        copy_row(p_tab, ir, p_bottom, i)
         v_strat = np.nan
         if has_strategy[i]:
             v_strat = v_int  # the strategy's movement: the goal-directed one, ...
@@ -256,11 +267,11 @@ def infer_agents(
                 v_strat = v_int + compensation_bias_1(bias[i], drift_hat[i], colour_speeds)
             i_s = table_index_1(v_strat * inv_bin, steps, offset, last)
             if marked and bias[i] == wide_class:
-                p_top[i] = p_wide[i_s]
+                copy_row(p_wide, i_s, p_top, i)
             else:
-                p_top[i] = p_tab[i_s]
+                copy_row(p_tab, i_s, p_top, i)
         else:  # no CCL: the empirical prior (the SCL's last posterior)
-            p_top[i] = post_prev[i]
+            copy_row(post_prev, i, p_top, i)
         if track:  # the prediction error's squares into the pool (eq. 3's variance)
             for h in range(n_hyp):
                 d = p_bottom[i, h] - p_top[i, h]

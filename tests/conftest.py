@@ -106,3 +106,26 @@ def pytest_collection_modifyitems(config, items):
     """
     if hasattr(config, "workerinput"):
         items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
+def pytest_sessionstart(session):
+    """Each xdist worker loads the kernels before its first test (compiles them on a fresh
+    checkout, about 10 s of CPU, and writes numba's cache).
+
+    The slow tests run first (above), and many start commands that step the engine or the
+    model. On a fresh checkout each of those would compile the kernels again until some
+    process had written the cache; loaded here first, every command a test starts finds
+    them cached (about 0.5 s). Nothing is compiled with ``SOCLAB_KERNELS=numpy``.
+    """
+    from soclab.common.kernels import use_compiled
+
+    if not hasattr(session.config, "workerinput") or not use_compiled():
+        return
+    from soclab.levels.registry import load_level
+    from soclab.model.params import ModelParams
+    from soclab.model.simulation import simulate
+
+    level = load_level("c")
+    # a lone agent with the dynamic K (eq. 2-4) and a mixed batch: the kernels' signatures
+    simulate(level, ModelParams.full(k=None), [0], record_internals=True, record_frames=True)
+    simulate(level, [ModelParams.full(k=0.5), ModelParams.baseline()], [1, 2], record_frames=True)
