@@ -86,6 +86,19 @@ def db_url(request):
     return request.getfixturevalue(name)
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` starts one worker more than there are cores.
+
+    About a fifth of the suite's test time is spent waiting on the clock, not the CPU:
+    paced sessions played in real time, a real window, signals sent mid-level. With one
+    worker per core, a core idles while its worker waits; the extra worker fills it.
+    ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still decides when set.
+    """
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    return len(os.sched_getaffinity(0)) + 1 if hasattr(os, "sched_getaffinity") else None
+
+
 def pytest_configure(config):
     """Under pytest-xdist's default scheduling, a worker is handed one test at a time.
 
