@@ -55,10 +55,14 @@ class LevelRun:
         level: Level,
         seeds: Sequence[int | np.random.SeedSequence],
         agent: SoCAgent | None = None,
+        engine: Any = None,
     ) -> None:
         self.level = level
         self.n = len(seeds)
-        self.engine = Engine(level, n_ships=self.n)
+        #: ``engine``: one with ``len(seeds)`` ships standing in for ``Engine(level)``
+        #: (the fit's bank steps variants of the level that differ only in drift and
+        #: input noise, each on its own engine, under one model batch)
+        self.engine = Engine(level, n_ships=self.n) if engine is None else engine
         self.obs: Observation = self.engine.reset(list(seeds))
         self.agent = agent
         if agent is not None:

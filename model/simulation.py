@@ -101,6 +101,7 @@ def simulate(
     record_frames: bool = False,
     probe_scale: str = "1-7",
     max_ticks: int | None = None,
+    engine: Any = None,
 ) -> SimulationResult:
     """Run the engine and N agents to the end of ``level``; one run per seed.
 
@@ -113,14 +114,15 @@ def simulate(
     ``end_of_trial`` probe (a study's ``after_trial``) also when a time limit ends the
     run first; each answer's judgement also goes to the run's events as a
     ``probe_judgement`` event (form, scope, judgement and its parts), so that a
-    database keeps it next to the rating.
+    database keeps it next to the rating. ``engine``: one with ``len(seeds)`` ships in
+    place of the level's own (see :class:`~soclab.model.run_loop.LevelRun`).
     """
     if isinstance(seeds, int | np.integer | np.random.SeedSequence):
         seeds = [seeds]
     seeds = list(seeds)
     n = len(seeds)
     agent = SoCAgent(level, params, seeds, log_precision=record_internals)
-    run = LevelRun(level, seeds, agent)
+    run = LevelRun(level, seeds, agent, engine)
     eng = run.engine
     limit = max_ticks if max_ticks is not None else int(np.ceil(level.time_limit / DT)) + 2
     sum_ll = np.zeros(n)

@@ -153,29 +153,9 @@ def simulate_stats_task(
     serves every choice. ``None`` as a point is the baseline. A module-level function so
     that it can be shipped to worker processes and Dask workers.
     """
-    from soclab.model.params import ModelParams
-    from soclab.model.simulation import simulate
+    from soclab.analysis.fit.level_group import simulate_group_task
 
-    level_id, points, seeds = task[:3]
-    level = task_level(level_id, task[3] if len(task) > 3 else None)
-    params = []
-    for p in points:
-        pp = (
-            ModelParams.baseline()
-            if p is None
-            else ModelParams.full(k=float(p[0]), threshold=float(p[1]))
-        )
-        params.extend([pp] * len(seeds))
-    res = simulate(level, params, list(seeds) * len(points), record_frames=True)
-    st = run_stats(res.frames["input"].T, res.crashes, res.ticks)
-    dr = run_drift(res, level)
-    parts = probe_parts(res, level)
-    m, r = len(points), len(seeds)
-    return (
-        st.reshape(m, r, len(STATS)),
-        dr.reshape(m, r),
-        parts.reshape(m, r, *parts.shape[1:]),
-    )
+    return simulate_group_task([task])[0]
 
 
 def point_of(index: tuple[int, int] | None) -> tuple[float, float] | None:
@@ -188,8 +168,10 @@ class SimBank:
 
     ``stats(indices)`` returns (M, L, R, S) counts for lattice indices (or ``None`` for
     the baseline), ``drift(indices)`` the (M, L, R) drift excursions of the same runs,
-    ``parts(indices)`` their probe-answer parts, simulating the points a level lacks as
-    one batch per level (split into tasks of ``chunk`` × ``reps`` runs) on ``runner``. With a
+    ``parts(indices)`` their probe-answer parts, simulating the points a level lacks on
+    ``runner``: the levels of one base level that the model sees alike (a study's
+    trials; :mod:`analysis.fit.level_group`) in one batch, split into tasks of at most
+    ``chunk`` × ``reps`` runs. With a
     ``store`` (:class:`analysis.fit.bank_store.BankStore`) each level's points are read
     from disk first and :meth:`save` writes the new ones back, so a level is simulated
     once per model version, seeds and lattice, whichever participant needs it.
@@ -231,6 +213,11 @@ class SimBank:
         self.level_texts = dict(level_texts or {})
         levels = {lv: task_level(lv, self.level_texts.get(lv)) for lv in self.level_ids}
         self.n_probes = max(max(len(levels[lv].probes), 1) for lv in self.level_ids)
+        from soclab.analysis.fit.level_group import group_key
+
+        #: levels simulated in one batch share a value: their base level and what the
+        #: model sees of them (analysis.fit.level_group)
+        self._group_of = {lv: (base_of[lv], group_key(levels[lv])) for lv in self.level_ids}
         self.reps = int(reps)
         self.seed = int(seed)
         self.seeds = {lv: crn_seeds(lv, self.level_reps[lv], seed) for lv in self.level_ids}
@@ -266,32 +253,29 @@ class SimBank:
         if not wanted:
             return
         t0 = time.perf_counter()
-        tasks, where = [], []
-        for lv in self.level_ids:
-            have = self._by_level[lv]
-            missing = [i for i in wanted if i not in have]
-            # tasks of equal size, at most ``chunk`` points of ``reps`` runs each, so a
-            # level with fewer runs per point takes more points per task (no small
-            # remainder batch: a batch's cost per run falls with its size)
-            most = max(1, self.chunk * self.reps // self.level_reps[lv])
-            size = -(-len(missing) // max(1, -(-len(missing) // most))) if missing else 1
-            for a in range(0, len(missing), size):
-                part = missing[a : a + size]
-                tasks.append(
+        from soclab.analysis.fit.level_group import plan_tasks, simulate_group_task
+
+        missing = {lv: [i for i in wanted if i not in self._by_level[lv]] for lv in self.level_ids}
+        plan = plan_tasks(missing, self._group_of, self.level_reps, self.chunk * self.reps)
+        if plan:
+            tasks = [
+                [
                     (lv, [point_of(i) for i in part], self.seeds[lv], self.level_texts.get(lv))
-                )
-                where.append((lv, part))
-        if tasks:
+                    for lv, part in items
+                ]
+                for items in plan
+            ]
             if self.runner is None:
-                results = [simulate_stats_task(t) for t in tasks]
+                results = [simulate_group_task(t) for t in tasks]
             else:
-                results = self.runner.map(simulate_stats_task, tasks)
-            for (lv, part), (st, dr, pp) in zip(where, results, strict=True):
-                for j, idx in enumerate(part):
-                    entry = (st[j], dr[j], pp[j])
-                    self._by_level[lv][idx] = entry
-                    self._new[lv][idx] = entry
-                self.n_simulated_runs += len(part) * self.level_reps[lv]
+                results = self.runner.map(simulate_group_task, tasks)
+            for items, per_item in zip(plan, results, strict=True):
+                for (lv, part), (st, dr, pp) in zip(items, per_item, strict=True):
+                    for j, idx in enumerate(part):
+                        entry = (st[j], dr[j], pp[j])
+                        self._by_level[lv][idx] = entry
+                        self._new[lv][idx] = entry
+                    self.n_simulated_runs += len(part) * self.level_reps[lv]
             self.sim_seconds += time.perf_counter() - t0
         for idx in wanted:
             per = [self._by_level[lv][idx] for lv in self.level_ids]

@@ -7,9 +7,9 @@ common-random-number runs of each point. What is in it depends only on
 * the **model version**: a hash over the source of everything that computes a
   simulated run and its statistics (:func:`model_key`: the model package with its
   strategy table, the level engine, the shared measures, the bank's own statistic
-  functions), the parameter sets the bank simulates (the baseline and a full-model
-  point, by their fields) and numpy's version. The package version is not
-  enough while the model changes;
+  functions and its batching of levels, analysis/fit/level_group.py), the parameter
+  sets the bank simulates (the baseline and a full-model point, by their fields) and
+  numpy's version. The package version is not enough while the model changes;
 * the **strategy-change measure's settings** (:func:`change_measure`: the step, the
   steps a direction must be kept, the significance), which the bank's counts and the
   participants' counts share; a bank counted at another step is not read, even where
@@ -70,6 +70,7 @@ def _source_files() -> list[Path]:
         "soclab.analysis.measures",
         "soclab.analysis.strategy_steps",
         "soclab.analysis.drift_response",
+        "soclab.analysis.fit.level_group",
     ):
         files.append(Path(find_spec(mod).origin))
     return files
