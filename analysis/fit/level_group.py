@@ -7,7 +7,7 @@ per tick is mostly the model's per-tick work, paid once per batch whatever its s
 so the trials' runs are simulated in one batch: one engine per trial
 (:class:`EngineGroup`, each stepping its own ships exactly as alone) and one model
 batch over all their ships. An agent's trajectory does not depend on its batch
-(docs/design.md §3), so every run is the run it is when its trial is simulated alone.
+(docs/design.md §9), so every run is the run it is when its trial is simulated alone.
 """
 
 from __future__ import annotations
