@@ -86,6 +86,7 @@ def db_url(request):
     return request.getfixturevalue(name)
 
 
+@pytest.hookimpl(optionalhook=True)  # (a hook of pytest-xdist, absent under -p no:xdist)
 def pytest_xdist_auto_num_workers(config):
     """``-n auto`` starts one worker more than there are cores.
 

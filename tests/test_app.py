@@ -414,14 +414,19 @@ def test_completed_code_is_refused(tmp_path):
 
 
 def _xvfb_display():
-    """A real X display: $SOCLAB_TEST_DISPLAY, or a fresh Xvfb on a free display number."""
+    """A real X display of the test's own: a fresh Xvfb on a free display number, else
+    $SOCLAB_TEST_DISPLAY.
+
+    Two real-window tests on one display take each other's focus (there is no window
+    manager to keep it), and the app pauses a level when its window loses focus.
+    """
     if shutil.which("xdotool") is None or (
         shutil.which("Xvfb") is None and not os.environ.get("SOCLAB_TEST_DISPLAY")
     ):
         pytest.skip(
             "Xvfb and xdotool are needed for the real-window test (apt-get install xvfb xdotool)"
         )
-    if os.environ.get("SOCLAB_TEST_DISPLAY"):
+    if shutil.which("Xvfb") is None:
         return os.environ["SOCLAB_TEST_DISPLAY"], None
     read_fd, write_fd = os.pipe()
     server = subprocess.Popen(
@@ -435,6 +440,8 @@ def _xvfb_display():
         number = f.readline().strip()
     if not number:
         server.kill()
+        if os.environ.get("SOCLAB_TEST_DISPLAY"):
+            return os.environ["SOCLAB_TEST_DISPLAY"], None
         pytest.skip("Xvfb did not start")
     return f":{number}", server
 

@@ -77,7 +77,7 @@ def test_common_random_numbers_same_seeds_for_every_candidate():
         count_strategy_changes(res.frames["input"].T, step_s=0.01, lengths=res.ticks),
     )
     # the drift excursions of the same runs are cached alongside, batch-invariant too
-    from soclab.analysis.fit.bank import run_drift
+    from soclab.analysis.fit.run_stats import run_drift
 
     np.testing.assert_array_equal(a.drift(pts[:1])[0, 0], run_drift(res, level))
     np.testing.assert_array_equal(a.drift(pts), b.drift(pts))
@@ -124,7 +124,7 @@ def test_smooth_grid_is_a_renormalised_121_kernel_that_skips_empty_cells():
 def test_drift_excursion_is_smaller_with_a_higher_k():
     """The statistic carries K: measured on d (20 seeds per K): 19.1 +- 0.9 px at K = 0.1,
     16.7 +- 1.0 px at K = 0.9 (threshold 0.5); K >= 0.5 are alike (docs/recovery/fit-statistics.md)."""
-    from soclab.analysis.fit.bank import run_drift
+    from soclab.analysis.fit.run_stats import run_drift
 
     level = load_level("d_unmarked_medium_long")
     seeds = list(range(1000, 1020))
@@ -202,8 +202,8 @@ def test_known_parameters_are_recovered_within_what_the_data_identify():
 @pytest.mark.slow
 def test_fit_cli_stores_full_and_baseline_rows(tmp_path, capsys):
     db = f"sqlite:///{tmp_path / 'f.sqlite'}"
-    from soclab.analysis.fit.bank import run_drift
     from soclab.analysis.fit.io import observed_from_db
+    from soclab.analysis.fit.run_stats import run_drift
 
     params = ModelParams.full(k=0.3, threshold=0.95)
     sim_drift = {}

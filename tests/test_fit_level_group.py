@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from soclab.analysis.fit.bank import SimBank, task_level
+from soclab.analysis.fit.bank import SimBank
 from soclab.analysis.fit.level_group import EngineGroup, group_key, plan_tasks
+from soclab.analysis.fit.run_stats import task_level
 from soclab.levels.study import expand, load_study
 
 

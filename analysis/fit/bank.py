@@ -20,17 +20,15 @@ a fit's CRN seeds (:func:`analysis.fit.synthetic.participant_seeds`).
 from __future__ import annotations
 
 import time
-import warnings
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from soclab.analysis.fit.run_stats import STATS, task_level
 from soclab.common.errors import BadInput
 
-#: Statistics per run, in the order of the last axis of every stats array.
-STATS: tuple[str, ...] = ("crashes", "strategy_changes")
 #: The optional continuous statistic (``--stats counts+drift``).
 DRIFT_STAT = "drift_excursion"
 #: What ``--stats`` may name: the counts alone (default), the counts and the drift
@@ -82,70 +80,11 @@ def crn_seeds(level_id: str, reps: int, seed: int) -> list[int]:
     return [int(s >> np.uint64(1)) for s in ss.generate_state(reps, np.uint64)]
 
 
-def run_stats(inputs: np.ndarray, crashes: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """(N, len(STATS)) counts from (N, ticks) inputs: crashes, strategy changes (at the
-    measure's step, ``analysis.measures.STEP_S``, which the bank's key records)."""
-    from soclab.analysis import measures
-
-    changes = measures.count_strategy_changes(inputs, measures.DT, measures.STEP_S, lengths=lengths)
-    return np.stack([np.asarray(crashes, dtype=np.int64), changes], axis=1)
-
-
-def run_drift(res: Any, level: Any) -> np.ndarray:
-    """(N,) drift excursion per run of a :func:`model.simulation.simulate` result (frames recorded).
-
-    The mean over the level's drift zones of :func:`analysis.drift_response.drift_response`
-    (every paper level has at most one zone); NaN for a level without drift.
-    """
-    from soclab.analysis.drift_response import drift_response
-
-    dr = drift_response(
-        np.stack(res.frames["x"]).T,
-        np.stack(res.frames["y"]).T,
-        level,
-        crashed=np.stack(res.frames["crash"]).T,
-        lengths=res.ticks,
-    )
-    return zone_mean(dr)
-
-
-def zone_mean(dr: np.ndarray) -> np.ndarray:
-    """(N,) mean over the drift zones of an (N, zones) excursion array; NaN without zones."""
-    if dr.shape[1] == 0:
-        return np.full(dr.shape[0], np.nan)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmean(dr, axis=1)
-
-
-def probe_parts(res: Any, level: Any) -> np.ndarray:
-    """(N, Q, 2) peak-end parts (worst, final moment) of each run's answer to each of the
-    level's Q probes (index = the probe's position in ``level.probes``; NaN: not asked)."""
-    out = np.full((len(res.probes), max(len(level.probes), 1), 2), np.nan)
-    for i, asked in enumerate(res.probes):
-        for p in asked:
-            out[i, p["probe"]] = (p["worst"], p["final"])
-    return out
-
-
-def task_level(level_id: str, text: str | None) -> Any:
-    """The level of a simulation task: bundled by id, or parsed from its stored TOML text."""
-    from soclab.levels.registry import load_level
-
-    if text is None:
-        return load_level(level_id)
-    import tomllib
-
-    from soclab.levels.format import parse_level
-
-    return parse_level(tomllib.loads(text), f"stored level {level_id}")
-
-
 def simulate_stats_task(
     task: tuple,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One level, M parameter points × R seeds → (M, R, len(STATS)) counts, (M, R) drift
-    and (M, R, Q, 2) probe-judgement parts (:func:`probe_parts`).
+    and (M, R, Q, 2) probe-judgement parts (:func:`analysis.fit.run_stats.probe_parts`).
 
     ``task`` is ``(level_id, points, seeds)`` or ``(level_id, points, seeds, level_text)``
     (a study trial's level, stored with its session). The drift excursion and the

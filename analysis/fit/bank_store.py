@@ -82,7 +82,7 @@ def model_key() -> str:
 
     See the module docstring for what it covers. Computed once per process.
     """
-    from soclab.analysis.fit import bank
+    from soclab.analysis.fit import bank, run_stats
     from soclab.model.params import ModelParams
 
     h = hashlib.sha256()
@@ -91,10 +91,10 @@ def model_key() -> str:
         h.update(path.read_bytes())
     for fn in (
         bank.simulate_stats_task,
-        bank.run_stats,
-        bank.run_drift,
-        bank.zone_mean,
-        bank.probe_parts,
+        run_stats.run_stats,
+        run_stats.run_drift,
+        run_stats.zone_mean,
+        run_stats.probe_parts,
     ):
         h.update(inspect.getsource(fn).encode())
     h.update(repr(ModelParams.baseline()).encode())

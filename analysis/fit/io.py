@@ -24,13 +24,12 @@ from soclab.analysis.fit.bank import (
     DRIFT_STAT,
     LATTICE,
     METHOD,
-    STATS,
     Observed,
     SimBank,
     allocate_reps,
-    zone_mean,
 )
 from soclab.analysis.fit.optimise import FitResult, FitSettings, fit_observed
+from soclab.analysis.fit.run_stats import STATS, zone_mean
 from soclab.common.errors import BadInput
 
 

@@ -98,7 +98,7 @@ def simulate_group_task(task: list[tuple]) -> list[tuple[np.ndarray, np.ndarray,
     ``(level_id, points, seeds[, level_text])``) of one :func:`group_key` in one batch;
     per task, what that function returns for it (the runs are the same whatever the
     batch). A module-level function, so that it can be shipped to workers."""
-    from soclab.analysis.fit.bank import task_level
+    from soclab.analysis.fit.run_stats import task_level
     from soclab.model.simulation import simulate
 
     levels = [task_level(t[0], t[3] if len(t) > 3 else None) for t in task]
@@ -138,7 +138,7 @@ def task_stats(res: Any, level: Any, m: int, r: int) -> tuple[np.ndarray, ...]:
     """A task's (M, R, S) counts, (M, R) drift and (M, R, Q, 2) probe parts from its runs
     (the drift excursion and the judgements whatever ``--stats`` says, so one bank
     serves every choice)."""
-    from soclab.analysis.fit.bank import STATS, probe_parts, run_drift, run_stats
+    from soclab.analysis.fit.run_stats import STATS, probe_parts, run_drift, run_stats
 
     st = run_stats(res.frames["input"].T, res.crashes, res.ticks)
     dr = run_drift(res, level)

@@ -14,7 +14,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from soclab.analysis.fit.bank import Observed, probe_parts, run_drift, run_stats, task_level
+from soclab.analysis.fit.bank import Observed
+from soclab.analysis.fit.run_stats import probe_parts, run_drift, run_stats, task_level
 
 
 def participant_seeds(name: str, level_id: str, reps: int, seed: int) -> list[int]:
