@@ -14,9 +14,10 @@ numba keeps the compiled kernels (``cache=True``) in the package's ``__pycache__
 in the user's cache directory, or where ``NUMBA_CACHE_DIR`` points. Its cache notices a
 change only in the file of the function it compiled, so every function the kernel calls
 lives in this file. The helpers are left to LLVM to inline, not inlined by numba
-(``inline="always"``), and rows are copied element by element: numba's own inlining and
-a row assigned whole (whose shape-mismatch error message numba compiles) took the cold
-compile of a fresh install from about 9 to 14 s of CPU, for no measurable gain per tick.
+(``inline="always"``), and rows are copied element by element: with numba's own
+inlining and rows assigned whole (whose shape-mismatch error message numba compiles)
+compiling the engine's and the model's kernels from an empty cache took 21–22 s of CPU
+instead of 17–19 s, for no measurable gain per tick.
 """
 
 from __future__ import annotations
