@@ -95,6 +95,8 @@ TARGETS = (
            "fit_target_seconds", False, "s"),
     Target("fit_study", "fit, factorial study / paper levels, 36 runs each",
            "fit_study_seconds_ratio", "fit_study_target_ratio", False, "x"),
+    Target("fit_ratings", "fit with ratings, factorial study, 36 trials", "fit_ratings_seconds",
+           "fit_ratings_target_seconds", False, "s"),
 )  # fmt: skip
 
 
@@ -150,7 +152,7 @@ def target_table(results: dict) -> list[str]:
 
 def benches() -> dict[str, Callable[[], dict]]:
     """Each layer's benchmark by name, in data-flow order (imported when the command runs)."""
-    from soclab.analysis.fit.bench import bench_fit, bench_fit_study
+    from soclab.analysis.fit.bench import bench_fit, bench_fit_ratings, bench_fit_study
     from soclab.analysis.paper.bench import bench_paper
     from soclab.data.bench import bench_recorder
     from soclab.experiment.app_bench import bench_app
@@ -164,6 +166,7 @@ def benches() -> dict[str, Callable[[], dict]]:
         "paper": bench_paper,
         "fit": bench_fit,
         "fit_study": bench_fit_study,
+        "fit_ratings": bench_fit_ratings,
     }
 
 
@@ -173,7 +176,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--only",
         default=None,
-        help="comma-separated bench names (engine, recorder, model, app, paper, fit, fit_study)",
+        help="comma-separated bench names (engine, recorder, model, app, paper, fit, fit_study, fit_ratings)",
     )
     p.set_defaults(func=cmd_bench)
 

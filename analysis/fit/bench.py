@@ -101,3 +101,45 @@ def bench_fit_study(workers: int = 2) -> dict:
     )
     out["fit_study_target_ratio"] = 1.0
     return out
+
+
+def bench_fit_ratings(workers: int = 2) -> dict:
+    """First fit with ratings (``--stats counts+ratings``) of a participant of the
+    factorial study: 36 trials, one rating after each, from an empty bank on ``workers``
+    local processes. Synthetic (K = 0.3, threshold = 0.8), rating as the ratings
+    recovery's participant at the middle of its design (:mod:`analysis.recover.ratings`).
+    The target: at most 60 s.
+    """
+    import resource
+
+    import numpy as np
+    from soclab.analysis.fit.bank_store import BankStore
+    from soclab.analysis.fit.io import fit_with_bank
+    from soclab.analysis.fit.optimise import FitSettings
+    from soclab.analysis.fit.synthetic import study_participant
+    from soclab.analysis.recover.ratings import give_ratings
+    from soclab.analysis.scaleout import TaskRunner
+    from soclab.model.params import ModelParams
+
+    study = study_participant(
+        "bench-ratings", ModelParams.full(k=0.3, threshold=0.8), "factorial", "B01", 11
+    )
+    give_ratings([study], np.full((1, 3), 0.5), 3)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu0 = time.process_time() + children.ru_utime + children.ru_stime
+    t0 = time.perf_counter()
+    with TaskRunner(None, workers) as runner:
+        res, _bank = fit_with_bank(
+            study, FitSettings(stats="counts+ratings"), runner, BankStore(None)
+        )
+    seconds = time.perf_counter() - t0
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = time.process_time() + children.ru_utime + children.ru_stime - cpu0
+    return {
+        "fit_ratings_seconds": round(seconds, 2),
+        "fit_ratings_cpu_seconds": round(cpu, 2),
+        "fit_ratings_runs": int(sum(study.runs.values())),
+        "fit_ratings_ratings": int(study.n_ratings),
+        "fit_ratings_simulated_runs": res.n_simulated_runs,
+        "fit_ratings_target_seconds": 60,
+    }
