@@ -124,23 +124,48 @@ def pytest_collection_modifyitems(config, items):
 
 
 def pytest_sessionstart(session):
-    """Each xdist worker loads the kernels before its first test (compiles them on a fresh
-    checkout, about 10 s of CPU, and writes numba's cache).
+    """Each xdist worker loads the kernels before its first test; on a fresh checkout
+    the first worker compiles them (about 18 s of CPU) and writes numba's cache while
+    the others wait for it, then load it.
 
     The slow tests run first (above), and many start commands that step the engine or the
     model. On a fresh checkout each of those would compile the kernels again until some
     process had written the cache; loaded here first, every command a test starts finds
-    them cached (about 0.5 s). Nothing is compiled with ``SOCLAB_KERNELS=numpy``.
+    them cached (about 0.5 s). One worker at a time (a file lock): three compiling at
+    once cost 59 s of CPU against 29 s for one, CPU the other tests then lack. Nothing
+    is compiled with ``SOCLAB_KERNELS=numpy``.
     """
     from soclab.common.kernels import use_compiled
 
     if not hasattr(session.config, "workerinput") or not use_compiled():
         return
+    import hashlib
+    import tempfile
+
+    try:
+        import fcntl
+    except ImportError:  # (not POSIX: each worker compiles for itself)
+        fcntl = None
+
     from soclab.levels.registry import load_level
     from soclab.model.params import ModelParams
     from soclab.model.simulation import simulate
 
-    level = load_level("c")
-    # a lone agent with the dynamic K (eq. 2-4) and a mixed batch: the kernels' signatures
-    simulate(level, ModelParams.full(k=None), [0], record_internals=True, record_frames=True)
-    simulate(level, [ModelParams.full(k=0.5), ModelParams.baseline()], [1, 2], record_frames=True)
+    tag = hashlib.sha256(str(REPO).encode()).hexdigest()[:12]
+    lock = Path(tempfile.gettempdir()) / f"soclab-kernels-{tag}.lock"
+    with lock.open("w") as fh:
+        if fcntl is not None:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            level = load_level("c")
+            # a lone agent with the dynamic K (eq. 2-4) and a mixed batch: the kernels'
+            # signatures
+            simulate(
+                level, ModelParams.full(k=None), [0], record_internals=True, record_frames=True
+            )
+            simulate(
+                level, [ModelParams.full(k=0.5), ModelParams.baseline()], [1, 2], record_frames=True
+            )
+        finally:
+            if fcntl is not None:
+                fcntl.flock(fh, fcntl.LOCK_UN)
