@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from soclab.analysis.fit.level_group import group_key, plan_tasks, simulate_group_task
 from soclab.analysis.fit.run_stats import STATS, task_level
 from soclab.common.errors import BadInput
 
@@ -78,23 +79,6 @@ def crn_seeds(level_id: str, reps: int, seed: int) -> list[int]:
     """The R common-random-number seeds of a level for a fit with master ``seed``."""
     ss = np.random.SeedSequence([int(seed), zlib.crc32(level_id.encode())])
     return [int(s >> np.uint64(1)) for s in ss.generate_state(reps, np.uint64)]
-
-
-def simulate_stats_task(
-    task: tuple,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One level, M parameter points × R seeds → (M, R, len(STATS)) counts, (M, R) drift
-    and (M, R, Q, 2) probe-judgement parts (:func:`analysis.fit.run_stats.probe_parts`).
-
-    ``task`` is ``(level_id, points, seeds)`` or ``(level_id, points, seeds, level_text)``
-    (a study trial's level, stored with its session). The drift excursion and the
-    judgements are computed from the same runs whatever ``--stats`` says, so one bank
-    serves every choice. ``None`` as a point is the baseline. A module-level function so
-    that it can be shipped to worker processes and Dask workers.
-    """
-    from soclab.analysis.fit.level_group import simulate_group_task
-
-    return simulate_group_task([task])[0]
 
 
 def point_of(index: tuple[int, int] | None) -> tuple[float, float] | None:
@@ -152,8 +136,6 @@ class SimBank:
         self.level_texts = dict(level_texts or {})
         levels = {lv: task_level(lv, self.level_texts.get(lv)) for lv in self.level_ids}
         self.n_probes = max(max(len(levels[lv].probes), 1) for lv in self.level_ids)
-        from soclab.analysis.fit.level_group import group_key
-
         #: levels simulated in one batch share a value: their base level and what the
         #: model sees of them (analysis.fit.level_group)
         self._group_of = {lv: (base_of[lv], group_key(levels[lv])) for lv in self.level_ids}
@@ -192,8 +174,6 @@ class SimBank:
         if not wanted:
             return
         t0 = time.perf_counter()
-        from soclab.analysis.fit.level_group import plan_tasks, simulate_group_task
-
         missing = {lv: [i for i in wanted if i not in self._by_level[lv]] for lv in self.level_ids}
         plan = plan_tasks(missing, self._group_of, self.level_reps, self.chunk * self.reps)
         if plan:

@@ -6,8 +6,9 @@ common-random-number runs of each point. What is in it depends only on
 
 * the **model version**: a hash over the source of everything that computes a
   simulated run and its statistics (:func:`model_key`: the model package with its
-  strategy table, the level engine, the shared measures, the bank's own statistic
-  functions and its batching of levels, analysis/fit/level_group.py), the parameter
+  strategy table, the level engine, the shared measures, the bank's statistics of a
+  run, analysis/fit/run_stats.py, and its batching of levels,
+  analysis/fit/level_group.py), the parameter
   sets the bank simulates (the baseline and a full-model point, by their fields) and
   numpy's version. The package version is not enough while the model changes;
 * the **strategy-change measure's settings** (:func:`change_measure`: the step, the
@@ -33,7 +34,6 @@ SQLite database file (``data/fit-bank/`` under the working directory for Postgre
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import os
 import tempfile
@@ -70,6 +70,7 @@ def _source_files() -> list[Path]:
         "soclab.analysis.measures",
         "soclab.analysis.strategy_steps",
         "soclab.analysis.drift_response",
+        "soclab.analysis.fit.run_stats",
         "soclab.analysis.fit.level_group",
     ):
         files.append(Path(find_spec(mod).origin))
@@ -82,21 +83,12 @@ def model_key() -> str:
 
     See the module docstring for what it covers. Computed once per process.
     """
-    from soclab.analysis.fit import bank, run_stats
     from soclab.model.params import ModelParams
 
     h = hashlib.sha256()
     for path in _source_files():
         h.update(path.name.encode())
         h.update(path.read_bytes())
-    for fn in (
-        bank.simulate_stats_task,
-        run_stats.run_stats,
-        run_stats.run_drift,
-        run_stats.zone_mean,
-        run_stats.probe_parts,
-    ):
-        h.update(inspect.getsource(fn).encode())
     h.update(repr(ModelParams.baseline()).encode())
     h.update(repr(ModelParams.full(k=0.5, threshold=0.5)).encode())
     h.update(np.__version__.encode())

@@ -94,10 +94,12 @@ _FIELDS = {cls: _fields(cls) for cls in (Observation, StepResult)}
 
 
 def simulate_group_task(task: list[tuple]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Several levels' simulation tasks (:func:`analysis.fit.bank.simulate_stats_task`'s
-    ``(level_id, points, seeds[, level_text])``) of one :func:`group_key` in one batch;
-    per task, what that function returns for it (the runs are the same whatever the
-    batch). A module-level function, so that it can be shipped to workers."""
+    """Several levels' simulation tasks, each ``(level_id, points, seeds[, level_text])``
+    (a study trial's level, stored with its session), of one :func:`group_key` in one
+    batch. Per task: M points × R seeds → (M, R, len(STATS)) counts, (M, R) drift and
+    (M, R, Q, 2) probe parts (:func:`task_stats`), the same whatever the batch (runs do
+    not depend on it). ``None`` as a point is the baseline. A module-level function, so
+    that it can be shipped to worker processes and Dask workers."""
     from soclab.analysis.fit.run_stats import task_level
     from soclab.model.simulation import simulate
 
@@ -138,11 +140,9 @@ def task_stats(res: Any, level: Any, m: int, r: int) -> tuple[np.ndarray, ...]:
     """A task's (M, R, S) counts, (M, R) drift and (M, R, Q, 2) probe parts from its runs
     (the drift excursion and the judgements whatever ``--stats`` says, so one bank
     serves every choice)."""
-    from soclab.analysis.fit.run_stats import STATS, probe_parts, run_drift, run_stats
+    from soclab.analysis.fit.run_stats import STATS, run_record
 
-    st = run_stats(res.frames["input"].T, res.crashes, res.ticks)
-    dr = run_drift(res, level)
-    parts = probe_parts(res, level)
+    st, dr, parts = run_record(res, level)
     return (
         st.reshape(m, r, len(STATS)),
         dr.reshape(m, r),

@@ -74,3 +74,14 @@ def task_level(level_id: str, text: str | None) -> Any:
     from soclab.levels.format import parse_level
 
     return parse_level(tomllib.loads(text), f"stored level {level_id}")
+
+
+def run_record(res: Any, level: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What the bank keeps of each run of a :func:`model.simulation.simulate` result
+    (frames recorded): (N, len(STATS)) counts, (N,) drift excursions, (N, Q, 2) probe
+    parts."""
+    return (
+        run_stats(res.frames["input"].T, res.crashes, res.ticks),
+        run_drift(res, level),
+        probe_parts(res, level),
+    )

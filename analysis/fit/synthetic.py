@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 from soclab.analysis.fit.bank import Observed
-from soclab.analysis.fit.run_stats import probe_parts, run_drift, run_stats, task_level
+from soclab.analysis.fit.run_stats import run_record, task_level
 
 
 def participant_seeds(name: str, level_id: str, reps: int, seed: int) -> list[int]:
@@ -79,12 +79,7 @@ def _synthetic_task(task: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     lv, plist, seeds = task[:3]
     level = task_level(lv, task[3] if len(task) > 3 else None)
-    res = simulate(level, plist, seeds, record_frames=True)
-    return (
-        run_stats(res.frames["input"].T, res.crashes, res.ticks),
-        run_drift(res, level),
-        probe_parts(res, level),
-    )
+    return run_record(simulate(level, plist, seeds, record_frames=True), level)
 
 
 def synthetic_observed(
