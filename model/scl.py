@@ -145,12 +145,12 @@ class SCL(MotorPlanning):
             self.move_sigma * STOCHASTIC_WIDENING, self.hyp, reach
         )
         if self.compiled:  # (numba is imported at the first compiled SCL, not before)
-            from soclab.model import scl_kernels
+            from soclab.model import scl_compiled
 
             tab = self._table
-            self._sk = scl_kernels
+            self._sk = scl_compiled
             self._ktables = (tab.p, tab.logp, self._table_wide.p)
-            self._kscalars = scl_kernels.kernel_scalars(
+            self._kscalars = scl_compiled.kernel_scalars(
                 self.approach_s, self.vmax, self._inv_bin_speed, tab.STEPS, tab._offset
             )
 
