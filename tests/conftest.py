@@ -93,7 +93,7 @@ def pytest_xdist_auto_num_workers(config):
     About a fifth of the suite's test time is spent waiting on the clock, not the CPU:
     paced sessions played in real time, a real window, signals sent mid-level. With one
     worker per core, a core idles while its worker waits; the extra worker fills it
-    (on 2 cores, a fresh clone: 198-269 s over five runs with 3 workers, 312 s with 4,
+    (on 2 cores, a fresh clone: 198-269 s over six runs with 3 workers, 312 s with 4,
     243-307 s over nine with 2). ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still decides when set.
     """
     if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
