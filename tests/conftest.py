@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -18,6 +19,15 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 REPO = Path(__file__).resolve().parents[1]
+
+# Byte-code caches even where PYTHONDONTWRITEBYTECODE is set: without them every worker
+# compiles the test files' rewritten asserts again (about 4 s of CPU each) and every
+# command a test starts compiles the package again. They go where numba's kernel cache
+# already goes, the package's __pycache__ folders (ignored by git). Set before the test
+# files are imported; the commands the tests start inherit it.
+sys.dont_write_bytecode = False
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
 SHARED = REPO.parent / "shared"
 COMPAS_DIR = SHARED / "compas-levels"
 
@@ -123,49 +133,55 @@ def pytest_collection_modifyitems(config, items):
         items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
+#: the controller's process that loads (or compiles) the kernels
+_WARM_PROC = pytest.StashKey()
+
+
 def pytest_sessionstart(session):
-    """Each xdist worker loads the kernels before its first test; on a fresh checkout
-    the first worker compiles them (about 18 s of CPU) and writes numba's cache while
-    the others wait for it, then load it.
+    """Under pytest-xdist, the controller starts one process that loads the kernels
+    before any test runs (tests/kernel_warm.py); on a fresh checkout it compiles them
+    (about 18 s of CPU) and writes numba's cache while the workers collect the tests.
 
     The slow tests run first (above), and many start commands that step the engine or the
     model. On a fresh checkout each of those would compile the kernels again until some
-    process had written the cache; loaded here first, every command a test starts finds
-    them cached (about 0.5 s). One worker at a time (a file lock): three compiling at
-    once cost 59 s of CPU against 29 s for one, CPU the other tests then lack. Nothing
-    is compiled with ``SOCLAB_KERNELS=numpy``.
+    process had written the cache; compiled once first, every command a test starts finds
+    them cached (about 0.5 s). One process compiles: three compiling at once cost 59 s of
+    CPU against 29 s for one, CPU the other tests then lack. Nothing is compiled with
+    ``SOCLAB_KERNELS=numpy``.
     """
+    config = session.config
+    if hasattr(config, "workerinput") or getattr(config.option, "dist", "no") == "no":
+        return
     from soclab.common.kernels import use_compiled
 
-    if not hasattr(session.config, "workerinput") or not use_compiled():
+    if not use_compiled():
         return
-    import hashlib
-    import tempfile
+    import subprocess
 
-    try:
-        import fcntl
-    except ImportError:  # (not POSIX: each worker compiles for itself)
-        fcntl = None
+    proc = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name("kernel_warm.py"))],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    proc.stdout.readline()  # "locked": the lock is held before any worker asks for it
+    config.stash[_WARM_PROC] = proc
 
-    from soclab.levels.registry import load_level
-    from soclab.model.params import ModelParams
-    from soclab.model.simulation import simulate
 
-    tag = hashlib.sha256(str(REPO).encode()).hexdigest()[:12]
-    lock = Path(tempfile.gettempdir()) / f"soclab-kernels-{tag}.lock"
-    with lock.open("w") as fh:
-        if fcntl is not None:
-            fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            level = load_level("c")
-            # a lone agent with the dynamic K (eq. 2-4) and a mixed batch: the kernels'
-            # signatures
-            simulate(
-                level, ModelParams.full(k=None), [0], record_internals=True, record_frames=True
-            )
-            simulate(
-                level, [ModelParams.full(k=0.5), ModelParams.baseline()], [1, 2], record_frames=True
-            )
-        finally:
-            if fcntl is not None:
-                fcntl.flock(fh, fcntl.LOCK_UN)
+def pytest_collection_finish(session):
+    """A worker, its tests collected, loads the kernels: it waits (a shared lock) while
+    the controller's process compiles them, then loads numba's cache beside the others."""
+    if not hasattr(session.config, "workerinput"):
+        return
+    from soclab.common.kernels import use_compiled
+
+    if use_compiled():
+        from tests.kernel_warm import warm_under_lock
+
+        warm_under_lock(shared=True)
+
+
+def pytest_sessionfinish(session):
+    proc = session.config.stash.get(_WARM_PROC, None)
+    if proc is not None:
+        proc.wait()
+        proc.stdout.close()
