@@ -253,6 +253,10 @@ def figure_names(noise: str, ccl: str = "compas") -> dict[str, str]:
     return {"results": f"results{suffix}", "dynamics": f"dynamics{suffix}"}
 
 
+#: the margin around a figure's drawn parts (matplotlib's savefig.pad_inches default)
+TIGHT_PAD_INCHES = 0.1
+
+
 def write_figures(
     runs: pd.DataFrame,
     examples: Sequence[Any],
@@ -272,9 +276,12 @@ def write_figures(
         ("results", results_figure(runs, noise, ccl)),
         ("dynamics", dynamics_figure(examples, noise, ccl)),
     ):
+        # the tight box once for both files: "tight" would draw each file twice to find it
+        fig.draw_without_rendering()
+        box = fig.get_tightbbox().padded(TIGHT_PAD_INCHES)
         for ext in ("png", "svg"):
             fig.savefig(
-                out / f"{names[key]}.{ext}", dpi=130 if ext == "png" else None, bbox_inches="tight"
+                out / f"{names[key]}.{ext}", dpi=130 if ext == "png" else None, bbox_inches=box
             )
         plt.close(fig)
         paths[key] = out / f"{names[key]}.png"
