@@ -6,7 +6,10 @@ of a thousand. The hot path has no per-ship Python loop: by default one compiled
 call per step and per observation (levels/engine_kernels.py), with the numpy version as
 the reference they equal bit for bit (levels/engine_reference.py). Each ship's state
 depends only on its own seed and inputs, so a ship's trajectory is bit-identical
-whether it runs alone or among 999 others (docs/design.md §3).
+whether it runs alone or among 999 others (docs/design.md §3). One engine can also hold
+the ships of several variants of a level, which differ only in drift and input noise
+(:meth:`Engine.of_variants`, levels/variants.py): each ship then meets its own variant's,
+still in one kernel call per tick.
 
 Units are pixels and seconds, with a fixed tick of 1/60 s (docs/design.md §1). Per tick::
 
@@ -35,11 +38,12 @@ from collections.abc import Sequence
 import numpy as np
 from soclab.common.clock import DT, TICK_HZ
 from soclab.common.kernels import BoundKernel, use_compiled
-from soclab.levels.disturbance import drift_tables, input_noise_table
+from soclab.levels import variants
 from soclab.levels.engine_reference import ReferenceStep
 from soclab.levels.geometry import ObstacleSet, WallProfile
-from soclab.levels.level import MARKER_CODES, Level
+from soclab.levels.level import Level
 from soclab.levels.observation import Observation, StepResult
+from soclab.levels.variants import check_variants
 
 #: Spacing of the sampled wall / marker rows in an observation (px).
 OBS_ROW_STEP = 20.0
@@ -49,7 +53,10 @@ LEFT, NONE, RIGHT = -1, 0, 1
 
 
 class Engine(ReferenceStep):
-    """A batch of ships on one level. Call :meth:`reset`, then :meth:`step` per tick."""
+    """A batch of ships on one level. Call :meth:`reset`, then :meth:`step` per tick.
+
+    :meth:`of_variants` makes one for the ships of several variants of a level.
+    """
 
     metadata = {"tick_hz": TICK_HZ}
 
@@ -61,14 +68,45 @@ class Engine(ReferenceStep):
         input_noise: bool | None = None,
         compiled: bool | None = None,
     ) -> None:
-        if n_ships < 1:
+        applied = level.input_noise_enabled if input_noise is None else input_noise
+        self._setup([level], [n_ships], [bool(applied)], compiled)
+
+    @classmethod
+    def of_variants(
+        cls, levels: Sequence[Level], sizes: Sequence[int], *, compiled: bool | None = None
+    ) -> Engine:
+        """One engine for ``sizes[i]`` ships of each ``levels[i]``: variants of one level,
+        differing only in drift and input noise (:func:`~soclab.levels.variants.variant_key`).
+
+        Ship ``j`` of variant ``i`` is ship ``sum(sizes[:i]) + j``; it meets its own
+        level's drift, input noise and markers, and moves bit for bit as in an engine of
+        that level alone. One kernel call steps (observes) them all.
+        """
+        levels, sizes = list(levels), [int(s) for s in sizes]
+        check_variants(levels, sizes)
+        engine = cls.__new__(cls)
+        engine._setup(levels, sizes, [lv.input_noise_enabled for lv in levels], compiled)
+        return engine
+
+    def _setup(
+        self,
+        levels: list[Level],
+        sizes: list[int],
+        applied: list[bool],
+        compiled: bool | None,
+    ) -> None:
+        """The engine of ``sizes[v]`` ships of each variant ``levels[v]``; input noise on
+        where ``applied[v]``. The shared geometry and speeds are the first level's."""
+        if min(sizes) < 1:
             raise ValueError("n_ships must be >= 1")
-        self.level = level
+        self.level = level = levels[0]
+        #: the variants, and the edges of their ships (variant v: ships edges[v]:edges[v + 1])
+        self.levels = tuple(levels)
+        self.edges = variants.edges(sizes)
         #: the compiled step and observation (levels/engine_kernels.py), else the numpy reference
         self.compiled = use_compiled(compiled)
-        self.n = n_ships
+        self.n = int(self.edges[-1])
         self.dt = DT
-        self.use_input_noise = level.input_noise_enabled if input_noise is None else input_noise
         self.half_w = level.hull_width / 2
         self.half_h = level.hull_height / 2
         self.left = WallProfile(level.left_wall)
@@ -80,20 +118,17 @@ class Engine(ReferenceStep):
         self._vis = ObstacleSet(xyr, (level.view_above + level.fov) / 2)
         self.rows_dy = np.arange(-level.view_above, level.fov + 1e-9, OBS_ROW_STEP)
         self._probe_y = np.array([p.y for p in level.probes], dtype=float)
-        # own, writable copies: a view of the level's read-only table (one segment is a
-        # contiguous view) would be another type to the compiled step, a second compile
-        self._noise_y = np.array(level.input_noise[:, 0], dtype=np.float64).reshape(-1)
-        self._noise_m = np.array(level.input_noise[:, 1], dtype=np.float64).reshape(-1)
-        self.noise_sd = level.input_noise_sd if self.use_input_noise else 0.0
+        # per variant (levels/variants.py): input-noise segments, SD, markers
+        self._variant = np.repeat(np.arange(len(levels), dtype=np.int64), sizes)
+        self._noise_y, self._noise_m, self._noise_edges = variants.noise_segments(levels, applied)
+        self._noise_sds = [
+            lv.input_noise_sd if on else 0.0 for lv, on in zip(levels, applied, strict=True)
+        ]
+        self._stochastic = max(self._noise_sds) > 0
+        self._mk_bounds, self._mk_codes, self._mk_edges = variants.marker_tables(levels)
         # Ticks a ship can play (the time limit ends every run before this).
         self._noise_ticks = int(np.ceil(level.time_limit / DT)) + 2
-        self._noise_tn = np.ones((0, n_ships))
-        # Marker of each zone, for observations: zone boundaries are shared by all ships.
-        zones = level.drift
-        self._zone_y0 = np.array([z.y0 for z in zones], dtype=float)
-        self._zone_y1 = np.array([z.y1 for z in zones], dtype=float)
-        self._zone_marker = np.array([MARKER_CODES[z.marker] for z in zones], dtype=np.int8)
-        self._build_marker_table()
+        self._noise_tn = np.ones((0, self.n))
         # 0-d arrays of the per-tick constants: numpy converts a Python float anew in every
         # call (as costly as the operation itself for one ship); the float64 values are the same
         self._c_dt = np.array(self.dt)
@@ -108,6 +143,8 @@ class Engine(ReferenceStep):
         ob = self.obstacles
         self._kobst = (ob.x, ob.y, ob.r, ob.max_candidates)
         self._kvis = (self._vis.x, self._vis.y, self._vis.r, self._vis.order, self._vis.r_max)
+        self._knoise = (self._noise_y, self._noise_m, self._noise_edges)
+        self._kmarkers = (self._mk_bounds, self._mk_codes, self._mk_edges)
         self._no_noise_row = np.zeros(0)
         if self.compiled:
             self._bind_kernels()
@@ -160,8 +197,10 @@ class Engine(ReferenceStep):
         self.suspended_until = np.full(self.n, -np.inf)
         self.done = np.zeros(self.n, dtype=bool)
         self._build_drift_tables()
-        if self.noise_sd > 0:
-            self._noise_tn = input_noise_table(lv, self.seeds, self._noise_ticks, self.noise_sd, DT)
+        if self._stochastic:
+            self._noise_tn = variants.variant_noise_table(
+                self.levels, self._noise_sds, self.edges, self.seeds, self._noise_ticks, DT
+            )
         self._piece = np.zeros(self.n, dtype=np.int64)
         self._next_bound = self._flat_bounds[self._row_base + 1]
         self._drift = self._flat_values[self._row_base]
@@ -180,37 +219,16 @@ class Engine(ReferenceStep):
         self.zone = self._zone_of_piece().copy()
         return self.observe()
 
-    def _markers_at(self, rows_y: np.ndarray) -> np.ndarray:
-        """Marker code painted at each y: that of the zone containing it, else 0."""
-        zi = np.searchsorted(self._zone_y0, rows_y, side="right") - 1
-        zc = np.maximum(zi, 0)
-        inside = (zi >= 0) & (rows_y < self._zone_y1[zc])
-        return np.where(inside, self._zone_marker[zc], 0).astype(np.int8)
-
-    def _build_marker_table(self) -> None:
-        """The markers as a step function of y, for one look-up per observation.
-
-        :meth:`_markers_at` changes value only at a zone's y0 (from it on, ``side="right"``)
-        or y1 (from it on, ``<``), so it is constant on [b_j, b_(j+1)) between the sorted
-        breakpoints b; its value there is its value at b_j (and below b_0 that at -inf).
-        ``self._mk_codes[searchsorted(b, y, "right")]`` is then :meth:`_markers_at` (y)
-        exactly, for any zones (the table is built by that very function).
-        """
-        bounds = np.unique(np.concatenate((self._zone_y0, self._zone_y1)))
-        self._mk_bounds = bounds
-        self._mk_codes = (
-            self._markers_at(np.concatenate(([-np.inf], bounds)))
-            if bounds.size
-            else np.zeros(1, dtype=np.int8)
-        )
-
     def _build_drift_tables(self) -> None:
-        """Per ship, the drift as a piecewise-constant function of y (:func:`drift_tables`).
+        """Per ship, the drift as a piecewise-constant function of y (:func:`~soclab.levels.disturbance.drift_tables`
+        of its variant).
 
         Row i holds ship i's piece boundaries (padded with +inf), drift value and
         zone index per piece; flattened here for the step's one-index look-up.
         """
-        self._bounds, self._values, self._zone_ids = drift_tables(self.level, self.seeds)
+        self._bounds, self._values, self._zone_ids = variants.variant_drift_tables(
+            self.levels, self.edges, self.seeds
+        )
         width = self._bounds.shape[1]
         self._width = width
         self._row_base = self._rows * width
@@ -237,7 +255,7 @@ class Engine(ReferenceStep):
         u = np.ascontiguousarray(u)  # (the bound kernel takes C-ordered int64 only)
         out_f, out_i, out_b = np.empty((3, n)), np.empty((3, n), np.int64), np.empty((5, n), bool)
         noise_row = self._no_noise_row
-        if self.noise_sd > 0:
+        if self._stochastic:
             noise_row = self._noise_tn[min(self.tick, self._noise_ticks - 1)]
         time_up = (self.tick + 1) * self.dt >= self.level.time_limit
         ok = self._k_step(
@@ -256,8 +274,8 @@ class Engine(ReferenceStep):
             self.zone,
             self._kwalls,
             self._kobst,
-            self._noise_y if self.use_input_noise else self._no_noise_row,
-            self._noise_m,
+            self._variant,
+            self._knoise,
             noise_row,
             self._ktables,
             self._probe_y_inf,
@@ -299,9 +317,7 @@ class Engine(ReferenceStep):
         """:meth:`_observe_numpy` as one kernel call (levels/engine_kernels.py), the same numbers."""
         n, lv, rows = self.n, self.level, self.rows_dy.size
         m = max(self._vis.max_candidates, 1)
-        marker = (
-            np.empty((n, rows), np.int8) if self._zone_y0.size else np.zeros((n, rows), np.int8)
-        )
+        marker = np.empty((n, rows), np.int8)
         if self._vis.n:
             obs, mask, ids = np.empty((n, m, 3)), np.empty((n, m), bool), np.empty((n, m), np.int64)
         else:
@@ -313,8 +329,8 @@ class Engine(ReferenceStep):
             self.suspended_until,
             self.rows_dy,
             self._kwalls,
-            self._mk_bounds,
-            self._mk_codes,
+            self._variant,
+            self._kmarkers,
             self._kvis,
             float(lv.view_above),
             float(lv.fov),

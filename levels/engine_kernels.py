@@ -51,9 +51,9 @@ def search_left(a: np.ndarray, v: float) -> int:
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def search_right(a: np.ndarray, v: float) -> int:
-    """np.searchsorted(a, v, side="right") for sorted a: the first i with a[i] > v."""
-    lo, hi = 0, a.size
+def search_right_in(a: np.ndarray, lo: int, hi: int, v: float) -> int:
+    """lo + np.searchsorted(a[lo:hi], v, side="right") for sorted a[lo:hi]: the first i in
+    [lo, hi) with a[i] > v, else hi."""
     while lo < hi:
         mid = (lo + hi) >> 1
         if a[mid] <= v:
@@ -61,6 +61,12 @@ def search_right(a: np.ndarray, v: float) -> int:
         else:
             hi = mid
     return lo
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def search_right(a: np.ndarray, v: float) -> int:
+    """np.searchsorted(a, v, side="right") for sorted a: the first i with a[i] > v."""
+    return search_right_in(a, 0, a.size, v)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -164,8 +170,8 @@ def step_ships(
     zone: np.ndarray,
     walls: tuple,
     obstacles: tuple,
-    noise_y: np.ndarray,
-    noise_m: np.ndarray,
+    variant: np.ndarray,
+    noise: tuple,
     noise_row: np.ndarray,
     tables: tuple,
     probe_y_inf: np.ndarray,
@@ -180,8 +186,10 @@ def step_ships(
     The state arrays from ``suspended_until`` to ``zone`` are updated in place (``x`` and
     ``y`` are read only: a step's positions are new arrays, as in the reference); the new
     positions and everything a :class:`~soclab.levels.observation.StepResult` reports go
-    to the rows of ``out_f``, ``out_i`` and ``out_b``. ``noise_row`` is this tick's row of
-    stochastic input-noise factors (empty without them).
+    to the rows of ``out_f``, ``out_i`` and ``out_b``. Ship i plays variant ``variant[i]``,
+    whose deterministic input-noise segments are ``noise`` (y, factor, edges) from
+    ``edges[v]`` to ``edges[v + 1]`` (levels/variants.py); ``noise_row`` is this tick's row
+    of stochastic input-noise factors (empty without them).
     """
     n = x.size
     for i in range(n):
@@ -190,9 +198,9 @@ def step_ships(
     lys, lxs, rys, rxs = walls
     ox, oy, orad, candidates = obstacles
     flat_bounds, flat_values, flat_zones, width = tables
+    noise_y, noise_m, noise_edges = noise
     steer_speed, dt, d_y = const[C_STEER], const[C_DT], const[C_DY]
     half_w, half_h = const[C_HALF_W], const[C_HALF_H]
-    has_noise_y = noise_y.size > 0
     has_noise_t = noise_row.size > 0
     n_probes = probe_y_inf.size - 1
     for i in range(n):
@@ -200,9 +208,10 @@ def step_ships(
         ui = u[i] if active else 0
         di = drift[i] if active else 0.0
         steer = ui * steer_speed
-        if has_noise_y:
-            k = search_right(noise_y, y[i]) - 1
-            steer = steer * (noise_m[k] if k >= 0 else 1.0)
+        lo, hi = noise_edges[variant[i]], noise_edges[variant[i] + 1]
+        if lo < hi:
+            k = search_right_in(noise_y, lo, hi, y[i]) - 1
+            steer = steer * (noise_m[k] if k >= lo else 1.0)
         if has_noise_t:
             steer = steer * noise_row[i]
         xi = x[i] + (steer + di) * dt
@@ -254,8 +263,8 @@ def observe_ships(
     suspended_until: np.ndarray,
     rows_dy: np.ndarray,
     walls: tuple,
-    mk_bounds: np.ndarray,
-    mk_codes: np.ndarray,
+    variant: np.ndarray,
+    markers: tuple,
     vis: tuple,
     view_above: float,
     fov: float,
@@ -269,30 +278,33 @@ def observe_ships(
 ) -> None:
     """What each ship sees (the reference: ``Engine._observe_numpy``), into the given arrays.
 
-    ``marker`` comes zeroed for a level without zones (``mk_bounds`` empty), ``obstacles``,
-    ``mask`` and ``ids`` come as (0, False, -1) for a level without obstacles.
+    Ship i sees the markers of variant ``v = variant[i]``: ``markers`` (bounds, codes,
+    edges) hold every variant's step table of levels/variants.py ``marker_table``, its
+    bounds from ``edges[v]`` to ``edges[v + 1]`` and its codes from ``edges[v] + v`` on.
+    ``obstacles``, ``mask`` and ``ids`` come as (0, False, -1) for a level without obstacles.
     """
     lys, lxs, rys, rxs = walls
+    mk_bounds, mk_codes, mk_edges = markers
     vx, vy, vr, order, r_max = vis
     n_rows = rows_dy.size
-    has_zones = mk_bounds.size > 0
     n_vis = vy.size
     m = mask.shape[1]
     for i in range(x.size):
         xi, yi = x[i], y[i]
+        b0, b1 = mk_edges[variant[i]], mk_edges[variant[i] + 1]
+        c0 = b0 + variant[i]  # the code below the variant's first bound
         # the rows go up in y: each look-up walks on from the previous row's
         ry = yi + rows_dy[0]
         jl, jr = search_right(lys, ry) - 1, search_right(rys, ry) - 1
-        jm = search_right(mk_bounds, ry)
+        jm = search_right_in(mk_bounds, b0, b1, ry)
         for r in range(n_rows):
             ry = yi + rows_dy[r]
             jl, jr = wall_walk(ry, lys, jl), wall_walk(ry, rys, jr)
             wall_left[i, r] = wall_x_seg(ry, lys, lxs, jl) - xi
             wall_right[i, r] = wall_x_seg(ry, rys, rxs, jr) - xi
-            if has_zones:
-                while jm < mk_bounds.size and mk_bounds[jm] <= ry:
-                    jm += 1
-                marker[i, r] = mk_codes[jm]
+            while jm < b1 and mk_bounds[jm] <= ry:
+                jm += 1
+            marker[i, r] = mk_codes[c0 + jm - b0]
         suspended[i] = yi < suspended_until[i]
         if n_vis == 0:
             continue

@@ -9,6 +9,8 @@ loop over the ships in compiled code. Both give the same numbers bit for bit
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 from soclab.levels.geometry import rect_hits_walls
 from soclab.levels.observation import Observation, StepResult
@@ -38,6 +40,35 @@ class ReferenceStep:
             self._piece_zone = self._flat_zones[flat]
         return moved
 
+    def _variant_rows(self) -> Iterator[tuple[int, slice]]:
+        """Per variant: its index and the slice of its ships."""
+        e = self.edges
+        return ((v, slice(e[v], e[v + 1])) for v in range(e.size - 1))
+
+    def _segment_factors(self) -> np.ndarray:
+        """Per ship, its variant's deterministic input-noise factor at its y: that of the
+        segment holding y, 1.0 below the first segment and for a variant without them."""
+        factor = np.ones(self.n)
+        ne = self._noise_edges
+        for v, ships in self._variant_rows():
+            if ne[v] == ne[v + 1]:
+                continue
+            seg_y, seg_m = self._noise_y[ne[v] : ne[v + 1]], self._noise_m[ne[v] : ne[v + 1]]
+            k = np.searchsorted(seg_y, self.y[ships], side="right") - 1
+            factor[ships] = np.where(k >= 0, seg_m[np.maximum(k, 0)], 1.0)
+        return factor
+
+    def _markers(self, rows_y: np.ndarray) -> np.ndarray:
+        """The marker code at each row of each ship: its variant's, looked up in the step
+        table of :func:`~soclab.levels.variants.marker_table` (= ``markers_at(rows_y)``)."""
+        marker = np.empty(rows_y.shape, dtype=np.int8)
+        me = self._mk_edges
+        for v, ships in self._variant_rows():
+            bounds = self._mk_bounds[me[v] : me[v + 1]]
+            codes = self._mk_codes[me[v] + v : me[v + 1] + v + 1]
+            marker[ships] = codes.take(bounds.searchsorted(rows_y[ships], side="right"))
+        return marker
+
     def _zone_of_piece(self) -> np.ndarray:
         return self._piece_zone
 
@@ -56,10 +87,9 @@ class ReferenceStep:
             u = np.where(active, u, 0)
             drift = np.where(active, drift, 0.0)
         steer = u * self._c_steer
-        if self.use_input_noise and self._noise_y.size:
-            k = np.searchsorted(self._noise_y, self.y, side="right") - 1
-            steer = steer * np.where(k >= 0, self._noise_m[np.maximum(k, 0)], 1.0)
-        if self.noise_sd > 0:
+        if self._noise_y.size:
+            steer = steer * self._segment_factors()
+        if self._stochastic:
             steer = steer * self._noise_tn[min(self.tick, self._noise_ticks - 1)]
         self.x = self.x + (steer + drift) * self._c_dt
         if all_active:
@@ -134,10 +164,7 @@ class ReferenceStep:
         x_col = self.x[:, None]
         wl = self.left.x_at(rows_y) - x_col
         wr = self.right.x_at(rows_y) - x_col
-        if self._zone_y0.size:  # = self._markers_at(rows_y), by table (_build_marker_table)
-            marker = self._mk_codes.take(self._mk_bounds.searchsorted(rows_y, side="right"))
-        else:
-            marker = np.zeros(rows_y.shape, dtype=np.int8)
+        marker = self._markers(rows_y)
         vis = self._vis
         m = max(vis.max_candidates, 1)
         obs = np.zeros((self.n, m, 3))

@@ -4,93 +4,39 @@ A study's trials of one base level (the factorial study's drift on/off × input 
 none/weak/strong) differ only in what the engine applies, drift and input noise; the
 model sees the same geometry, speeds, view and probes on each. A simulation's cost
 per tick is mostly the model's per-tick work, paid once per batch whatever its size,
-so the trials' runs are simulated in one batch: one engine per trial
-(:class:`EngineGroup`, each stepping its own ships exactly as alone) and one model
-batch over all their ships. An agent's trajectory does not depend on its batch
+so the trials' runs are simulated in one batch: one engine stepping the ships of all
+the trials (:func:`EngineGroup`, every ship exactly as alone) and one model batch over
+all of them. An agent's trajectory does not depend on its batch
 (docs/design.md §9), so every run is the run it is when its trial is simulated alone.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import operator
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from soclab.levels.engine import Engine
-from soclab.levels.observation import Observation, StepResult
-
-#: Level fields that only the engine reads (and a level's name): variants that differ
-#: in these alone share a model batch.
-ENGINE_ONLY = ("id", "drift", "input_noise")
-
-_OBS_SHARED = ("tick", "rows_dy")
-_STEP_SHARED = ("tick", "t")
+from soclab.levels.variants import variant_key
 
 
 def group_key(level: Any) -> str:
-    """What the model sees of ``level``: equal for variants that may share a batch."""
-    canon = level.canonical()
-    return repr({k: v for k, v in canon.items() if k not in ENGINE_ONLY})
+    """What the model sees of ``level``: equal for variants that may share a batch
+    (:func:`soclab.levels.variants.variant_key`, all but the fields
+    ``ENGINE_ONLY`` of that module)."""
+    return variant_key(level)
 
 
-class EngineGroup:
-    """The engines of several levels (one per level, ``sizes[i]`` ships each) as one batch.
+def EngineGroup(levels: Sequence[Any], sizes: Sequence[int]) -> Engine:
+    """One engine for the ships of several levels (``sizes[i]`` ships of ``levels[i]``)
+    of one :func:`group_key`: :meth:`Engine.of_variants`, one kernel call per step.
 
     Has what :class:`soclab.model.run_loop.LevelRun` and
-    :func:`soclab.model.simulation.simulate` use of an engine (``reset``, ``step``,
-    ``observe``, ``crashes``); ship ``j`` of level ``i`` is ship ``sum(sizes[:i]) + j``.
-    The levels must have one :func:`group_key` (the same time limit, rows and obstacles).
+    :func:`soclab.model.simulation.simulate` use of an engine. Ship ``j`` of level ``i``
+    is ship ``sum(sizes[:i]) + j`` and moves as in an engine of its level alone.
+    ValueError for levels of different keys.
     """
-
-    def __init__(self, levels: Sequence[Any], sizes: Sequence[int]) -> None:
-        if len({group_key(lv) for lv in levels}) != 1:
-            raise ValueError("an engine group needs levels that differ only in drift and noise")
-        self.engines = [Engine(lv, n_ships=int(n)) for lv, n in zip(levels, sizes, strict=True)]
-        self.edges = np.cumsum([0, *sizes])
-        self.n = int(self.edges[-1])
-
-    @property
-    def crashes(self) -> np.ndarray:
-        return np.concatenate([e.crashes for e in self.engines])
-
-    def reset(self, seeds: Sequence[Any]) -> Observation:
-        seeds = list(seeds)
-        e = self.edges
-        return _join(
-            Observation,
-            [eng.reset(seeds[e[i] : e[i + 1]]) for i, eng in enumerate(self.engines)],
-            _OBS_SHARED,
-        )
-
-    def step(self, u: np.ndarray) -> StepResult:
-        u = np.asarray(u, dtype=np.int64)
-        e = self.edges
-        parts = [eng.step(u[e[i] : e[i + 1]]) for i, eng in enumerate(self.engines)]
-        return _join(StepResult, parts, _STEP_SHARED)
-
-    def observe(self) -> Observation:
-        return _join(Observation, [eng.observe() for eng in self.engines], _OBS_SHARED)
-
-
-def _join(cls: Any, parts: list[Any], shared: tuple[str, ...]) -> Any:
-    """One ``cls`` (an Observation or StepResult) from per-engine parts, ship axis first;
-    the ``shared`` fields (equal in every part) are the first part's."""
-    if len(parts) == 1:
-        return parts[0]
-    names, getter = _FIELDS[cls]
-    cols = zip(names, zip(*map(getter, parts), strict=True), strict=True)
-    return cls(*[col[0] if k in shared else np.concatenate(col) for k, col in cols])
-
-
-def _fields(cls: Any) -> tuple[tuple[str, ...], Any]:
-    names = tuple(f.name for f in dataclasses.fields(cls) if f.init)
-    return names, operator.attrgetter(*names)
-
-
-#: per joined class: its fields in order and one getter of them all
-_FIELDS = {cls: _fields(cls) for cls in (Observation, StepResult)}
+    return Engine.of_variants(levels, sizes)
 
 
 def simulate_group_task(task: list[tuple]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
