@@ -43,7 +43,6 @@ from soclab.levels.engine_reference import ReferenceStep
 from soclab.levels.geometry import ObstacleSet, WallProfile
 from soclab.levels.level import Level
 from soclab.levels.observation import Observation, StepResult
-from soclab.levels.variants import check_variants
 
 #: Spacing of the sampled wall / marker rows in an observation (px).
 OBS_ROW_STEP = 20.0
@@ -83,7 +82,7 @@ class Engine(ReferenceStep):
         that level alone. One kernel call steps (observes) them all.
         """
         levels, sizes = list(levels), [int(s) for s in sizes]
-        check_variants(levels, sizes)
+        variants.check_variants(levels, sizes)
         engine = cls.__new__(cls)
         engine._setup(levels, sizes, [lv.input_noise_enabled for lv in levels], compiled)
         return engine
