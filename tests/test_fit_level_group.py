@@ -7,9 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from soclab.analysis.fit.bank import SimBank
-from soclab.analysis.fit.level_group import EngineGroup, group_key, plan_tasks
+from soclab.analysis.fit.level_group import plan_tasks
 from soclab.analysis.fit.run_stats import task_level
+from soclab.levels.engine import Engine
 from soclab.levels.study import expand, load_study
+from soclab.levels.variants import variant_key
 
 
 def _trials(base: str) -> dict[str, str]:
@@ -45,11 +47,11 @@ def test_a_base_levels_trials_in_one_batch_give_the_bank_they_give_alone():
 def test_levels_the_model_sees_differently_are_not_grouped():
     a = task_level("a", None)
     b = task_level("b", None)
-    assert group_key(a) != group_key(b)
+    assert variant_key(a) != variant_key(b)
     with pytest.raises(ValueError, match="differ only in drift and noise"):
-        EngineGroup([a, b], [1, 1])
+        Engine.of_variants([a, b], [1, 1])
     trials = [task_level(lv, text) for lv, text in _trials("d_unmarked_medium_long").items()]
-    assert len({group_key(lv) for lv in trials}) == 1
+    assert len({variant_key(lv) for lv in trials}) == 1
 
 
 def test_tasks_share_a_groups_points_and_stay_within_their_runs():

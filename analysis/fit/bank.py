@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from soclab.analysis.fit.level_group import group_key, plan_tasks, simulate_group_task
+from soclab.analysis.fit.level_group import plan_tasks, simulate_group_task
 from soclab.analysis.fit.run_stats import STATS, task_level
 from soclab.common.errors import BadInput
+from soclab.levels.variants import variant_key
 
 #: The optional continuous statistic (``--stats counts+drift``).
 DRIFT_STAT = "drift_excursion"
@@ -138,7 +139,7 @@ class SimBank:
         self.n_probes = max(max(len(levels[lv].probes), 1) for lv in self.level_ids)
         #: levels simulated in one batch share a value: their base level and what the
         #: model sees of them (analysis.fit.level_group)
-        self._group_of = {lv: (base_of[lv], group_key(levels[lv])) for lv in self.level_ids}
+        self._group_of = {lv: (base_of[lv], variant_key(levels[lv])) for lv in self.level_ids}
         self.reps = int(reps)
         self.seed = int(seed)
         self.seeds = {lv: crn_seeds(lv, self.level_reps[lv], seed) for lv in self.level_ids}

@@ -5,8 +5,8 @@ none/weak/strong) differ only in what the engine applies, drift and input noise;
 model sees the same geometry, speeds, view and probes on each. A simulation's cost
 per tick is mostly the model's per-tick work, paid once per batch whatever its size,
 so the trials' runs are simulated in one batch: one engine stepping the ships of all
-the trials (:func:`EngineGroup`, every ship exactly as alone) and one model batch over
-all of them. An agent's trajectory does not depend on its batch
+the trials (:meth:`Engine.of_variants`, every ship exactly as alone) and one model
+batch over all of them. An agent's trajectory does not depend on its batch
 (docs/design.md §9), so every run is the run it is when its trial is simulated alone.
 """
 
@@ -17,32 +17,12 @@ from typing import Any
 
 import numpy as np
 from soclab.levels.engine import Engine
-from soclab.levels.variants import variant_key
-
-
-def group_key(level: Any) -> str:
-    """What the model sees of ``level``: equal for variants that may share a batch
-    (:func:`soclab.levels.variants.variant_key`, all but the fields
-    ``ENGINE_ONLY`` of that module)."""
-    return variant_key(level)
-
-
-def EngineGroup(levels: Sequence[Any], sizes: Sequence[int]) -> Engine:
-    """One engine for the ships of several levels (``sizes[i]`` ships of ``levels[i]``)
-    of one :func:`group_key`: :meth:`Engine.of_variants`, one kernel call per step.
-
-    Has what :class:`soclab.model.run_loop.LevelRun` and
-    :func:`soclab.model.simulation.simulate` use of an engine. Ship ``j`` of level ``i``
-    is ship ``sum(sizes[:i]) + j`` and moves as in an engine of its level alone.
-    ValueError for levels of different keys.
-    """
-    return Engine.of_variants(levels, sizes)
 
 
 def simulate_group_task(task: list[tuple]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Several levels' simulation tasks, each ``(level_id, points, seeds[, level_text])``
-    (a study trial's level, stored with its session), of one :func:`group_key` in one
-    batch. Per task: M points × R seeds → (M, R, len(STATS)) counts, (M, R) drift and
+    (a study trial's level, stored with its session), of one
+    :func:`~soclab.levels.variants.variant_key` in one batch. Per task: M points × R seeds → (M, R, len(STATS)) counts, (M, R) drift and
     (M, R, Q, 2) probe parts (:func:`task_stats`), the same whatever the batch (runs do
     not depend on it). ``None`` as a point is the baseline. A module-level function, so
     that it can be shipped to worker processes and Dask workers."""
@@ -56,7 +36,7 @@ def simulate_group_task(task: list[tuple]) -> list[tuple[np.ndarray, np.ndarray,
         params += pp
         seeds += ss
         sizes.append(len(ss))
-    engine = EngineGroup(levels, sizes) if len(task) > 1 else None
+    engine = Engine.of_variants(levels, sizes) if len(task) > 1 else None
     res = simulate(levels[0], params, seeds, record_frames=True, engine=engine)
     edges = np.cumsum([0, *sizes])
     out = []
@@ -111,7 +91,7 @@ def plan_tasks(
 ) -> list[list[tuple[str, list[Any]]]]:
     """The simulation tasks of a bank's missing points: per task, (level, points) items.
 
-    The levels of one group (``group_of``: base level and :func:`group_key`) share
+    The levels of one group (``group_of``: base level and :func:`~soclab.levels.variants.variant_key`) share
     tasks; a group's runs (points × the level's runs) are split into as few tasks of
     at most ``runs`` runs as cover them, each task taking an equal share of every
     level's points (no small remainder batch: a batch's cost per run falls with its
