@@ -61,8 +61,9 @@ def bench_fit_study(workers: int = 2) -> dict:
 
     Both synthetic (K = 0.3, threshold = 0.8), both with the default settings of
     ``soclab fit`` from an empty bank on ``workers`` local processes. Wall time and CPU
-    time (this process and its workers), simulated runs and runs per candidate. The
-    target: the study's fit takes no longer than the paper levels' fit.
+    time (this process and its workers), simulated runs and runs per candidate, and the
+    ratio of CPU per simulated run (the two searches visit different numbers of lattice
+    points). The target: the study's fit takes no longer than the paper levels' fit.
     """
     import resource
 
@@ -100,6 +101,12 @@ def bench_fit_study(workers: int = 2) -> dict:
         out["fit_study_factorial_seconds"] / out["fit_study_paper_seconds"], 3
     )
     out["fit_study_target_ratio"] = 1.0
+    # the CPU per simulated run: the searches visit different numbers of points
+    per_run = {
+        n: out[f"fit_study_{n}_cpu_seconds"] / max(out[f"fit_study_{n}_simulated_runs"], 1)
+        for n in ("factorial", "paper")
+    }
+    out["fit_study_cpu_per_simulated_run_ratio"] = round(per_run["factorial"] / per_run["paper"], 3)
     return out
 
 
